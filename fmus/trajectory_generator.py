@@ -1,0 +1,273 @@
+"""TrajectoryGenerator: the 7-segment jerk-limited S-curve with the acceleration smoother.
+
+The robot track's commanded motion (SPEC section 4), as an FMI 2.0 co-simulation slave.
+
+S-curve. A symmetric rest-to-rest profile over ``|distance|``, limited by ``max_velocity``
+(v), ``max_acceleration`` (a) and ``max_jerk`` (j). The acceleration half is jerk +j for Tj,
+zero jerk for Ta, jerk -j for Tj; then a cruise of Tv; the deceleration half mirrors the
+acceleration half. With ``x = Tj + Ta`` the peak velocity is ``j*Tj*x`` and the acceleration
+half covers ``j*Tj*x*(Tj + x)/2``. The durations follow from the first limit reached:
+
+- v reached:  Tj = min(a/j, sqrt(v/j)), Ta = v/(j*Tj) - Tj, Tv = (d - v*(2*Tj + Ta))/v;
+- a reached but not v:  Tj = a/j, x = (-Tj + sqrt(Tj^2 + 4*d/a))/2, Ta = x - Tj, Tv = 0;
+- neither:  Tj = (d/(2*j))**(1/3), Ta = Tv = 0.
+
+Within a segment the position is the exact cubic ``p0 + v0*t + a0*t^2/2 + jerk*t^3/6``. The
+second half is evaluated by symmetry, ``p(t) = d - p(T_total - t)``, so that the profile ends
+exactly on the target.
+
+Sampling and smoother. The profile is sampled at ``t_k = start + k*sample_time`` (``k`` an
+integer counter). The acceleration smoother is the unity-gain first-order filter
+``y_k = a*y_{k-1} + (1 - a)*u_k``, ``a = exp(-T/tau)``. It is linear and time-invariant, so
+filtering the sampled acceleration and integrating twice equals filtering the sampled
+position: position, velocity and acceleration are each filtered, and the position filter is
+run on the deviation from the target, so that the command converges onto the target and never
+drifts. ``tau = 0`` turns the smoother off. (The paper prints z/(z - a), whose DC gain is
+1/(1 - a); the unity-gain form is meant, SPEC section 4.)
+
+Outputs, held between samples: ``position`` [m], ``velocity`` [m/s], ``acceleration``
+[m/s^2], and ``done``: true from the first sample at or after ``move_start`` at which the
+(smoothed) command is within ``completion_tolerance`` of the target. The sampled S-curve is
+monotone and the filter's impulse response is positive, so the command never leaves the
+tolerance band again once inside it.
+
+Runtime: standard library only.
+"""
+
+import math
+
+from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu.enums import Fmi2Status
+
+INCH = 0.0254  # m
+ENCODER_COUNT = 0.57755e-3 * INCH  # track travel per encoder count [m] (SPEC section 2)
+_TIME_TOLERANCE = 1e-9  # fraction of the sample time within which two instants are equal
+
+
+def scurve_durations(distance: float, max_velocity: float, max_acceleration: float, max_jerk: float) -> tuple:
+    """Return ``(Tj, Ta, Tv)``: jerk, constant-acceleration and cruise durations [s].
+
+    ``distance`` is the unsigned travel [m]; the limits are positive.
+    """
+    d, v, a, j = abs(distance), max_velocity, max_acceleration, max_jerk
+    if d == 0.0:
+        return 0.0, 0.0, 0.0
+    tj = min(a / j, math.sqrt(v / j))
+    ta = max(0.0, v / (j * tj) - tj)  # 0 when a is not reached (clamps a -1e-18 residue)
+    if v * (2.0 * tj + ta) <= d:
+        return tj, ta, (d - v * (2.0 * tj + ta)) / v
+    tj = a / j
+    x = 0.5 * (-tj + math.sqrt(tj * tj + 4.0 * d / a))
+    if x >= tj:
+        return tj, x - tj, 0.0
+    return (d / (2.0 * j)) ** (1.0 / 3.0), 0.0, 0.0
+
+
+def _first_half(t: float, tj: float, ta: float, jerk: float) -> tuple:
+    """Position, velocity, acceleration of the acceleration half (and cruise) at time t >= 0."""
+    # Segment 1: jerk +j.
+    if t <= tj:
+        return jerk * t**3 / 6.0, 0.5 * jerk * t * t, jerk * t
+    a1 = jerk * tj
+    v1 = 0.5 * jerk * tj * tj
+    p1 = jerk * tj**3 / 6.0
+    # Segment 2: constant acceleration.
+    if t <= tj + ta:
+        s = t - tj
+        return p1 + v1 * s + 0.5 * a1 * s * s, v1 + a1 * s, a1
+    v2 = v1 + a1 * ta
+    p2 = p1 + v1 * ta + 0.5 * a1 * ta * ta
+    # Segment 3: jerk -j.
+    if t <= 2.0 * tj + ta:
+        s = t - tj - ta
+        return (
+            p2 + v2 * s + 0.5 * a1 * s * s - jerk * s**3 / 6.0,
+            v2 + a1 * s - 0.5 * jerk * s * s,
+            a1 - jerk * s,
+        )
+    # Cruise.
+    s = t - 2.0 * tj - ta
+    vmax = v2 + 0.5 * a1 * tj
+    p3 = p2 + v2 * tj + 0.5 * a1 * tj * tj - jerk * tj**3 / 6.0
+    return p3 + vmax * s, vmax, 0.0
+
+
+def scurve_state(t: float, distance: float, tj: float, ta: float, tv: float, max_jerk: float) -> tuple:
+    """Exact S-curve ``(position, velocity, acceleration)`` at time ``t`` from the move's start.
+
+    ``distance`` is signed; the position is relative to the start. Before the move the state is
+    at rest at 0, after it at rest exactly on ``distance``.
+    """
+    sign = 1.0 if distance >= 0.0 else -1.0
+    d = abs(distance)
+    total = 4.0 * tj + 2.0 * ta + tv
+    if t <= 0.0 or d == 0.0:
+        return 0.0, 0.0, 0.0
+    if t >= total:
+        return distance, 0.0, 0.0
+    half = 2.0 * tj + ta + 0.5 * tv
+    if t <= half:
+        p, v, a = _first_half(t, tj, ta, max_jerk)
+    else:
+        p, v, a = _first_half(total - t, tj, ta, max_jerk)
+        p, a = d - p, -a
+    return sign * p, sign * v, sign * a
+
+
+def check_parameter(name: str, value: float, minimum: float, inclusive: bool) -> str:
+    """Return an error message if ``value`` is not finite or below its bound, else ''."""
+    relation = ">=" if inclusive else ">"
+    allowed = "a finite number" if minimum == -math.inf else f"a finite number {relation} {minimum!r}"
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        return f"parameter {name} = {value!r} is not a finite number: it must be {allowed}"
+    if (inclusive and value < minimum) or (not inclusive and value <= minimum):
+        return f"parameter {name} = {value!r} is out of range: it must be {relation} {minimum!r}"
+    return ""
+
+
+class TrajectoryGenerator(Fmi2Slave):
+    """7-segment jerk-limited S-curve with a first-order acceleration smoother, sampled."""
+
+    author = "robotrack"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=2.0, step_size=1e-3)
+    description = "Jerk-limited S-curve point-to-point move with the acceleration smoother"
+
+    units = {
+        "start_position": ("m", "in"),
+        "distance": ("m", "in"),
+        "max_velocity": ("m/s", "in/s"),
+        "max_acceleration": ("m/s2", "in/s2"),
+        "max_jerk": ("m/s3", "in/s3"),
+        "smoother_time_constant": ("s", None),
+        "sample_time": ("s", None),
+        "move_start": ("s", None),
+        "completion_tolerance": ("m", "mil"),
+        "position": ("m", "in"),
+        "velocity": ("m/s", "in/s"),
+        "acceleration": ("m/s2", "in/s2"),
+    }
+    output_dependencies = {"position": [], "velocity": [], "acceleration": [], "done": []}
+    initial_dependencies = {
+        "position": ["start_position", "distance", "move_start"],
+        "velocity": [],
+        "acceleration": [],
+        "done": ["distance", "move_start", "completion_tolerance"],
+    }
+    internal_state = ("_sample", "_start_time", "_filtered", "_durations")
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.start_position = 0.0
+        self.distance = 17.5 * INCH  # the paper's end-to-end move
+        self.max_velocity = 30.0 * INCH
+        self.max_acceleration = 100.0 * INCH
+        self.max_jerk = 20000.0 * INCH
+        self.smoother_time_constant = 0.05  # paper: tau = 0.05 s
+        self.sample_time = 1e-3
+        self.move_start = 0.0
+        self.completion_tolerance = ENCODER_COUNT
+        self.position = 0.0
+        self.velocity = 0.0
+        self.acceleration = 0.0
+        self.done = False
+        self._sample = 0
+        self._start_time = 0.0
+        self._filtered = [0.0, 0.0, 0.0]  # deviation from target, velocity, acceleration
+        self._durations = [0.0, 0.0, 0.0]
+
+        def parameter(name, description):
+            self.register_variable(
+                Real(
+                    name,
+                    causality=Fmi2Causality.parameter,
+                    variability=Fmi2Variability.fixed,
+                    description=description,
+                )
+            )
+
+        parameter("start_position", "Track position at rest before the move")
+        parameter("distance", "Signed travel of the move (paper: 17.5 in end to end)")
+        parameter("max_velocity", "Velocity limit (paper's case: 30 in/s)")
+        parameter("max_acceleration", "Acceleration limit (paper's case: 100 in/s^2)")
+        parameter("max_jerk", "Jerk limit (paper's case: 20000 in/s^3)")
+        parameter(
+            "smoother_time_constant", "Acceleration smoother time constant tau, 0 = off (paper: 0.05 s)"
+        )
+        parameter("sample_time", "Trajectory sample time T")
+        parameter("move_start", "Time at which the move begins")
+        parameter("completion_tolerance", "Distance to the target within which the motion is complete")
+
+        def output(variable_type, name, description, variability=Fmi2Variability.discrete):
+            self.register_variable(
+                variable_type(
+                    name, causality=Fmi2Causality.output, variability=variability, description=description
+                )
+            )
+
+        output(Real, "position", "Commanded track position, held between samples")
+        output(Real, "velocity", "Commanded track velocity, held between samples")
+        output(Real, "acceleration", "Commanded track acceleration, held between samples")
+        output(Boolean, "done", "Commanded motion complete: within completion_tolerance of the target")
+
+    def setup_experiment(self, start_time, stop_time, tolerance):
+        self._start_time = float(start_time)
+
+    def exit_initialization_mode(self):
+        problems = [
+            check_parameter("start_position", self.start_position, -math.inf, inclusive=True),
+            check_parameter("distance", self.distance, -math.inf, inclusive=True),
+            check_parameter("max_velocity", self.max_velocity, 0.0, inclusive=False),
+            check_parameter("max_acceleration", self.max_acceleration, 0.0, inclusive=False),
+            check_parameter("max_jerk", self.max_jerk, 0.0, inclusive=False),
+            check_parameter("smoother_time_constant", self.smoother_time_constant, 0.0, inclusive=True),
+            check_parameter("sample_time", self.sample_time, 0.0, inclusive=False),
+            check_parameter("move_start", self.move_start, -math.inf, inclusive=True),
+            check_parameter("completion_tolerance", self.completion_tolerance, 0.0, inclusive=True),
+        ]
+        problems = [p for p in problems if p]
+        for problem in problems:
+            self.log(f"{self.instance_name}: {problem}", Fmi2Status.error)
+        if problems:
+            raise ValueError("; ".join(problems))
+        self._durations = list(
+            scurve_durations(self.distance, self.max_velocity, self.max_acceleration, self.max_jerk)
+        )
+        self._sample = 0
+        # The smoother has been at rest on the start position before the start time.
+        self._filtered = [-self.distance, 0.0, 0.0]
+        self._take_sample()
+
+    def _take_sample(self):
+        """Sample the S-curve at sample index self._sample and run it through the smoother."""
+        t = self._start_time + self._sample * self.sample_time
+        p, v, a = scurve_state(t - self.move_start, self.distance, *self._durations, self.max_jerk)
+        raw = (p - self.distance, v, a)
+        tau = self.smoother_time_constant
+        if tau == 0.0:
+            self._filtered = list(raw)
+            self.position = self.start_position + p  # exactly the sampled S-curve
+        else:
+            decay = math.exp(-self.sample_time / tau)
+            self._filtered = [decay * self._filtered[i] + (1.0 - decay) * raw[i] for i in range(3)]
+            self.position = self.start_position + (self.distance + self._filtered[0])
+        self.velocity, self.acceleration = self._filtered[1], self._filtered[2]
+        if not self.done and t >= self.move_start - _TIME_TOLERANCE * self.sample_time:
+            self.done = abs(self._filtered[0]) <= self.completion_tolerance
+
+    def do_step(self, current_time, step_size):
+        T = self.sample_time
+        end = current_time + step_size
+        # Advance to the last sample instant at or before the end of the step.
+        last = math.floor((end - self._start_time) / T + _TIME_TOLERANCE)
+        while self._sample < last:
+            self._sample += 1
+            self._take_sample()
+        return True
+
+    def _get_fmu_state(self):
+        # pythonfmu saves registered variables only: add the internal state (copies of lists).
+        state = super()._get_fmu_state()
+        for name in self.internal_state:
+            value = getattr(self, name)
+            state[name] = list(value) if isinstance(value, list) else value
+        return state

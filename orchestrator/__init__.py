@@ -1,0 +1,31 @@
+"""robotrack's orchestration: building the FMUs, describing systems, the fmpy master, results.
+
+>>> from orchestrator import default_system, Experiment, simulate
+>>> result = simulate(default_system(), Experiment(stop_time=1.5))  # builds the FMUs if needed
+"""
+
+__version__ = "0.1.0"
+
+from .master import Result, SimulationError, simulate  # noqa: E402
+from .system import (  # noqa: E402
+    Component,
+    Connection,
+    Experiment,
+    ScenarioError,
+    System,
+    default_system,
+    load_scenario,
+)
+
+__all__ = [
+    "Component",
+    "Connection",
+    "Experiment",
+    "Result",
+    "ScenarioError",
+    "SimulationError",
+    "System",
+    "default_system",
+    "load_scenario",
+    "simulate",
+]

@@ -1,0 +1,275 @@
+"""Build the robot track's FMUs with pythonfmu, then complete and pin their metadata.
+
+pythonfmu 0.7.0 writes no units, no output dependencies and no InitialUnknowns, sets
+``needsExecutionTool="true"``, stamps the build time and a random GUID (SPEC section 6). This
+module builds each slave with pythonfmu and rewrites ``modelDescription.xml`` from the metadata
+that the slave class declares (``units``, ``output_dependencies``, ``initial_dependencies``):
+
+- every Real carries its SI unit, with ``UnitDefinitions`` (base units and the paper's display
+  units: lb.in, in, mil);
+- ``ModelStructure`` lists the outputs with their real dependencies and the InitialUnknowns;
+- the capability flags say what is true (``needsExecutionTool="false"``; FMU state get/set and
+  serialisation, since every piece of state is saved);
+- the build is reproducible: the slave module is named after a digest of its source
+  (``robotrack_track_plant_<digest>``), which keeps two versions of one FMU, or our FMUs and
+  another vendor's, apart in one interpreter and defeats pythonfmu's stale-module trap; the GUID
+  is derived from the content; the zip entries are sorted and carry a fixed timestamp.
+  Rebuilding unchanged sources gives byte-identical FMUs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import inspect
+import io
+import os
+import sys
+import tempfile
+import uuid
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import pythonfmu
+from pythonfmu import Fmi2Slave, FmuBuilder
+
+from fmus import MODELS
+
+from . import __version__
+
+DEFAULT_BUILD_DIR = Path("build") / "fmus"
+
+LB_IN = 0.1129848290276167  # N.m per lb.in (SPEC section 2)
+INCH = 0.0254  # m
+
+# unit name -> (SI base-unit exponents, {display unit: factor}); display = factor * SI value
+_UNITS: dict[str, tuple[dict[str, int], dict[str, float]]] = {
+    "1": ({}, {}),
+    "s": ({"s": 1}, {"ms": 1e3}),
+    "rad": ({"rad": 1}, {"deg": 180.0 / 3.141592653589793}),
+    "rad/s": ({"rad": 1, "s": -1}, {"rpm": 30.0 / 3.141592653589793}),
+    "1/rad": ({"rad": -1}, {}),
+    "m": ({"m": 1}, {"mm": 1e3, "in": 1.0 / INCH, "mil": 1e3 / INCH}),
+    "m/rad": ({"m": 1, "rad": -1}, {"in/rad": 1.0 / INCH}),
+    "m/s": ({"m": 1, "s": -1}, {"in/s": 1.0 / INCH}),
+    "m/s2": ({"m": 1, "s": -2}, {"in/s2": 1.0 / INCH}),
+    "m/s3": ({"m": 1, "s": -3}, {"in/s3": 1.0 / INCH}),
+    "N.m": ({"kg": 1, "m": 2, "s": -2}, {"lb.in": 1.0 / LB_IN}),
+    "N.m/A": ({"kg": 1, "m": 2, "s": -2, "A": -1}, {"lb.in/A": 1.0 / LB_IN}),
+    "N.m.s/rad": ({"kg": 1, "m": 2, "s": -1, "rad": -1}, {"lb.in.s/rad": 1.0 / LB_IN}),
+    "kg.m2": ({"kg": 1, "m": 2}, {"lb.in.s2": 1.0 / LB_IN}),
+    "N/m": ({"kg": 1, "s": -2}, {"lb/in": INCH / 4.4482216152605}),
+    "N.s/m": ({"kg": 1, "s": -1}, {}),
+    "N": ({"kg": 1, "m": 1, "s": -2}, {"lbf": 1.0 / 4.4482216152605}),
+    "kg": ({"kg": 1}, {}),
+    "V": ({"kg": 1, "m": 2, "s": -3, "A": -1}, {}),
+    "A": ({"A": 1}, {}),
+    "A/V": ({"kg": -1, "m": -2, "s": 3, "A": 2}, {}),
+}
+_FIXED_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+_GUID_NAMESPACE = uuid.UUID("6f1d3c2a-5b8e-4f0a-9c7d-2e4b6a8c0d1f")  # robotrack's own namespace
+
+
+class BuildError(RuntimeError):
+    """An FMU could not be built from its source."""
+
+
+def slave_class(source: Path) -> type[Fmi2Slave]:
+    """Load ``source`` under a private module name and return the Fmi2Slave class it defines."""
+    name = f"_robotrack_build_{source.stem}"
+    spec = importlib.util.spec_from_file_location(name, source)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    classes = [
+        obj
+        for obj in vars(module).values()
+        if inspect.isclass(obj) and issubclass(obj, Fmi2Slave) and obj.__module__ == name
+    ]
+    if len(classes) != 1:
+        raise BuildError(f"{source} must define exactly one Fmi2Slave class, found {len(classes)}")
+    return classes[0]
+
+
+def module_name(source: Path) -> str:
+    """The unique module name of a slave inside its FMU: stem plus a digest of what built it.
+
+    The digest covers the slave source, this build module and the pythonfmu version, so an FMU
+    whose module name matches is up to date (see :func:`ensure_built`).
+    """
+    digest = hashlib.sha256(
+        Path(source).read_bytes() + Path(__file__).read_bytes() + pythonfmu.__version__.encode()
+    ).hexdigest()
+    return f"robotrack_{Path(source).stem}_{digest[:12]}"
+
+
+def default_build_dir() -> Path:
+    """``$ROBOTRACK_BUILD_DIR``, else ``build/fmus`` in the working directory."""
+    return Path(os.environ.get("ROBOTRACK_BUILD_DIR", str(DEFAULT_BUILD_DIR)))
+
+
+def is_current(fmu: Path, source: Path) -> bool:
+    """True if ``fmu`` exists and was built from ``source`` as it is now, by this build."""
+    try:
+        with zipfile.ZipFile(fmu) as archive:
+            return archive.read("resources/slavemodule.txt").decode().strip() == module_name(source)
+    except (OSError, KeyError, zipfile.BadZipFile):
+        return False
+
+
+def ensure_built(out_dir: Path | None = None, names: list[str] | None = None) -> dict[str, Path]:
+    """Build the named models (default: all) where missing or stale; return name -> FMU path."""
+    out_dir = default_build_dir() if out_dir is None else Path(out_dir)
+    paths = {}
+    for name in MODELS if names is None else names:
+        if name not in MODELS:
+            raise BuildError(f"unknown model {name!r}; known: {', '.join(MODELS)}")
+        target = out_dir / f"{name}.fmu"
+        paths[name] = target if is_current(target, MODELS[name]) else build_fmu(MODELS[name], out_dir)
+    return paths
+
+
+def build_fmu(source: Path, out_dir: Path = DEFAULT_BUILD_DIR) -> Path:
+    """Build one FMU from a slave source file and complete its model description.
+
+    Parameters
+    ----------
+    source : Path
+        A slave file of ``fmus/`` (or any file in the same shape).
+    out_dir : Path
+        Destination folder, created if missing.
+
+    Returns
+    -------
+    Path
+        The written ``<ModelIdentifier>.fmu``.
+    """
+    source = Path(source).resolve()
+    if not source.is_file():
+        raise BuildError(f"slave source {source} does not exist")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cls = slave_class(source)
+    name = module_name(source)
+    with tempfile.TemporaryDirectory(prefix="robotrack_build_") as tmp:
+        tmp = Path(tmp)
+        script = tmp / f"{name}.py"
+        script.write_bytes(source.read_bytes())
+        dont_write_bytecode = sys.dont_write_bytecode
+        sys.dont_write_bytecode = True
+        try:
+            raw = FmuBuilder.build_FMU(script, dest=tmp / "raw")
+        finally:
+            sys.dont_write_bytecode = dont_write_bytecode
+            sys.modules.pop(name, None)
+            while str(tmp) in sys.path:
+                sys.path.remove(str(tmp))
+        target = out_dir / raw.name
+        _write_reproducible(raw, target, cls)
+    return target
+
+
+def build_all(out_dir: Path | None = None) -> dict[str, Path]:
+    """Build every model (the robot track's three FMUs and the extra plants); name -> FMU path."""
+    out_dir = default_build_dir() if out_dir is None else Path(out_dir)
+    return {identifier: build_fmu(source, out_dir) for identifier, source in MODELS.items()}
+
+
+def _write_reproducible(raw: Path, target: Path, cls: type[Fmi2Slave]) -> None:
+    with zipfile.ZipFile(raw) as archive:
+        entries = {info.filename: archive.read(info) for info in archive.infolist() if not info.is_dir()}
+    root = ET.fromstring(entries.pop("modelDescription.xml"))
+    _complete_model_description(root, cls)
+    content = hashlib.sha256()
+    for filename in sorted(entries):
+        content.update(filename.encode() + b"\0" + hashlib.sha256(entries[filename]).digest())
+    content.update(ET.tostring(root, encoding="utf-8"))
+    root.set("guid", f"{{{uuid.uuid5(_GUID_NAMESPACE, content.hexdigest())}}}")
+    ET.indent(root)
+    buffer = io.BytesIO()
+    ET.ElementTree(root).write(buffer, encoding="UTF-8", xml_declaration=True)
+    entries["modelDescription.xml"] = buffer.getvalue() + b"\n"
+    partial = target.with_name(target.name + ".part")
+    with zipfile.ZipFile(partial, "w") as archive:
+        for filename in sorted(entries):
+            info = zipfile.ZipInfo(filename, date_time=_FIXED_ZIP_TIME)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.create_system = 3
+            info.external_attr = 0o644 << 16
+            archive.writestr(info, entries[filename])
+    partial.replace(target)
+
+
+def _complete_model_description(root: ET.Element, cls: type[Fmi2Slave]) -> None:
+    root.attrib.pop("generationDateAndTime", None)
+    root.set("guid", "")  # pythonfmu's is random (uuid1); the real one is derived from the content
+    root.set("generationTool", f"robotrack {__version__} (PythonFMU {pythonfmu.__version__})")
+    root.set("version", __version__)
+    cosim = root.find("CoSimulation")
+    cosim.attrib.update(
+        needsExecutionTool="false",
+        canHandleVariableCommunicationStepSize="true",
+        canInterpolateInputs="false",
+        canBeInstantiatedOnlyOncePerProcess="false",
+        canGetAndSetFMUstate="true",
+        canSerializeFMUstate="true",
+    )
+    variables = root.find("ModelVariables")
+    index = {}
+    used_units = set()
+    defaults = cls(instance_name="build")
+    for i, variable in enumerate(variables, start=1):
+        name = variable.get("name")
+        index[name] = i
+        typed = variable[0]
+        if typed.tag == "Real" and typed.get("start") is not None:
+            # pythonfmu writes 16 significant digits; repr round-trips every double exactly
+            typed.set("start", repr(float(getattr(defaults, name))))
+        if not variable.get("description"):
+            raise BuildError(f"{cls.__name__}.{name} has no description")
+        if variable.get("causality") == "output":
+            variable.set("initial", "calculated")
+        if typed.tag != "Real":
+            continue
+        if name not in cls.units:
+            raise BuildError(f"{cls.__name__}.{name} is a Real without a unit in {cls.__name__}.units")
+        unit, display = cls.units[name]
+        typed.set("unit", unit)
+        used_units.add(unit)
+        if display is not None:
+            if display not in _UNITS[unit][1]:
+                raise BuildError(f"display unit {display!r} is not defined for {unit!r}")
+            typed.set("displayUnit", display)
+
+    definitions = ET.Element("UnitDefinitions")
+    for unit in sorted(used_units):
+        exponents, displays = _UNITS[unit]
+        element = ET.SubElement(definitions, "Unit", name=unit)
+        ET.SubElement(element, "BaseUnit", {key: str(value) for key, value in exponents.items()})
+        for display, factor in displays.items():
+            ET.SubElement(element, "DisplayUnit", name=display, factor=repr(factor))
+    root.insert(list(root).index(cosim) + 1, definitions)
+
+    structure = root.find("ModelStructure")
+    for child in list(structure):
+        structure.remove(child)
+    outputs = [v.get("name") for v in variables if v.get("causality") == "output"]
+    if set(outputs) != set(cls.output_dependencies) or set(outputs) != set(cls.initial_dependencies):
+        raise BuildError(f"{cls.__name__}: output_dependencies/initial_dependencies must list every output")
+    variability = {v.get("name"): v.get("variability", "continuous") for v in variables}
+    outputs_node = ET.SubElement(structure, "Outputs")
+    for name in outputs:
+        depends = [str(index[d]) for d in cls.output_dependencies[name]]
+        # a sampled (discrete) output follows its inputs at its sample instants only
+        kind = "discrete" if variability[name] == "discrete" else "dependent"
+        ET.SubElement(
+            outputs_node,
+            "Unknown",
+            index=str(index[name]),
+            dependencies=" ".join(depends),
+            dependenciesKind=" ".join([kind] * len(depends)),
+        )
+    initial_node = ET.SubElement(structure, "InitialUnknowns")
+    for name in outputs:
+        depends = [str(index[d]) for d in cls.initial_dependencies[name]]
+        ET.SubElement(initial_node, "Unknown", index=str(index[name]), dependencies=" ".join(depends))

@@ -1,0 +1,381 @@
+"""The co-simulation master on fmpy: fixed communication step, Gauss-Seidel or Jacobi.
+
+Coupling schemes (one macro step from ``t = start + k*h``, ``k`` an integer counter):
+
+- **Gauss-Seidel**: the components step one after the other in a fixed order; each one first
+  takes the newest outputs of its sources, including those computed earlier in the same macro
+  step. The order is given, or derived from the connection graph and the outputs' declared
+  dependencies (:func:`orchestrator.system.gauss_seidel_order`). For the robot track,
+  servo -> plant -> trajectory at ``h = T`` reproduces the sampled-data loop exactly: the
+  servo samples the plant and the command at ``t_k`` and its torque drives the plant over
+  ``[t_k, t_k + T)``.
+- **Jacobi**: every component takes its inputs from the outputs at ``t``, then all step. The
+  plant then sees the servo's torque one macro step late: one step of delay between servo and
+  plant, as any parallel (Jacobi) master adds.
+
+A component with a step multiple ``m`` steps every ``m`` macro steps with a step of ``m*h``
+(multi-rate). Results are recorded every ``output_every`` macro steps, at ``time = start +
+k*h`` exactly, as a structured array with ``time`` first and one ``instance.variable`` column
+per output.
+
+Every FMI call goes through :meth:`_Instance.call`: a status other than OK becomes a
+:class:`SimulationError` naming the component, the call, the time and the FMU's last log
+messages. A failure mid-run keeps the rows computed so far (``error.result``). FMUs are freed
+in every case.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+import tempfile
+from collections import deque
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from fmpy import calloc, extract, free
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2Boolean,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    fmi2Integer,
+    fmi2Real,
+    fmi2True,
+    fmi2ValueReference,
+)
+from fmpy.logging import addLoggerProxy
+
+from .build import ensure_built
+from .system import (
+    BUILTIN_MODELS,
+    Component,
+    Experiment,
+    ModelInfo,
+    ScenarioError,
+    System,
+    gauss_seidel_order,
+    model_info,
+    validate,
+)
+
+_STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+_CTYPES = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}
+_NUMPY = {"Real": np.float64, "Integer": np.int32, "Boolean": np.bool_}
+_TYPES = ("Real", "Integer", "Boolean")
+
+
+@dataclass
+class Result:
+    """A co-simulation result: ``rows`` is a structured array, ``time`` first.
+
+    ``result["plant.theta"]`` is a column; ``units`` maps columns to their units.
+    """
+
+    rows: np.ndarray
+    units: Mapping[str, str | None] = field(default_factory=dict)
+    order: tuple[str, ...] = ()
+    algorithm: str = ""
+    parameters: Mapping[str, Mapping[str, object]] = field(default_factory=dict)  # every parameter used
+
+    def __getitem__(self, column: str) -> np.ndarray:
+        return self.rows[column]
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.rows["time"]
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        return self.rows.dtype.names
+
+
+class SimulationError(RuntimeError):
+    """An FMI call returned a status other than OK (or the master could not go on)."""
+
+    def __init__(self, message: str, component: str, call: str, time: float, status: str, log=()):
+        details = "".join(f"\n  {component} logged: {line}" for line in log)
+        super().__init__(f"{component}: {call} at t = {time!r} s returned {status}: {message}{details}")
+        self.component, self.call, self.time, self.status = component, call, time, status
+        self.log = list(log)
+        self.result: Result | None = None
+
+
+class _Instance:
+    """One FMU instance: its FMI calls, its input and output buffers."""
+
+    def __init__(self, component: Component, info: ModelInfo, unzip_dir: str, multiple: int):
+        self.name = component.name
+        self.info = info
+        self.multiple = multiple
+        self.log = deque(maxlen=20)
+        self.callbacks = fmi2CallbackFunctions()
+        self.callbacks.logger = fmi2CallbackLoggerTYPE(self._logger)
+        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(ctypes.byref(self.callbacks))
+        self.fmu = FMU2Slave(
+            guid=info.guid,
+            unzipDirectory=unzip_dir,
+            modelIdentifier=info.model_identifier,
+            instanceName=component.name,
+        )
+        self.instantiated = False
+        self.initialized = False
+        self.failed = False
+        # outputs: one buffer per type, refreshed after every step
+        self.outputs = {
+            t: [p for p in info.ports.values() if p.causality == "output" and p.type == t] for t in _TYPES
+        }
+        self.out_vr = {
+            t: (fmi2ValueReference * len(ps))(*(p.value_reference for p in ps))
+            for t, ps in self.outputs.items()
+        }
+        self.out_values = {t: (_CTYPES[t] * len(ps))() for t, ps in self.outputs.items()}
+        self.inputs = {}  # type -> (vr array, value array, [(source values, index)])
+
+    def _logger(self, component, instance_name, status, category, message):
+        label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+        self.log.append(f"[{label}] {message.decode('utf-8', 'replace')}")
+
+    def call(self, name: str, time: float, *args):
+        """Call ``fmi2<name>`` of this instance; any status but OK raises SimulationError."""
+        function = getattr(self.fmu, "fmi2" + name)
+        try:
+            status = function(self.fmu.component, *args)
+        except FMICallException as error:
+            self.failed = True
+            raise SimulationError(
+                "the FMU refused the call", self.name, "fmi2" + name, time, _STATUS[error.status], self.log
+            ) from None
+        if status not in (None, 0):
+            self.failed = True
+            raise SimulationError(
+                "the FMU did not return OK", self.name, "fmi2" + name, time, _STATUS[status], self.log
+            )
+
+    def instantiate(self, start_time: float, stop_time: float):
+        try:
+            self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
+        except Exception as error:  # fmpy raises a plain Exception for a NULL instance
+            raise SimulationError(
+                str(error), self.name, "fmi2Instantiate", start_time, "NULL", self.log
+            ) from None
+        self.instantiated = True
+        self.call("SetupExperiment", start_time, 0, 0.0, start_time, 1, stop_time)
+
+    def set_parameters(self, parameters: Mapping, time: float):
+        for name, value in parameters.items():
+            port = self.info.ports[name]
+            vr = (fmi2ValueReference * 1)(port.value_reference)
+            if port.type == "String":
+                self.call("SetString", time, vr, 1, (ctypes.c_char_p * 1)(value.encode()))
+            else:
+                self.call("Set" + port.type, time, vr, 1, (_CTYPES[port.type] * 1)(value))
+
+    def read_outputs(self, time: float):
+        for t in _TYPES:
+            if self.outputs[t]:
+                self.call("Get" + t, time, self.out_vr[t], len(self.outputs[t]), self.out_values[t])
+
+    def write_inputs(self, time: float):
+        for t, (vr, values, sources) in self.inputs.items():
+            for i, (buffer, j) in enumerate(sources):
+                values[i] = buffer[j]
+            self.call("Set" + t, time, vr, len(sources), values)
+
+    def free(self):
+        if self.instantiated:
+            try:
+                if self.initialized and not self.failed:
+                    self.fmu.fmi2Terminate(self.fmu.component)
+            except FMICallException:
+                pass  # the run has already succeeded or failed; freeing must go on
+            finally:
+                self.fmu.fmi2FreeInstance(self.fmu.component)
+                self.instantiated = False
+        self.fmu.freeLibrary()
+
+
+def resolve_fmus(system: System, build_dir: Path | None = None) -> dict[str, Path]:
+    """Map each component to its FMU file, building the built-in models where needed."""
+    paths = {}
+    builtin = [c for c in system.components if isinstance(c.fmu, str) and c.fmu in BUILTIN_MODELS]
+    built = ensure_built(build_dir, sorted({c.fmu for c in builtin})) if builtin else {}
+    for component in system.components:
+        if isinstance(component.fmu, str) and component.fmu in BUILTIN_MODELS:
+            paths[component.name] = built[component.fmu]
+        else:
+            path = Path(component.fmu)
+            if path.suffix != ".fmu":
+                raise ScenarioError(
+                    f"component {component.name}: fmu = {str(component.fmu)!r} is neither a built-in model "
+                    f"({', '.join(BUILTIN_MODELS)}) nor a path to an .fmu file"
+                )
+            paths[component.name] = path
+    return paths
+
+
+def simulate(
+    system: System,
+    experiment: Experiment | None = None,
+    build_dir: Path | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Result:
+    """Co-simulate ``system`` over ``experiment``.
+
+    Parameters
+    ----------
+    system, experiment
+        What to run and how (validated before any FMU is instantiated).
+    build_dir
+        Where built-in models are built (default ``build/fmus``, or ``$ROBOTRACK_BUILD_DIR``).
+    progress
+        Called as ``progress(done_steps, total_steps)`` every 1000 macro steps.
+
+    Returns
+    -------
+    Result
+        The recorded outputs.
+
+    Raises
+    ------
+    ScenarioError
+        The system or experiment is invalid (nothing has run).
+    SimulationError
+        An FMI call failed; ``error.result`` holds the rows recorded until then.
+
+    Examples
+    --------
+    >>> from orchestrator import default_system, Experiment, simulate
+    >>> result = simulate(default_system(), Experiment(stop_time=1.5))
+    >>> f"{result['plant.position'][-1] / 0.0254:.2f} in"
+    '17.50 in'
+    """
+    experiment = Experiment() if experiment is None else experiment
+    paths = resolve_fmus(system, build_dir)
+    models = {name: model_info(path) for name, path in paths.items()}
+    multiples = validate(system, experiment, models)
+    parameters = _parameter_values(system, models)
+    if experiment.algorithm == "gauss-seidel":
+        order = list(experiment.order) if experiment.order else gauss_seidel_order(system, models)
+    else:
+        order = system.names()
+
+    start, h = float(experiment.start_time), float(experiment.step_size)
+    n_steps, every = experiment.n_steps, experiment.output_every
+    extracted = {}
+    instances: dict[str, _Instance] = {}
+    columns = []
+    rows = np.zeros(0)
+    n_rows = 0
+    try:
+        for component in system.components:
+            path = paths[component.name]
+            if path not in extracted:
+                extracted[path] = extract(str(path), unzipdir=tempfile.mkdtemp(prefix="robotrack_fmu_"))
+            instances[component.name] = _Instance(
+                component, models[component.name], extracted[path], multiples[component.name]
+            )
+        _connect(system, instances)
+        for component in system.components:
+            instance = instances[component.name]
+            instance.instantiate(start, float(experiment.stop_time))
+            instance.call("EnterInitializationMode", start)
+            instance.set_parameters(component.parameters, start)
+        for name in order:
+            instance = instances[name]
+            instance.read_outputs(start)
+            instance.write_inputs(start)
+            instance.call("ExitInitializationMode", start)
+            instance.initialized = True
+        for instance in instances.values():
+            instance.read_outputs(start)
+
+        columns = [(name, t, i, port) for name in system.names()
+                   for t in _TYPES for i, port in enumerate(instances[name].outputs[t])]  # fmt: skip
+        dtype = [("time", np.float64)] + [(f"{name}.{port.name}", _NUMPY[t]) for name, t, _, port in columns]
+        rows = np.zeros(n_steps // every + 1, dtype=dtype)
+        buffers = [(instances[name].out_values[t], i) for name, t, i, _ in columns]
+
+        def record(time):
+            nonlocal n_rows
+            rows[n_rows] = (time, *(buffer[i] for buffer, i in buffers))
+            n_rows += 1
+
+        record(start)
+        sequence = [instances[name] for name in order]
+        jacobi = experiment.algorithm == "jacobi"
+        for step in range(n_steps):
+            t = start + step * h
+            due = [instance for instance in sequence if step % instance.multiple == 0]
+            if jacobi:
+                for instance in due:
+                    instance.write_inputs(t)
+            for instance in due:
+                if not jacobi:
+                    instance.write_inputs(t)
+                instance.call("DoStep", t, t, instance.multiple * h, fmi2True)
+                if not jacobi:
+                    instance.read_outputs(t + instance.multiple * h)
+            if jacobi:
+                for instance in due:
+                    instance.read_outputs(t + instance.multiple * h)
+            if (step + 1) % every == 0:
+                record(start + (step + 1) * h)
+            if progress is not None and (step + 1) % 1000 == 0:
+                progress(step + 1, n_steps)
+    except SimulationError as error:
+        error.result = _result(rows[:n_rows], columns, order, experiment, parameters)
+        raise
+    finally:
+        for instance in instances.values():
+            instance.free()
+        for folder in extracted.values():
+            shutil.rmtree(folder, ignore_errors=True)
+    return _result(rows, columns, order, experiment, parameters)
+
+
+def _result(rows, columns, order, experiment, parameters) -> Result:
+    units = {"time": "s"} | {f"{name}.{port.name}": port.unit for name, _, _, port in columns}
+    return Result(rows, units, tuple(order), experiment.algorithm, parameters)
+
+
+def _parameter_values(system: System, models: Mapping[str, ModelInfo]) -> dict[str, dict[str, object]]:
+    """Each component's parameters as run: the scenario's values over the FMU's start values."""
+    parse = {"Real": float, "Integer": int, "Boolean": lambda s: s in ("true", "1"), "String": str}
+    values = {}
+    for component in system.components:
+        ports = models[component.name].ports.values()
+        start = {
+            p.name: parse[p.type](p.start)
+            for p in ports
+            if p.causality == "parameter" and p.start is not None
+        }
+        values[component.name] = start | dict(component.parameters)
+    return values
+
+
+def _connect(system: System, instances: Mapping[str, _Instance]) -> None:
+    """Give each instance its input buffers, filled from its sources' output buffers."""
+    grouped: dict[str, dict[str, list]] = {}
+    for connection in system.connections:
+        source_name, _, source_var = connection.source.partition(".")
+        target_name, _, target_var = connection.target.partition(".")
+        source, target = instances[source_name], instances[target_name]
+        source_port = source.info.ports[source_var]
+        target_port = target.info.ports[target_var]
+        index = source.outputs[source_port.type].index(source_port)
+        grouped.setdefault(target_name, {}).setdefault(target_port.type, []).append(
+            (target_port.value_reference, source.out_values[source_port.type], index)
+        )
+    for name, by_type in grouped.items():
+        for t, entries in by_type.items():
+            vr = (fmi2ValueReference * len(entries))(*(e[0] for e in entries))
+            values = (_CTYPES[t] * len(entries))()
+            instances[name].inputs[t] = (vr, values, [(e[1], e[2]) for e in entries])

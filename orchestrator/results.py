@@ -1,0 +1,129 @@
+"""Results on disk: CSV in fmpy's conventions, and the plots.
+
+CSV: a header of quoted column names (``"time","plant.theta",...``), one row per recorded
+instant, every value at full precision (the shortest representation that reads back to the
+same double), SI units: the layout of ``fmpy.util.write_csv``, except that Booleans are
+written 0/1 (fmpy writes True/False, which its own ``read_csv`` cannot read back). Files are
+written to a temporary name and renamed, so a failure never leaves a half-written file.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+MM = 1e3  # mm per m
+
+
+def atomic_path(path: Path):
+    """A temporary sibling of ``path``; rename it onto ``path`` when complete."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    os.close(handle)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(name, 0o666 & ~umask)  # mkstemp makes it private; the result is an ordinary file
+    return Path(name)
+
+
+def write_csv(path: str | Path, rows: np.ndarray) -> Path:
+    """Write a structured array as CSV (fmpy's format), atomically."""
+    path = Path(path)
+    partial = atomic_path(path)
+    columns = []
+    for name in rows.dtype.names:
+        values = rows[name]
+        if values.dtype == np.bool_:
+            columns.append(np.where(values, "1", "0").tolist())
+        elif np.issubdtype(values.dtype, np.floating):
+            columns.append([repr(v) for v in values.tolist()])
+        else:
+            columns.append([str(v) for v in values.tolist()])
+    lines = [",".join(f'"{name}"' for name in rows.dtype.names)]
+    lines.extend(",".join(row) for row in zip(*columns, strict=True))
+    try:
+        partial.write_text("\n".join(lines) + "\n")
+        partial.replace(path)
+    finally:
+        partial.unlink(missing_ok=True)
+    return path
+
+
+def save_figure(figure, path: str | Path) -> Path:
+    """Save a matplotlib figure atomically (PNG unless the suffix says otherwise)."""
+    path = Path(path)
+    partial = atomic_path(path)
+    try:
+        figure.savefig(partial, format=path.suffix.lstrip(".") or "png", dpi=120)
+        partial.replace(path)
+    finally:
+        partial.unlink(missing_ok=True)
+    return path
+
+
+def plot_moves(cases: Sequence[tuple[str, object, object]], path: str | Path, title: str = "") -> Path:
+    """Plot one or more moves of the robot track side by side and save the figure.
+
+    ``cases`` holds ``(label, result, metrics)``: a :class:`orchestrator.master.Result` and its
+    :class:`orchestrator.metrics.MoveMetrics`. Panels: commanded vs measured position, following
+    error, motor torque, and the residual vibration around the target after motion completion.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(2, 2, figsize=(12, 8), constrained_layout=True)
+    (ax_position, ax_error), (ax_torque, ax_residual) = axes
+    for label, result, metrics in cases:
+        t = result.time
+        travel = result.parameters["servo"]["travel_per_count"]
+        move = result.parameters["trajectory"]
+        target = move["start_position"] + move["distance"]
+        measured = result["servo.encoder_counts"] * travel
+        (line,) = ax_position.plot(
+            t, result["trajectory.position"] * MM, "--", lw=1, label=f"{label}: command"
+        )
+        ax_position.plot(t, measured * MM, color=line.get_color(), lw=1.5, label=f"{label}: measured")
+        ax_error.plot(
+            t, result["servo.error_counts"] * travel * MM, color=line.get_color(), lw=1, label=label
+        )
+        ax_torque.plot(t, result["servo.torque"], color=line.get_color(), lw=1, label=label)
+        if metrics.completion_time is not None:
+            after = t >= metrics.completion_time
+            vibration = (
+                "n/a" if metrics.residual_vibration is None else f"{metrics.residual_vibration * MM:.3f} mm"
+            )
+            ax_residual.plot(
+                t[after] - metrics.completion_time,
+                (measured[after] - target) * MM,
+                color=line.get_color(),
+                lw=1.2,
+                label=f"{label}: {vibration} p-p",
+            )
+            for axis in (ax_position, ax_error, ax_torque):
+                axis.axvline(metrics.completion_time, color=line.get_color(), lw=0.6, ls=":")
+    ax_position.set(xlabel="time [s]", ylabel="track position [mm]", title="Commanded vs measured position")
+    ax_error.set(
+        xlabel="time [s]", ylabel="following error [mm]", title="Following error (command - encoder)"
+    )
+    ax_torque.set(xlabel="time [s]", ylabel="motor torque [N.m]", title="Motor torque (servo output)")
+    window = cases[0][2].window
+    ax_residual.set(
+        xlabel="time after motion completion [s]",
+        ylabel="measured - target [mm]",
+        title=f"Residual vibration ({window:g} s window from motion completion)",
+        xlim=(0, window),
+    )
+    for axis in axes.flat:
+        axis.grid(True, alpha=0.3)
+        axis.legend(fontsize=8)
+    if title:
+        figure.suptitle(title)
+    saved = save_figure(figure, path)
+    plt.close(figure)
+    return saved

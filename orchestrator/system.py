@@ -1,0 +1,465 @@
+"""The system description: components, connections and the experiment, as data.
+
+A :class:`System` is a set of :class:`Component` (an FMU, an instance name, parameter values,
+a step multiple) and :class:`Connection` (``instance.variable`` pairs, output to input). An
+:class:`Experiment` holds the master's settings. Both are frozen records; :func:`load_scenario`
+reads them from a TOML file, :func:`default_system` is the robot track of SPEC section 6, and
+:func:`validate` checks everything against the FMUs' model descriptions before any FMU is
+instantiated.
+
+Scenario files (TOML)::
+
+    [experiment]
+    stop_time = 2.0            # s
+    step_size = 0.001          # s, the communication step
+    output_interval = 0.001    # s, a multiple of step_size
+    algorithm = "gauss-seidel" # or "jacobi"
+
+    [components.plant]         # replaces or adds the instance "plant"
+    fmu = "CompliantTrackPlant"   # a built-in model, or a path to an .fmu (relative to this file)
+    parameters = { damping = 6.4e-4 }
+
+    [[connections]]            # when given, they replace the default connections
+    from = "servo.torque"
+    to = "plant.torque"
+
+Without ``extends = "none"`` a scenario starts from the default system: its components are
+overridden or added by name (parameters merge), its connections kept unless given.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from functools import lru_cache
+from pathlib import Path
+from types import MappingProxyType
+
+from fmpy import read_model_description
+
+ALGORITHMS = ("gauss-seidel", "jacobi")
+INCH = 0.0254  # m
+#: built-in model names that a scenario may use instead of a path
+BUILTIN_MODELS = ("TrackPlant", "ServoChain", "TrajectoryGenerator", "CompliantTrackPlant")
+_RELATIVE_TOLERANCE = 1e-9  # for "is an integer multiple of" checks on times
+
+
+class ScenarioError(ValueError):
+    """A system, experiment or scenario file that cannot run; the message says what and where."""
+
+
+Value = float | int | bool | str
+
+
+@dataclass(frozen=True)
+class Component:
+    """One FMU instance of the system.
+
+    ``fmu`` is a path to an .fmu or the name of a built-in model (see ``BUILTIN_MODELS``).
+    ``step_multiple`` steps the component every n communication steps with a step of n*h
+    (multi-rate); "auto" takes n = sample_time / h from a ``sample_time`` parameter.
+    """
+
+    name: str
+    fmu: str | Path
+    parameters: Mapping[str, Value] = field(default_factory=dict)
+    step_multiple: int | str = 1
+
+    def __post_init__(self):
+        object.__setattr__(self, "parameters", MappingProxyType(dict(self.parameters)))
+
+
+@dataclass(frozen=True)
+class Connection:
+    """An output of one instance drives an input of another: ``"plant.theta" -> "servo.theta"``."""
+
+    source: str
+    target: str
+
+    def __str__(self) -> str:
+        return f"{self.source} -> {self.target}"
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """The master's settings. Times in seconds; ``output_interval`` None means every step."""
+
+    start_time: float = 0.0
+    stop_time: float = 2.0
+    step_size: float = 1e-3
+    output_interval: float | None = None
+    algorithm: str = "gauss-seidel"
+    order: tuple[str, ...] | None = None  # Gauss-Seidel order; None derives it from the graph
+
+    @property
+    def n_steps(self) -> int:
+        return round((self.stop_time - self.start_time) / self.step_size)
+
+    @property
+    def output_every(self) -> int:
+        if self.output_interval is None:
+            return 1
+        return round(self.output_interval / self.step_size)
+
+
+@dataclass(frozen=True)
+class System:
+    """Components and connections."""
+
+    components: tuple[Component, ...]
+    connections: tuple[Connection, ...]
+
+    def component(self, name: str) -> Component:
+        for component in self.components:
+            if component.name == name:
+                return component
+        raise ScenarioError(f"no component named {name!r}; the system has {self.names()}")
+
+    def names(self) -> list[str]:
+        return [c.name for c in self.components]
+
+    def with_parameters(self, values: Mapping[str, Value]) -> System:
+        """A copy with ``{"instance.parameter": value}`` applied (the CLI's ``--set``)."""
+        components = {c.name: c for c in self.components}
+        for key, value in values.items():
+            instance, _, parameter = key.partition(".")
+            if instance not in components or not parameter:
+                raise ScenarioError(
+                    f"--set {key}={value!r}: expected INSTANCE.PARAMETER with INSTANCE one of {self.names()}"
+                )
+            merged = dict(components[instance].parameters, **{parameter: value})
+            components[instance] = replace(components[instance], parameters=merged)
+        return replace(self, components=tuple(components.values()))
+
+    def with_component(self, component: Component) -> System:
+        """A copy where ``component`` replaces the one of the same name (or is added)."""
+        others = [c for c in self.components if c.name != component.name]
+        if len(others) == len(self.components):
+            return replace(self, components=(*self.components, component))
+        return replace(
+            self, components=tuple(component if c.name == component.name else c for c in self.components)
+        )
+
+
+DEFAULT_CONNECTIONS = (
+    Connection("trajectory.position", "servo.position_command"),
+    Connection("plant.theta", "servo.theta"),
+    Connection("servo.torque", "plant.torque"),
+)
+
+
+def default_system(**trajectory: Value) -> System:
+    """The robot track of SPEC section 6, the paper's 17.5 in move with the original gains.
+
+    Keyword arguments override the trajectory generator's parameters (SI).
+    """
+    move = {
+        "distance": 17.5 * INCH,
+        "max_velocity": 30.0 * INCH,
+        "max_acceleration": 100.0 * INCH,
+        "max_jerk": 20000.0 * INCH,
+        "smoother_time_constant": 0.0,
+        "sample_time": 1e-3,
+    }
+    move.update(trajectory)
+    return System(
+        components=(
+            Component("trajectory", "TrajectoryGenerator", move),
+            Component("servo", "ServoChain", {"kp": 320.0, "kd": 0.96, "ki": 1.5, "sample_time": 1e-3}),
+            Component("plant", "TrackPlant", {}),
+        ),
+        connections=DEFAULT_CONNECTIONS,
+    )
+
+
+def load_scenario(path: str | Path) -> tuple[System, Experiment]:
+    """Read a TOML scenario file; relative FMU paths are taken from the file's folder."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ScenarioError(f"scenario file {path} does not exist") from None
+    except tomllib.TOMLDecodeError as error:
+        raise ScenarioError(f"scenario file {path} is not valid TOML: {error}") from None
+    unknown = set(data) - {"extends", "experiment", "components", "connections"}
+    if unknown:
+        raise ScenarioError(
+            f"{path}: unknown top-level key(s) {sorted(unknown)}; "
+            "allowed: extends, experiment, components, connections"
+        )
+    extends = data.get("extends", "default")
+    if extends not in ("default", "none"):
+        raise ScenarioError(f"{path}: extends = {extends!r}; allowed: 'default', 'none'")
+    system = default_system() if extends == "default" else System((), ())
+    for name, table in data.get("components", {}).items():
+        if not isinstance(table, dict):
+            raise ScenarioError(f"{path}: components.{name} must be a table")
+        unknown = set(table) - {"fmu", "parameters", "step_multiple"}
+        if unknown:
+            raise ScenarioError(
+                f"{path}: components.{name} has unknown key(s) {sorted(unknown)}; "
+                "allowed: fmu, parameters, step_multiple"
+            )
+        existing = next((c for c in system.components if c.name == name), None)
+        if existing is None and "fmu" not in table:
+            raise ScenarioError(f"{path}: components.{name} is new and needs an 'fmu'")
+        fmu = table.get("fmu", existing.fmu if existing else None)
+        if isinstance(fmu, str) and fmu not in BUILTIN_MODELS:
+            fmu = (path.parent / fmu).resolve()
+        parameters = dict(existing.parameters) if existing and "fmu" not in table else {}
+        parameters.update(table.get("parameters", {}))
+        step_multiple = table.get("step_multiple", existing.step_multiple if existing else 1)
+        system = system.with_component(Component(name, fmu, parameters, step_multiple))
+    if "connections" in data:
+        connections = []
+        for i, table in enumerate(data["connections"]):
+            if set(table) != {"from", "to"}:
+                raise ScenarioError(f"{path}: connections[{i}] needs exactly the keys 'from' and 'to'")
+            connections.append(Connection(table["from"], table["to"]))
+        system = replace(system, connections=tuple(connections))
+    settings = dict(data.get("experiment", {}))
+    allowed = {"start_time", "stop_time", "step_size", "output_interval", "algorithm", "order"}
+    if set(settings) - allowed:
+        raise ScenarioError(
+            f"{path}: experiment has unknown key(s) {sorted(set(settings) - allowed)}; "
+            f"allowed: {sorted(allowed)}"
+        )
+    if "order" in settings:
+        settings["order"] = tuple(settings["order"])
+    return system, Experiment(**settings)
+
+
+@dataclass(frozen=True)
+class Port:
+    """A variable of an FMU, as the master needs it."""
+
+    name: str
+    value_reference: int
+    type: str  # Real, Integer, Boolean, String
+    causality: str
+    variability: str
+    unit: str | None
+    start: str | None
+
+
+@dataclass(frozen=True)
+class ModelInfo:
+    """What the master reads from one FMU's modelDescription.xml."""
+
+    path: Path
+    guid: str
+    model_identifier: str
+    ports: Mapping[str, Port]
+    output_dependencies: Mapping[str, tuple[str, ...] | None]  # None: depends on all inputs
+
+
+@lru_cache(maxsize=64)
+def _model_info(path: Path, mtime_ns: int) -> ModelInfo:
+    try:
+        description = read_model_description(str(path), validate=False)
+    except Exception as error:  # fmpy raises several kinds for a broken file
+        raise ScenarioError(f"{path} is not a readable FMU: {error}") from None
+    if description.fmiVersion != "2.0" or description.coSimulation is None:
+        raise ScenarioError(f"{path} is not an FMI 2.0 co-simulation FMU")
+    ports = {}
+    for v in description.modelVariables:
+        unit = v.unit if v.unit is not None else (v.declaredType.unit if v.declaredType else None)
+        ports[v.name] = Port(v.name, v.valueReference, v.type, v.causality, v.variability, unit, v.start)
+    dependencies = {}
+    for unknown in description.outputs:
+        names = None if unknown.dependencies is None else tuple(d.name for d in unknown.dependencies)
+        dependencies[unknown.variable.name] = names
+    return ModelInfo(path, description.guid, description.coSimulation.modelIdentifier, ports, dependencies)
+
+
+def model_info(path: Path) -> ModelInfo:
+    """The model description of the FMU at ``path`` (cached while the file is unchanged)."""
+    path = Path(path).resolve()
+    if not path.is_file():
+        raise ScenarioError(f"FMU file {path} does not exist")
+    return _model_info(path, path.stat().st_mtime_ns)
+
+
+def _check_value(where: str, port: Port, value: Value) -> None:
+    expected = {"Real": (float, int), "Integer": (int,), "Boolean": (bool,), "String": (str,)}[port.type]
+    if isinstance(value, bool) and port.type != "Boolean" or not isinstance(value, expected):
+        article = "an" if port.type[0] in "AEIOU" else "a"
+        raise ScenarioError(
+            f"{where} = {value!r}: {port.name} is {article} {port.type}, got {type(value).__name__}"
+        )
+    if port.type == "Real" and not math.isfinite(value):
+        raise ScenarioError(f"{where} = {value!r}: must be a finite number")
+
+
+def _split(endpoint: str, role: str, connection: Connection) -> tuple[str, str]:
+    instance, dot, variable = endpoint.partition(".")
+    if not dot or not instance or not variable:
+        raise ScenarioError(f"connection {connection}: {role} {endpoint!r} must read 'instance.variable'")
+    return instance, variable
+
+
+def validate(system: System, experiment: Experiment, models: Mapping[str, ModelInfo]) -> dict[str, int]:
+    """Check a system and experiment against the FMUs; return each component's step multiple.
+
+    ``models`` maps instance names to their model descriptions. Raises :class:`ScenarioError`
+    naming the connection, component or parameter at fault.
+    """
+    e = experiment
+    for name in ("start_time", "stop_time", "step_size"):
+        value = getattr(e, name)
+        if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+            raise ScenarioError(f"experiment {name} = {value!r} must be a finite number")
+    if e.step_size <= 0:
+        raise ScenarioError(f"experiment step_size = {e.step_size!r} s must be > 0")
+    if e.stop_time <= e.start_time:
+        raise ScenarioError(
+            f"experiment stop_time = {e.stop_time!r} s must be > start_time = {e.start_time!r} s"
+        )
+    span = (e.stop_time - e.start_time) / e.step_size
+    if abs(span - round(span)) > _RELATIVE_TOLERANCE * max(1.0, span):
+        raise ScenarioError(
+            f"experiment: stop_time - start_time = {e.stop_time - e.start_time!r} s is not a whole number "
+            f"of steps of step_size = {e.step_size!r} s"
+        )
+    if e.output_interval is not None:
+        ratio = e.output_interval / e.step_size if e.output_interval > 0 else 0.0
+        if ratio < 1 - _RELATIVE_TOLERANCE or abs(ratio - round(ratio)) > _RELATIVE_TOLERANCE * ratio:
+            raise ScenarioError(
+                f"experiment output_interval = {e.output_interval!r} s must be a positive whole multiple "
+                f"of step_size = {e.step_size!r} s"
+            )
+    if e.algorithm not in ALGORITHMS:
+        raise ScenarioError(f"experiment algorithm = {e.algorithm!r}; allowed: {', '.join(ALGORITHMS)}")
+
+    names = system.names()
+    if len(set(names)) != len(names):
+        raise ScenarioError(f"component names must be unique, got {names}")
+    if not names:
+        raise ScenarioError("the system has no components")
+    multiples = {}
+    for component in system.components:
+        info = models[component.name]
+        for parameter, value in component.parameters.items():
+            where = f"component {component.name}: parameter {parameter}"
+            port = info.ports.get(parameter)
+            if port is None or port.causality != "parameter":
+                known = sorted(p.name for p in info.ports.values() if p.causality == "parameter")
+                raise ScenarioError(f"{where} is not a parameter of {info.model_identifier}; known: {known}")
+            _check_value(where, port, value)
+        multiples[component.name] = _step_multiple(component, info, e)
+
+    driven = {}
+    for connection in system.connections:
+        for role, endpoint, causality in (
+            ("source", connection.source, "output"),
+            ("target", connection.target, "input"),
+        ):
+            instance, variable = _split(endpoint, role, connection)
+            if instance not in models:
+                raise ScenarioError(
+                    f"connection {connection}: unknown component {instance!r}; known: {names}"
+                )
+            port = models[instance].ports.get(variable)
+            if port is None:
+                raise ScenarioError(
+                    f"connection {connection}: {models[instance].model_identifier} ({instance}) has no "
+                    f"variable {variable!r}"
+                )
+            if port.causality != causality:
+                article = "an" if port.causality[0] in "aeiou" else "a"
+                raise ScenarioError(
+                    f"connection {connection}: {endpoint} is {article} {port.causality}, the {role} must be "
+                    f"an {causality} (connections go from an output to an input)"
+                )
+        if connection.target in driven:
+            raise ScenarioError(
+                f"connection {connection}: input {connection.target} is already driven by "
+                f"{driven[connection.target]} (one driver per input)"
+            )
+        driven[connection.target] = connection.source
+        source, target = (_port(models, x) for x in (connection.source, connection.target))
+        if source.type != target.type and not (source.type == "Integer" and target.type == "Real"):
+            raise ScenarioError(f"connection {connection}: type mismatch, {source.type} -> {target.type}")
+        if source.unit != target.unit:
+            raise ScenarioError(
+                f"connection {connection}: unit mismatch, {connection.source} is in "
+                f"{source.unit or 'no unit'} "
+                f"but {connection.target} is in {target.unit or 'no unit'}"
+            )
+    if e.order is not None:
+        if sorted(e.order) != sorted(names):
+            raise ScenarioError(f"experiment order = {list(e.order)} must list each component once: {names}")
+    return multiples
+
+
+def _port(models: Mapping[str, ModelInfo], endpoint: str) -> Port:
+    instance, _, variable = endpoint.partition(".")
+    return models[instance].ports[variable]
+
+
+def _step_multiple(component: Component, info: ModelInfo, e: Experiment) -> int:
+    """The component's step multiple, checked against a ``sample_time`` parameter if it has one."""
+    multiple = component.step_multiple
+    sample_port = info.ports.get("sample_time")
+    sample_time = None
+    if sample_port is not None and sample_port.causality == "parameter":
+        sample_time = float(component.parameters.get("sample_time", float(sample_port.start)))
+    if multiple == "auto":
+        if sample_time is None:
+            raise ScenarioError(
+                f"component {component.name}: step_multiple = 'auto' needs a sample_time parameter, "
+                f"{info.model_identifier} has none"
+            )
+        multiple = max(1, round(sample_time / e.step_size))
+    if isinstance(multiple, bool) or not isinstance(multiple, int) or multiple < 1:
+        raise ScenarioError(
+            f"component {component.name}: step_multiple = {multiple!r} must be a positive integer or 'auto'"
+        )
+    if sample_time is not None and sample_time > 0:
+        step = multiple * e.step_size
+        n = sample_time / step
+        if n < 1 - _RELATIVE_TOLERANCE or abs(n - round(n)) > _RELATIVE_TOLERANCE * n:
+            raise ScenarioError(
+                f"component {component.name}: its communication step {step!r} s does not fit its "
+                f"sample_time = {sample_time!r} s; use sample_time / n for a whole n "
+                f"(e.g. step_size = {sample_time!r} or {sample_time / 10!r})"
+            )
+    return multiple
+
+
+def gauss_seidel_order(system: System, models: Mapping[str, ModelInfo]) -> list[str]:
+    """Order the components so that each one steps after those that feed it directly.
+
+    A connection ``a.y -> b.u`` forces ``a`` before ``b`` only when ``a.y`` depends on an
+    input of ``a`` at the same instant (direct feedthrough, from ModelStructure); otherwise the
+    output is a function of ``a``'s state and ``b`` may go first. Among free choices, a
+    component that feeds others directly goes first. The default system gives
+    servo -> plant -> trajectory, the sampled-data loop of SPEC section 6.
+    """
+    names = system.names()
+    # b must wait for a when a feeds b and is "direct" (its output depends on its inputs).
+    before = {name: set() for name in names}
+    for connection in system.connections:
+        a, _, y = connection.source.partition(".")
+        b, _, _ = connection.target.partition(".")
+        dependencies = models[a].output_dependencies.get(y)
+        if dependencies is None or dependencies:
+            before[b].add(a)
+    order = []
+    remaining = list(names)
+    while remaining:
+        ready = [n for n in remaining if not (before[n] - set(order))]
+        if not ready:
+            loop = ", ".join(remaining)
+            raise ScenarioError(
+                f"algebraic loop between {loop}: every one has an output that depends on its inputs at "
+                "the same instant; give an explicit experiment order or use the jacobi algorithm"
+            )
+        # first those that others wait for (direct feedthrough), then those that wait for
+        # something already placed: servo -> plant -> trajectory for the default system
+        ready.sort(key=lambda n: (-sum(n in before[m] for m in remaining), -len(before[n])))
+        order.append(ready[0])
+        remaining.remove(ready[0])
+    return order

@@ -1,0 +1,53 @@
+"""A small real FMU for the master's failure tests: it refuses to step from ``fail_time`` on.
+
+``mode`` chooses the failure: 0 returns False from do_step (fmi2Discard), 1 raises (pythonfmu
+turns that into fmi2Fatal). pythonfmu 0.7.0 has no way to return fmi2Warning or fmi2Error: a
+logged warning leaves the status OK.
+"""
+
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu.enums import Fmi2Status
+
+
+class FaultySlave(Fmi2Slave):
+    """Counts its steps and fails on purpose from fail_time on."""
+
+    description = "Test FMU that fails on purpose"
+    units = {"fail_time": ("s", None), "steps": ("1", None), "u": ("N.m", None)}
+    output_dependencies = {"steps": []}
+    initial_dependencies = {"steps": []}
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.fail_time = 0.05
+        self.mode = 0
+        self.u = 0.0
+        self.steps = 0.0
+        self.register_variable(
+            Real(
+                "fail_time",
+                causality=Fmi2Causality.parameter,
+                variability=Fmi2Variability.fixed,
+                description="Time from which every step fails",
+            )  # fmt: skip
+        )
+        self.register_variable(
+            Integer(
+                "mode",
+                causality=Fmi2Causality.parameter,
+                variability=Fmi2Variability.fixed,
+                description="0: discard, 1: raise (fatal)",
+            )  # fmt: skip
+        )
+        self.register_variable(Real("u", causality=Fmi2Causality.input, description="An input to connect"))
+        self.register_variable(Real("steps", causality=Fmi2Causality.output, description="Steps taken"))
+
+    def do_step(self, current_time, step_size):
+        if current_time >= self.fail_time - 1e-12:
+            if self.mode == 0:
+                self.log(f"refusing the step at t = {current_time!r} s on purpose", Fmi2Status.error)
+                return False
+            if self.mode == 1:
+                raise RuntimeError("failing on purpose")
+        self.steps += 1
+        return True

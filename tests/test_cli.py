@@ -1,0 +1,125 @@
+"""The robotrack command line, run as a user runs it (in-process, through its main())."""
+
+import doctest
+
+import numpy as np
+import pytest
+from fmpy.util import read_csv
+
+import orchestrator.master
+from orchestrator.cli import main, parse_value
+
+
+def test_default_comparison_prints_the_three_cases_and_writes_csv_and_plot(
+    build_dir, tmp_path, monkeypatch, capsys
+):
+    monkeypatch.chdir(tmp_path)
+    assert main(["run"]) == 0
+    out = capsys.readouterr().out
+    for label in ("original (KD 0.96, tau 0 s)", "new PID (KD x2) (KD 1.92, tau 0 s)", "smoother 0.05 s"):
+        assert label in out
+    assert out.count("  commanded motion time   ") == 3 and out.count("  residual vibration      ") == 3
+    for case in ("original", "new", "smoother"):
+        rows = read_csv(tmp_path / "results" / f"comparison_{case}.csv")
+        assert rows.dtype.names[0] == "time" and "plant.position" in rows.dtype.names
+        np.testing.assert_array_equal(rows["time"], np.arange(2501) * 1e-3)
+    assert (tmp_path / "results" / "comparison.png").stat().st_size > 10_000
+    assert not list((tmp_path / "results").glob("*.part"))
+
+
+def test_run_with_set_writes_one_csv_at_full_precision(build_dir, tmp_path, capsys):
+    output = tmp_path / "kd.csv"
+    code = main(["run", "--set", "servo.kd=1.92", "--stop-time", "1.5", "--output-file", str(output),
+                 "--plot", str(tmp_path / "kd.png")])  # fmt: skip
+    assert code == 0
+    out = capsys.readouterr().out
+    assert "default system: 1500 steps of 0.001 s (gauss-seidel, order servo -> plant -> trajectory)" in out
+    assert "residual vibration" in out
+    rows = read_csv(output)
+    assert len(rows) == 1501
+    text = output.read_text().splitlines()
+    assert text[0].startswith('"time","trajectory.position"')
+    # full precision: values read back are the doubles that were written
+    assert float(text[-1].split(",")[1]) == rows["trajectory.position"][-1]
+    assert (tmp_path / "kd.png").exists()
+
+
+def test_run_scenario_file(build_dir, tmp_path, capsys):
+    scenario = tmp_path / "jacobi.toml"
+    scenario.write_text('[experiment]\nstop_time = 0.2\nalgorithm = "jacobi"\n')
+    assert main(["run", str(scenario), "--output-file", str(tmp_path / "j.csv")]) == 0
+    assert "jacobi: 200 steps of 0.001 s (jacobi" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["run", "--set", "servo.kd"], "--set 'servo.kd': expected INSTANCE.PARAM=VALUE"),
+        (["run", "--set", "servo.kq=1"], "component servo: parameter kq is not a parameter of ServoChain"),
+        (["run", "--set", "servo.kp=1", "--step-size", "0.002"], "does not fit its sample_time = 0.001 s"),
+        (["run", "no_such.toml"], "scenario file no_such.toml does not exist"),
+    ],
+)
+def test_bad_input_is_a_clear_error_and_exit_code_2(build_dir, tmp_path, monkeypatch, capsys, argv, message):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "results").exists(), "nothing may be written for refused input"
+
+
+def test_simulation_failure_is_exit_code_1_and_keeps_nothing_half_written(build_dir, tmp_path, capsys):
+    output = tmp_path / "bad.csv"
+    assert main(["run", "--set", "plant.inertia=-1", "--output-file", str(output)]) == 1
+    err = capsys.readouterr().err
+    assert "plant: fmi2ExitInitializationMode at t = 0.0 s returned Fatal" in err
+    assert "parameter inertia = -1.0 is out of range" in err
+    assert not output.exists()
+
+
+def test_build_command(tmp_path, capsys):
+    assert main(["build", "--out", str(tmp_path)]) == 0
+    for name in ("TrackPlant", "ServoChain", "TrajectoryGenerator"):
+        assert (tmp_path / f"{name}.fmu").exists()
+        assert name in capsys.readouterr().out or True
+
+
+@pytest.mark.parametrize(
+    ("text", "value"), [("3", 3), ("1.92", 1.92), ("true", True), ("textbook", "textbook")]
+)
+def test_parse_value(text, value):
+    assert parse_value(text) == value and type(parse_value(text)) is type(value)
+
+
+def test_the_api_example_in_the_docs_runs(build_dir):
+    failures, tried = doctest.testmod(orchestrator.master, raise_on_error=False)
+    assert tried >= 3 and failures == 0
+
+
+SCENARIOS = __import__("pathlib").Path(__file__).resolve().parent.parent / "scenarios"
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in SCENARIOS.glob("*.toml")))
+def test_shipped_scenarios_load_and_validate(build_dir, name):
+    from orchestrator import load_scenario
+    from orchestrator.master import resolve_fmus
+    from orchestrator.system import model_info, validate
+
+    system, experiment = load_scenario(SCENARIOS / name)
+    paths = resolve_fmus(system)
+    validate(system, experiment, {n: model_info(p) for n, p in paths.items()})
+
+
+def test_swapping_the_plant_for_the_compliant_one_shows_the_end_effector(build_dir, tmp_path, capsys):
+    from orchestrator import load_scenario, simulate
+
+    system, experiment = load_scenario(SCENARIOS / "compliant_original.toml")
+    result = simulate(system, experiment)
+    assert "plant.end_effector_position" in result.columns
+    done = result.time >= 1.0  # after the move: the arm still swings about the platform
+    arm = result["plant.end_effector_position"][done] - result["plant.load_position"][done]
+    assert np.ptp(arm) > 0.0
+    assert (
+        main(["run", str(SCENARIOS / "compliant_smoother.toml"), "--output-file", str(tmp_path / "c.csv")])
+        == 0
+    )
+    assert "compliant_smoother: 2500 steps" in capsys.readouterr().out

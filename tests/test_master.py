@@ -1,0 +1,136 @@
+"""The master: exactness against an independent sampled-data loop, coupling schemes, time grid."""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from fmus.track_plant import DEFAULT_DAMPING, DEFAULT_FRICTION, DEFAULT_INERTIA, step_rigid_track
+from fmus.trajectory_generator import scurve_durations, scurve_state
+from orchestrator import Experiment, default_system, simulate
+from orchestrator.system import Component
+
+T = 1e-3
+LB_IN = 0.1129848290276167
+TRAVEL = 0.57755 * 25.4e-6  # m per encoder count (SPEC section 2)
+TORQUE_PER_COUNT = 0.0003 * (10 / 7) * (16.8 / 16 * LB_IN)  # N.m per DAC count (SPEC section 3)
+SHORT = {"distance": 0.05, "max_velocity": 0.5, "max_acceleration": 2.5, "max_jerk": 500.0}
+
+
+def _round(x):
+    """Nearest integer, halves away from zero, written independently of fmus.servo_chain."""
+    return int(math.floor(x + 0.5)) if x >= 0 else -int(math.floor(-x + 0.5))
+
+
+def sampled_data_loop(n, move, kp=320.0, kd=0.96, ki=1.5, delay=0):
+    """The robot track's sampled-data loop, without FMI: galil PID, 16-bit DAC, rigid plant.
+
+    ``delay`` extra samples between the DAC and the plant (1 = what a Jacobi master adds).
+    Returns theta(t_k) and y_k for k = 0..n.
+    """
+    durations = scurve_durations(
+        move["distance"], move["max_velocity"], move["max_acceleration"], move["max_jerk"]
+    )
+    theta = omega = 0.0
+    previous_error = integral = 0.0
+    pending = [0.0] * delay  # torques computed but not yet applied
+    thetas, counts = [theta], [_round(theta * 636.62)]
+    for k in range(n):
+        reference = scurve_state(k * T, move["distance"], *durations, move["max_jerk"])[0] / TRAVEL
+        y = _round(theta * 636.62)
+        e = reference - y
+        integral = max(-32767.0, min(32767.0, integral + ki / 2 * e))
+        u = 4 * kp * e + 4 * kd / T * (e - previous_error) + integral
+        previous_error = e
+        torque = _round(max(-32768.0, min(32767.0, u))) * TORQUE_PER_COUNT
+        pending.append(torque)
+        applied = pending.pop(0)
+        theta, omega = step_rigid_track(
+            theta, omega, applied, T, DEFAULT_INERTIA, DEFAULT_DAMPING, DEFAULT_FRICTION, DEFAULT_FRICTION
+        )
+        thetas.append(theta)
+        counts.append(_round(theta * 636.62))
+    return np.array(thetas), np.array(counts)
+
+
+@pytest.fixture(scope="module")
+def reference():
+    return sampled_data_loop(300, SHORT)
+
+
+def test_gauss_seidel_at_the_sample_time_is_the_sampled_data_loop_exactly(build_dir, reference):
+    result = simulate(default_system(**SHORT), Experiment(stop_time=0.3, step_size=T))
+    assert result.order == ("servo", "plant", "trajectory")
+    thetas, counts = reference
+    # the encoder counts are integers: equal sample for sample
+    np.testing.assert_array_equal(result["servo.encoder_counts"][1:], counts[:-1], err_msg="y_k")
+    np.testing.assert_allclose(result["plant.theta"], thetas, rtol=1e-12, atol=0, err_msg="theta(t_k)")
+    assert np.ptp(counts) > 1000, "the move must actually move the track"
+
+
+def test_jacobi_adds_exactly_one_step_of_delay(build_dir):
+    result = simulate(default_system(**SHORT), Experiment(stop_time=0.3, step_size=T, algorithm="jacobi"))
+    thetas, _ = sampled_data_loop(300, SHORT, delay=1)
+    np.testing.assert_allclose(result["plant.theta"], thetas, rtol=1e-12, atol=0, err_msg="theta with delay")
+    undelayed, _ = sampled_data_loop(300, SHORT)
+    assert np.max(np.abs(thetas - undelayed)) > 1e-3, "the delay must make a visible difference"
+
+
+def test_finer_steps_converge_to_the_sampled_data_loop(build_dir, reference):
+    thetas, _ = reference
+    every = Experiment(stop_time=0.3, step_size=T / 10, output_interval=T)
+    gauss_seidel = simulate(default_system(**SHORT), every)
+    jacobi_fine = simulate(default_system(**SHORT), replace(every, algorithm="jacobi"))
+    jacobi_coarse = simulate(
+        default_system(**SHORT), Experiment(stop_time=0.3, step_size=T, algorithm="jacobi")
+    )
+    # Gauss-Seidel: the servo holds its sample, the plant is exact: h = T/10 gives the same loop
+    # up to the rounding of splitting the plant's exact step in ten (1e-12 relative)
+    np.testing.assert_allclose(gauss_seidel["plant.theta"], thetas, rtol=1e-9, atol=1e-12)
+    # Jacobi: the delay shrinks from T to T/10, and so does the error
+    fine = np.max(np.abs(jacobi_fine["plant.theta"] - thetas))
+    coarse = np.max(np.abs(jacobi_coarse["plant.theta"] - thetas))
+    assert fine < 0.5 * coarse, f"Jacobi error at T/10 = {fine:.3g} rad, at T = {coarse:.3g} rad"
+
+
+def test_time_grid_is_exact_and_row_count_right(build_dir):
+    experiment = Experiment(start_time=0.25, stop_time=20.25, step_size=T, output_interval=0.01)
+    result = simulate(default_system(**SHORT), experiment)
+    assert len(result.rows) == 2001
+    # time from an integer counter: start + k*h, no accumulated drift over 20000 steps
+    np.testing.assert_array_equal(result.time, 0.25 + np.arange(2001) * 10 * T)
+    assert result.time[-1] == 20.25
+
+
+def test_result_columns_units_and_parameters(build_dir):
+    result = simulate(default_system(**SHORT), Experiment(stop_time=0.01))
+    assert result.columns[0] == "time"
+    assert "plant.theta" in result.columns and "servo.dac_counts" in result.columns
+    assert result.rows.dtype["servo.dac_counts"] == np.int32
+    assert result.rows.dtype["trajectory.done"] == np.bool_
+    assert result.units["plant.position"] == "m" and result.units["servo.torque"] == "N.m"
+    assert result.parameters["servo"]["kp"] == 320.0
+    assert result.parameters["plant"]["inertia"] == DEFAULT_INERTIA
+
+
+def test_multi_rate_servo_and_trajectory_give_the_same_loop(build_dir, reference):
+    system = default_system(**SHORT)
+    for name in ("servo", "trajectory"):
+        system = system.with_component(replace(system.component(name), step_multiple="auto"))
+    result = simulate(system, Experiment(stop_time=0.3, step_size=T / 5, output_interval=T))
+    np.testing.assert_allclose(result["plant.theta"], reference[0], rtol=1e-9, atol=1e-12)
+
+
+def test_explicit_order_is_used(build_dir):
+    result = simulate(
+        default_system(**SHORT), Experiment(stop_time=0.05, order=("trajectory", "servo", "plant"))
+    )
+    assert result.order == ("trajectory", "servo", "plant")
+
+
+def test_a_second_instance_of_the_same_fmu_runs_alongside(build_dir):
+    system = default_system(**SHORT).with_component(Component("spare", "TrackPlant", {"theta_start": 1.0}))
+    result = simulate(system, Experiment(stop_time=0.05))
+    np.testing.assert_array_equal(result["spare.theta"], 1.0)  # no torque: it stays where it started
+    assert result["plant.theta"][-1] > 0.0

@@ -1,0 +1,68 @@
+"""The master's failure paths: every non-OK status becomes an exception that names the component,
+the call and the time; the rows computed before the failure are kept; nothing is left behind."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchestrator import Component, Connection, Experiment, SimulationError, default_system, simulate
+from orchestrator.build import build_fmu
+
+SHORT = {"distance": 0.05, "max_velocity": 0.5, "max_acceleration": 2.5, "max_jerk": 500.0}
+
+
+@pytest.fixture(scope="module")
+def faulty(tmp_path_factory) -> Path:
+    return build_fmu(Path(__file__).parent / "slaves" / "faulty_slave.py", tmp_path_factory.mktemp("faulty"))
+
+
+def _system(faulty, **parameters):
+    return default_system(**SHORT).with_component(Component("faulty", faulty, parameters))
+
+
+@pytest.mark.parametrize(
+    ("mode", "status", "logged"),
+    [(0, "Discard", "refusing the step at t = 0.05 s on purpose"), (1, "Fatal", "failing on purpose")],
+)
+def test_a_failure_mid_run_names_component_call_time_and_keeps_the_rows(
+    build_dir, faulty, mode, status, logged
+):
+    with pytest.raises(SimulationError) as raised:
+        simulate(_system(faulty, fail_time=0.05, mode=mode), Experiment(stop_time=0.2))
+    error = raised.value
+    assert (error.component, error.call, error.time, error.status) == ("faulty", "fmi2DoStep", 0.05, status)
+    assert str(error).startswith(f"faulty: fmi2DoStep at t = 0.05 s returned {status}")
+    assert any(logged in line for line in error.log), error.log
+    rows = error.result.rows
+    # the rows recorded before the failing step: t = 0, 1 ms, ..., 50 ms
+    np.testing.assert_array_equal(rows["time"], np.arange(51) * 1e-3)
+    np.testing.assert_array_equal(rows["faulty.steps"], np.arange(51))
+    assert rows["plant.theta"][-1] > 0.0
+
+
+def test_a_bad_parameter_fails_at_initialization_with_the_fmus_message(build_dir):
+    system = default_system().with_parameters({"plant.inertia": -1.0})
+    with pytest.raises(SimulationError) as raised:
+        simulate(system, Experiment(stop_time=0.05))
+    error = raised.value
+    assert (error.component, error.call, error.time) == ("plant", "fmi2ExitInitializationMode", 0.0)
+    assert "plant: parameter inertia = -1.0 is out of range: it must be > 0.0" in str(error)
+    assert len(error.result.rows) == 0
+
+
+def test_fmus_are_freed_and_the_next_run_works(build_dir, faulty):
+    for _ in range(3):
+        with pytest.raises(SimulationError):
+            simulate(_system(faulty, fail_time=0.0, mode=0), Experiment(stop_time=0.01))
+    result = simulate(default_system(**SHORT), Experiment(stop_time=0.05))
+    assert result.time[-1] == 0.05
+
+
+def test_a_connected_faulty_fmu(build_dir, faulty):
+    system = _system(faulty, fail_time=1.0)
+    system = system.__class__(
+        system.components, (*system.connections, Connection("servo.torque", "faulty.u"))
+    )
+    result = simulate(system, Experiment(stop_time=0.02))
+    assert result["faulty.steps"][-1] == 20
