@@ -128,6 +128,7 @@ class _Instance:
         self.instantiated = False
         self.initialized = False
         self.failed = False
+        self.fatal = False
         # outputs: one buffer per type, refreshed after every step
         self.outputs = {
             t: [p for p in info.ports.values() if p.causality == "output" and p.type == t] for t in _TYPES
@@ -150,6 +151,7 @@ class _Instance:
             status = function(self.fmu.component, *args)
         except FMICallException as error:
             self.failed = True
+            self.fatal = error.status >= 4
             raise SimulationError(
                 "the FMU refused the call", self.name, "fmi2" + name, time, _STATUS[error.status], self.log
             ) from None
@@ -190,6 +192,16 @@ class _Instance:
             self.call("Set" + t, time, vr, len(sources), values)
 
     def free(self):
+        """Terminate and free the instance, and unload its library.
+
+        After fmi2Fatal no further call is allowed (FMI 2.0, 2.1.3), fmi2FreeInstance included:
+        the instance is left as it is. With pythonfmu 0.7.0 this is also what keeps the process
+        alive: its fatal path already released the slave's Python objects, and freeing the
+        instance releases them a second time, which corrupts the interpreter (a segmentation
+        fault at a later garbage collection, measured here).
+        """
+        if self.fatal:
+            return
         if self.instantiated:
             try:
                 if self.initialized and not self.failed:

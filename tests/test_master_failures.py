@@ -66,3 +66,33 @@ def test_a_connected_faulty_fmu(build_dir, faulty):
     )
     result = simulate(system, Experiment(stop_time=0.02))
     assert result["faulty.steps"][-1] == 20
+
+
+def test_the_process_survives_repeated_fatal_failures(build_dir, faulty):
+    """After fmi2Fatal the master must not free the instance (pythonfmu 0.7.0 would release the
+    slave's Python objects twice and the interpreter would crash at a later garbage collection).
+    Run in a child process, so that a crash fails this test and not the whole session."""
+    import subprocess
+    import sys
+    import textwrap
+
+    script = textwrap.dedent(
+        f"""
+        import gc
+        from orchestrator import Component, Experiment, SimulationError, default_system, simulate
+        from fmus.servo_chain import ServoChain
+        for i in range(30):
+            system = default_system().with_component(Component("faulty", {str(faulty)!r}, {{"mode": 1}}))
+            system = system.with_parameters({{"plant.inertia": -1.0}} if i % 2 else {{}})
+            try:
+                simulate(system, Experiment(stop_time=0.01))
+            except SimulationError as error:
+                assert error.status == "Fatal", error
+            gc.collect()
+            slaves = [ServoChain(instance_name="x") for _ in range(200)]
+        print("survived")
+        """
+    )
+    child = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert child.returncode == 0, child.stderr[-2000:]
+    assert child.stdout.strip().endswith("survived")
