@@ -25,6 +25,14 @@ the step starts from rest, where the stiction rule decides whether it stays or b
 (possibly in the other direction). Nothing is smeared: no regularised sign function, no
 sub-stepping.
 
+Friction along the track (the paper's Figure 4: breakaway torque varies with the location and
+the direction, 0.56 lb.in forward and 0.76 backward on average). Both friction torques are
+scaled by ``(1 - s * friction_asymmetry)`` for the direction s of (impending) motion, exactly
+within the step, and by ``1 + friction_ripple * sin(2*pi*position / friction_ripple_period)``,
+evaluated at the position where the step starts and held over the step (the one approximation:
+the track moves less than a millimetre per millisecond step against a ripple period of tens of
+millimetres). Both default to 0: a uniform friction, exactly as the paper's model.
+
 Units: SI throughout (N.m, kg.m^2, N.m.s/rad, rad, m). The units are written into
 modelDescription.xml at build time, from ``TrackPlant.units``.
 
@@ -79,6 +87,7 @@ def step_rigid_track(
     damping: float,
     coulomb_friction: float,
     static_friction: float,
+    asymmetry: float = 0.0,
 ) -> tuple:
     """Advance the rigid track exactly over ``h`` seconds with ``torque`` held.
 
@@ -94,6 +103,9 @@ def step_rigid_track(
         a1 [kg.m^2] (> 0) and a2 [N.m.s/rad] (>= 0).
     coulomb_friction, static_friction : float
         Sliding and breakaway friction torques [N.m], >= 0.
+    asymmetry : float
+        Direction dependence of both friction torques, in [0, 1): forward (positive) motion
+        sees ``friction * (1 - asymmetry)``, backward ``friction * (1 + asymmetry)``.
 
     Returns
     -------
@@ -107,15 +119,16 @@ def step_rigid_track(
         if remaining <= 0.0:
             break
         if omega == 0.0:
-            if abs(torque) <= static_friction:
-                break  # stiction holds the track for the rest of the step
             direction = 1.0 if torque > 0.0 else -1.0
-            net = torque - direction * coulomb_friction
+            scale = 1.0 - direction * asymmetry
+            if abs(torque) <= static_friction * scale:
+                break  # stiction holds the track for the rest of the step
+            net = torque - direction * coulomb_friction * scale
             if net * direction <= 0.0:
                 break  # breakaway torque cannot sustain sliding (coulomb > static): stays
         else:
             direction = 1.0 if omega > 0.0 else -1.0
-            net = torque - direction * coulomb_friction
+            net = torque - direction * coulomb_friction * (1.0 - direction * asymmetry)
             if net * direction < 0.0:
                 t_stop = _time_to_stop(omega, net, inertia, damping)
                 if t_stop <= remaining:
@@ -158,6 +171,9 @@ class TrackPlant(Fmi2Slave):
         "coulomb_friction": ("N.m", "lb.in"),
         "static_friction": ("N.m", "lb.in"),
         "lead": ("m/rad", "in/rad"),
+        "friction_asymmetry": ("1", None),
+        "friction_ripple": ("1", None),
+        "friction_ripple_period": ("m", "in"),
         "theta_start": ("rad", None),
         "omega_start": ("rad/s", None),
         "torque": ("N.m", "lb.in"),
@@ -183,6 +199,9 @@ class TrackPlant(Fmi2Slave):
         self.coulomb_friction = DEFAULT_FRICTION
         self.static_friction = DEFAULT_FRICTION
         self.lead = DEFAULT_LEAD
+        self.friction_asymmetry = 0.0
+        self.friction_ripple = 0.0
+        self.friction_ripple_period = 1.0 * INCH
         self.theta_start = 0.0
         self.omega_start = 0.0
         self.torque = 0.0
@@ -209,6 +228,12 @@ class TrackPlant(Fmi2Slave):
         parameter("coulomb_friction", "Sliding (Coulomb) friction torque m_f (paper: 0.66 lb.in)")
         parameter("static_friction", "Breakaway (static) friction torque (paper: 0.66 lb.in)")
         parameter("lead", "Track travel per motor radian, r2*r0/r1 (paper: 0.367682 in/rad)")
+        parameter(
+            "friction_asymmetry",
+            "Direction dependence of friction: forward x (1 - a), backward x (1 + a); paper: ~0.15",
+        )
+        parameter("friction_ripple", "Relative variation of friction along the track (0 = uniform)")
+        parameter("friction_ripple_period", "Track travel over which the friction variation repeats")
         parameter("theta_start", "Motor angle at the start time")
         parameter("omega_start", "Motor speed at the start time")
         self.register_variable(
@@ -226,9 +251,16 @@ class TrackPlant(Fmi2Slave):
             check_parameter("coulomb_friction", self.coulomb_friction, 0.0, inclusive=True),
             check_parameter("static_friction", self.static_friction, 0.0, inclusive=True),
             check_parameter("lead", self.lead, 0.0, inclusive=False),
+            check_parameter("friction_asymmetry", self.friction_asymmetry, 0.0, inclusive=True),
+            check_parameter("friction_ripple", self.friction_ripple, 0.0, inclusive=True),
+            check_parameter("friction_ripple_period", self.friction_ripple_period, 0.0, inclusive=False),
             check_parameter("theta_start", self.theta_start, -math.inf, inclusive=True),
             check_parameter("omega_start", self.omega_start, -math.inf, inclusive=True),
         ]
+        for name in ("friction_asymmetry", "friction_ripple"):  # fractions: also below 1
+            value = getattr(self, name)
+            if not check_parameter(name, value, 0.0, inclusive=True) and value >= 1.0:
+                problems.append(f"parameter {name} = {value!r} is out of range: it must be < 1.0")
         problems = [p for p in problems if p]
         for problem in problems:
             self.log(f"{self.instance_name}: {problem}", Fmi2Status.error)
@@ -250,6 +282,10 @@ class TrackPlant(Fmi2Slave):
                 Fmi2Status.error,
             )
             return False
+        ripple = 1.0
+        if self.friction_ripple != 0.0:
+            phase = 2.0 * math.pi * self.position / self.friction_ripple_period
+            ripple += self.friction_ripple * math.sin(phase)
         self.theta, self.omega = step_rigid_track(
             self.theta,
             self.omega,
@@ -257,8 +293,9 @@ class TrackPlant(Fmi2Slave):
             step_size,
             self.inertia,
             self.damping,
-            self.coulomb_friction,
-            self.static_friction,
+            self.coulomb_friction * ripple,
+            self.static_friction * ripple,
+            self.friction_asymmetry,
         )
         self._update_outputs()
         return True

@@ -13,6 +13,7 @@ paper's units (mm, in) beside them.
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -25,6 +26,9 @@ from .results import MM, plot_moves, write_csv
 from .system import Experiment, ScenarioError, default_system, load_scenario
 
 DEFAULT_OUTPUT = Path("results")
+#: modules that add their own sub-commands: each defines add_commands(subparsers); a handler
+#: set with set_defaults(handler=...) returns the exit code
+COMMAND_MODULES = ("reproduce", "identify", "export", "sweep")
 #: the default comparison (paper, Table III): label, servo gains, smoother time constant
 COMPARISON = (
     ("original", {"kd": 0.96}, 0.0),
@@ -222,6 +226,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--output-file", help="CSV file (default results/run.csv, or results/comparison_*.csv)")
     run.add_argument("--plot", help="PNG file with the move's plots")
     run.set_defaults(handler=_command_run)
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(f"{__package__}.{name}")
+        except ModuleNotFoundError as error:
+            if error.name != f"{__package__}.{name}":
+                raise
+            continue  # that tool is not part of this checkout
+        module.add_commands(commands)
     return parser
 
 

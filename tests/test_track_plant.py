@@ -442,3 +442,73 @@ def test_state_round_trip_is_bit_identical():
     np.testing.assert_array_equal(
         from_bytes, first, err_msg="continuation of a fresh instance from the bytes"
     )
+
+
+# --- friction along the track: direction asymmetry and position ripple (paper, Figure 4) ---
+
+ASYMMETRY = 0.1 / 0.66  # paper: 0.56 lb.in forward, 0.76 backward, around the 0.66 average
+
+
+@pytest.mark.parametrize(("direction", "scale"), [(1.0, 1 - ASYMMETRY), (-1.0, 1 + ASYMMETRY)])
+def test_asymmetric_breakaway_torque_per_direction(direction, scale):
+    limit = DEFAULT_FRICTION * scale  # forward 0.56, backward 0.76 lb.in
+    held = step_rigid_track(0.0, 0.0, direction * limit, 1e-3, **PAPER, asymmetry=ASYMMETRY)
+    np.testing.assert_array_equal(held, (0.0, 0.0), err_msg="at the breakaway torque it holds")
+    moving = step_rigid_track(0.0, 0.0, direction * limit * 1.01, 1e-3, **PAPER, asymmetry=ASYMMETRY)
+    assert moving[1] * direction > 0.0, "just above the breakaway torque it moves that way"
+
+
+def test_asymmetric_sliding_friction_against_the_closed_form():
+    # moving backward at 20 rad/s with no torque: F = +m_f (1 + a), constant; 1 ms is no stop
+    a1, a2 = DEFAULT_INERTIA, DEFAULT_DAMPING
+    force = DEFAULT_FRICTION * (1 + ASYMMETRY)
+    h, omega0 = 1e-3, -20.0
+    tau, w = a1 / a2, force / a2
+    expected = w + (omega0 - w) * math.exp(-h / tau)
+    _, omega = step_rigid_track(0.0, omega0, 0.0, h, **PAPER, asymmetry=ASYMMETRY)
+    np.testing.assert_allclose(omega, expected, rtol=1e-12)
+
+
+def test_friction_ripple_follows_the_position_where_the_step_starts():
+    slave = TrackPlant(instance_name="plant")
+    slave.friction_ripple, slave.friction_ripple_period = 0.5, 0.1
+    slave.theta_start = 0.025 / slave.lead  # a quarter period: friction x 1.5
+    slave.exit_initialization_mode()
+    slave.torque = 1.4 * DEFAULT_FRICTION  # above the uniform 0.66 lb.in, below 1.5 x
+    assert slave.do_step(0.0, 1e-3)
+    np.testing.assert_array_equal(slave.omega, 0.0, err_msg="held by the higher local friction")
+    slave.theta = 0.075 / slave.lead  # three quarters: friction x 0.5
+    slave.position = 0.075
+    assert slave.do_step(1e-3, 1e-3)
+    assert slave.omega > 0.0
+
+
+def test_default_friction_shape_is_the_uniform_model_bit_for_bit():
+    uniform = step_rigid_track(0.1, 3.0, -0.2, 1e-3, **PAPER)
+    shaped = step_rigid_track(0.1, 3.0, -0.2, 1e-3, **PAPER, asymmetry=0.0)
+    assert uniform == shaped
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "message"),
+    [
+        ("friction_asymmetry", 1.0, "parameter friction_asymmetry = 1.0 is out of range: it must be < 1.0"),
+        (
+            "friction_asymmetry",
+            -0.1,
+            "parameter friction_asymmetry = -0.1 is out of range: it must be >= 0.0",
+        ),
+        ("friction_ripple", 2.0, "parameter friction_ripple = 2.0 is out of range: it must be < 1.0"),
+        (
+            "friction_ripple_period",
+            0.0,
+            "parameter friction_ripple_period = 0.0 is out of range: it must be > 0.0",
+        ),
+    ],
+)
+def test_friction_shape_parameters_are_checked(name, value, message):
+    slave = TrackPlant(instance_name="plant")
+    setattr(slave, name, value)
+    with pytest.raises(ValueError, match=re.escape(message)):
+        slave.exit_initialization_mode()
+    assert [m.msg for m in slave.log_queue] == [f"plant: {message}"]
