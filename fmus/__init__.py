@@ -3,6 +3,11 @@
 Each file holds the physics as plain functions, used both by the slave's ``do_step`` and by the
 analysis code, and one pythonfmu ``Fmi2Slave`` class. ``robotrack build`` packs each file into an
 FMI 2.0 co-simulation FMU (``orchestrator.build``).
+
+Each file is self-contained on purpose: inside an FMU it is the only module of ours, under a
+name that carries a digest of its source (so that versions never collide in one interpreter).
+That is why small helpers such as ``check_parameter`` are repeated in every file rather than
+shared: a shared module would need a unique name per version and would couple the FMUs.
 """
 
 from pathlib import Path
