@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -249,5 +250,19 @@ def main(argv: list[str] | None = None) -> int:
         return 1
 
 
+def console() -> None:
+    """The ``robotrack`` console script: :func:`main`, then a hard exit.
+
+    pythonfmu's binary can crash during interpreter finalisation, after every result is
+    written (SPEC section 6; seen here once in about 25 runs as a heap-corruption abort).
+    Output is flushed and the process leaves with ``os._exit``, skipping the finalisation,
+    so that the exit code is the command's own.
+    """
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()

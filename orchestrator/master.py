@@ -125,6 +125,7 @@ class _Instance:
             modelIdentifier=info.model_identifier,
             instanceName=component.name,
         )
+        self.functions = {}  # FMI function name -> ctypes function, resolved on first use
         self.instantiated = False
         self.initialized = False
         self.failed = False
@@ -145,21 +146,21 @@ class _Instance:
         self.log.append(f"[{label}] {message.decode('utf-8', 'replace')}")
 
     def call(self, name: str, time: float, *args):
-        """Call ``fmi2<name>`` of this instance; any status but OK raises SimulationError."""
-        function = getattr(self.fmu, "fmi2" + name)
-        try:
-            status = function(self.fmu.component, *args)
-        except FMICallException as error:
+        """Call ``fmi2<name>`` of this instance; any status but OK raises SimulationError.
+
+        The function is the one fmpy loaded and typed (``fmu.dll``), called without fmpy's
+        per-call wrapper: the status is checked here, warnings included.
+        """
+        function = self.functions.get(name)
+        if function is None:
+            function = self.functions[name] = getattr(self.fmu.dll, "fmi2" + name)
+        status = function(self.fmu.component, *args)
+        if status != 0:
             self.failed = True
-            self.fatal = error.status >= 4
-            raise SimulationError(
-                "the FMU refused the call", self.name, "fmi2" + name, time, _STATUS[error.status], self.log
-            ) from None
-        if status not in (None, 0):
-            self.failed = True
-            raise SimulationError(
-                "the FMU did not return OK", self.name, "fmi2" + name, time, _STATUS[status], self.log
-            )
+            self.fatal = status >= 4
+            label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+            message = "the FMU did not return OK"
+            raise SimulationError(message, self.name, "fmi2" + name, time, label, self.log)
 
     def instantiate(self, start_time: float, stop_time: float):
         try:

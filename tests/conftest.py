@@ -1,6 +1,12 @@
-"""Shared fixtures: the FMUs are built once per test session into a temporary folder."""
+"""Shared fixtures: the FMUs are built once per test session into a temporary folder.
+
+The test process loads pythonfmu FMUs, whose binary can crash during interpreter finalisation
+after every test has run (SPEC section 6). A crash there would turn a green run red, so the
+session ends with a hard exit carrying pytest's own exit status, once its report is printed.
+"""
 
 import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -28,3 +34,18 @@ def build_dir(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def fmu_paths(build_dir) -> dict[str, Path]:
     return {path.stem: path for path in build_dir.glob("*.fmu")}
+
+
+_EXIT_STATUS = {}
+
+
+def pytest_sessionfinish(session, exitstatus):
+    _EXIT_STATUS["status"] = int(exitstatus)
+
+
+def pytest_unconfigure(config):
+    # the last hook: the terminal summary is written; skip the interpreter's finalisation
+    if "status" in _EXIT_STATUS and os.environ.get("ROBOTRACK_TEST_SOFT_EXIT") != "1":
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(_EXIT_STATUS["status"])
