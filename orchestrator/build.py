@@ -44,7 +44,7 @@ LB_IN = 0.1129848290276167  # N.m per lb.in (SPEC section 2)
 INCH = 0.0254  # m
 
 # unit name -> (SI base-unit exponents, {display unit: factor}); display = factor * SI value
-_UNITS: dict[str, tuple[dict[str, int], dict[str, float]]] = {
+UNITS: dict[str, tuple[dict[str, int], dict[str, float]]] = {
     "1": ({}, {}),
     "s": ({"s": 1}, {"ms": 1e3}),
     "rad": ({"rad": 1}, {"deg": 180.0 / 3.141592653589793}),
@@ -237,13 +237,13 @@ def _complete_model_description(root: ET.Element, cls: type[Fmi2Slave]) -> None:
         typed.set("unit", unit)
         used_units.add(unit)
         if display is not None:
-            if display not in _UNITS[unit][1]:
+            if display not in UNITS[unit][1]:
                 raise BuildError(f"display unit {display!r} is not defined for {unit!r}")
             typed.set("displayUnit", display)
 
     definitions = ET.Element("UnitDefinitions")
     for unit in sorted(used_units):
-        exponents, displays = _UNITS[unit]
+        exponents, displays = UNITS[unit]
         element = ET.SubElement(definitions, "Unit", name=unit)
         ET.SubElement(element, "BaseUnit", {key: str(value) for key, value in exponents.items()})
         for display, factor in displays.items():

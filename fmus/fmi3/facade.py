@@ -1,0 +1,99 @@
+"""An FMI 3.0 facade (PythonFMU3) over one of robotrack's FMI 2.0 slave classes.
+
+The FMI 3.0 FMUs run the very code of the FMI 2.0 ones: the slave class of ``fmus/<model>.py``
+(physics functions, parameter checks, sampling, refusals) is packed into the FMI 3.0 FMU and
+instantiated as the *core* of the FMI 3.0 slave. The facade registers one FMI 3.0 variable
+per core variable, of the matching type (Real -> Float64, Integer -> Int32, Boolean,
+String), with the same name, causality, variability, description and SI unit, whose getter
+and setter read and write the core's attribute; every FMI call is handed to the core's method
+of the same meaning. Nothing is computed here.
+
+``orchestrator.fmi3`` writes the FMU's script: a subclass of this facade and of
+``pythonfmu3.Fmi3Slave`` that names the core class, the model name and the unit definitions.
+
+Runtime: the standard library, pythonfmu3 and pythonfmu (the core's base class), all packed
+into the FMU.
+"""
+
+from pythonfmu3 import Boolean, DefaultExperiment, Float64, Int32, String
+from pythonfmu3.enums import Fmi3Causality, Fmi3Status, Fmi3Variability
+from pythonfmu3.unit import Unit
+
+_TYPES = {"Real": Float64, "Integer": Int32, "Boolean": Boolean, "String": String}
+
+
+class Fmi3Facade:
+    """Mixin before ``Fmi3Slave``: set ``core_class``, ``model_name`` and ``unit_definitions``."""
+
+    core_class = None  # the FMI 2.0 slave class of the model
+    model_name = ""  # the model identifier (the FMI 2.0 one)
+    unit_definitions: dict = {}  # unit name -> SI base-unit exponents, e.g. {"N.m": {"kg": 1, ...}}
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        core = self.core_class(instance_name=kwargs["instance_name"], resources=kwargs.get("resources"))
+        self._core = core
+        core.log = self._forward_log
+        self.modelName = self.model_name
+        self.description = core.description
+        self.author = core.author
+        experiment = core.default_experiment
+        if experiment is not None:
+            self.default_experiment = DefaultExperiment(
+                start_time=experiment.start_time,
+                stop_time=experiment.stop_time,
+                step_size=experiment.step_size,
+            )
+        self.time = 0.0  # the independent variable that FMI 3.0 requires
+        self.register_variable(
+            Float64(
+                "time",
+                causality=Fmi3Causality.independent,
+                variability=Fmi3Variability.continuous,
+                description="Simulation time",
+                unit="s",
+            )
+        )
+        units = getattr(self.core_class, "units", {})
+        used = sorted({unit for unit, _ in units.values()} | {"s"})
+        self.register_units([Unit(name, **self.unit_definitions.get(name, {})) for name in used])
+        for variable in core.vars.values():
+            self.register_variable(self._variable(variable, units))
+
+    def _variable(self, variable, units):
+        name = variable.name
+        kind = type(variable).__name__
+        options = dict(
+            causality=Fmi3Causality[variable.causality.name],
+            description=variable.description,
+            getter=lambda: getattr(self._core, name),
+            setter=lambda value: setattr(self._core, name, value),
+        )
+        if variable.variability is not None:
+            options["variability"] = Fmi3Variability[variable.variability.name]
+        if kind == "Real" and name in units:
+            options["unit"] = units[name][0]
+        return _TYPES[kind](name, **options)
+
+    def _forward_log(self, msg, status=None, category=None, debug=None):
+        level = Fmi3Status.ok if status is None else Fmi3Status[status.name]
+        self.log(msg, level, category)
+
+    def setup_experiment(self, start_time):
+        self.time = start_time
+        self._core.setup_experiment(start_time, None, None)
+
+    def enter_initialization_mode(self):
+        self._core.enter_initialization_mode()
+
+    def exit_initialization_mode(self):
+        self._core.exit_initialization_mode()
+
+    def do_step(self, current_time, step_size):
+        done = bool(self._core.do_step(current_time, step_size))
+        if done:
+            self.time = current_time + step_size
+        return done
+
+    def terminate(self):
+        self._core.terminate()

@@ -1,0 +1,694 @@
+"""Export the robot track for third-party co-simulation tools.
+
+    robotrack export ssp OUT.ssp [SCENARIO.toml] [--step-size H] [--stop-time S]
+    robotrack export osp DIR [SCENARIO.toml] [--step-size H] [--stop-time S]
+    robotrack export container OUT.fmu [SCENARIO.toml] [--step-size H]
+    robotrack export crosscheck DIR [SCENARIO.toml] [--stop-time S]
+
+What each writes:
+
+- ``ssp``: an SSP 1.0 package (System Structure and Parameterization, Modelica Association
+  Project "SSP"): ``SystemStructure.ssd`` with one component per instance, its input and output
+  connectors with their types and units, its parameter values (inline ``ssv:ParameterSet``,
+  the values the scenario sets), the connections, the units and a DefaultExperiment; the FMUs
+  under ``resources/``. The document is valid against the SSP 1.0 schema (tested with the
+  XSDs that pyssp-standard ships). The DefaultExperiment carries libcosim's annotation
+  (``osp:FixedStepAlgorithm baseStepSize``), so libcosim runs it at the exported step.
+- ``osp``: the same system as libcosim's native ``OspSystemStructure.xml``, the FMUs beside it
+  in DIR: what the ``cosim`` command line and libcosimpy's ``from_osp_config_file`` load.
+- ``container``: the closed loop as one FMI 2.0 co-simulation FMU (fmu-manipulation-toolbox's
+  FMU container), for tools that take a single FMU. Its embedded FMUs step one after the other
+  (the toolbox's "sequential" mode) in the Gauss-Seidel order of our master, so at the
+  servo's sample time it is the sampled-data loop of SPEC section 6, sample for sample.
+- ``crosscheck``: the FMUs in the FMI Cross-Check layout, with the reference results of our
+  master (see :func:`write_crosscheck`).
+
+The communication step. Every third-party master we could run (libcosim's fixed-step
+algorithm, fmpy's SSP simulator) is a Jacobi master: all components step in parallel on the
+outputs of the previous communication point, so the plant sees the servo's torque one
+communication step late. The exported step is therefore, unless ``--step-size`` says
+otherwise, a tenth of the smallest ``sample_time`` of the system (0.1 ms for the robot track):
+the delay becomes a tenth of a servo sample. It must divide every ``sample_time``: the servo
+refuses a step that crosses its sample instant.
+"""
+
+from __future__ import annotations
+
+import io
+import logging
+import shutil
+import tempfile
+import xml.etree.ElementTree as ET
+import zipfile
+from collections.abc import Mapping
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .master import resolve_fmus, simulate
+from .results import atomic_path
+from .system import (
+    Experiment,
+    ModelInfo,
+    ScenarioError,
+    System,
+    default_system,
+    gauss_seidel_order,
+    load_scenario,
+    model_info,
+    validate,
+)
+
+SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
+SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
+SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+OSP_ANNOTATION_NS = "http://opensimulationplatform.com/SSP/OSPAnnotations"
+OSP_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
+#: libcosim's SSP reader looks elements up by these literal prefixes: keep them
+PREFIXES = {"ssd": SSD_NS, "ssc": SSC_NS, "ssv": SSV_NS, "osp": OSP_ANNOTATION_NS}
+JACOBI_FRACTION = 10  # exported step = smallest sample_time / 10 (one step of coupling delay)
+_FIXED_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+_BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad", "factor", "offset")
+
+
+class ExportError(ScenarioError):
+    """A system that cannot be exported as asked; the message says why."""
+
+
+# --- what every export shares --------------------------------------------------------------------
+
+
+def _models(system: System, build_dir: Path | None) -> tuple[dict[str, Path], dict[str, ModelInfo]]:
+    paths = resolve_fmus(system, build_dir)
+    return paths, {name: model_info(path) for name, path in paths.items()}
+
+
+def _sample_times(system: System, models: Mapping[str, ModelInfo]) -> list[float]:
+    times = []
+    for component in system.components:
+        port = models[component.name].ports.get("sample_time")
+        if port is not None and port.causality == "parameter":
+            times.append(float(component.parameters.get("sample_time", float(port.start))))
+    return times
+
+
+def exchange_step(system: System, models: Mapping[str, ModelInfo], experiment: Experiment) -> float:
+    """The communication step for a Jacobi importer: the smallest sample_time / 10.
+
+    Without a ``sample_time`` parameter in the system, the experiment's step.
+    """
+    times = [t for t in _sample_times(system, models) if t > 0]
+    return min(times) / JACOBI_FRACTION if times else float(experiment.step_size)
+
+
+def prepare(
+    system: System,
+    experiment: Experiment,
+    step_size: float | None = None,
+    build_dir: Path | None = None,
+    jacobi: bool = True,
+) -> tuple[dict[str, Path], dict[str, ModelInfo], Experiment]:
+    """Resolve and validate a system for export; return its FMUs, models and the experiment to export.
+
+    The experiment's step is ``step_size`` if given, else :func:`exchange_step` for a Jacobi
+    importer (``jacobi``), else the experiment's own; it is validated like a run of our master.
+    """
+    paths, models = _models(system, build_dir)
+    if step_size is None:
+        step_size = exchange_step(system, models, experiment) if jacobi else experiment.step_size
+    exported = replace(experiment, step_size=float(step_size), output_interval=None)
+    validate(system, exported, models)
+    return paths, models, exported
+
+
+def _resource_names(paths: Mapping[str, Path]) -> dict[Path, str]:
+    """A unique file name for each distinct FMU: its own name, numbered if two share one."""
+    names: dict[Path, str] = {}
+    for path in paths.values():
+        path = Path(path).resolve()
+        if path in names:
+            continue
+        stem, n = path.stem, 1
+        while f"{stem}.fmu" in names.values():
+            n += 1
+            stem = f"{path.stem}_{n}"
+        names[path] = f"{stem}.fmu"
+    return names
+
+
+def _format(value, port_type: str) -> str:
+    if port_type == "Real":
+        return repr(float(value))
+    if port_type == "Integer":
+        return str(int(value))
+    if port_type == "Boolean":
+        return "true" if value else "false"
+    return str(value)
+
+
+def _write_zip(entries: Mapping[str, bytes], target: Path) -> Path:
+    """A zip archive with sorted entries and fixed timestamps (byte-identical for equal input)."""
+    partial = atomic_path(target)
+    try:
+        with zipfile.ZipFile(partial, "w") as archive:
+            for filename in sorted(entries):
+                info = zipfile.ZipInfo(filename, date_time=_FIXED_ZIP_TIME)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.create_system = 3
+                info.external_attr = 0o644 << 16
+                archive.writestr(info, entries[filename])
+        partial.replace(target)
+    finally:
+        partial.unlink(missing_ok=True)
+    return target
+
+
+def _xml_bytes(root: ET.Element) -> bytes:
+    ET.indent(root)
+    buffer = io.BytesIO()
+    ET.ElementTree(root).write(buffer, encoding="UTF-8", xml_declaration=True)
+    return buffer.getvalue() + b"\n"
+
+
+def _unit_definitions(paths: Mapping[str, Path]) -> dict[str, dict[str, str]]:
+    """Every unit declared by the FMUs: name -> BaseUnit attributes (from modelDescription.xml)."""
+    units: dict[str, dict[str, str]] = {}
+    for path in sorted({Path(p).resolve() for p in paths.values()}):
+        with zipfile.ZipFile(path) as archive:
+            root = ET.fromstring(archive.read("modelDescription.xml"))
+        for unit in root.iterfind("UnitDefinitions/Unit"):
+            base = unit.find("BaseUnit")
+            attributes = {} if base is None else {k: v for k, v in base.attrib.items() if k in _BASE_UNITS}
+            units.setdefault(unit.get("name"), attributes)
+    return units
+
+
+# --- SSP -----------------------------------------------------------------------------------------
+
+
+def ssd_document(
+    system: System,
+    experiment: Experiment,
+    models: Mapping[str, ModelInfo],
+    sources: Mapping[str, str],
+    units: Mapping[str, Mapping[str, str]],
+    name: str = "robotrack",
+) -> bytes:
+    """``SystemStructure.ssd`` (SSP 1.0) for ``system``.
+
+    ``sources`` maps each instance to its FMU inside the package (``resources/X.fmu``),
+    ``units`` the unit names to their SI base-unit exponents.
+    """
+    for prefix, uri in PREFIXES.items():
+        ET.register_namespace(prefix, uri)
+
+    def ssd(tag):
+        return f"{{{SSD_NS}}}{tag}"
+
+    def ssc(tag):
+        return f"{{{SSC_NS}}}{tag}"
+
+    def ssv(tag):
+        return f"{{{SSV_NS}}}{tag}"
+
+    root = ET.Element(ssd("SystemStructureDescription"), version="1.0", name=name)
+    root.set("generationTool", f"robotrack {__version__}")
+    top = ET.SubElement(
+        root, ssd("System"), name=name, description="Robot track: trajectory, servo chain and plant"
+    )
+    elements = ET.SubElement(top, ssd("Elements"))
+    used_units = set()
+    for component in system.components:
+        info = models[component.name]
+        element = ET.SubElement(
+            elements,
+            ssd("Component"),
+            name=component.name,
+            type="application/x-fmu-sharedlibrary",
+            source=sources[component.name],
+            implementation="CoSimulation",
+        )
+        connectors = ET.SubElement(element, ssd("Connectors"))
+        for port in info.ports.values():
+            if port.causality not in ("input", "output"):
+                continue
+            connector = ET.SubElement(connectors, ssd("Connector"), name=port.name, kind=port.causality)
+            typed = ET.SubElement(connector, ssc(port.type))
+            if port.type == "Real" and port.unit:
+                typed.set("unit", port.unit)
+                used_units.add(port.unit)
+        if component.parameters:
+            bindings = ET.SubElement(element, ssd("ParameterBindings"))
+            binding = ET.SubElement(bindings, ssd("ParameterBinding"))
+            values = ET.SubElement(binding, ssd("ParameterValues"))
+            parameter_set = ET.SubElement(
+                values, ssv("ParameterSet"), version="1.0", name=f"{component.name}_parameters"
+            )
+            parameters = ET.SubElement(parameter_set, ssv("Parameters"))
+            for parameter, value in component.parameters.items():
+                port = info.ports[parameter]
+                entry = ET.SubElement(parameters, ssv("Parameter"), name=parameter)
+                ET.SubElement(entry, ssv(port.type), value=_format(value, port.type))
+    connections = ET.SubElement(top, ssd("Connections"))
+    for connection in system.connections:
+        source, _, output = connection.source.partition(".")
+        target, _, input_ = connection.target.partition(".")
+        ET.SubElement(
+            connections,
+            ssd("Connection"),
+            startElement=source,
+            startConnector=output,
+            endElement=target,
+            endConnector=input_,
+        )
+    if used_units:
+        units_node = ET.SubElement(root, ssd("Units"))
+        for unit in sorted(used_units):
+            node = ET.SubElement(units_node, ssc("Unit"), name=unit)
+            ET.SubElement(node, ssc("BaseUnit"), dict(units.get(unit, {})))
+    default = ET.SubElement(
+        root,
+        ssd("DefaultExperiment"),
+        startTime=repr(float(experiment.start_time)),
+        stopTime=repr(float(experiment.stop_time)),
+    )
+    annotations = ET.SubElement(default, ssd("Annotations"))
+    annotation = ET.SubElement(annotations, ssc("Annotation"), type="com.opensimulationplatform")
+    algorithm = ET.SubElement(annotation, f"{{{OSP_ANNOTATION_NS}}}Algorithm")
+    ET.SubElement(
+        algorithm,
+        f"{{{OSP_ANNOTATION_NS}}}FixedStepAlgorithm",
+        baseStepSize=repr(float(experiment.step_size)),
+    )
+    return _xml_bytes(root)
+
+
+def write_ssp(
+    system: System,
+    experiment: Experiment,
+    target: str | Path,
+    step_size: float | None = None,
+    build_dir: Path | None = None,
+) -> Path:
+    """Write ``system`` as an SSP 1.0 package; return its path.
+
+    The FMUs go under ``resources/`` (one file per distinct FMU); the DefaultExperiment has the
+    experiment's start and stop time and the step of :func:`prepare` (a tenth of the servo's
+    sample time unless ``step_size`` is given), also as libcosim's fixed-step annotation.
+    The package is reproducible: the same system and FMUs give the same bytes.
+    """
+    paths, models, exported = prepare(system, experiment, step_size, build_dir)
+    names = _resource_names(paths)
+    sources = {name: f"resources/{names[Path(path).resolve()]}" for name, path in paths.items()}
+    entries = {f"resources/{file}": path.read_bytes() for path, file in names.items()}
+    entries["SystemStructure.ssd"] = ssd_document(system, exported, models, sources, _unit_definitions(paths))
+    target = Path(target)
+    return _write_zip(entries, target)
+
+
+# --- OSP (libcosim's own format) -----------------------------------------------------------------
+
+
+def osp_document(
+    system: System, experiment: Experiment, models: Mapping[str, ModelInfo], sources: Mapping[str, str]
+) -> bytes:
+    """``OspSystemStructure.xml`` (libcosim, version 0.1) for ``system``."""
+
+    def osp(tag):  # the default namespace, declared on the root (ElementTree would add a prefix)
+        return tag
+
+    root = ET.Element("OspSystemStructure", xmlns=OSP_NS, version="0.1")
+    ET.SubElement(root, osp("StartTime")).text = repr(float(experiment.start_time))
+    ET.SubElement(root, osp("BaseStepSize")).text = repr(float(experiment.step_size))
+    ET.SubElement(root, osp("Algorithm")).text = "fixedStep"
+    simulators = ET.SubElement(root, osp("Simulators"))
+    for component in system.components:
+        simulator = ET.SubElement(
+            simulators, osp("Simulator"), name=component.name, source=sources[component.name]
+        )
+        if component.parameters:
+            initial = ET.SubElement(simulator, osp("InitialValues"))
+            for parameter, value in component.parameters.items():
+                port = models[component.name].ports[parameter]
+                entry = ET.SubElement(initial, osp("InitialValue"), variable=parameter)
+                ET.SubElement(entry, osp(port.type), value=_format(value, port.type))
+    connections = ET.SubElement(root, osp("Connections"))
+    for connection in system.connections:
+        pair = ET.SubElement(connections, osp("VariableConnection"))
+        for endpoint in (connection.source, connection.target):
+            instance, _, variable = endpoint.partition(".")
+            ET.SubElement(pair, osp("Variable"), simulator=instance, name=variable)
+    return _xml_bytes(root)
+
+
+def write_osp(
+    system: System,
+    experiment: Experiment,
+    directory: str | Path,
+    step_size: float | None = None,
+    build_dir: Path | None = None,
+) -> Path:
+    """Write ``OspSystemStructure.xml`` and the FMUs into ``directory``; return the XML's path."""
+    paths, models, exported = prepare(system, experiment, step_size, build_dir)
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    names = _resource_names(paths)
+    for path, file in names.items():
+        _copy(path, directory / file)
+    sources = {name: names[Path(path).resolve()] for name, path in paths.items()}
+    target = directory / "OspSystemStructure.xml"
+    partial = atomic_path(target)
+    try:
+        partial.write_bytes(osp_document(system, exported, models, sources))
+        partial.replace(target)
+    finally:
+        partial.unlink(missing_ok=True)
+    return target
+
+
+# --- FMU container (fmu-manipulation-toolbox) -----------------------------------------------------
+
+
+def write_container(
+    system: System,
+    experiment: Experiment,
+    target: str | Path,
+    step_size: float | None = None,
+    build_dir: Path | None = None,
+) -> Path:
+    """Write the closed loop as one FMI 2.0 co-simulation FMU; return its path.
+
+    fmu-manipulation-toolbox's FMU container embeds one FMU per instance (``servo.fmu``,
+    ``plant.fmu``, ...) and steps them one after the other ("sequential" mode) in the
+    Gauss-Seidel order of our master (the experiment's ``order``, or the one derived from the
+    connections: servo -> plant -> trajectory), each with the outputs just computed: at the
+    servo's sample time this is the sampled-data loop of SPEC section 6. Its internal step is
+    ``step_size`` (default: the experiment's); an importer's communication step must be a
+    whole multiple of it.
+
+    The container's variables are named as our master's result columns: every parameter is
+    exposed as ``instance.parameter`` (start value: the scenario's value, else the FMU's), every
+    output as ``instance.output`` (the outputs that feed a connection are exposed by the toolbox
+    as *local* variables under that name).
+    """
+    from fmu_manipulation_toolbox.container import FMUContainer, FMUContainerError
+
+    paths, models, exported = prepare(system, experiment, step_size, build_dir, jacobi=False)
+    order = list(experiment.order) if experiment.order else gauss_seidel_order(system, models)
+    linked = {c.source for c in system.connections}
+    target = Path(target)
+    with tempfile.TemporaryDirectory(prefix="robotrack_container_") as tmp:
+        folder = Path(tmp)
+        for name in order:
+            shutil.copyfile(paths[name], folder / f"{name}.fmu")
+        container = FMUContainer(target.stem, folder, fmi_version=2)
+        for name in order:
+            container.get_fmu(f"{name}.fmu")
+        for connection in system.connections:
+            source, _, output = connection.source.partition(".")
+            destination, _, input_ = connection.target.partition(".")
+            container.add_link(f"{source}.fmu", output, f"{destination}.fmu", input_)
+        for name in order:
+            for port in models[name].ports.values():
+                if port.causality == "output" and f"{name}.{port.name}" not in linked:
+                    container.add_output(f"{name}.fmu", port.name, f"{name}.{port.name}")
+        for component in system.components:
+            for parameter, value in component.parameters.items():
+                port = models[component.name].ports[parameter]
+                container.add_start_value(f"{component.name}.fmu", parameter, _format(value, port.type))
+        container.add_implicit_rule(auto_input=False, auto_output=False, auto_link=False, auto_parameter=True)
+        built = folder / "container.fmu"
+        # The toolbox warns that the loop servo <-> plant is initialized without the loop's values
+        # (true, and harmless: both start at rest) and that the sequential order is not its
+        # topological one (trajectory first): servo -> plant -> trajectory is meant, as in our
+        # master. Its errors still show.
+        toolbox_log = logging.getLogger("fmu_manipulation_toolbox")
+        level = toolbox_log.level
+        toolbox_log.setLevel(logging.ERROR)
+        try:
+            container.make_fmu(built.name, step_size=exported.step_size, sequential=True)
+        except FMUContainerError as error:
+            raise ExportError(f"fmu-manipulation-toolbox refused the container: {error}") from None
+        finally:
+            toolbox_log.setLevel(level)
+        _copy(built, target)
+    return target
+
+
+# --- FMI Cross-Check layout -----------------------------------------------------------------------
+
+
+def _cell(value, port_type: str) -> str:
+    """A CSV value: Booleans as 1/0 (what CSV readers, fmpy's among them, parse), else as _format."""
+    if port_type == "Boolean":
+        return "1" if value else "0"
+    return _format(value, port_type)
+
+
+def _table(time, ports, values: Mapping[str, object], hold: bool) -> str:
+    """One CSV of the cross-check: a quoted header (``time`` first), full-precision values.
+
+    With ``hold``, the signals are sample-and-hold (a value set at t_k holds over
+    [t_k, t_k+1)): the cross-check rules write such a step as two rows at t_k, the value before
+    and the value after, so that an importer taking the right-hand value at a discontinuity
+    (fmpy does) sets what our master set.
+    """
+    rows: list[list[str]] = []
+    for i, t in enumerate(time):
+        row = [repr(float(t)), *(_cell(values[p.name][i], p.type) for p in ports)]
+        if hold and rows and row[1:] != rows[-1][1:]:
+            rows.append([row[0], *rows[-1][1:]])
+        rows.append(row)
+    header = ",".join(f'"{name}"' for name in ["time", *(p.name for p in ports)])
+    return "\n".join([header, *(",".join(row) for row in rows)]) + "\n"
+
+
+def _input_signal(result, source: str, target: str, order: list[str]):
+    """What ``target`` saw at its input over each step [t_k, t_k+1) of a Gauss-Seidel run.
+
+    A source that steps before the target in the macro step has already moved on to t_k+1:
+    the target took its output recorded at t_k+1 (the servo's torque, applied by the plant over
+    [t_k, t_k+1)). A source that steps after it gave its output at t_k. The last row (t_n) is
+    not stepped from; it repeats the last value.
+    """
+    values = result[source]
+    if order.index(source.partition(".")[0]) < order.index(target):
+        values = np.concatenate([values[1:], values[-1:]])
+    return values
+
+
+def _write_text(path: Path, text: str) -> None:
+    partial = atomic_path(path)
+    try:
+        partial.write_text(text)
+        partial.replace(path)
+    finally:
+        partial.unlink(missing_ok=True)
+
+
+def _copy(source: Path, target: Path) -> None:
+    partial = atomic_path(target)
+    try:
+        shutil.copyfile(source, partial)
+        partial.replace(target)
+    finally:
+        partial.unlink(missing_ok=True)
+
+
+_CROSSCHECK_README = """{model}: {description}
+
+Exported by robotrack {version} with PythonFMU. At run time the FMU needs a Python 3 with its
+standard library (a non-Python host on Linux: LD_PRELOAD the libpython3.X.so.1.0; on Windows:
+python3X.dll on PATH).
+
+Reference: the closed loop TrajectoryGenerator -> ServoChain -> TrackPlant at the FMUs' start
+values, stepped Gauss-Seidel (servo, plant, trajectory) at StepSize by robotrack's master.
+{inputs}"""
+
+
+def write_crosscheck(
+    directory: str | Path,
+    stop_time: float = 2.0,
+    build_dir: Path | None = None,
+    tool: str = "robotrack",
+    platform: str = "linux64",
+) -> list[Path]:
+    """Write our FMUs in the FMI Cross-Check layout under ``directory``; return the model folders.
+
+    Layout (FMI Cross-Check rules, the ``fmus`` tree of a vendor repository)::
+
+        DIRECTORY/fmus/2.0/cs/linux64/robotrack/<version>/<Model>/
+            <Model>.fmu        the FMU
+            <Model>_ref.opt    StartTime, StopTime, StepSize, RelTol
+            <Model>_in.csv     the inputs over time (models with inputs)
+            <Model>_ref.csv    the reference outputs
+            ReadMe.txt         what the reference is and how it was made
+
+    An importer runs each FMU alone, at its start values (the format has no parameters), so the
+    reference is the closed loop of the three FMUs with no parameter set: the paper's 17.5 in
+    move with the acceleration smoother (tau = 0.05 s), as the TrajectoryGenerator's start
+    values have it, run by our master Gauss-Seidel at the servo's sample time. Each FMU's
+    ``_in.csv`` holds the inputs the loop gave it, its ``_ref.csv`` the outputs it answered:
+    fed with those inputs at StepSize, the FMU alone reproduces them to rounding (fmpy: the
+    servo and the trajectory exactly, the plant within 1e-15 relative, from the step sizes
+    that fmpy computes at the input events).
+    """
+    base = default_system()
+    system = replace(base, components=tuple(replace(c, parameters={}) for c in base.components))
+    paths, models = _models(system, build_dir)
+    step = min(_sample_times(system, models))
+    experiment = Experiment(stop_time=float(stop_time), step_size=step)
+    validate(system, experiment, models)
+    result = simulate(system, experiment, build_dir=build_dir)
+    order = list(result.order)
+    feeds = {c.target: c.source for c in system.connections}
+    root = Path(directory) / "fmus" / "2.0" / "cs" / platform / tool / __version__
+    folders = []
+    for component in system.components:
+        info = models[component.name]
+        model = info.model_identifier
+        folder = root / model
+        folder.mkdir(parents=True, exist_ok=True)
+        _copy(paths[component.name], folder / f"{model}.fmu")
+        _write_text(
+            folder / f"{model}_ref.opt",
+            f"StartTime, {float(experiment.start_time)!r}\nStopTime, {float(stop_time)!r}\n"
+            f"StepSize, {step!r}\nRelTol, 1e-06\n",
+        )
+        inputs = [p for p in info.ports.values() if p.causality == "input"]
+        outputs = [p for p in info.ports.values() if p.causality == "output"]
+        if inputs:
+            values = {}
+            for port in inputs:
+                source = feeds[f"{component.name}.{port.name}"]
+                values[port.name] = _input_signal(result, source, component.name, order)
+            _write_text(folder / f"{model}_in.csv", _table(result.time, inputs, values, hold=True))
+        values = {p.name: result[f"{component.name}.{p.name}"] for p in outputs}
+        _write_text(folder / f"{model}_ref.csv", _table(result.time, outputs, values, hold=False))
+        with zipfile.ZipFile(paths[component.name]) as archive:
+            description = ET.fromstring(archive.read("modelDescription.xml")).get("description", "")
+        note = (
+            f"{model}_in.csv: sample-and-hold inputs; a step is two rows at the same time (the value\n"
+            "before, then after): set the value after the step.\n"
+            if inputs
+            else ""
+        )
+        _write_text(
+            folder / "ReadMe.txt",
+            _CROSSCHECK_README.format(model=model, description=description, version=__version__, inputs=note),
+        )
+        folders.append(folder)
+    return folders
+
+
+# --- the command line ----------------------------------------------------------------------------
+
+
+def _parse_sets(items: list[str]) -> dict:
+    from .cli import parse_value  # cli imports this module; import it when a command runs
+
+    values = {}
+    for item in items:
+        key, equals, text = item.partition("=")
+        if not equals or "." not in key:
+            raise ScenarioError(f"--set {item!r}: expected INSTANCE.PARAM=VALUE, e.g. servo.kd=1.92")
+        values[key.strip()] = parse_value(text.strip())
+    return values
+
+
+def _system(args) -> tuple[System, Experiment]:
+    if args.scenario:
+        system, experiment = load_scenario(args.scenario)
+    else:
+        system, experiment = default_system(), Experiment()
+    if getattr(args, "stop_time", None) is not None:
+        experiment = replace(experiment, stop_time=args.stop_time)
+    return system.with_parameters(_parse_sets(args.set)), experiment
+
+
+def _describe_step(path: Path, experiment: Experiment, note: str) -> None:
+    step = experiment.step_size
+    print(f"{path}: stop time {experiment.stop_time:g} s, communication step {step:g} s ({note})")
+
+
+def _command_ssp(args) -> int:
+    system, experiment = _system(args)
+    target = write_ssp(system, experiment, args.output, step_size=args.step_size)
+    with zipfile.ZipFile(target) as archive:
+        ssd = ET.fromstring(archive.read("SystemStructure.ssd"))
+    step = float(ssd.find(f".//{{{OSP_ANNOTATION_NS}}}FixedStepAlgorithm").get("baseStepSize"))
+    print(f"{target}: SSP 1.0, {len(system.components)} components ({', '.join(system.names())}), "
+          f"{len(system.connections)} connections")  # fmt: skip
+    _describe_step(
+        target,
+        replace(experiment, step_size=step),
+        "a Jacobi importer adds one step of delay between servo and plant",
+    )
+    return 0
+
+
+def _command_osp(args) -> int:
+    system, experiment = _system(args)
+    target = write_osp(system, experiment, args.output, step_size=args.step_size)
+    step = float(ET.parse(target).getroot().findtext(f"{{{OSP_NS}}}BaseStepSize"))
+    print(f"{target}: libcosim OspSystemStructure 0.1 and {len(set(resolve_fmus(system).values()))} FMUs")
+    _describe_step(target, replace(experiment, step_size=step), "libcosim's fixed-step algorithm is Jacobi")
+    return 0
+
+
+def _command_container(args) -> int:
+    system, experiment = _system(args)
+    target = write_container(system, experiment, args.output, step_size=args.step_size)
+    step = args.step_size if args.step_size is not None else experiment.step_size
+    print(f"{target}: FMU container of {', '.join(system.names())}, internal step {step:g} s, "
+          "Gauss-Seidel (sequential) inside")  # fmt: skip
+    return 0
+
+
+def _command_crosscheck(args) -> int:
+    folders = write_crosscheck(args.output, stop_time=args.stop_time if args.stop_time is not None else 2.0)
+    for folder in folders:
+        print(folder)
+    return 0
+
+
+def add_commands(subparsers) -> None:
+    """Register ``robotrack export {ssp,osp,container,crosscheck}``."""
+    export = subparsers.add_parser(
+        "export", help="export the system for third-party tools: SSP, OSP, FMU container, FMI cross-check"
+    )
+    formats = export.add_subparsers(dest="format", required=True)
+
+    def system_arguments(parser, step_help):
+        parser.add_argument(
+            "scenario", nargs="?", help="TOML scenario file (default: the built-in robot track)"
+        )
+        parser.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE",
+                            help="override a parameter (SI), e.g. servo.kd=1.92; repeatable")  # fmt: skip
+        parser.add_argument("--step-size", type=float, help=step_help)
+        parser.add_argument("--stop-time", type=float, help="stop time of the DefaultExperiment [s]")
+
+    jacobi_step = "communication step [s] (default: the smallest sample_time / 10, for Jacobi importers)"
+    ssp = formats.add_parser("ssp", help="an SSP 1.0 package (SystemStructure.ssd, FMUs under resources/)")
+    ssp.add_argument("output", metavar="OUT.ssp")
+    system_arguments(ssp, jacobi_step)
+    ssp.set_defaults(handler=_command_ssp)
+
+    osp = formats.add_parser("osp", help="libcosim's OspSystemStructure.xml with the FMUs, in a folder")
+    osp.add_argument("output", metavar="DIR")
+    system_arguments(osp, jacobi_step)
+    osp.set_defaults(handler=_command_osp)
+
+    container = formats.add_parser("container", help="the closed loop as one FMU (FMU container)")
+    container.add_argument("output", metavar="OUT.fmu")
+    system_arguments(container, "internal step [s] (default: the scenario's step, 1 ms)")
+    container.set_defaults(handler=_command_container)
+
+    crosscheck = formats.add_parser(
+        "crosscheck", help="the FMUs in the FMI Cross-Check layout, with references"
+    )
+    crosscheck.add_argument("output", metavar="DIR")
+    crosscheck.add_argument("--stop-time", type=float, help="length of the reference runs [s] (default 2)")
+    crosscheck.set_defaults(handler=_command_crosscheck)
