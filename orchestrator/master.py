@@ -274,7 +274,7 @@ def simulate(
     paths = resolve_fmus(system, build_dir)
     models = {name: model_info(path) for name, path in paths.items()}
     multiples = validate(system, experiment, models)
-    parameters = _parameter_values(system, models)
+    parameters = parameter_values(system, models)
     if experiment.algorithm == "gauss-seidel":
         order = list(experiment.order) if experiment.order else gauss_seidel_order(system, models)
     else:
@@ -359,7 +359,7 @@ def _result(rows, columns, order, experiment, parameters) -> Result:
     return Result(rows, units, tuple(order), experiment.algorithm, parameters)
 
 
-def _parameter_values(system: System, models: Mapping[str, ModelInfo]) -> dict[str, dict[str, object]]:
+def parameter_values(system: System, models: Mapping[str, ModelInfo]) -> dict[str, dict[str, object]]:
     """Each component's parameters as run: the scenario's values over the FMU's start values."""
     parse = {"Real": float, "Integer": int, "Boolean": lambda s: s in ("true", "1"), "String": str}
     values = {}

@@ -1,0 +1,332 @@
+"""``robotrack reproduce``: the experiments' metrics on known answers, the report and the command.
+
+The report is generated once (module fixture) on the short configuration ``QUICK`` through the
+command line, its Markdown tables are parsed back, and their model numbers compared with the
+numbers computed from the same run.
+"""
+
+import contextlib
+import io
+import math
+import re
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchestrator import analysis as an
+from orchestrator import reproduce as rp
+from orchestrator.cli import main
+from orchestrator.master import Result
+
+T = 1e-3
+COUNT = 0.57755e-3 * 0.0254  # m per encoder count (SPEC section 2)
+ON_TARGET = 6817  # counts: the target lies on an encoder count
+TARGET = ON_TARGET * COUNT  # m, about 0.1 m
+
+
+def synthetic_result(done, counts, end_effector=None, duration=3.0):
+    """A Result with the columns and parameters measure_move reads, sampled every 1 ms."""
+    time = np.arange(round(duration / T) + 1) * T
+    dtype = [
+        ("time", float),
+        ("trajectory.done", bool),
+        ("servo.encoder_counts", np.int32),
+        ("servo.error_counts", float),
+        ("plant.end_effector_position", float),
+    ]
+    rows = np.zeros(len(time), dtype=dtype)
+    rows["time"] = time
+    rows["trajectory.done"] = done(time)
+    rows["servo.encoder_counts"] = counts(time)
+    rows["servo.error_counts"] = np.where(time < 0.5, 3.0, 0.0)
+    rows["plant.end_effector_position"] = TARGET if end_effector is None else end_effector(time)
+    parameters = {
+        "trajectory": {"start_position": 0.0, "distance": TARGET, "move_start": 0.0},
+        "servo": {"travel_per_count": COUNT},
+    }
+    return Result(rows, parameters=parameters)
+
+
+MOTION = rp.Motion(0.0, TARGET)
+
+
+def test_a_pure_sine_after_completion_gives_its_peak_to_peak_and_never_settles():
+    # done from t = 1 s; the encoder rings 10 counts at 5 Hz around the target: samples every 1 ms
+    # hit the crests (t - 1 = 0.05 + 0.1 n), so the peak-to-peak is exactly 20 counts. 10 counts is
+    # 0.147 mm, outside the 0.1 mm band, and the record ends on a crest (2.95 s): no settling time.
+    def ring(t):
+        return ON_TARGET + np.rint(np.where(t >= 1.0, 10.0 * np.sin(2 * np.pi * 5 * (t - 1.0)), 0.0))
+
+    def swing(t):
+        return TARGET + 5e-4 * np.sin(2 * np.pi * 5 * t)
+
+    result = synthetic_result(lambda t: t >= 1.0, ring, swing, duration=2.95)
+    run = rp.measure_move(result, "rigid", "ORG", MOTION)
+    np.testing.assert_allclose(run.metrics.motion_time, 1.0, rtol=1e-12)
+    np.testing.assert_allclose(run.vibration, 20 * COUNT, rtol=1e-9)
+    assert run.settling is None
+    assert rp.detail_row(run)[5] == "did not settle in the record"
+    np.testing.assert_allclose(run.peak_following_error, 3 * COUNT, rtol=1e-12)
+    end_effector = rp.measure_move(result, "compliant", "ORG", MOTION, "plant.end_effector_position")
+    np.testing.assert_allclose(end_effector.vibration, 1e-3, rtol=1e-9, err_msg="2 x 0.5 mm")
+    np.testing.assert_allclose(end_effector.at_completion, 0.0, atol=1e-15, err_msg="sin(2 pi 5 * 1) = 0")
+
+
+def test_a_command_that_never_completes_is_reported_as_such():
+    result = synthetic_result(lambda t: np.zeros_like(t, dtype=bool), lambda t: np.full(len(t), ON_TARGET))
+    run = rp.measure_move(result, "rigid", "AC smoother", MOTION)
+    assert run.metrics.motion_time is None and run.vibration is None and run.settling is None
+    assert run.at_completion is None and run.after_window is None
+    row = rp.detail_row(run)
+    assert row[3] == "never completed" and row[4] == "n/a (never completed)" and row[5] == "n/a"
+    assert rp.repeatability([run], "at completion") is None
+
+
+def test_settling_time_of_a_step_into_the_band():
+    # 20 counts (0.29 mm) off until t = 1.2 s, then on the target: settles 0.2 s after completion at 1 s
+    result = synthetic_result(lambda t: t >= 1.0, lambda t: np.where(t < 1.2, ON_TARGET + 20, ON_TARGET))
+    run = rp.measure_move(result, "rigid", "ORG", MOTION)
+    np.testing.assert_allclose(run.settling, 0.2, rtol=1e-9)
+    np.testing.assert_allclose(run.vibration, 20 * COUNT, rtol=1e-9)
+    np.testing.assert_allclose(run.at_completion, 20 * COUNT, rtol=1e-9)
+    np.testing.assert_allclose(run.after_window, 0.0, atol=1e-15)
+
+
+def test_repeatability_range_and_three_sigma():
+    stats = rp.Repeatability("rigid", "ORG", "at completion", (0.0, 1e-3, 2e-3))
+    np.testing.assert_allclose(stats.range, 2e-3, rtol=1e-12)
+    np.testing.assert_allclose(stats.three_sigma, 3e-3, rtol=1e-12, err_msg="sample std of (0, 1, 2) is 1")
+
+
+def test_throughput_loss_of_the_papers_figures():
+    # paper: 7.1 s/h at 120 wafers/h is 7.1 / 120 = 0.0592 s per wafer, 7.1 / 3600 = 0.197 % of an hour
+    seconds, percent = rp.throughput_loss(7.1 / 120, 120.0)
+    np.testing.assert_allclose((seconds, percent), (7.1, 100 * 7.1 / 3600), rtol=1e-12)
+    np.testing.assert_allclose(rp.throughput_loss(0.1, 120.0, 2)[0], 24.0, rtol=1e-12)
+
+
+def test_smoother_tail_formula():
+    # a = 100 in/s^2, tau = 0.05 s, one count: 0.05 ln(2.54 * 0.0025 / 1.4670e-5) = 0.3035 s, plus the
+    # raw S-curve's last jerk segment (6 * 1.4670e-5 / 508)^(1/3) = 0.00557 s
+    tail = rp.smoother_tail(2.54, 0.05, COUNT, 508.0)
+    np.testing.assert_allclose(
+        tail, 0.05 * math.log(2.54 * 0.0025 / COUNT) + (6 * COUNT / 508) ** (1 / 3), rtol=1e-12
+    )
+    np.testing.assert_allclose(tail, 0.309, atol=1e-3)
+    with pytest.raises(ValueError, match="is within the tolerance"):
+        rp.smoother_tail(2.54, 0.05, 0.01, 508.0)
+
+
+def test_formatting_helpers():
+    assert rp.fmt(None) == "n/a" and rp.fmt(None, missing="never") == "never"
+    assert rp.fmt(114.338) == "114" and rp.fmt(0.1701) == "0.170" and rp.fmt(0.000791) == "0.000791"
+    assert rp.difference(0.17, 0.16, 2, relative=False) == "+0.010"
+    assert rp.difference(0.5, 1.0) == "-0.500 (-50.0 %)" and rp.difference(None, 1.0) == "n/a"
+    assert rp.improvement(0.5, 1.0) == 50.0 and rp.improvement(None, 1.0) is None
+    assert rp.verdict(20.0, 23.0, 10.0) == "reproduced"
+    assert rp.verdict(90.0, 45.0, 10.0) == "direction reproduced, size not"
+    assert rp.verdict(0.08, 0.16, 0.03, direction=False) == "not reproduced"
+    assert rp.quote(0.79) == "0.79"
+
+
+def test_rendering_escapes_and_keeps_every_block():
+    table = rp.Table(
+        "Table 9: x",
+        ("quantity", "paper", "this model", "difference", "reason"),
+        (("a|b", "1", "<2>", "+1", "**bold** `code`"),),
+    )
+    blocks = [
+        ("h1", "T"),
+        ("p", "a < b"),
+        ("list", ["one"]),
+        ("image", ("alt", "figures/x.png")),
+        ("table", table),
+    ]
+    markdown = rp.render_markdown(blocks)
+    assert "| a\\|b | 1 | <2> | +1 | **bold** `code` |" in markdown and "![alt](figures/x.png)" in markdown
+    page = rp.render_html(blocks)
+    assert "<p>a &lt; b</p>" in page and "<td>&lt;2&gt;</td>" in page and "<td>a|b</td>" in page
+    assert "<strong>bold</strong> <code>code</code>" in page and '<img src="figures/x.png" alt="alt">' in page
+    with pytest.raises(ValueError, match="unknown block kind 'h9'"):
+        rp.render_markdown([("h9", "x")])
+
+
+def test_bad_output_folders_are_refused_with_a_clear_message(tmp_path, capsys):
+    a_file = tmp_path / "report.txt"
+    a_file.write_text("not a folder")
+    assert main(["reproduce", "--out", str(a_file)]) == 2
+    assert f"--out {a_file}: is a file, not a folder" in capsys.readouterr().err
+    assert main(["reproduce", "--out", str(a_file / "sub")]) == 2
+    assert f"{a_file} is a file, so the folder cannot be created" in capsys.readouterr().err
+    assert a_file.read_text() == "not a folder"
+    with pytest.raises(ValueError, match="is a file, not a folder"):
+        rp.write_report(None, a_file)
+
+
+# --- the report, made once on the short configuration --------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def report(build_dir, tmp_path_factory):
+    """Run ``robotrack reproduce --out DIR`` on QUICK; return (folder, stdout, the data)."""
+    out = tmp_path_factory.mktemp("report") / "reproduce"
+    captured = {}
+    original = rp.reproduce
+
+    def recording(config, build_dir=None, progress=None):
+        captured["data"] = original(config, build_dir, progress)
+        return captured["data"]
+
+    stdout = io.StringIO()
+    with pytest.MonkeyPatch.context() as patch, contextlib.redirect_stdout(stdout):
+        patch.setattr(rp, "FULL", rp.QUICK)
+        patch.setattr(rp, "reproduce", recording)
+        code = main(["reproduce", "--out", str(out)])
+    assert code == 0
+    return out, stdout.getvalue(), captured["data"]
+
+
+def parse_tables(markdown: str) -> dict[str, list[dict[str, str]]]:
+    """Every '**title**' followed by a pipe table, as title -> rows of {column: cell}."""
+    lines = markdown.splitlines()
+    tables = {}
+    for i, line in enumerate(lines):
+        title = re.fullmatch(r"\*\*(.+)\*\*", line)
+        if not title or i + 2 >= len(lines) or not lines[i + 2].startswith("|"):
+            continue
+        block = []
+        for row in lines[i + 2 :]:
+            if not row.startswith("|"):
+                break
+            block.append([c.strip().replace("\\|", "|") for c in re.split(r"(?<!\\)\|", row)[1:-1]])
+        header, separator, *rows = block
+        assert all(set(c) == {"-"} for c in separator), title.group(1)
+        assert all(len(r) == len(header) for r in rows), f"{title.group(1)}: ragged rows"
+        tables[title.group(1)] = [dict(zip(header, r, strict=True)) for r in rows]
+    return tables
+
+
+def table(tables, prefix):
+    (title,) = [t for t in tables if t.startswith(prefix)]
+    return tables[title]
+
+
+def test_report_files_are_written_atomically(report):
+    out, _, _ = report
+    assert (out / "report.md").stat().st_size > 5000 and (out / "report.html").stat().st_size > 5000
+    figures = sorted(p.name for p in (out / "figures").glob("*.png"))
+    assert figures == sorted(
+        f"{name}.png"
+        for name in (
+            "root_locus",
+            "step_response",
+            "commanded_vs_measured",
+            "residual_vibration",
+            "acceleration_smoother",
+            "breakaway",
+            "constant_speed",
+            "motion_time",
+        )
+    )
+    assert all((out / "figures" / name).stat().st_size > 10_000 for name in figures)
+    assert not list(out.rglob("*.part")), "no temporary file is left behind"
+
+
+def test_every_comparison_table_has_paper_model_difference_and_reason(report):
+    out, _, _ = report
+    tables = parse_tables((out / "report.md").read_text())
+    titles = [t for t in tables if t.startswith("Table ")]
+    assert [t.split(":")[0] for t in titles] == [f"Table {i}" for i in range(1, 8)]
+    for title in titles:
+        columns = list(tables[title][0])
+        for word in ("paper", "this model", "difference", "reason"):
+            assert any(word in c for c in columns), f"{title}: no '{word}' column in {columns}"
+        model = [c for c in columns if c.startswith("this model")]
+        assert all(row[c] for row in tables[title] for c in model), f"{title}: empty model cell"
+    assert any(t.startswith("Detail: every move") for t in tables)
+
+
+def test_the_tables_hold_the_numbers_computed_in_the_run(report):
+    out, _, data = report
+    tables = parse_tables((out / "report.md").read_text())
+    parameters = {row["quantity"]: row for row in table(tables, "Table 1:")}
+    assert parameters["a1 from Table I with eq. (4) [lb.in.s^2]"]["this model"] == rp.fmt(
+        an.inertia_from_table(), 4
+    )
+    assert parameters["a1 from Table I with eq. (4) [lb.in.s^2]"]["paper"] == "0.0291"  # paper, eq. (4)
+
+    damping = {row["gains, domain"]: row for row in table(tables, "Table 2:")}
+    assert len(damping) == 8
+    expected = an.closed_loop(an.ORIGINAL, data.chain).damping_ratio
+    assert damping["galil, KD 0.96, continuous"]["this model zeta"] == rp.fmt(expected, 3)
+    assert damping["galil, KD 0.96, continuous"]["paper zeta"] == "0.16"  # paper, root-cause analysis
+
+    vibration = table(tables, "Table 4:")
+    assert len(vibration) == len(data.config.cases) * len(rp.plants(data.config))
+    rigid_org = [
+        r
+        for r in vibration
+        if r["case"] == "ORG" and r["this model: plant, measured on"].startswith("rigid (")
+    ]
+    mean = np.mean([r.vibration for r in data.select("rigid", "ORG")])
+    assert rigid_org[0]["this model [mm]"] == rp.fmt(mean * 1e3)
+    assert rigid_org[0]["paper track 1 / 2 [mm]"] == "1.35 / 0.79"  # paper, Table III
+
+    times = {row["quantity"]: row for row in table(tables, "Table 5:")}
+    org = np.mean([r.metrics.motion_time for r in data.select("rigid", "ORG")])
+    smoothed = np.mean([r.metrics.motion_time for r in data.select("rigid", "AC smoother")])
+    assert times["increase of the mean commanded motion time [%]"]["this model"] == rp.fmt(
+        100 * (smoothed / org - 1), 3
+    )
+    assert times["increase of the mean commanded motion time [%]"]["paper"] == "3.45"
+
+
+def test_the_command_sweep_agrees_with_the_co_simulated_completion(report):
+    _, _, data = report
+    first = data.config.motions[0]
+    for case in data.config.cases:
+        run = next(r for r in data.runs if r.plant == "rigid" and r.case == case.label and r.motion == first)
+        swept = rp.command_completion(data.commands[case.smoother], COUNT)
+        np.testing.assert_allclose(swept, run.metrics.motion_time, rtol=1e-12, err_msg=case.label)
+
+
+def test_the_analysis_tables_follow_the_chain_they_are_given():
+    # no figure is typed in: another plant damping gives other damping ratios in Table 2
+    heavier = replace(an.DEFAULT_CHAIN, damping=20 * an.DEFAULT_CHAIN.damping)
+    blocks = rp.analysis_section(heavier)
+    rows = next(b[1] for b in blocks if b[0] == "table" and b[1].title.startswith("Table 2:")).rows
+    galil = next(r for r in rows if r[0] == "galil, KD 0.96, continuous")
+    assert galil[2] == rp.fmt(an.closed_loop(an.ORIGINAL, heavier).damping_ratio, 3)
+    assert galil[2] != rp.fmt(an.closed_loop(an.ORIGINAL).damping_ratio, 3)
+
+
+def test_html_holds_the_same_tables_and_figures(report):
+    out, _, _ = report
+    markdown, page = (out / "report.md").read_text(), (out / "report.html").read_text()
+    assert page.count("<table>") == len(parse_tables(markdown))
+    sources = re.findall(r'<img src="([^"]+)"', page)
+    assert len(sources) == 8 and all((out / s).is_file() for s in sources)
+    assert page.startswith("<!DOCTYPE html>") and page.rstrip().endswith("</html>")
+
+
+def test_the_command_prints_the_main_tables(report):
+    out, stdout, _ = report
+    for title in ("Table 2: damping ratio", "Table 4: Table III side by side", "Table 5: motion time"):
+        assert title in stdout
+    assert f"report: {out / 'report.md'} and {out / 'report.html'}" in stdout
+
+
+def test_simulation_count_matches_the_progress_ticks(report, build_dir):
+    _, _, data = report
+    ticks = []
+    config = replace(
+        rp.QUICK,
+        motions=rp.QUICK.motions[:1],
+        repeat_distances=rp.QUICK.repeat_distances[:1],
+        compliant=False,
+        breakaway_spacing=16 * 0.0254,
+    )
+    rp.reproduce(config, Path(build_dir), ticks.append)
+    assert len(ticks) == rp.simulation_count(config) and rp.simulation_count(data.config) > len(ticks)
