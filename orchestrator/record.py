@@ -1,0 +1,443 @@
+"""A synthetic identification log: the FMUs in closed loop, logged as a real track's controller logs.
+
+What it does (``robotrack record``): the default system (S-curve -> PID + DAC + amplifier ->
+rigid track, SPEC section 6) runs a sequence of moves, forward and backward, short and long, at
+several speeds, through :func:`orchestrator.simulate`. Each move is one ``simulate()`` call; the
+next call starts where the last one ended (the plant's ``theta_start`` / ``omega_start``, the
+trajectory's ``start_position``, and a time axis that continues). What is recorded is what a
+motion controller's data logger sees at its sample instants ``t_k``:
+
+- the motor angle as the encoder reports it, ``y_k / encoder_resolution`` (quantised to
+  1/636.62 rad: the encoder count at ``t_k``);
+- the motor torque that the DAC puts out at ``t_k`` and holds over ``[t_k, t_k + T)``, times a
+  gain (1 = a calibrated torque measurement), plus white Gaussian noise whose standard deviation
+  is a fraction of the RMS torque of the record (a current or torque measurement is never exact);
+- one controller sample in ``log_interval / T`` (the paper's 250 Hz logger on the 1 kHz loop),
+  or, with ``average_torque``, the torque averaged over the log interval (a logger that filters
+  before it decimates; the angle is still the count at the log instant).
+
+Why the averaging matters. The derivative term of the PID (4 * KD / T) turns each encoder count
+of change in the following error into about 0.2 N.m of torque for one servo sample, so the DAC
+torque jitters by more than the whole friction torque (0.17 N.m RMS from sample to sample while
+moving, against 0.075 N.m of friction). Its pattern follows the encoder counts per servo sample,
+which repeats with the speed, so one sample in four sees a biased share of it: measured, the
+logged torque's mean over the paper's 5000 count/s stretch is off by 0.02 to 0.03 lb.in (3 to 4 %
+of the friction), and moves at 7.5 counts per servo sample (4.3 in/s), whose jitter alternates
+with a period of two samples, drove the identified a2 to 0. The track is nearly an integrator
+(a1 / a2 = 4.9 s), so a free-run model driven by that torque drifts. A log at the servo rate, or
+an averaging logger, does not have it (the identifier's tests measure both).
+
+The plant's friction follows the paper's Figure 4 rather than eq. (3): it depends on the direction
+(``friction_asymmetry``: 0.56 lb.in forward, 0.76 backward on average, so (0.76 - 0.56) /
+(0.76 + 0.56) = 0.15) and varies along the track (``friction_ripple``: the paper's peak 0.855 lb.in
+against the 0.76 lb.in backward average is +12 %; the period of the variation, 5 in, is an
+assumption: Figure 4 samples one point per inch). The identifier's model has one Coulomb
+friction, so a log from here carries the kind of model error that a real track's log has.
+
+In the result rows of the master, row ``j`` (time ``t_j``) holds the servo's sample taken at
+``t_{j-1}`` (an FMU's outputs after doStep(t, h) are its values at t + h, and the servo's are the
+sample taken at t, held), so a log sample at ``t_k`` is row ``k + 1``'s ``servo.torque`` and
+``servo.encoder_counts``, and row ``k``'s ``plant.theta`` (the true angle).
+
+One consequence of chaining the moves: the servo's state (integral, previous error) starts from
+zero at each move, as it does in every ``simulate()``; the derivative term then sees the residual
+error of the last move as a step, a short torque pulse at the start of the move. It is real torque
+that the plant receives and the log records, so the log stays a consistent input-output record.
+
+Units: SI (s, N.m, rad, m, m/s). The CSV has the columns ``time``, ``torque``, ``theta``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType
+
+import numpy as np
+
+from fmus.trajectory_generator import scurve_durations
+
+from .master import simulate
+from .results import write_csv
+from .system import Experiment, ScenarioError, Value, default_system
+
+INCH = 0.0254  # m
+LB_IN = 0.1129848290276167  # N.m per lb.in (SPEC section 2)
+CONTROLLER_SAMPLE_TIME = 1e-3  # s, the servo's T (SPEC section 2)
+#: the log's column names, as :mod:`orchestrator.identify` reads them by default
+COLUMNS = ("time", "torque", "theta")
+
+#: the plant's friction as in the paper's Figure 4 (see the module docstring)
+FIGURE_4_FRICTION = MappingProxyType(
+    {"friction_asymmetry": 0.15, "friction_ripple": 0.12, "friction_ripple_period": 5.0 * INCH}
+)
+
+
+@dataclass(frozen=True)
+class Move:
+    """One S-curve move: signed ``distance`` [m] at ``max_velocity`` [m/s], then ``dwell`` [s] at rest."""
+
+    distance: float
+    max_velocity: float
+    dwell: float = 0.5
+
+
+#: the paper's slow constant-speed move for the direct measurement of a2 (section 3, Figure 5):
+#: 5000 count/s, i.e. 5000 / 636.62 rad/s times the track travel per radian
+SLOW_SPEED = 5000.0 * 0.57755e-3 * INCH  # m/s (2.89 in/s)
+#: forward and backward, end to end (17.5 in) and short, at 10 to 30 in/s, and the paper's slow
+#: move both ways, all within 0..17.5 in of the track
+DEFAULT_MOVES = (
+    Move(17.5 * INCH, 30.0 * INCH),
+    Move(-17.5 * INCH, 30.0 * INCH),
+    Move(6.0 * INCH, 10.0 * INCH),
+    Move(8.0 * INCH, 20.0 * INCH),
+    Move(-4.0 * INCH, 15.0 * INCH),
+    Move(-10.0 * INCH, 25.0 * INCH),
+    Move(8.0 * INCH, SLOW_SPEED),
+    Move(-8.0 * INCH, SLOW_SPEED),
+)
+
+
+@dataclass(frozen=True)
+class Logger:
+    """What the data logger adds: its rate, the torque measurement's noise and gain, the seed."""
+
+    log_interval: float = 0.004  # s: the paper's 250 Hz
+    torque_noise: float = 0.03  # standard deviation, as a fraction of the record's RMS torque
+    torque_gain: float = 1.0  # logged torque = gain * DAC torque (+ noise); 1 = calibrated
+    seed: int = 0
+    #: False: the torque at the log instant (a subsample, as a controller's data record takes it);
+    #: True: the torque averaged over the log interval (a logger that filters before decimating)
+    average_torque: bool = False
+
+
+@dataclass(frozen=True)
+class Recording:
+    """A synthetic log and the truth behind it (SI).
+
+    ``time``, ``torque``, ``theta`` are what the logger wrote; ``true_torque`` is the torque it
+    sampled before gain and noise (the DAC torque at the log instant, or its mean over the log
+    interval), ``true_theta`` the plant's angle at the log instants. ``servo_time``,
+    ``servo_torque``, ``servo_theta``: every controller sample (the DAC torque held over
+    ``[t_k, t_k + T)`` and the angle at ``t_k``); ``move_starts`` indexes them where each move's
+    run begins (the first run begins with the lead-in at rest). ``plant`` holds the TrackPlant parameters of
+    the run, ``torque_noise_std`` the noise [N.m].
+    """
+
+    time: np.ndarray
+    torque: np.ndarray
+    theta: np.ndarray
+    true_torque: np.ndarray
+    true_theta: np.ndarray
+    plant: Mapping[str, float]
+    moves: tuple[Move, ...]
+    logger: Logger
+    torque_noise_std: float
+    encoder_resolution: float
+    servo_time: np.ndarray
+    servo_torque: np.ndarray
+    servo_theta: np.ndarray
+    move_starts: tuple[int, ...]  # the servo sample at which each move's run begins
+    controller_sample_time: float = CONTROLLER_SAMPLE_TIME
+
+    def rows(self) -> np.ndarray:
+        """The log as a structured array with the columns ``time``, ``torque``, ``theta``."""
+        rows = np.zeros(len(self.time), dtype=[(name, np.float64) for name in COLUMNS])
+        rows["time"], rows["torque"], rows["theta"] = self.time, self.torque, self.theta
+        return rows
+
+
+def check_moves(moves: Sequence[Move]) -> None:
+    """Refuse a move sequence that cannot run (raises ScenarioError naming the move and value)."""
+    if not moves:
+        raise ScenarioError("record: no moves given; at least one move is needed")
+    for i, move in enumerate(moves, start=1):
+        for name in ("distance", "max_velocity", "dwell"):
+            value = getattr(move, name)
+            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+                raise ScenarioError(f"record: move {i} {name} = {value!r} is not a finite number")
+        if move.max_velocity <= 0:
+            raise ScenarioError(f"record: move {i} max_velocity = {move.max_velocity!r} must be > 0.0")
+        if move.dwell < 0:
+            raise ScenarioError(f"record: move {i} dwell = {move.dwell!r} must be >= 0.0")
+
+
+def check_logger(logger: Logger, sample_time: float = CONTROLLER_SAMPLE_TIME) -> int:
+    """Refuse bad logger settings; return the decimation (controller samples per log sample)."""
+    for name in ("log_interval", "torque_noise", "torque_gain"):
+        value = getattr(logger, name)
+        if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+            raise ScenarioError(f"record: {name} = {value!r} is not a finite number")
+    if logger.torque_noise < 0:
+        raise ScenarioError(f"record: torque_noise = {logger.torque_noise!r} must be >= 0 (a fraction)")
+    if not isinstance(logger.average_torque, bool):
+        raise ScenarioError(f"record: average_torque = {logger.average_torque!r} must be True or False")
+    if logger.torque_gain <= 0:
+        raise ScenarioError(f"record: torque_gain = {logger.torque_gain!r} must be > 0")
+    ratio = logger.log_interval / sample_time
+    if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+        raise ScenarioError(
+            f"record: log_interval = {logger.log_interval!r} s must be a whole multiple of the controller's "
+            f"sample time {sample_time!r} s (the logger takes one controller sample in n)"
+        )
+    return round(ratio)
+
+
+def move_duration(move: Move, max_acceleration: float, max_jerk: float) -> float:
+    """The S-curve's duration [s] (fmus.trajectory_generator.scurve_durations) plus the dwell."""
+    tj, ta, tv = scurve_durations(move.distance, move.max_velocity, max_acceleration, max_jerk)
+    return 4.0 * tj + 2.0 * ta + tv + move.dwell
+
+
+def record(
+    moves: Sequence[Move] = DEFAULT_MOVES,
+    logger: Logger = Logger(),
+    plant: Mapping[str, Value] | None = None,
+    servo: Mapping[str, Value] | None = None,
+    max_acceleration: float = 100.0 * INCH,
+    max_jerk: float = 20000.0 * INCH,
+    lead_in: float = 0.1,
+    build_dir: Path | None = None,
+) -> Recording:
+    """Run ``moves`` in closed loop on the FMUs and log them as a real logger would.
+
+    Parameters
+    ----------
+    moves
+        The move sequence; positions start at 0.
+    logger
+        Log rate, torque noise and gain, random seed.
+    plant, servo
+        TrackPlant / ServoChain parameters (SI) over the default system's; the plant's default
+        here adds the paper's Figure 4 friction (:data:`FIGURE_4_FRICTION`).
+    max_acceleration, max_jerk
+        The S-curve limits of every move [m/s^2, m/s^3] (default: the paper's 100 in/s^2,
+        20000 in/s^3).
+    lead_in
+        Time at rest logged before the first move [s] (a log should start at rest).
+    build_dir
+        Where the FMUs are built (see :func:`orchestrator.simulate`).
+
+    Returns
+    -------
+    Recording
+        The log and the truth behind it.
+    """
+    moves = tuple(moves)
+    check_moves(moves)
+    if not (isinstance(lead_in, (int, float)) and math.isfinite(lead_in) and lead_in >= 0):
+        raise ScenarioError(f"record: lead_in = {lead_in!r} s must be a finite number >= 0")
+    plant_parameters = dict(FIGURE_4_FRICTION, **(plant or {}))
+    base = default_system(max_acceleration=max_acceleration, max_jerk=max_jerk).with_parameters(
+        {f"plant.{k}": v for k, v in plant_parameters.items()}
+        | {f"servo.{k}": v for k, v in (servo or {}).items()}
+    )
+    sample_time = base.component("servo").parameters["sample_time"]
+    decimation = check_logger(logger, sample_time)
+    torques, counts, thetas, starts = [], [], [], []
+    start_step, position, theta, omega = 0, 0.0, 0.0, 0.0
+    used_plant, resolution = {}, 636.62
+    for i, move in enumerate(moves):
+        lead = round(lead_in / sample_time) if i == 0 else 0
+        n_steps = lead + max(
+            1, math.ceil(move_duration(move, max_acceleration, max_jerk) / sample_time - 1e-9)
+        )
+        system = base.with_parameters(
+            {
+                "trajectory.distance": move.distance,
+                "trajectory.max_velocity": move.max_velocity,
+                "trajectory.start_position": position,
+                "trajectory.move_start": (start_step + lead) * sample_time,
+                "plant.theta_start": theta,
+                "plant.omega_start": omega,
+            }
+        )
+        experiment = Experiment(
+            start_time=start_step * sample_time,
+            stop_time=(start_step + n_steps) * sample_time,
+            step_size=sample_time,
+        )
+        result = simulate(system, experiment, build_dir=build_dir)
+        starts.append(start_step)
+        # row j + 1 holds the servo's sample at t_j; row j the plant's angle at t_j
+        torques.append(result["servo.torque"][1:])
+        counts.append(result["servo.encoder_counts"][1:])
+        thetas.append(result["plant.theta"][:-1])
+        start_step += n_steps
+        position += move.distance
+        theta, omega = float(result["plant.theta"][-1]), float(result["plant.omega"][-1])
+        used_plant = {
+            k: float(v)
+            for k, v in result.parameters["plant"].items()
+            if k not in ("theta_start", "omega_start")
+        }
+        resolution = float(result.parameters["servo"]["encoder_resolution"])
+    n = start_step // decimation * decimation  # whole log intervals only
+    servo_time = np.arange(start_step) * sample_time
+    servo_torque = np.concatenate(torques)
+    servo_theta = np.concatenate(thetas)
+    blocks = servo_torque[:n].reshape(-1, decimation)
+    true_torque = blocks.mean(axis=1) if logger.average_torque else blocks[:, 0]
+    rng = np.random.default_rng(logger.seed)
+    noise_std = logger.torque_noise * float(np.sqrt(np.mean(true_torque**2)))
+    torque = logger.torque_gain * true_torque + rng.normal(0.0, noise_std, size=true_torque.shape)
+    return Recording(
+        time=servo_time[:n:decimation],
+        torque=torque,
+        theta=np.concatenate(counts)[:n:decimation].astype(np.float64) / resolution,
+        true_torque=true_torque,
+        true_theta=servo_theta[:n:decimation],
+        plant=MappingProxyType(used_plant),
+        moves=moves,
+        logger=logger,
+        torque_noise_std=noise_std,
+        encoder_resolution=resolution,
+        servo_time=servo_time,
+        servo_torque=servo_torque,
+        servo_theta=servo_theta,
+        move_starts=tuple(starts),
+        controller_sample_time=sample_time,
+    )
+
+
+def write_log(path: str | Path, recording: Recording) -> Path:
+    """Write the log (``time``, ``torque``, ``theta``) as CSV, atomically."""
+    return write_csv(path, recording.rows())
+
+
+# --- the command line -------------------------------------------------------------------------
+
+DEFAULT_LOG = Path("results") / "log.csv"
+AVERAGED = ", the torque averaged over each log interval"
+
+
+def parse_move(text: str) -> Move:
+    """``"0.4445:0.762"`` or ``"-0.1:0.25:1.0"``: distance [m], max velocity [m/s], dwell [s]."""
+    parts = text.split(":")
+    if len(parts) not in (2, 3):
+        raise ScenarioError(
+            f"--move {text!r}: expected DISTANCE:MAX_VELOCITY[:DWELL] in m, m/s, s, e.g. 0.3:0.5"
+        )
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise ScenarioError(f"--move {text!r}: the fields must be numbers (m, m/s, s)") from None
+    return Move(*values)
+
+
+def _parse_sets(items: Sequence[str]) -> tuple[dict, dict]:
+    from .cli import parse_value
+
+    plant, servo = {}, {}
+    for item in items:
+        key, equals, text = item.partition("=")
+        instance, dot, name = key.strip().partition(".")
+        if not equals or not dot or instance not in ("plant", "servo") or not name:
+            raise ScenarioError(
+                f"--set {item!r}: expected plant.PARAM=VALUE or servo.PARAM=VALUE, e.g. plant.damping=1e-3"
+            )
+        (plant if instance == "plant" else servo)[name] = parse_value(text.strip())
+    return plant, servo
+
+
+def _command_record(args) -> int:
+    moves = tuple(parse_move(m) for m in args.move) if args.move else DEFAULT_MOVES
+    check_moves(moves)
+    if not (math.isfinite(args.log_rate) and args.log_rate > 0):
+        raise ScenarioError(
+            f"--log-rate {args.log_rate!r}: must be a positive number of samples per second [Hz]"
+        )
+    logger = Logger(1.0 / args.log_rate, args.torque_noise, args.torque_gain, args.seed, args.average_torque)
+    check_logger(logger)
+    plant, servo = _parse_sets(args.set)
+    output = Path(args.out)
+    recording = record(moves, logger, plant=plant, servo=servo)
+    rows = recording.rows()
+    if args.torque_unit == "lb.in":
+        rows["torque"] /= LB_IN
+    write_csv(output, rows)
+    p = recording.plant
+    distances = [abs(m.distance) / INCH for m in moves]
+    speeds = [m.max_velocity / INCH for m in moves]
+    forward = sum(1 for m in moves if m.distance > 0)
+    rms = recording.torque_noise_std / logger.torque_noise if logger.torque_noise else float("nan")
+    print(
+        f"robotrack record: {len(moves)} moves ({forward} forward, {len(moves) - forward} backward, "
+        f"{min(distances):.3g} to {max(distances):.3g} in at {min(speeds):.3g} to {max(speeds):.3g} in/s), "
+        f"closed loop on the FMUs, {recording.time[-1] - recording.time[0] + logger.log_interval:.3f} s"
+    )
+    decimation = round(logger.log_interval / recording.controller_sample_time)
+    print(
+        f"  logger: {1.0 / logger.log_interval:g} Hz (1 in {decimation} servo samples), encoder quantisation "
+        f"1/{recording.encoder_resolution:g} rad, torque noise {recording.torque_noise_std:.4g} N.m "
+        f"({100 * logger.torque_noise:g} % of the RMS torque {rms:.4g} N.m), "
+        f"torque gain {logger.torque_gain:g}{AVERAGED if logger.average_torque else ''}"
+    )
+    print(
+        f"  the truth: a1 = {p['inertia']:.5e} kg.m^2 ({p['inertia'] / LB_IN:.4g} lb.in.s^2), "
+        f"a2 = {p['damping']:.5e} N.m.s/rad ({p['damping'] / LB_IN:.4g} lb.in.s/rad), "
+        f"m_f = {p['coulomb_friction']:.5e} N.m ({p['coulomb_friction'] / LB_IN:.4g} lb.in, static "
+        f"{p['static_friction'] / LB_IN:.4g}), asymmetry {p['friction_asymmetry']:g}, ripple "
+        f"{100 * p['friction_ripple']:g} % over {p['friction_ripple_period'] / INCH:g} in"
+    )
+    unit = "lb.in" if args.torque_unit == "lb.in" else "N.m"
+    print(f"log: {output} ({len(rows)} samples: time [s], torque [{unit}], theta [rad])")
+    flag = " --torque-unit lb.in" if args.torque_unit == "lb.in" else ""
+    print(f"identify it with: robotrack identify {output}{flag} --plot {output.with_suffix('.png')}")
+    return 0
+
+
+def add_command(subparsers) -> None:
+    """Register ``robotrack record`` (called by :func:`orchestrator.identify.add_commands`)."""
+    parser = subparsers.add_parser(
+        "record",
+        help="write a synthetic identification log: S-curve moves on the FMUs in closed loop, at 250 Hz",
+        description=(
+            "Run a sequence of S-curve moves (both directions) through the FMUs in closed loop and log "
+            "time, motor torque and motor angle as a motion controller's data logger does: encoder "
+            "quantisation, torque noise, friction varying with direction and place (paper, Figure 4)."
+        ),
+    )
+    parser.add_argument("--out", default=str(DEFAULT_LOG), help=f"the log, CSV (default: {DEFAULT_LOG})")
+    parser.add_argument(
+        "--move",
+        action="append",
+        metavar="DISTANCE:MAX_VELOCITY[:DWELL]",
+        help="a move in m, m/s, s (dwell 0.5 s); repeatable; write a backward one as --move=-0.3:0.5; "
+        "default: eight moves of 4 to 17.5 in at 2.9 (the paper's 5000 count/s) to 30 in/s, both directions",
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="plant.PARAM=VALUE",
+        help="a TrackPlant or ServoChain parameter (SI), e.g. plant.damping=1e-3; repeatable",
+    )
+    parser.add_argument(
+        "--log-rate", type=float, default=250.0, help="logger rate [Hz] (default: 250, the paper's)"
+    )
+    parser.add_argument(
+        "--torque-noise",
+        type=float,
+        default=0.03,
+        help="torque noise, a fraction of the RMS torque (default: 0.03)",
+    )
+    parser.add_argument(
+        "--torque-gain",
+        type=float,
+        default=1.0,
+        help="logged torque / true torque, a calibration error (default: 1)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the torque noise (default: 0)")
+    parser.add_argument(
+        "--average-torque",
+        action="store_true",
+        help="log the torque averaged over each log interval (default: the torque at the log instant)",
+    )
+    parser.add_argument(
+        "--torque-unit", choices=("N.m", "lb.in"), default="N.m", help="unit of the torque column"
+    )
+    parser.set_defaults(handler=_command_record)

@@ -1,0 +1,616 @@
+"""System identification (orchestrator.identify): EI, the estimator, the log checks, the command.
+
+Two tiers. In-process: the error index on hand-computed cases, the model against
+``step_rigid_track`` sample for sample, exact recovery from logs that the model itself made, the
+refused logs and options. Through the FMUs (``build_dir``): recovery from synthetic closed-loop
+logs of ``orchestrator.record`` with realistic noise, several parameter sets, and what friction
+ignored or a torque gain error does to the EI.
+
+Tolerances of the recovery tests, from the noise level. The noise is the encoder quantisation
+(1/636.62 rad) and a torque noise of 3 % of the RMS torque. A Monte-Carlo over seeds 0 to 3
+(docs/identification.md, "How well it recovers known parameters") gives, for each parameter set
+and logger, the mean error m and the seed-to-seed standard deviation s that this noise makes;
+the tolerance is |m| + 4 s, rounded up, and the test runs seed 4, outside the Monte-Carlo. On a
+1 kHz log and on a 250 Hz log that averages the torque over its interval the mean is within about
+1.5 s of zero: the error is the noise's. The paper's 250 Hz logger takes the torque at the log
+instant: there the error is a bias of aliasing (orchestrator.record's docstring), up to 1.3 %
+(a1), 15 % (a2) and 5.7 % (m_f), stated as such.
+"""
+
+import json
+import math
+import time
+
+import numpy as np
+import pytest
+
+from fmus.track_plant import step_rigid_track
+from orchestrator import identify as ident
+from orchestrator.identify import (
+    DIRECT_MEASUREMENT,
+    LB_IN,
+    Log,
+    LogError,
+    check_log,
+    direct_damping,
+    error_index,
+    identify,
+    model_speed,
+    read_log,
+    simulate_log,
+    speed_error_index,
+)
+
+PAPER = {"inertia": 0.028 * LB_IN, "damping": 0.0057 * LB_IN, "friction": 0.66 * LB_IN}
+#: the paper's identified track, and three others: a heavier payload with more damping, a lighter
+#: and slicker one, and a strongly damped one with little friction (lb.in units)
+SETS = {
+    "paper": (0.028, 0.0057, 0.66),
+    "heavy": (0.042, 0.012, 0.9),
+    "light": (0.020, 0.002, 0.4),
+    "damped": (0.028, 0.03, 0.3),
+}
+
+
+def _si(a1, a2, mf):
+    return {"inertia": a1 * LB_IN, "damping": a2 * LB_IN, "friction": mf * LB_IN}
+
+
+def _relative_errors(fit, truth):
+    return {name: fit.parameters[name] / truth[name] - 1.0 for name in ("inertia", "damping", "friction")}
+
+
+# --- the error index --------------------------------------------------------------------------
+
+
+def test_error_index_on_hand_computed_cases():
+    # (3, 4) has norm 5; an error of (0, 0.5) has norm 0.5: EI = 0.1
+    np.testing.assert_allclose(error_index([3.0, 4.0 + 0.5], [3.0, 4.0]), 0.1, rtol=1e-15)
+    # (1, -2, 2) has norm 3; the error (0, 0, 2) has norm 2: EI = 2/3
+    np.testing.assert_allclose(error_index([1.0, -2.0, 4.0], [1.0, -2.0, 2.0]), 2.0 / 3.0, rtol=1e-15)
+    # the paper's two anchors: identical outputs give 0; an error of the actual output's size at
+    # every point (model = 0, or model = 2 x actual) gives 1
+    actual = np.array([0.5, -1.5, 2.0, 7.0])
+    assert error_index(actual, actual) == 0.0
+    np.testing.assert_allclose(error_index(np.zeros(4), actual), 1.0, rtol=1e-15)
+    np.testing.assert_allclose(error_index(2.0 * actual, actual), 1.0, rtol=1e-15)
+
+
+@pytest.mark.parametrize(
+    ("model", "actual", "message"),
+    [
+        ([1.0, 2.0], [1.0, 2.0, 3.0], "model and actual differ in shape, (2,) vs (3,)"),
+        ([1.0, 2.0], [0.0, 0.0], "the actual output is zero everywhere: EI is not defined"),
+    ],
+)
+def test_error_index_refuses_what_it_cannot_compute(model, actual, message):
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        error_index(model, actual)
+
+
+# --- the model is step_rigid_track with the torque held between log samples -------------------
+
+
+def _open_loop_log(parameters, asymmetry=0.0, interval=0.004, seed=0):
+    """A log made by the model itself: torque pulses forward and backward, rests, exact angles.
+
+    Each move: an accelerating pulse, a stretch at a torque a little above friction (where the
+    damping shows), a braking pulse, then zero torque until the track has stopped.
+    """
+    rng = np.random.default_rng(seed)
+    torque = [0.0] * 10
+    for direction, push, hold in ((1, 0.5, 0.30), (-1, 0.6, 0.20), (1, 0.3, 0.50), (-1, 0.45, 0.35)):
+        n_push, n_hold = round(0.08 / interval), round(hold / interval)
+        friction = parameters["friction"] * (1 - direction * asymmetry)
+        torque += [direction * push * (1 + 0.1 * rng.standard_normal())] * n_push
+        torque += [direction * (friction + 0.03)] * n_hold
+        torque += [-direction * 0.4] * round(0.05 / interval)
+        torque += [0.0] * round(0.6 / interval)
+    time = np.arange(len(torque)) * interval
+    theta, omega, thetas = 0.0, 0.0, [0.0]
+    for k in range(len(torque) - 1):
+        theta, omega = step_rigid_track(
+            theta,
+            omega,
+            torque[k],
+            interval,
+            parameters["inertia"],
+            parameters["damping"],
+            parameters["friction"],
+            parameters["friction"],
+            asymmetry,
+        )
+        thetas.append(theta)
+    return Log("open-loop", time, np.array(torque), np.array(thetas))
+
+
+def test_simulated_output_is_step_rigid_track_with_the_log_torque_held():
+    log = _open_loop_log(PAPER)
+    irregular = Log("irregular", log.time + 0.001 * np.sin(np.arange(len(log.time))), log.torque, log.theta)
+    for case in (log, irregular):
+        theta, omega, expected = float(case.theta[0]), 0.0, [float(case.theta[0])]
+        for k in range(len(case.time) - 1):
+            h = case.time[k + 1] - case.time[k]
+            theta, omega = step_rigid_track(
+                theta, omega, case.torque[k], h, *PAPER.values(), PAPER["friction"]
+            )
+            expected.append(theta)
+        np.testing.assert_array_equal(simulate_log(case, PAPER), expected, err_msg=case.name)
+    assert speed_error_index(log, PAPER) < 1e-12  # the log was made by the model (times differ by rounding)
+
+
+@pytest.mark.parametrize("friction", ["coulomb", "directional"])
+def test_a_log_made_by_the_model_is_recovered_exactly_from_the_direct_measurement(friction):
+    asymmetry = 0.15 if friction == "directional" else 0.0
+    truth = _si(0.028, 0.0057, 0.66) | ({"asymmetry": asymmetry} if asymmetry else {})
+    log = _open_loop_log(truth, asymmetry)
+    fit = identify([log], friction=friction)
+    for name, value in truth.items():
+        # exact data, exact model: only the optimiser's tolerance is left
+        np.testing.assert_allclose(fit.parameters[name], value, rtol=1e-5, err_msg=name)
+    assert fit.ei["open-loop"] < 1e-6
+    assert fit.free == tuple(truth)
+    assert fit.initial["damping"] == DIRECT_MEASUREMENT["damping"]
+
+
+def test_held_parameters_are_held_and_friction_ignored_costs_fit():
+    log = _open_loop_log(PAPER)
+    held = identify([log], fixed={"friction": 0.0}, jackknife=False)
+    assert held.parameters["friction"] == 0.0 and held.free == ("inertia", "damping")
+    # without friction the model cannot stop where the track stops: the best fit's error index
+    # grows from 0 to (measured) 0.15 on this log
+    assert held.ei["open-loop"] > 0.1, held.ei
+
+
+def test_the_estimate_does_not_depend_on_the_encoder_zero():
+    log = _open_loop_log(PAPER)
+    shifted = Log("shifted", log.time, log.torque, log.theta + 1000.0)
+    a, b = identify([log], jackknife=False), identify([shifted], jackknife=False)
+    for name in PAPER:
+        np.testing.assert_allclose(a.parameters[name], b.parameters[name], rtol=1e-6, err_msg=name)
+    np.testing.assert_allclose(a.ei["open-loop"], b.ei["shifted"], atol=1e-9)
+    # the angle's EI is another matter: it depends on where zero is
+    assert ident.angle_error_index(shifted, PAPER) < 1e-12
+
+
+# --- the paper's direct measurement -----------------------------------------------------------
+
+
+def test_direct_measurement_reproduces_the_paper():
+    speed = 5000.0 / 636.62  # the paper's slow move, 5000 count/s, in rad/s
+    # paper, section 3: M_m = 0.901 lb.in, m_f = 0.66 -> a2 = 0.032. 0.241 / 7.854 = 0.0307: the
+    # paper's speed was "approximately" 5000 count/s (0.241 / 0.032 = 7.53 rad/s = 4794 count/s)
+    np.testing.assert_allclose(direct_damping(0.901, speed, 0.66), 0.032, rtol=0.05)
+    # paper, section 4: static friction 0.855 lb.in (12.2 in, backward) gives a2 ~ 0.0058
+    np.testing.assert_allclose(direct_damping(0.901, speed, 0.855), 0.0058, rtol=0.02)
+    # a2 moves by -1/speed per unit of m_f: 0.195 lb.in moves it by 0.0248 lb.in.s/rad
+    np.testing.assert_allclose(
+        direct_damping(0.901, speed, 0.66) - direct_damping(0.901, speed, 0.855), 0.195 / speed, rtol=1e-12
+    )
+    # a backward move: torque and speed negative, the same formula on magnitudes
+    assert direct_damping(-0.901, -speed, 0.66) == direct_damping(0.901, speed, 0.66)
+
+
+# --- refused logs -----------------------------------------------------------------------------
+
+
+def _write(path, rows, header=("time", "torque", "theta")):
+    lines = [",".join(f'"{h}"' for h in header)] + [",".join(str(v) for v in row) for row in rows]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _good_rows(n=400):
+    log = _open_loop_log(PAPER)
+    return [
+        [float(t), float(m), float(x)]
+        for t, m, x in zip(log.time[:n], log.torque[:n], log.theta[:n], strict=True)
+    ]
+
+
+def _refused(tmp_path, rows, **options):
+    path = _write(tmp_path / "bad.csv", rows)
+    with pytest.raises(LogError) as error:
+        read_log(path, **options)
+    return str(error.value)
+
+
+def test_a_good_log_reads_back_in_si_and_in_the_papers_units(tmp_path):
+    rows = _good_rows()
+    si = read_log(_write(tmp_path / "si.csv", rows))
+    paper = [[t, m / LB_IN, x * 636.62] for t, m, x in rows]
+    converted = read_log(
+        _write(tmp_path / "paper.csv", paper, header=("t", "Mm", "counts")),
+        time_column="t",
+        torque_column="Mm",
+        theta_column="counts",
+        torque_unit="lb.in",
+        angle_unit="count",
+    )
+    np.testing.assert_allclose(converted.torque, si.torque, rtol=1e-14)
+    np.testing.assert_allclose(converted.theta, si.theta, rtol=1e-14, atol=1e-15)
+    np.testing.assert_array_equal(converted.time, si.time)
+
+
+def test_refused_too_short(tmp_path):
+    message = _refused(tmp_path, _good_rows(60))
+    assert message == (
+        f"log {tmp_path / 'bad.csv'} is too short: 60 samples; at least 100 are needed (0.4 s at 250 Hz), "
+        "with moves in it"
+    )
+
+
+def test_refused_no_motion(tmp_path):
+    rows = [[k * 0.004, 0.01 * math.sin(k), 0.25] for k in range(500)]
+    message = _refused(tmp_path, rows)
+    assert "has no motion to identify from: 0 interval(s) with the track moving (theta spans 0 rad" in message
+    assert "at least 25 are needed, from moves forward and backward" in message
+
+
+def test_refused_time_not_increasing(tmp_path):
+    rows = _good_rows()
+    rows[5][0], rows[6][0] = rows[6][0], rows[5][0]
+    message = _refused(tmp_path, rows)
+    assert message.endswith(
+        "line 8: time 0.02 s does not increase after 0.024 s (line 7); the samples must be in time order, "
+        "without repeats"
+    ), message
+
+
+def test_refused_gap(tmp_path):
+    rows = _good_rows()
+    del rows[200:210]
+    message = _refused(tmp_path, rows)
+    assert (
+        ", lines 201-202: a gap of 0.044 s between samples at t = 0.796 and 0.84 s, where the log's "
+        in message
+    )
+    assert "interval is 0.004 s (allowed: up to 1.5 times that; 1 gap(s)); " in message
+    assert message.endswith("the model would hold the torque over the gap: split the log there")
+
+
+@pytest.mark.parametrize(("column", "value"), [(1, "nan"), (2, "inf"), (0, "NaN")])
+def test_refused_not_finite(tmp_path, column, value):
+    rows = _good_rows()
+    rows[9][column] = value
+    name = ("time", "torque", "theta")[column]
+    message = _refused(tmp_path, rows)
+    assert (
+        f"line 11, column '{name}': " in message and " is not a finite number (1 such value(s)); " in message
+    )
+
+
+@pytest.mark.parametrize(
+    ("edit", "options", "expected"),
+    [
+        ("missing", {}, "has no column 'torque' (the torque); its columns are 'time', 'tau', 'theta'; "
+                        "name the column with --torque-column"),
+        ("text", {}, "line 4, column 'theta': 'abc' is not a number"),
+        ("none", {"torque_unit": "kN.m"}, "torque unit 'kN.m' is not known; allowed: 'N.m', 'lb.in'"),
+        ("none", {"angle_unit": "deg"}, "angle unit 'deg' is not known; allowed: 'rad', 'count'"),
+        ("none", {"counts_per_rad": 0.0}, "counts per rad = 0.0 must be a finite number > 0"),
+    ],
+)  # fmt: skip
+def test_refused_columns_cells_and_units(tmp_path, edit, options, expected):
+    rows = _good_rows()
+    header = ("time", "tau", "theta") if edit == "missing" else ("time", "torque", "theta")
+    if edit == "text":
+        rows[2][2] = "abc"
+    path = _write(tmp_path / "bad.csv", rows, header)
+    with pytest.raises(LogError) as error:
+        read_log(path, **options)
+    assert expected in str(error.value)
+
+
+def test_refused_missing_and_empty_files(tmp_path):
+    with pytest.raises(LogError, match="does not exist"):
+        read_log(tmp_path / "nothing.csv")
+    (tmp_path / "empty.csv").write_text("")
+    with pytest.raises(LogError, match="is empty; expected a header line naming the columns"):
+        read_log(tmp_path / "empty.csv")
+
+
+def test_check_log_accepts_irregular_sampling_below_the_gap_limit():
+    log = _open_loop_log(PAPER)
+    jitter = Log("jitter", log.time + 0.0015 * (np.arange(len(log.time)) % 2), log.torque, log.theta)
+    assert check_log(jitter) is jitter
+
+
+@pytest.mark.parametrize(
+    ("initial", "fixed", "message"),
+    [
+        ({"inertia": -1.0}, {}, "initial value: a1 = -1.0 must be > 0"),
+        ({"damping": math.nan}, {}, "initial value: a2 = nan is not a finite number"),
+        ({}, {"friction": -0.1}, "fixed value: m_f = -0.1 must be >= 0"),
+        ({}, {"spring": 1.0}, "fixed value: 'spring' is not a parameter; known: a1 (inertia)"),
+        (
+            {},
+            {"inertia": 1e-3, "damping": 1e-4, "friction": 0.1},
+            "every parameter is fixed: nothing to identify",
+        ),
+    ],
+)
+def test_refused_start_and_held_values(initial, fixed, message):
+    with pytest.raises(LogError) as error:
+        identify([_open_loop_log(PAPER)], initial=initial, fixed=fixed)
+    assert message in str(error.value)
+
+
+# --- the command line, in-process -------------------------------------------------------------
+
+
+def run(argv):
+    """robotrack's sub-commands from this module only (the way cli.main runs them)."""
+    import argparse
+    import sys
+
+    from orchestrator.system import ScenarioError
+
+    parser = argparse.ArgumentParser(prog="robotrack")
+    ident.add_commands(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(argv)
+    try:
+        return args.handler(args)
+    except ScenarioError as error:
+        print(f"robotrack: error: {error}", file=sys.stderr)
+        return 2
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (
+            ["--initial", "a1=0.03,b=2"],
+            "--initial 'b=2': expected NAME=VALUE with NAME one of a1, a2, m_f, asym",
+        ),
+        (["--initial", "a1=x"], "--initial 'a1=x': 'x' is not a number"),
+        (["--fix", "m_f=-1"], "--fix: m_f = -1.0 must be >= 0"),
+        (["--plot", "fit.jpg"], "--plot fit.jpg: the figure's suffix must be one of .png, .pdf, .svg"),
+        (["--validate", "missing.csv"], "log missing.csv does not exist"),
+    ],
+)
+def test_bad_options_are_refused_before_any_work(tmp_path, monkeypatch, capsys, extra, message):
+    monkeypatch.chdir(tmp_path)
+    _write(tmp_path / "log.csv", _good_rows(1000))
+    plot = [] if "--plot" in extra else ["--plot", "fit.png"]
+    assert run(["identify", "log.csv", *extra, *plot]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("robotrack identify: error: ") and message in err, err
+    assert not list(tmp_path.glob("fit.*")), "nothing may be written for refused input"
+
+
+def test_a_refused_log_is_a_clear_error_and_exit_code_2(tmp_path, capsys):
+    path = _write(tmp_path / "short.csv", _good_rows(30))
+    assert run(["identify", str(path)]) == 2
+    assert "is too short: 30 samples; at least 100 are needed" in capsys.readouterr().err
+
+
+def test_the_papers_units_on_the_command_line(tmp_path, capsys):
+    rows = [[t, m / LB_IN, x] for t, m, x in _good_rows(1600)]
+    path = _write(tmp_path / "paper.csv", rows)
+    assert run(["identify", str(path), "--torque-unit", "lb.in", "--initial", "a1=0.0291,a2=0.02,m_f=0.6",
+                "--json", "--no-jackknife"]) == 0  # fmt: skip
+    data = json.loads(capsys.readouterr().out)
+    assert data["estimate"]["a1"]["initial"] == pytest.approx(0.0291 * LB_IN, rel=1e-12)
+    for symbol, name in (("a1", "inertia"), ("a2", "damping"), ("m_f", "friction")):
+        np.testing.assert_allclose(data["estimate"][symbol]["value"], PAPER[name], rtol=1e-4, err_msg=symbol)
+        np.testing.assert_allclose(data["estimate"][symbol]["paper_value"], PAPER[name] / LB_IN, rtol=1e-4)
+
+
+# --- synthetic closed-loop logs through the FMUs ----------------------------------------------
+
+
+def _recording(build_dir, a1, a2, mf, uniform=True, **logger):
+    from orchestrator.record import DEFAULT_MOVES, Logger, record
+
+    plant = {"inertia": a1 * LB_IN, "damping": a2 * LB_IN, "coulomb_friction": mf * LB_IN,
+             "static_friction": mf * LB_IN}  # fmt: skip
+    if uniform:
+        plant |= {"friction_asymmetry": 0.0, "friction_ripple": 0.0}
+    return record(DEFAULT_MOVES, Logger(**logger), plant=plant, build_dir=build_dir)
+
+
+def _log(recording, name="synthetic", torque=None):
+    return Log(name, recording.time, recording.torque if torque is None else torque, recording.theta)
+
+
+LOGGERS = {"1 kHz": {"log_interval": 0.001}, "250 Hz, averaged torque": {"average_torque": True}}
+#: |mean| + 4 x standard deviation over seeds 0-3 of the error [%] of a1, a2, m_f, rounded up
+#: (docs/identification.md, first table); see the module docstring
+TOLERANCE = {
+    ("paper", "1 kHz"): (0.05, 4.0, 0.9),
+    ("heavy", "1 kHz"): (0.05, 2.6, 1.0),
+    ("light", "1 kHz"): (0.09, 8.3, 1.0),
+    ("damped", "1 kHz"): (0.05, 0.5, 2.0),
+    ("paper", "250 Hz, averaged torque"): (0.21, 10.1, 1.7),
+    ("heavy", "250 Hz, averaged torque"): (0.22, 7.4, 1.9),
+    ("light", "250 Hz, averaged torque"): (0.21, 20.3, 2.0),
+    ("damped", "250 Hz, averaged torque"): (0.16, 1.7, 3.3),
+}
+
+
+@pytest.mark.parametrize("logger", LOGGERS)
+@pytest.mark.parametrize("name", SETS)
+def test_recovery_within_the_noise(build_dir, logger, name):
+    a1, a2, mf = SETS[name]
+    recording = _recording(build_dir, a1, a2, mf, seed=4, **LOGGERS[logger])
+    fit = identify([_log(recording)], jackknife=False)
+    errors = _relative_errors(fit, _si(a1, a2, mf))
+    for (parameter, error), limit in zip(errors.items(), TOLERANCE[name, logger], strict=True):
+        assert abs(100 * error) < limit, (
+            f"{name}, {logger}: {parameter} off by {100 * error:+.3f} % (limit {limit} %)"
+        )
+    assert fit.ei["synthetic"] < 0.03, fit.ei  # measured 0.007 to 0.025
+
+
+@pytest.fixture(scope="module")
+def paper_logger(build_dir):
+    """The paper's track and the paper's logger (250 Hz, the torque at the log instant), uniform friction."""
+    return _recording(build_dir, *SETS["paper"], seed=1)
+
+
+@pytest.fixture(scope="module")
+def paper_averaged(build_dir):
+    """The same moves, track and seed, logged by a 250 Hz logger that averages the torque."""
+    return _recording(build_dir, *SETS["paper"], seed=1, average_torque=True)
+
+
+def test_the_papers_logger_aliases_the_torque_a_bias_not_noise(paper_logger, paper_averaged):
+    # the averaging logger comes back within the noise; the instantaneous subsample has a bias
+    # (over four seeds: a1 -0.23 +- 0.07 %, against -0.05 +- 0.04 % averaged)
+    sampled = identify([_log(paper_logger)], jackknife=False)
+    mean = identify([_log(paper_averaged)], jackknife=False)
+    errors, mean_errors = _relative_errors(sampled, PAPER), _relative_errors(mean, PAPER)
+    for parameter, limit in (("inertia", 0.02), ("damping", 0.25), ("friction", 0.08)):
+        assert abs(errors[parameter]) < limit, (parameter, errors)
+    assert abs(errors["inertia"]) > 3 * abs(mean_errors["inertia"]), (errors, mean_errors)
+    # the aliased torque is a model error that the EI sees: measured 0.049 against 0.008
+    assert sampled.ei["synthetic"] > 3 * mean.ei["synthetic"], (sampled.ei, mean.ei)
+
+
+def test_the_servo_torque_jitters_by_more_than_the_friction(paper_logger):
+    # what aliases: the derivative term 4*KD/T turns a one-count change of the following error
+    # into 4 * 0.96 / 1e-3 = 3840 DAC counts, 0.195 N.m; while the track moves the DAC torque
+    # changes from one servo sample to the next by (measured) 0.17 N.m RMS, 2.3 x m_f
+    steps = np.diff(paper_logger.servo_torque)
+    moving = np.abs(np.diff(paper_logger.servo_theta)) > 0
+    assert np.sqrt(np.mean(steps[moving] ** 2)) > 2 * PAPER["friction"]
+
+
+def test_friction_ignored_makes_the_ei_grow(paper_logger):
+    log = _log(paper_logger)
+    with_friction = identify([log], jackknife=False)
+    without = identify([log], fixed={"friction": 0.0}, jackknife=False)
+    ratio = without.ei["synthetic"] / with_friction.ei["synthetic"]
+    # measured: EI 0.049 -> 0.357 (x 7.2): without friction the model cannot stop where the track does
+    assert ratio > 5, (with_friction.ei, without.ei)
+    print(
+        f"friction ignored: EI {with_friction.ei['synthetic']:.4f} -> {without.ei['synthetic']:.4f} "
+        f"(x {ratio:.1f})"
+    )
+
+
+def test_a_torque_gain_error_scales_the_estimate_and_shows_only_in_validation(build_dir, paper_logger):
+    gain = 1.1
+    calibrated = _log(paper_logger)
+    miscalibrated = _log(paper_logger, "gain 1.1", torque=gain * paper_logger.torque)
+    fit = identify([calibrated], jackknife=False)
+    scaled = identify([miscalibrated], jackknife=False)
+    # eq. (3) is homogeneous in (a1, a2, m_f, M): a gain on the torque scales every estimate by it
+    # and leaves the fit as good as it was; no log alone can reveal a torque gain error
+    for name in PAPER:
+        np.testing.assert_allclose(
+            scaled.parameters[name], gain * fit.parameters[name], rtol=1e-3, err_msg=name
+        )
+    np.testing.assert_allclose(scaled.ei["gain 1.1"], fit.ei["synthetic"], rtol=1e-3)
+    # the model identified on calibrated data, driven by the miscalibrated torque, is off: measured
+    # EI 0.049 -> 0.157 (x 3.2) on this log; the 10 % gain error makes it overshoot and drift
+    validation = speed_error_index(miscalibrated, fit.parameters)
+    assert validation > 2 * fit.ei["synthetic"], validation
+    print(f"torque gain 1.1: EI {fit.ei['synthetic']:.4f} -> {validation:.4f} in validation")
+
+
+def test_figure_4_friction_with_the_directional_model(build_dir):
+    from orchestrator.record import FIGURE_4_FRICTION
+
+    recording = _recording(build_dir, *SETS["paper"], uniform=False, seed=1)
+    log = _log(recording)
+    coulomb = identify([log])
+    directional = identify([log], friction="directional")
+    errors = _relative_errors(directional, PAPER)
+    # the asymmetry comes back (ripple and aliasing leave some error), and a1 with it
+    np.testing.assert_allclose(
+        directional.parameters["asymmetry"], FIGURE_4_FRICTION["friction_asymmetry"], atol=0.04
+    )
+    assert abs(errors["inertia"]) < 0.02 and abs(errors["damping"]) < 0.3, errors
+    # one Coulomb friction for both directions is a model error: the EI is (measured) 3x larger
+    assert coulomb.ei["synthetic"] > 2 * directional.ei["synthetic"], (coulomb.ei, directional.ei)
+    low, high = ident.PAPER_EI_RANGE  # paper, Table II: 0.047 to 0.196; measured 0.10 here
+    assert low < coulomb.ei["synthetic"] < high
+    # the jackknife over the 8 moves says how much a2 moves between moves; it exceeds the white-
+    # residual standard error, which ignores that the residual of a free-run model is correlated
+    assert coulomb.jackknife_error["damping"] > coulomb.standard_error["damping"]
+
+
+def test_direct_measurement_on_a_synthetic_log_depends_on_the_friction_value(paper_logger, paper_averaged):
+    # at the paper's 5000 count/s the constant-speed torque gives a2 back at the true m_f
+    # (measured +6 % on the averaged log; the servo's ringing is not quite gone); at the paper's
+    # 0.855 lb.in it is lower by 0.195 lb.in / 7.854 rad/s = 0.0248 lb.in.s/rad, four times a2
+    def slow(recording):
+        found = ident.cruise_measurements(_log(recording))
+        return {c.direction: c for c in found if abs(abs(c.mean_speed) - 7.854) < 0.1}
+
+    averaged = slow(paper_averaged)
+    assert set(averaged) == {1, -1}
+    for c in averaged.values():
+        a2 = c.damping(PAPER["friction"])
+        np.testing.assert_allclose(a2, PAPER["damping"], rtol=0.1, err_msg=f"direction {c.direction}")
+        np.testing.assert_allclose(
+            a2 - c.damping(0.855 * LB_IN), 0.195 * LB_IN / abs(c.mean_speed), rtol=1e-12
+        )
+    # the paper's logger aliases here too: forward and backward differ by a factor (measured 0.0082
+    # and 0.0023 against 0.0060 averaged), as the paper's 0.032 forward and 0.019 backward did
+    sampled = {d: c.damping(PAPER["friction"]) for d, c in slow(paper_logger).items()}
+    assert sampled[1] > 2 * sampled[-1], sampled
+
+
+def test_identification_run_time(paper_logger):
+    log = _log(paper_logger)
+    started = time.perf_counter()
+    fit = identify([log])
+    elapsed = time.perf_counter() - started
+    # 3468 samples (13.9 s at 250 Hz), 8 moves, with the jackknife: measured 0.7 to 1.4 s here
+    assert elapsed < 10.0 and fit.evaluations > 10
+    print(f"identification: {elapsed:.2f} s, {fit.evaluations} simulations of {len(log.time)} samples")
+
+
+def test_record_then_identify_on_the_command_line(build_dir, tmp_path, capsys):
+    log, other, figure = tmp_path / "log.csv", tmp_path / "other.csv", tmp_path / "fit.png"
+    moves = ["--move", "0.3:0.6", "--move=-0.3:0.6", "--move", "0.1:0.2", "--move=-0.1:0.2"]
+    assert run(["record", "--out", str(log), *moves]) == 0
+    assert run(["record", "--out", str(other), "--seed", "7", "--move", "0.2:0.4", "--move=-0.2:0.3"]) == 0
+    recorded = capsys.readouterr().out
+    assert "robotrack record: 4 moves (2 forward, 2 backward" in recorded
+    assert f"identify it with: robotrack identify {log} --plot {log.with_suffix('.png')}" in recorded
+    assert run(["identify", str(log), "--validate", str(other), "--plot", str(figure),
+                "--output-file", str(tmp_path / "fit.csv")]) == 0  # fmt: skip
+    out = capsys.readouterr().out
+    assert "robotrack identify: eq. (3) with coulomb friction, output error on the motor speed" in out
+    assert f"identification log {log}: " in out and f"validation log {other}: " in out
+    assert "error index EI on the motor speed (paper, Table II: 0.047 to 0.196)" in out
+    for line in (f"{log} (identification; EI of the angle", f"{other} (validation)"):
+        assert line in out, out
+    assert figure.stat().st_size > 20_000 and not list(tmp_path.glob("*.part"))
+    fitted = np.genfromtxt(tmp_path / "fit.csv", delimiter=",", names=True)
+    assert set(fitted.dtype.names) >= {"speed", "model_speed", "model_theta"}
+    # the CSV holds the model output whose EI the command printed
+    printed = _ei_from(out, f"{log} (identification")
+    np.testing.assert_allclose(error_index(fitted["model_speed"], fitted["speed"]), printed, atol=5e-5)
+
+
+def _ei_from(out, suffix):
+    line = next(line for line in out.splitlines() if suffix in line)
+    return float(line.split()[0])
+
+
+def test_json_output_and_the_cli_registers_both_commands(build_dir, tmp_path, capsys):
+    from orchestrator.cli import build_parser
+
+    commands = build_parser()._subparsers._group_actions[0].choices
+    assert {"identify", "record"} <= set(commands)
+    log = tmp_path / "log.csv"
+    assert run(["record", "--out", str(log), "--move", "0.2:0.5", "--move=-0.2:0.5"]) == 0
+    capsys.readouterr()
+    assert run(["identify", str(log), "--json", "--friction", "directional"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert set(data["estimate"]) == {"a1", "a2", "m_f", "asym"}
+    assert data["paper_ei_range"] == [0.047, 0.196] and 0 < data["ei"][str(log)] < 1
+    assert (
+        data["estimate"]["a2"]["unit"] == "N.m.s/rad"
+        and data["estimate"]["a2"]["paper_unit"] == "lb.in.s/rad"
+    )
+
+
+def test_model_speed_is_the_interval_mean_like_the_measured_one():
+    log = _open_loop_log(PAPER)
+    np.testing.assert_allclose(model_speed(log, PAPER), np.diff(log.theta) / np.diff(log.time), rtol=1e-9)
