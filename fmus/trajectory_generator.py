@@ -1,4 +1,5 @@
-"""TrajectoryGenerator: the 7-segment jerk-limited S-curve with the acceleration smoother.
+"""TrajectoryGenerator: the 7-segment jerk-limited S-curve with the acceleration smoother or an
+input shaper (ZV, ZVD).
 
 The robot track's commanded motion (SPEC section 4), as an FMI 2.0 co-simulation slave.
 
@@ -25,23 +26,62 @@ run on the deviation from the target, so that the command converges onto the tar
 drifts. ``tau = 0`` turns the smoother off. (The paper prints z/(z - a), whose DC gain is
 1/(1 - a); the unity-gain form is meant, SPEC section 4.)
 
+Shapers. ``shaper`` selects what shapes the sampled S-curve: ``"smoother"`` (the default:
+the first-order smoother above, with ``smoother_time_constant``; 0 = off), ``"zv"`` or
+``"zvd"`` (input shapers, tuned by ``shaper_frequency`` and ``shaper_damping``), or
+``"none"`` (the raw sampled S-curve). ``smoother_time_constant`` acts only under
+``"smoother"``; ``shaper_frequency`` and ``shaper_damping`` only under ``"zv"``/``"zvd"``. The
+defaults (``"smoother"``, tau = 0.05 s) give exactly the outputs of the smoother alone.
+
+An input shaper convolves the command with a train of impulses that cancels the residual
+oscillation of a mode of undamped natural frequency ``wn = shaper_frequency`` [rad/s] and
+damping ratio ``zeta = shaper_damping`` (Singer and Seering 1990; Singhose et al. 1994). With
+``K = exp(-zeta*pi/sqrt(1 - zeta^2))`` and the damped half period ``h = pi/(wn*sqrt(1 - zeta^2))``:
+
+- ZV:   amplitudes ``(1, K)/(1 + K)``             at times ``(0, h)``;
+- ZVD:  amplitudes ``(1, 2K, K^2)/(1 + K)^2``     at times ``(0, h, 2h)``.
+
+The amplitudes are positive and sum to one (unity gain); ZV cancels the mode exactly at its
+design point, ZVD also cancels the derivative of the residual with respect to the frequency
+(more robust to a frequency error, at twice the delay). ``wn`` and ``zeta`` are those of
+python-control's ``damp`` (for a sampled loop, of ``s = ln(z)/T``), so an identified pole
+pair goes in as it is; the defaults are the default closed loop's sampled dominant pair
+(KP 320, KD 0.96, KI 1.5, galil, T = 1 ms: 116.58 rad/s, 0.1429, rounded).
+
+On the sampled command the impulse train becomes taps at whole samples: an impulse at
+``t = (n + f)*T`` (``0 <= f < 1``) is split linearly, ``(1 - f)`` of its amplitude at sample
+``n`` and ``f`` at sample ``n + 1`` (:func:`sampled_taps`), which keeps the sum, the sign and
+the centre of each impulse; against the exact delay ``exp(-s*f*T)`` its error is at most
+``f*(1 - f)*|s*T|^2/2`` (1e-3 of the mode's amplitude at 117 rad/s and T = 1 ms). A design
+time on a sample instant is used exactly. The shaped sample ``k`` is then
+``sum_i w_i * x_{k - n_i}`` for each of position, velocity and acceleration, ``x_j`` the
+sampled S-curve (at rest on the start position for ``j < 0``); the position is taken in the
+deviation-from-target form, ``distance + sum_i w_i * (p_{k - n_i} - distance)``, so that once
+every tap has passed the end of the S-curve the command is exactly on the target. The taps
+are evaluated from the closed-form S-curve, so the shaper needs no history buffer.
+
 Outputs, held between samples: ``position`` [m], ``velocity`` [m/s], ``acceleration``
 [m/s^2], and ``done``: true from the first sample at or after ``move_start`` at which the
-(smoothed) command is within ``completion_tolerance`` of the target. The sampled S-curve is
-monotone and the filter's impulse response is positive, so the command never leaves the
-tolerance band again once inside it.
+(shaped) command is within ``completion_tolerance`` of the target. The sampled S-curve is
+monotone and the smoother's impulse response and the shapers' taps are positive, so the
+command never leaves the tolerance band again once inside it.
 
 Runtime: standard library only.
 """
 
 import math
 
-from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real, String
 from pythonfmu.enums import Fmi2Status
 
 INCH = 0.0254  # m
 ENCODER_COUNT = 0.57755e-3 * INCH  # track travel per encoder count [m] (SPEC section 2)
 _TIME_TOLERANCE = 1e-9  # fraction of the sample time within which two instants are equal
+SHAPERS = ("smoother", "zv", "zvd", "none")
+#: the default closed loop's sampled dominant mode (orchestrator.shaping.closed_loop_mode)
+DEFAULT_SHAPER_FREQUENCY = 116.58  # rad/s
+DEFAULT_SHAPER_DAMPING = 0.1429
+_SHAPER_PARAMETERS = ["shaper", "shaper_frequency", "shaper_damping"]
 
 
 def scurve_durations(distance: float, max_velocity: float, max_acceleration: float, max_jerk: float) -> tuple:
@@ -114,6 +154,72 @@ def scurve_state(t: float, distance: float, tj: float, ta: float, tv: float, max
     return sign * p, sign * v, sign * a
 
 
+def shaper_impulses(shaper: str, frequency: float, damping: float) -> tuple:
+    """Return ``(amplitudes, times)`` of the ZV or ZVD input shaper (times in s).
+
+    ``frequency`` is the mode's undamped natural frequency wn [rad/s], ``damping`` its damping
+    ratio, ``0 <= damping < 1``. The amplitudes sum to one.
+    """
+    root = math.sqrt(1.0 - damping * damping)
+    k = math.exp(-damping * math.pi / root)
+    half = math.pi / (frequency * root)  # half the damped period
+    if shaper == "zv":
+        return (1.0 / (1.0 + k), k / (1.0 + k)), (0.0, half)
+    if shaper == "zvd":
+        norm = (1.0 + k) * (1.0 + k)
+        return (1.0 / norm, 2.0 * k / norm, k * k / norm), (0.0, half, 2.0 * half)
+    raise ValueError(f"shaper {shaper!r} has no impulse train; input shapers: 'zv', 'zvd'")
+
+
+def sampled_taps(amplitudes, times, sample_time: float) -> list:
+    """The impulse train on the sample grid: a sorted list of ``[delay in samples, weight]``.
+
+    An impulse at ``t = (n + f)*T`` is split linearly: ``(1 - f)`` of it at sample ``n``, ``f``
+    at ``n + 1``. A time within 1e-9 T of a sample instant is taken on that instant.
+    """
+    weights = {}
+    for amplitude, time in zip(amplitudes, times, strict=True):
+        x = time / sample_time
+        n = math.floor(x + _TIME_TOLERANCE)
+        f = x - n
+        if f <= _TIME_TOLERANCE:
+            weights[n] = weights.get(n, 0.0) + amplitude
+        else:
+            weights[n] = weights.get(n, 0.0) + (1.0 - f) * amplitude
+            weights[n + 1] = weights.get(n + 1, 0.0) + f * amplitude
+    return [[n, w] for n, w in sorted(weights.items()) if w != 0.0]
+
+
+def shaped_sample(
+    sample: int,
+    taps,
+    start_time: float,
+    sample_time: float,
+    move_start: float,
+    distance: float,
+    durations,
+    max_jerk: float,
+) -> tuple:
+    """The shaped command at sample index ``sample``: ``(deviation from target, velocity, acceleration)``.
+
+    ``sum_i w_i * x_{sample - n_i}`` over the taps ``[n_i, w_i]``, ``x_j`` the S-curve sampled at
+    ``start_time + j*sample_time`` (at rest on the start for ``j < 0``), the position taken as
+    its deviation ``p - distance`` from the target.
+    """
+    deviation = velocity = acceleration = 0.0
+    for delay, weight in taps:
+        j = sample - delay
+        if j < 0:
+            p, v, a = 0.0, 0.0, 0.0
+        else:
+            t = start_time + j * sample_time
+            p, v, a = scurve_state(t - move_start, distance, *durations, max_jerk)
+        deviation += weight * (p - distance)
+        velocity += weight * v
+        acceleration += weight * a
+    return deviation, velocity, acceleration
+
+
 def check_parameter(name: str, value: float, minimum: float, inclusive: bool) -> str:
     """Return an error message if ``value`` is not finite or below its bound, else ''."""
     relation = ">=" if inclusive else ">"
@@ -126,11 +232,11 @@ def check_parameter(name: str, value: float, minimum: float, inclusive: bool) ->
 
 
 class TrajectoryGenerator(Fmi2Slave):
-    """7-segment jerk-limited S-curve with a first-order acceleration smoother, sampled."""
+    """7-segment jerk-limited S-curve with a first-order acceleration smoother or a ZV/ZVD shaper."""
 
     author = "robotrack"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=2.0, step_size=1e-3)
-    description = "Jerk-limited S-curve point-to-point move with the acceleration smoother"
+    description = "Jerk-limited S-curve point-to-point move with the acceleration smoother or an input shaper"
 
     units = {
         "start_position": ("m", "in"),
@@ -139,6 +245,8 @@ class TrajectoryGenerator(Fmi2Slave):
         "max_acceleration": ("m/s2", "in/s2"),
         "max_jerk": ("m/s3", "in/s3"),
         "smoother_time_constant": ("s", None),
+        "shaper_frequency": ("rad/s", None),
+        "shaper_damping": ("1", None),
         "sample_time": ("s", None),
         "move_start": ("s", None),
         "completion_tolerance": ("m", "mil"),
@@ -148,12 +256,12 @@ class TrajectoryGenerator(Fmi2Slave):
     }
     output_dependencies = {"position": [], "velocity": [], "acceleration": [], "done": []}
     initial_dependencies = {
-        "position": ["start_position", "distance", "move_start"],
+        "position": ["start_position", "distance", "move_start", *_SHAPER_PARAMETERS],
         "velocity": [],
         "acceleration": [],
-        "done": ["distance", "move_start", "completion_tolerance"],
+        "done": ["distance", "move_start", "completion_tolerance", *_SHAPER_PARAMETERS],
     }
-    internal_state = ("_sample", "_start_time", "_filtered", "_durations")
+    internal_state = ("_sample", "_start_time", "_filtered", "_durations", "_taps")
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -163,6 +271,9 @@ class TrajectoryGenerator(Fmi2Slave):
         self.max_acceleration = 100.0 * INCH
         self.max_jerk = 20000.0 * INCH
         self.smoother_time_constant = 0.05  # paper: tau = 0.05 s
+        self.shaper = "smoother"
+        self.shaper_frequency = DEFAULT_SHAPER_FREQUENCY
+        self.shaper_damping = DEFAULT_SHAPER_DAMPING
         self.sample_time = 1e-3
         self.move_start = 0.0
         self.completion_tolerance = ENCODER_COUNT
@@ -174,10 +285,11 @@ class TrajectoryGenerator(Fmi2Slave):
         self._start_time = 0.0
         self._filtered = [0.0, 0.0, 0.0]  # deviation from target, velocity, acceleration
         self._durations = [0.0, 0.0, 0.0]
+        self._taps = []  # [delay in samples, weight] of an input shaper; empty otherwise
 
-        def parameter(name, description):
+        def parameter(name, description, variable_type=Real):
             self.register_variable(
-                Real(
+                variable_type(
                     name,
                     causality=Fmi2Causality.parameter,
                     variability=Fmi2Variability.fixed,
@@ -191,8 +303,16 @@ class TrajectoryGenerator(Fmi2Slave):
         parameter("max_acceleration", "Acceleration limit (paper's case: 100 in/s^2)")
         parameter("max_jerk", "Jerk limit (paper's case: 20000 in/s^3)")
         parameter(
-            "smoother_time_constant", "Acceleration smoother time constant tau, 0 = off (paper: 0.05 s)"
+            "smoother_time_constant",
+            "Acceleration smoother time constant tau, 0 = off (paper: 0.05 s); used when shaper = 'smoother'",
         )
+        parameter(
+            "shaper",
+            "Command shaping: 'smoother' (first-order, smoother_time_constant), 'zv', 'zvd' or 'none'",
+            String,
+        )
+        parameter("shaper_frequency", "ZV/ZVD design mode: undamped natural frequency wn (rad/s, not Hz)")
+        parameter("shaper_damping", "ZV/ZVD design mode: damping ratio, 0 <= zeta < 1")
         parameter("sample_time", "Trajectory sample time T")
         parameter("move_start", "Time at which the move begins")
         parameter("completion_tolerance", "Distance to the target within which the motion is complete")
@@ -224,6 +344,19 @@ class TrajectoryGenerator(Fmi2Slave):
             check_parameter("move_start", self.move_start, -math.inf, inclusive=True),
             check_parameter("completion_tolerance", self.completion_tolerance, 0.0, inclusive=True),
         ]
+        if self.shaper not in SHAPERS:
+            problems.append(
+                f"parameter shaper = {self.shaper!r} is not one of {', '.join(repr(s) for s in SHAPERS)}"
+            )
+        elif self.shaper in ("zv", "zvd"):
+            problems.append(check_parameter("shaper_frequency", self.shaper_frequency, 0.0, inclusive=False))
+            problem = check_parameter("shaper_damping", self.shaper_damping, 0.0, inclusive=True)
+            if not problem and self.shaper_damping >= 1.0:
+                problem = (
+                    f"parameter shaper_damping = {self.shaper_damping!r} is out of range: it must be < 1.0 "
+                    "(an underdamped mode)"
+                )
+            problems.append(problem)
         problems = [p for p in problems if p]
         for problem in problems:
             self.log(f"{self.instance_name}: {problem}", Fmi2Status.error)
@@ -232,24 +365,43 @@ class TrajectoryGenerator(Fmi2Slave):
         self._durations = list(
             scurve_durations(self.distance, self.max_velocity, self.max_acceleration, self.max_jerk)
         )
+        self._taps = []
+        if self.shaper in ("zv", "zvd"):
+            amplitudes, times = shaper_impulses(self.shaper, self.shaper_frequency, self.shaper_damping)
+            self._taps = sampled_taps(amplitudes, times, self.sample_time)
         self._sample = 0
         # The smoother has been at rest on the start position before the start time.
         self._filtered = [-self.distance, 0.0, 0.0]
         self._take_sample()
 
     def _take_sample(self):
-        """Sample the S-curve at sample index self._sample and run it through the smoother."""
+        """Sample the S-curve at sample index self._sample and shape it (smoother or impulse train)."""
         t = self._start_time + self._sample * self.sample_time
-        p, v, a = scurve_state(t - self.move_start, self.distance, *self._durations, self.max_jerk)
-        raw = (p - self.distance, v, a)
-        tau = self.smoother_time_constant
-        if tau == 0.0:
-            self._filtered = list(raw)
-            self.position = self.start_position + p  # exactly the sampled S-curve
-        else:
-            decay = math.exp(-self.sample_time / tau)
-            self._filtered = [decay * self._filtered[i] + (1.0 - decay) * raw[i] for i in range(3)]
+        if self._taps:
+            self._filtered = list(
+                shaped_sample(
+                    self._sample,
+                    self._taps,
+                    self._start_time,
+                    self.sample_time,
+                    self.move_start,
+                    self.distance,
+                    self._durations,
+                    self.max_jerk,
+                )
+            )
             self.position = self.start_position + (self.distance + self._filtered[0])
+        else:
+            p, v, a = scurve_state(t - self.move_start, self.distance, *self._durations, self.max_jerk)
+            raw = (p - self.distance, v, a)
+            tau = 0.0 if self.shaper == "none" else self.smoother_time_constant
+            if tau == 0.0:
+                self._filtered = list(raw)
+                self.position = self.start_position + p  # exactly the sampled S-curve
+            else:
+                decay = math.exp(-self.sample_time / tau)
+                self._filtered = [decay * self._filtered[i] + (1.0 - decay) * raw[i] for i in range(3)]
+                self.position = self.start_position + (self.distance + self._filtered[0])
         self.velocity, self.acceleration = self._filtered[1], self._filtered[2]
         if not self.done and t >= self.move_start - _TIME_TOLERANCE * self.sample_time:
             self.done = abs(self._filtered[0]) <= self.completion_tolerance
@@ -269,5 +421,7 @@ class TrajectoryGenerator(Fmi2Slave):
         state = super()._get_fmu_state()
         for name in self.internal_state:
             value = getattr(self, name)
-            state[name] = list(value) if isinstance(value, list) else value
+            state[name] = (
+                [list(x) if isinstance(x, list) else x for x in value] if isinstance(value, list) else value
+            )
         return state

@@ -106,19 +106,40 @@ class SimulationError(RuntimeError):
         self.result: Result | None = None
 
 
-class _Instance:
-    """One FMU instance: its FMI calls, its input and output buffers."""
+class _Logger:
+    """One FMI logger callback for every instance of a run, filing messages by instance name.
 
-    def __init__(self, component: Component, info: ModelInfo, unzip_dir: str, multiple: int):
-        self.name = component.name
-        self.info = info
-        self.multiple = multiple
-        self.log = deque(maxlen=20)
+    fmpy formats the FMU's variadic message in a native proxy that holds a single Python
+    callback (the last one registered), so every instance of a run shares this one and the
+    messages are told apart by the instance name the FMU passes.
+    """
+
+    def __init__(self):
+        self.messages: dict[str, deque] = {}
         self.callbacks = fmi2CallbackFunctions()
-        self.callbacks.logger = fmi2CallbackLoggerTYPE(self._logger)
+        self.callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
         self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         addLoggerProxy(ctypes.byref(self.callbacks))
+
+    def messages_of(self, instance: str) -> deque:
+        return self.messages.setdefault(instance, deque(maxlen=20))
+
+    def _log(self, component, instance_name, status, category, message):
+        label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+        name = instance_name.decode("utf-8", "replace") if instance_name else "?"
+        self.messages_of(name).append(f"[{label}] {message.decode('utf-8', 'replace')}")
+
+
+class _Instance:
+    """One FMU instance: its FMI calls, its input and output buffers."""
+
+    def __init__(self, component: Component, info: ModelInfo, unzip_dir: str, multiple: int, logger: _Logger):
+        self.name = component.name
+        self.info = info
+        self.multiple = multiple
+        self.log = logger.messages_of(component.name)
+        self.callbacks = logger.callbacks
         self.fmu = FMU2Slave(
             guid=info.guid,
             unzipDirectory=unzip_dir,
@@ -140,10 +161,6 @@ class _Instance:
         }
         self.out_values = {t: (_CTYPES[t] * len(ps))() for t, ps in self.outputs.items()}
         self.inputs = {}  # type -> (vr array, value array, [(source values, index)])
-
-    def _logger(self, component, instance_name, status, category, message):
-        label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
-        self.log.append(f"[{label}] {message.decode('utf-8', 'replace')}")
 
     def call(self, name: str, time: float, *args):
         """Call ``fmi2<name>`` of this instance; any status but OK raises SimulationError.
@@ -284,6 +301,7 @@ def simulate(
     n_steps, every = experiment.n_steps, experiment.output_every
     extracted = {}
     instances: dict[str, _Instance] = {}
+    logger = _Logger()
     columns = []
     rows = np.zeros(0)
     n_rows = 0
@@ -293,7 +311,7 @@ def simulate(
             if path not in extracted:
                 extracted[path] = extract(str(path), unzipdir=tempfile.mkdtemp(prefix="robotrack_fmu_"))
             instances[component.name] = _Instance(
-                component, models[component.name], extracted[path], multiples[component.name]
+                component, models[component.name], extracted[path], multiples[component.name], logger
             )
         _connect(system, instances)
         for component in system.components:

@@ -98,3 +98,16 @@ def test_the_process_survives_repeated_fatal_failures(build_dir, faulty):
     child = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert child.returncode == 0, child.stderr[-2000:]
     assert child.stdout.strip().endswith("survived")
+
+
+@pytest.mark.parametrize("instance", ["trajectory", "servo", "plant"])
+def test_each_instance_gets_its_own_log_messages(build_dir, instance):
+    parameter = {"trajectory": "max_jerk", "servo": "sample_time", "plant": "inertia"}[instance]
+    system = default_system().with_parameters({f"{instance}.{parameter}": -1.0})
+    with pytest.raises(SimulationError) as raised:
+        simulate(system, Experiment(stop_time=0.01))
+    error = raised.value
+    assert error.component == instance
+    assert any(f"{instance}: parameter {parameter} = -1.0 is out of range" in line for line in error.log), (
+        error.log
+    )

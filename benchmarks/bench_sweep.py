@@ -1,0 +1,200 @@
+"""Sweep throughput: co-simulations per second on Dask with 1 and 2 workers, beside a plain loop.
+
+The same N points (the paper's 17.5 in move, the smoother's tau from 0 to 0.1 s, a fixed
+``--stop-time``) run four ways, interleaved round after round after one warm-up round:
+
+- **plain loop**: ``simulate`` + ``result_metrics`` for each point, one after the other, in this
+  process: the floor, with no sweep machinery at all;
+- **sweep, no Dask**: ``orchestrator.sweep.run_points`` with ``workers = 0``: the same points
+  through the sweep's own machinery (validation, the in-process replay of the command for the
+  unshaped motion time, the metrics at two tolerances, the table written line by line), in this
+  process;
+- **Dask, 1 worker** and **Dask, 2 workers**: ``run_points`` on a ``LocalCluster`` of worker
+  processes (one thread each), as ``robotrack sweep`` runs it.
+
+Figures:
+
+- **co-sims/s**: N over the wall time of the N points (the cluster's start excluded);
+- **ms per point**: the wall time over N;
+- **overhead per point**: against the plain loop, and for Dask with one worker against the sweep
+  without Dask (what Dask itself adds per point: serialisation, scheduling, the round trips);
+- **cluster**: the start of the cluster with its workers' first point (imports in each worker
+  process), and its shutdown; a fixed cost per sweep, not per point.
+
+The figures are medians over ``--repeat`` rounds, with the range (min-max). Every case is
+checked to give the same metrics for every point (the plain loop's ``motion_time`` and
+``residual_vibration``, and the whole metric columns of the three tables, exactly); the script
+exits with status 1, after printing everything, if one differs. It flushes and leaves with
+``os._exit``, as the other benchmarks do (SPEC section 6).
+
+Run: ``python benchmarks/bench_sweep.py [--points N] [--repeat R] [--stop-time S]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import sys
+import tempfile
+import time
+from importlib import metadata
+from pathlib import Path
+
+import common
+import numpy as np
+
+from orchestrator import sweep
+from orchestrator.build import ensure_built
+from orchestrator.master import simulate
+from orchestrator.metrics import result_metrics
+from orchestrator.system import Experiment, default_system
+
+CASES = ("plain loop", "sweep, no Dask", "Dask, 1 worker", "Dask, 2 workers")
+WARM_UP_POINTS = 2  # per cluster: the workers' imports, before the timed points
+
+
+def spec_for(n: int, stop_time: float) -> sweep.SweepSpec:
+    taus = tuple(np.linspace(0.0, 0.1, n).tolist())
+    factor = sweep.Factor("trajectory.smoother_time_constant", ("trajectory.smoother_time_constant",), taus)
+    return sweep.SweepSpec((factor,), experiment={"stop_time": stop_time})
+
+
+def plain_loop(taus, stop_time: float, build_dir: Path) -> tuple[float, list]:
+    started = time.perf_counter()
+    metrics = []
+    for tau in taus:
+        system = default_system(smoother_time_constant=tau)
+        m = result_metrics(simulate(system, Experiment(stop_time=stop_time), build_dir=build_dir))
+        metrics.append((m.motion_time, m.residual_vibration))
+    return time.perf_counter() - started, metrics
+
+
+def sweep_run(points, columns, folder: Path, workers: int, client=None) -> tuple[float, list]:
+    table = Path(tempfile.mkdtemp(dir=folder)) / "table.csv"
+    started = time.perf_counter()
+    rows = sweep.run_points(points, table, columns, workers=workers, client=client, label="bench")
+    elapsed = time.perf_counter() - started
+    return elapsed, [rows[p.point_id] for p in points]
+
+
+def dask_run(points, warm_up, columns, folder: Path, workers: int) -> tuple[float, list, float, float]:
+    """(points' wall time, rows, cluster start + first points, shutdown)."""
+    started = time.perf_counter()
+    stack = contextlib.ExitStack()
+    client = stack.enter_context(sweep.dask_client(workers))
+    sweep_run(warm_up, columns, folder, workers, client)
+    startup = time.perf_counter() - started
+    try:
+        elapsed, rows = sweep_run(points, columns, folder, workers, client)
+    finally:
+        closing = time.perf_counter()
+        stack.close()
+        shutdown = time.perf_counter() - closing
+    return elapsed, rows, startup, shutdown
+
+
+def stat(samples) -> str:
+    s = common.Stat.of(samples)
+    return f"{s.median:8.2f} ({s.low:.2f}-{s.high:.2f})"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--points", type=int, default=40, help="points per sweep (default 40)")
+    parser.add_argument("--repeat", type=int, default=3, help="timed rounds (default 3)")
+    parser.add_argument(
+        "--stop-time", type=float, default=2.0, help="simulated time per point, s (default 2)"
+    )
+    args = parser.parse_args()
+    if args.points < 2 or args.repeat < 1 or not 0.1 <= args.stop_time <= 60:
+        parser.error("--points >= 2, --repeat >= 1, 0.1 <= --stop-time <= 60")
+    folder = Path(tempfile.mkdtemp(prefix="robotrack_bench_sweep_"))
+    build_dir = folder / "fmus"
+    ensure_built(build_dir, ["TrajectoryGenerator", "ServoChain", "TrackPlant"])
+    spec = spec_for(args.points, args.stop_time)
+    points = sweep.make_points(spec, build_dir=build_dir)
+    warm_up = sweep.make_points(
+        spec_for(WARM_UP_POINTS, args.stop_time), build_dir=build_dir, first_index=10_000
+    )
+    columns = sweep.table_columns([f.name for f in spec.factors], ())
+    taus = [p.values["trajectory.smoother_time_constant"] for p in points]
+
+    print("bench_sweep: sweep throughput on Dask (LocalCluster of processes) beside a plain loop")
+    for line in common.environment():
+        print(line)
+    versions = ", ".join(f"{name} {metadata.version(name)}" for name in ("dask", "distributed"))
+    print(f"dask:      {versions}")
+    print(f"FMUs:      built into {build_dir} with orchestrator.build")
+    print(
+        f"run:       {args.points} points (tau 0-0.1 s, the 17.5 in move, {args.stop_time:g} s simulated, "
+        f"h = 1 ms) per case, {args.repeat} timed rounds after one warm-up round"
+    )
+    sys.stdout.flush()
+
+    times = {case: [] for case in CASES}
+    startups = {1: [], 2: []}
+    shutdowns = {1: [], 2: []}
+    results = {}
+    for round_ in range(args.repeat + 1):
+        timed = round_ > 0
+        elapsed, results["plain loop"] = plain_loop(taus, args.stop_time, build_dir)
+        if timed:
+            times["plain loop"].append(elapsed)
+        elapsed, results["sweep, no Dask"] = sweep_run(points, columns, folder, 0)
+        if timed:
+            times["sweep, no Dask"].append(elapsed)
+        for workers in (1, 2):
+            case = f"Dask, {workers} worker{'s' if workers > 1 else ''}"
+            elapsed, results[case], startup, shutdown = dask_run(points, warm_up, columns, folder, workers)
+            if timed:
+                times[case].append(elapsed)
+                startups[workers].append(startup)
+                shutdowns[workers].append(shutdown)
+
+    n = args.points
+
+    def per_point(case, against=None):
+        """ms per point of ``case`` (minus ``against``, round by round: paired, so that a slow
+        spell of the machine cancels)."""
+        return [
+            (t - (0.0 if against is None else times[against][r])) / n * 1e3 for r, t in enumerate(times[case])
+        ]
+
+    print("\nmedian (min-max) over the rounds; overhead: ms per point above the plain loop, paired by round")
+    print(f"{'case':18s} {'co-sims/s':>22s} {'ms per point':>24s} {'overhead, ms':>24s}")
+    for case in CASES:
+        rate = [n / t for t in times[case]]
+        print(f"{case:18s} {stat(rate):>22s} {stat(per_point(case)):>24s} "
+              f"{stat(per_point(case, 'plain loop')):>24s}")  # fmt: skip
+    dask_itself = stat(per_point("Dask, 1 worker", "sweep, no Dask"))
+    print(f"\nDask itself, ms per point (1 worker against the sweep without Dask): {dask_itself}")
+    speedup = [one / two for one, two in zip(times["Dask, 1 worker"], times["Dask, 2 workers"], strict=True)]
+    print(f"2 workers against 1: {stat(speedup)} times the throughput, on {os.cpu_count()} logical CPUs")
+    for workers in (1, 2):
+        print(
+            f"cluster of {workers}: start + first {WARM_UP_POINTS} points {stat(startups[workers])} s, "
+            f"shutdown {stat(shutdowns[workers])} s"
+        )
+
+    status = 0
+    reference = results["plain loop"]
+    print("\ncheck: every case gives the plain loop's metrics, point by point (exact)")
+    metric_columns = [c for c in columns if c in sweep.metric_columns(())]
+    for case in CASES[1:]:
+        rows = results[case]
+        got = [(r["motion_time"], r["residual_vibration"]) for r in rows]
+        same = got == reference and [[r[c] for c in metric_columns] for r in rows] == [
+            [r[c] for c in metric_columns] for r in results["sweep, no Dask"]
+        ]
+        status |= not same
+        print(f"  {case:18s} {'agrees' if same else 'DIFFERS'}")
+    sys.stdout.flush()
+    return status
+
+
+if __name__ == "__main__":
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)

@@ -1,0 +1,559 @@
+"""Sweeps (orchestrator.sweep): the design of experiments, the table, resume, failures, Dask.
+
+The reference for every number in a sweep table is the same point run one by one with
+``simulate`` and ``result_metrics`` (and, for the extra completion tolerance, a completion
+computed here from the recorded command): the co-simulation is deterministic, so the table
+must hold exactly the same doubles, whichever process ran the point.
+"""
+
+import math
+import os
+import textwrap
+
+import numpy as np
+import psutil
+import pytest
+
+import orchestrator.sweep as sweep
+from orchestrator import Experiment, ScenarioError, default_system, simulate
+from orchestrator.build import build_fmu
+from orchestrator.cli import main
+from orchestrator.metrics import move_metrics, residual_vibration, result_metrics
+from orchestrator.shaping import Candidate
+
+# A short move (0.31 s) and a short window keep each co-simulation near 0.1 s.
+SHORT = textwrap.dedent(
+    """
+    [experiment]
+    stop_time = "auto"
+
+    [metrics]
+    window = 0.3
+    extra_tolerances = [10]
+
+    [parameters]
+    "trajectory.distance" = 0.05
+    "trajectory.max_velocity" = 0.5
+    "trajectory.max_acceleration" = 2.5
+    "trajectory.max_jerk" = 500.0
+    "trajectory.smoother_time_constant" = 0.02
+    """
+)
+METRIC_NAMES = ("motion_time", "residual_vibration", "settling_time", "final_error", "completion_time")
+
+
+def write_spec(folder, factors: str, extra: str = "") -> object:
+    path = folder / "spec.toml"
+    path.write_text(extra + SHORT + textwrap.dedent(factors))
+    return path
+
+
+def one_by_one(spec, row) -> dict:
+    """The point of ``row`` run on its own: simulate + result_metrics, and the 10-count metrics."""
+    overrides = dict(spec.parameters)
+    for factor in spec.factors:
+        overrides.update(dict.fromkeys(factor.targets, row[factor.name]))
+    result = simulate(default_system().with_parameters(overrides), Experiment(stop_time=row["stop_time"]))
+    metrics = result_metrics(result, window=0.3)
+    got = {name: getattr(metrics, name) for name in METRIC_NAMES}
+    got["residual_vibration_plant"] = residual_vibration(
+        result.time, result["plant.position"], metrics.completion_time, 0.3
+    )
+    # 10 encoder counts: the first sample from which the command stays within 10 counts
+    travel = result.parameters["servo"]["travel_per_count"]
+    target = 0.05
+    outside = np.flatnonzero(np.abs(result["trajectory.position"] - target) > 10 * travel)
+    done = np.arange(len(result.time)) > outside[-1]
+    measured = result["servo.encoder_counts"] * travel
+    loose = move_metrics(result.time, done, measured, target, window=0.3)
+    got |= {f"{name}_tol10": getattr(loose, name) for name in METRIC_NAMES if name != "final_error"}
+    return got
+
+
+def children() -> list:
+    """This process's live child processes, but multiprocessing's resource tracker: the standard
+    library starts it with the first spawned process and it ends with this process."""
+    found = []
+    for child in psutil.Process().children(recursive=True):
+        try:
+            if child.status() != psutil.STATUS_ZOMBIE and "resource_tracker" not in " ".join(child.cmdline()):
+                found.append(child.pid)
+        except psutil.NoSuchProcess:
+            pass
+    return found
+
+
+# --- Dask -------------------------------------------------------------------------------------------
+
+
+@pytest.mark.fmu
+def test_local_dask_cluster_gives_the_numbers_of_the_points_run_one_by_one(build_dir, tmp_path):
+    path = write_spec(
+        tmp_path,
+        """
+        [factors."trajectory.shaper"]
+        values = ["none", "smoother", "zv"]
+
+        [factors."servo.kp"]
+        values = [320.0, -1.0]   # -1 is refused by the servo: a failing point
+        """,
+    )
+    spec = sweep.load_sweep(path)
+    before = children()
+    rows = sweep.run_sweep(spec, tmp_path / "table.csv", workers=2, build_dir=build_dir, timeout=60)
+    np.testing.assert_array_equal(children(), before, err_msg="no process left behind")
+    np.testing.assert_array_equal([r["index"] for r in rows], range(6), err_msg="one row per point, in order")
+    np.testing.assert_array_equal([r["status"] for r in rows], ["ok", "error"] * 3, err_msg="status")
+    table = sweep.read_table(tmp_path / "table.csv")
+    np.testing.assert_array_equal(
+        [r["point_id"] for r in table], [r["point_id"] for r in rows], err_msg="table"
+    )
+    np.testing.assert_array_equal(
+        [r["worker"].endswith(f":{os.getpid()}") for r in table], False, err_msg="run in worker processes"
+    )
+    unshaped = {}
+    for row in table:
+        if row["servo.kp"] < 0:
+            assert row["error"].startswith("SimulationError: servo: fmi2ExitInitializationMode"), row["error"]
+            np.testing.assert_array_equal(row["motion_time"], None, err_msg="no metrics for a failed point")
+            continue
+        expected = one_by_one(spec, row)
+        for name, value in expected.items():
+            np.testing.assert_array_equal(row[name], value, err_msg=f"{name}, point {row['index']}")
+        if row["trajectory.shaper"] == "none":
+            unshaped = {"": expected["motion_time"], "_tol10": expected["motion_time_tol10"]}
+    for row in (r for r in table if r["status"] == "ok"):
+        for suffix, reference in unshaped.items():
+            np.testing.assert_array_equal(row[f"unshaped_motion_time{suffix}"], reference, err_msg="unshaped")
+            np.testing.assert_allclose(
+                row[f"motion_time_increase{suffix}"],
+                row[f"motion_time{suffix}"] / reference - 1,
+                rtol=1e-15,
+                err_msg=f"increase{suffix}",
+            )
+
+
+CRASHING_SLAVE = '''
+"""Ends its process, as a crashing FMU binary would, when crash = 1."""
+
+import os
+
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+
+
+class CrashingSlave(Fmi2Slave):
+    description = "Test FMU that ends its process on purpose"
+    units = {"steps": ("1", None)}
+    output_dependencies = {"steps": []}
+    initial_dependencies = {"steps": []}
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.crash = 0
+        self.steps = 0.0
+        self.register_variable(Integer("crash", causality=Fmi2Causality.parameter,
+                               variability=Fmi2Variability.fixed, description="1: end the process"))
+        self.register_variable(Real("steps", causality=Fmi2Causality.output, description="Steps"))
+
+    def do_step(self, current_time, step_size):
+        if self.crash == 1:
+            os._exit(3)
+        self.steps += 1
+        return True
+'''
+
+
+@pytest.mark.fmu
+def test_a_point_that_crashes_its_worker_is_recorded_and_the_sweep_goes_on(build_dir, tmp_path):
+    source = tmp_path / "crashing_slave.py"
+    source.write_text(CRASHING_SLAVE)
+    fmu = build_fmu(source, tmp_path)
+    (tmp_path / "base.toml").write_text(f'[components.crash]\nfmu = "{fmu.name}"\n')
+    spec = tmp_path / "crash.toml"
+    spec.write_text(
+        '[sweep]\nscenario = "base.toml"\n[experiment]\nstop_time = 0.05\n'
+        '[factors."crash.crash"]\nvalues = [0, 1, 0]\n'
+    )
+    before = children()
+    rows = sweep.run_sweep(
+        sweep.load_sweep(spec), tmp_path / "table.csv", workers=2, build_dir=build_dir, timeout=30
+    )
+    np.testing.assert_array_equal(children(), before, err_msg="no process left behind")
+    np.testing.assert_array_equal([r["status"] for r in rows], ["ok", "error", "ok"], err_msg="status")
+    assert rows[1]["error"].startswith("KilledWorker:"), rows[1]["error"]
+
+
+# --- resume, failures, time limits (in-process: the same code path without Dask) -----------------------
+
+
+class Counting:
+    """Stands in for sweep.evaluate: counts the points run, and can interrupt after some."""
+
+    def __init__(self, interrupt_after: int | None = None):
+        self.calls = []
+        self.interrupt_after = interrupt_after
+
+    def __call__(self, task):
+        if self.interrupt_after is not None and len(self.calls) == self.interrupt_after:
+            raise KeyboardInterrupt
+        self.calls.append(task["index"])
+        return EVALUATE(task)
+
+
+EVALUATE = sweep.evaluate
+VARIABLE = ("wall_time", "worker")  # columns that describe the run, not the point
+
+
+def comparable(rows):
+    return [{k: v for k, v in row.items() if k not in VARIABLE} for row in rows]
+
+
+@pytest.fixture
+def four_points(tmp_path):
+    path = write_spec(
+        tmp_path,
+        """
+        [factors."trajectory.shaper"]
+        values = ["none", "smoother"]
+
+        [factors."servo.kd"]
+        values = [0.96, 1.92]
+        """,
+    )
+    return sweep.load_sweep(path)
+
+
+@pytest.mark.fmu
+def test_resume_after_an_interruption_computes_only_the_missing_points(
+    build_dir, tmp_path, four_points, monkeypatch
+):
+    reference = sweep.run_sweep(four_points, tmp_path / "reference.csv", workers=0)
+    table = tmp_path / "table.csv"
+    interrupted = Counting(interrupt_after=2)
+    monkeypatch.setattr(sweep, "evaluate", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        sweep.run_sweep(four_points, table, workers=0)
+    np.testing.assert_array_equal(len(sweep.read_table(table)), 2, err_msg="the finished points are kept")
+    with table.open("a") as handle:  # and a half-written line, as a kill in the middle of a write leaves
+        handle.write("2,0123abcd,smoo")
+    resumed = Counting()
+    monkeypatch.setattr(sweep, "evaluate", resumed)
+    rows = sweep.run_sweep(four_points, table, workers=0)
+    np.testing.assert_array_equal(resumed.calls, [2, 3], err_msg="only the missing points run")
+    np.testing.assert_array_equal(comparable(rows), comparable(reference), err_msg="the same table")
+    np.testing.assert_array_equal(
+        comparable(sweep.read_table(table)), comparable(reference), err_msg="on disk"
+    )
+    again = Counting()
+    monkeypatch.setattr(sweep, "evaluate", again)
+    sweep.run_sweep(four_points, table, workers=0)
+    np.testing.assert_array_equal(again.calls, [], err_msg="a finished sweep computes nothing")
+
+
+@pytest.mark.fmu
+def test_a_failing_point_is_recorded_and_retried_on_request(build_dir, tmp_path, four_points, monkeypatch):
+    spec = sweep.SweepSpec(
+        four_points.factors + (sweep.Factor("servo.ki", ("servo.ki",), values=(1.5, -1.0)),),
+        experiment=four_points.experiment,
+        parameters=four_points.parameters,
+        window=0.3,
+    )
+    table = tmp_path / "table.csv"
+    rows = sweep.run_sweep(spec, table, workers=0)
+    failed = [r["index"] for r in rows if r["status"] == "error"]
+    np.testing.assert_array_equal(failed, [1, 3, 5, 7], err_msg="the ki = -1 points fail, the others run")
+    np.testing.assert_array_equal(
+        [r["residual_vibration"] is not None for r in rows], [True, False] * 4, err_msg="metrics where ok"
+    )
+    retried = Counting()
+    monkeypatch.setattr(sweep, "evaluate", retried)
+    sweep.run_sweep(spec, table, workers=0)
+    np.testing.assert_array_equal(retried.calls, [], err_msg="failed points are finished points")
+    sweep.run_sweep(spec, table, workers=0, retry_failed=True)
+    np.testing.assert_array_equal(retried.calls, failed, err_msg="--retry-failed runs them again")
+
+
+@pytest.mark.fmu
+def test_a_point_over_its_time_limit_is_recorded(build_dir, tmp_path, four_points):
+    # The limit is checked every 1000 steps (the master's progress callback): 1200 steps here.
+    spec = sweep.SweepSpec(
+        four_points.factors, experiment={"stop_time": 1.2}, parameters=four_points.parameters
+    )
+    rows = sweep.run_sweep(spec, tmp_path / "table.csv", workers=0, timeout=1e-9)
+    np.testing.assert_array_equal([r["status"] for r in rows], ["error"] * 4, err_msg="status")
+    assert rows[0]["error"].startswith(
+        "PointTimeout: the point exceeded its time limit of 1e-09 s at step 1000"
+    ), rows[0]
+
+
+@pytest.mark.fmu
+def test_a_table_of_another_sweep_is_refused(build_dir, tmp_path, four_points):
+    table = tmp_path / "table.csv"
+    sweep.run_sweep(four_points, table, workers=0)
+    other = sweep.SweepSpec(
+        four_points.factors[:1],
+        experiment=four_points.experiment,
+        parameters=four_points.parameters,
+        window=0.3,
+    )
+    with pytest.raises(sweep.SweepError, match="holds a table with other columns"):
+        sweep.run_sweep(other, table, workers=0)
+    changed = sweep.SweepSpec(
+        four_points.factors,
+        experiment=four_points.experiment,
+        parameters={**four_points.parameters, "trajectory.distance": 0.06},
+        window=four_points.window,
+        extra_tolerances=four_points.extra_tolerances,
+    )
+    with pytest.raises(sweep.SweepError, match="4 point\\(s\\) that are not points of this sweep"):
+        sweep.run_sweep(changed, table, workers=0)
+
+
+# --- the design of experiments -----------------------------------------------------------------------
+
+
+def test_grid_is_the_full_factorial_in_order(tmp_path):
+    spec = sweep.SweepSpec(
+        (
+            sweep.Factor("a", ("servo.kd",), values=(1.0, 2.0)),
+            sweep.Factor("b", ("servo.kp",), low=100.0, high=300.0, count=3),
+            sweep.Factor("c", ("servo.ki",), low=0.1, high=10.0, count=3, scale="log"),
+        )
+    )
+    values = sweep.design_values(spec)
+    np.testing.assert_array_equal(len(values), 18, err_msg="2 x 3 x 3 points")
+    np.testing.assert_allclose([v["b"] for v in values[:3]], [100.0] * 3, err_msg="last factor fastest")
+    np.testing.assert_allclose(
+        [v["c"] for v in values[:3]], [0.1, 1.0, 10.0], rtol=1e-15, err_msg="log scale"
+    )
+    np.testing.assert_allclose(sorted({v["b"] for v in values}), [100.0, 200.0, 300.0], err_msg="linear")
+
+
+@pytest.mark.parametrize("design", ["random", "lhs"])
+def test_random_and_latin_hypercube_designs_are_reproducible_and_inside_the_ranges(design):
+    factors = (
+        sweep.Factor("tau", ("trajectory.smoother_time_constant",), low=0.0, high=0.1),
+        sweep.Factor("wn", ("trajectory.shaper_frequency",), low=50.0, high=200.0, scale="log"),
+        sweep.Factor("shaper", ("trajectory.shaper",), values=("zv", "zvd")),
+    )
+    spec = sweep.SweepSpec(factors, design=design, points=20, seed=7)
+    values = sweep.design_values(spec)
+    np.testing.assert_array_equal(values, sweep.design_values(spec), err_msg="same seed, same points")
+    other = sweep.design_values(sweep.SweepSpec(factors, design=design, points=20, seed=8))
+    np.testing.assert_array_equal(values == other, False, err_msg="another seed, other points")
+    tau = np.array([v["tau"] for v in values])
+    wn = np.array([v["wn"] for v in values])
+    np.testing.assert_array_equal((tau >= 0) & (tau < 0.1) & (wn >= 50) & (wn < 200), True, err_msg="ranges")
+    np.testing.assert_array_equal({v["shaper"] for v in values}, {"zv", "zvd"}, err_msg="levels")
+    if design == "lhs":  # one point in each of the 20 strata of each factor
+        np.testing.assert_array_equal(np.sort(np.floor(tau / 0.1 * 20)), np.arange(20), err_msg="tau strata")
+        strata = np.floor(np.log(wn / 50) / np.log(4) * 20)
+        np.testing.assert_array_equal(np.sort(strata), np.arange(20), err_msg="wn strata (log)")
+
+
+BAD_SPECS = [
+    ("[sweep]\ndesign = 'sobol'\n", "sweep.design: 'sobol'; allowed: grid, random, lhs"),
+    (
+        "[sweep]\ndesign = 'lhs'\n[factors.'servo.kd']\nmin = 1.0\nmax = 2.0\n",
+        "sweep.points: None: a lhs design needs a positive integer number of points",
+    ),
+    (
+        "[factors.'servo.kd']\nmin = 1.0\nmax = 2.0\n",
+        "factors.servo.kd: a grid design needs 'count' (or 'values') for a range",
+    ),
+    (
+        "[factors.'servo.kd']\nvalues = [1.0]\nmin = 1.0\n",
+        "factors.servo.kd: give either 'values' or a range ('min', 'max', 'count'), not both",
+    ),
+    ("[factors.kd]\nvalues = [1.0]\n", "factors.kd: 'kd' must read 'instance.parameter', e.g. 'servo.kd'"),
+    (
+        "[factors.'servo.kd']\nmin = 2.0\nmax = 1.0\ncount = 2\n",
+        "factors.servo.kd: max = 1.0 is below min = 2.0",
+    ),
+    ("[factors.'servo.kd']\nvalues = [1.0]\nstep = 2\n", "factors.servo.kd: unknown key(s) ['step']"),
+    (
+        "[sweep]\n[metrics]\nwindow = 0\n[factors.'servo.kd']\nvalues = [1.0]\n",
+        "metrics.window: 0 must be > 0",
+    ),
+    ("[sweep]\n", 'needs at least one [factors."instance.parameter"] table'),
+]
+
+
+@pytest.mark.parametrize(("text", "message"), BAD_SPECS)
+def test_bad_sweep_specifications_are_refused_with_their_message(tmp_path, text, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError) as raised:
+        sweep.load_sweep(path)
+    assert message in str(raised.value), str(raised.value)
+
+
+def test_every_point_is_validated_before_anything_runs(build_dir, tmp_path):
+    spec = sweep.SweepSpec((sweep.Factor("servo.kq", ("servo.kq",), values=(1.0,)),))
+    with pytest.raises(
+        ScenarioError, match="sweep point 0 \\(servo.kq = 1.0\\): component servo: parameter kq"
+    ):
+        sweep.make_points(spec)
+    spec = sweep.SweepSpec((sweep.Factor("servo.dac_bits", ("servo.dac_bits",), values=(16, 12.5)),))
+    with pytest.raises(ScenarioError, match="sweep point 1 .*dac_bits is an Integer, got float"):
+        sweep.make_points(spec)
+
+
+def test_relative_factor_multiplies_the_base_value(build_dir):
+    factor = sweep.Factor(
+        "friction", ("plant.coulomb_friction", "plant.static_friction"), values=(0.8, 1.2), relative=True
+    )
+    points = sweep.make_points(sweep.SweepSpec((factor,)))
+    base = 0.66 * 0.1129848290276167  # paper: m_f = 0.66 lb.in (TrackPlant's default)
+    np.testing.assert_allclose(
+        [p.overrides["plant.static_friction"] for p in points],
+        [0.8 * base, 1.2 * base],
+        rtol=1e-15,
+        err_msg="both targets scaled",
+    )
+    np.testing.assert_array_equal([p.values["friction"] for p in points], [0.8, 1.2], err_msg="the column")
+
+
+def test_the_example_sweep_loads_and_validates(build_dir):
+    from pathlib import Path
+
+    spec = sweep.load_sweep(
+        Path(__file__).resolve().parent.parent / "scenarios" / "sweeps" / "sweep_tau.toml"
+    )
+    points = sweep.make_points(spec)
+    np.testing.assert_array_equal(len(points) >= 20, True, err_msg=f"{len(points)} points")
+
+
+# --- the commands ----------------------------------------------------------------------------------------
+
+
+@pytest.mark.fmu
+def test_sweep_command_writes_the_table_and_summarises(build_dir, tmp_path, capsys):
+    path = write_spec(tmp_path, '[factors."servo.kd"]\nvalues = [0.96, 1.92]\n')
+    out = tmp_path / "out.csv"
+    np.testing.assert_array_equal(
+        main(["sweep", str(path), "--workers", "0", "--out", str(out)]), 0, err_msg="exit code"
+    )
+    printed = capsys.readouterr().out
+    assert "2 points (grid design over servo.kd), 2 ok, 0 failed" in printed, printed
+    assert f"table: {out}" in printed, printed
+    np.testing.assert_array_equal(len(sweep.read_table(out)), 2, err_msg="rows")
+
+
+@pytest.mark.fmu
+def test_optimize_command_prints_the_trade_off_and_draws_it(build_dir, tmp_path, capsys, monkeypatch):
+    # A tiny search (three candidates, the nominal plant, no refinement) through the real pipeline.
+    from orchestrator import shaping
+
+    def grid(mode, quick=False):
+        return [
+            Candidate("none"),
+            Candidate("smoother", 0.05),
+            Candidate("zv", 0.0, mode.frequency, mode.damping),
+        ]
+
+    monkeypatch.setattr(shaping, "candidate_grid", grid)
+    out = tmp_path / "opt"
+    code = main(["optimize", "--workers", "0", "--uncertainty", "0", "--refinements", "0", "--out", str(out)])
+    np.testing.assert_array_equal(code, 0, err_msg="exit code")
+    printed = capsys.readouterr().out
+    for expected in (
+        "dominant mode wn = 116.58 rad/s, zeta = 0.1429 sampled",
+        "the nominal plant only",
+        "smoother tau 50 ms",
+        "paper",
+        "OPTIMUM",
+        "against the paper's tau = 0.05 s",
+        "motion completion within 10 encoder counts",
+    ):
+        assert expected in printed, (expected, printed)
+    assert "optimum: ZV 116.6 rad/s, zeta 0.143" in printed, printed
+    np.testing.assert_array_equal(
+        (out.with_suffix(".png").stat().st_size > 10_000, len(sweep.read_table(out.with_suffix(".csv")))),
+        (True, 3),
+        err_msg="figure and table",
+    )
+
+
+def test_optimizer_refines_around_the_best_within_the_bound():
+    from orchestrator import shaping
+
+    mode = shaping.closed_loop_mode()
+    neighbours = shaping.refine_around(Candidate("zv", 0.0, 116.0, 0.14), mode, 1)
+    np.testing.assert_array_equal(len(neighbours), 8, err_msg="a 3 x 3 neighbourhood less its centre")
+    np.testing.assert_allclose(
+        sorted({c.shaper_frequency for c in neighbours}),
+        [116.0 - 0.025 * mode.frequency, 116.0, 116.0 + 0.025 * mode.frequency],
+        rtol=1e-12,
+        err_msg="half the grid spacing",
+    )
+    smoother = shaping.refine_around(Candidate("smoother", 0.02), mode, 2)
+    np.testing.assert_allclose(
+        [c.smoother_time_constant for c in smoother],
+        [0.02 * 0.9375, 0.02 * 1.0625],
+        rtol=1e-12,
+        err_msg="tau neighbours",
+    )
+    rows = []
+    for candidate, increase, vibrations in (
+        (Candidate("none"), 0.0, [3e-4, 4e-4]),
+        (Candidate("zv", 0.0, 116.0, 0.14), 0.03, [1e-5, 3e-5]),
+        (Candidate("zvd", 0.0, 116.0, 0.14), 0.06, [0.0, 1e-5]),
+    ):
+        for variant, vibration in zip(shaping.plant_variants(0.2)[:2], vibrations, strict=True):
+            rows.append(
+                (
+                    candidate,
+                    variant,
+                    {
+                        "status": "ok",
+                        "motion_time": 1.0,
+                        "motion_time_increase": increase,
+                        "residual_vibration": vibration,
+                        "residual_vibration_plant": vibration,
+                    },
+                )
+            )
+    summaries = shaping.summarize(rows)
+    np.testing.assert_array_equal(
+        [s.worst_vibration for s in summaries], [4e-4, 3e-5, 1e-5], err_msg="worst case"
+    )
+    np.testing.assert_array_equal(
+        shaping.choose(summaries, "vibration", 0.0345).candidate.shaper,
+        "zv",
+        err_msg="the bound excludes ZVD",
+    )
+    np.testing.assert_array_equal(
+        shaping.choose(summaries, "vibration", 0.1).candidate.shaper,
+        "zvd",
+        err_msg="a looser bound admits it",
+    )
+    np.testing.assert_array_equal(
+        shaping.choose(summaries, "time", 5e-5).candidate.shaper, "zv", err_msg="the fastest within 0.05 mm"
+    )
+    np.testing.assert_array_equal(
+        [s.candidate.shaper for s in shaping.pareto(summaries)],
+        ["none", "zv", "zvd"],
+        err_msg="all three are non-dominated",
+    )
+    assert math.isclose(shaping.plant_variants(0.2)[1].inertia, 0.8), "corners at 1 -+ 0.2"
+
+
+def test_the_ranking_measure_can_be_the_plants_continuous_position():
+    from orchestrator import shaping
+
+    a = shaping.Summary(Candidate("zv", 0.0, 110.0, 0.1), 0.9, 0.02, 0.0, 1.5e-5, 3e-5, 0)
+    b = shaping.Summary(Candidate("zv", 0.0, 120.0, 0.1), 0.9, 0.02, 0.0, 2.9e-5, 1e-5, 0)
+    np.testing.assert_array_equal(
+        [
+            shaping.choose([a, b], "vibration", 0.0345, rank_by=r).candidate.shaper_frequency
+            for r in shaping.RANK_BY
+        ],
+        [110.0, 120.0],
+        err_msg="encoder first (SPEC section 5), or the plant's position first",
+    )
+    np.testing.assert_array_equal(
+        shaping.choose([a, b], "time", 2e-5, rank_by="plant").candidate.shaper_frequency,
+        120.0,
+        err_msg="a vibration bound on the plant's position",
+    )
