@@ -29,6 +29,7 @@ import tempfile
 import uuid
 import xml.etree.ElementTree as ET
 import zipfile
+from collections.abc import Mapping
 from pathlib import Path
 
 import pythonfmu
@@ -37,6 +38,7 @@ from pythonfmu import Fmi2Slave, FmuBuilder
 from fmus import MODELS
 
 from . import __version__
+from .results import atomic_path
 
 DEFAULT_BUILD_DIR = Path("build") / "fmus"
 
@@ -189,15 +191,25 @@ def _write_reproducible(raw: Path, target: Path, cls: type[Fmi2Slave]) -> None:
     buffer = io.BytesIO()
     ET.ElementTree(root).write(buffer, encoding="UTF-8", xml_declaration=True)
     entries["modelDescription.xml"] = buffer.getvalue() + b"\n"
-    partial = target.with_name(target.name + ".part")
-    with zipfile.ZipFile(partial, "w") as archive:
-        for filename in sorted(entries):
-            info = zipfile.ZipInfo(filename, date_time=_FIXED_ZIP_TIME)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.create_system = 3
-            info.external_attr = 0o644 << 16
-            archive.writestr(info, entries[filename])
-    partial.replace(target)
+    write_zip(entries, target)
+
+
+def write_zip(entries: Mapping[str, bytes], target: Path) -> Path:
+    """A zip archive with sorted entries and fixed timestamps (byte-identical for equal input),
+    written to a temporary name and renamed."""
+    partial = atomic_path(target)
+    try:
+        with zipfile.ZipFile(partial, "w") as archive:
+            for filename in sorted(entries):
+                info = zipfile.ZipInfo(filename, date_time=_FIXED_ZIP_TIME)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.create_system = 3
+                info.external_attr = 0o644 << 16
+                archive.writestr(info, entries[filename])
+        partial.replace(target)
+    finally:
+        partial.unlink(missing_ok=True)
+    return target
 
 
 def _complete_model_description(root: ET.Element, cls: type[Fmi2Slave]) -> None:

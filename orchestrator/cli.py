@@ -24,7 +24,7 @@ from .build import BuildError, build_all, default_build_dir
 from .master import SimulationError, simulate
 from .metrics import MoveMetrics, residual_vibration, result_metrics
 from .results import MM, plot_moves, write_csv
-from .system import Experiment, ScenarioError, default_system, load_scenario
+from .system import Experiment, ScenarioError, default_system, load_scenario, parse_assignments
 
 DEFAULT_OUTPUT = Path("results")
 #: modules that add their own sub-commands: each defines add_commands(subparsers); a handler
@@ -37,28 +37,6 @@ COMPARISON = (
     ("smoother 0.05 s", {"kd": 0.96}, 0.05),
 )
 COMPARISON_STOP_TIME = 2.5  # s: the move (~0.9-1.2 s) and the 1 s residual-vibration window
-
-
-def parse_value(text: str):
-    """A --set value: integer, float, true/false, or else a string."""
-    for convert in (int, float):
-        try:
-            return convert(text)
-        except ValueError:
-            pass
-    if text.lower() in ("true", "false"):
-        return text.lower() == "true"
-    return text
-
-
-def _parse_sets(items: list[str]) -> dict:
-    values = {}
-    for item in items:
-        key, equals, text = item.partition("=")
-        if not equals or "." not in key:
-            raise ScenarioError(f"--set {item!r}: expected INSTANCE.PARAM=VALUE, e.g. servo.kd=1.92")
-        values[key.strip()] = parse_value(text.strip())
-    return values
 
 
 def _progress_bar(total_steps: int, label: str):
@@ -123,7 +101,7 @@ def _command_run(args) -> int:
     experiment = replace(experiment, **{k: v for k, v in overrides.items() if v is not None})
     if comparison:
         return _run_comparison(system, experiment, args, build_dir)
-    system = system.with_parameters(_parse_sets(args.set))
+    system = system.with_parameters(parse_assignments(args.set))
     output = Path(args.output_file) if args.output_file else DEFAULT_OUTPUT / "run.csv"
     label = Path(args.scenario).stem if args.scenario else "default system"
     try:

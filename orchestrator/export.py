@@ -47,6 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from .build import write_zip
 from .master import resolve_fmus, simulate
 from .results import atomic_path
 from .system import (
@@ -58,6 +59,7 @@ from .system import (
     gauss_seidel_order,
     load_scenario,
     model_info,
+    parse_assignments,
     validate,
 )
 
@@ -69,7 +71,6 @@ OSP_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
 #: libcosim's SSP reader looks elements up by these literal prefixes: keep them
 PREFIXES = {"ssd": SSD_NS, "ssc": SSC_NS, "ssv": SSV_NS, "osp": OSP_ANNOTATION_NS}
 JACOBI_FRACTION = 10  # exported step = smallest sample_time / 10 (one step of coupling delay)
-_FIXED_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 _BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad", "factor", "offset")
 
 
@@ -146,23 +147,6 @@ def _format(value, port_type: str) -> str:
     if port_type == "Boolean":
         return "true" if value else "false"
     return str(value)
-
-
-def _write_zip(entries: Mapping[str, bytes], target: Path) -> Path:
-    """A zip archive with sorted entries and fixed timestamps (byte-identical for equal input)."""
-    partial = atomic_path(target)
-    try:
-        with zipfile.ZipFile(partial, "w") as archive:
-            for filename in sorted(entries):
-                info = zipfile.ZipInfo(filename, date_time=_FIXED_ZIP_TIME)
-                info.compress_type = zipfile.ZIP_DEFLATED
-                info.create_system = 3
-                info.external_attr = 0o644 << 16
-                archive.writestr(info, entries[filename])
-        partial.replace(target)
-    finally:
-        partial.unlink(missing_ok=True)
-    return target
 
 
 def _xml_bytes(root: ET.Element) -> bytes:
@@ -305,7 +289,7 @@ def write_ssp(
     entries = {f"resources/{file}": path.read_bytes() for path, file in names.items()}
     entries["SystemStructure.ssd"] = ssd_document(system, exported, models, sources, _unit_definitions(paths))
     target = Path(target)
-    return _write_zip(entries, target)
+    return write_zip(entries, target)
 
 
 # --- OSP (libcosim's own format) -----------------------------------------------------------------
@@ -586,18 +570,6 @@ def write_crosscheck(
 # --- the command line ----------------------------------------------------------------------------
 
 
-def _parse_sets(items: list[str]) -> dict:
-    from .cli import parse_value  # cli imports this module; import it when a command runs
-
-    values = {}
-    for item in items:
-        key, equals, text = item.partition("=")
-        if not equals or "." not in key:
-            raise ScenarioError(f"--set {item!r}: expected INSTANCE.PARAM=VALUE, e.g. servo.kd=1.92")
-        values[key.strip()] = parse_value(text.strip())
-    return values
-
-
 def _system(args) -> tuple[System, Experiment]:
     if args.scenario:
         system, experiment = load_scenario(args.scenario)
@@ -605,7 +577,7 @@ def _system(args) -> tuple[System, Experiment]:
         system, experiment = default_system(), Experiment()
     if getattr(args, "stop_time", None) is not None:
         experiment = replace(experiment, stop_time=args.stop_time)
-    return system.with_parameters(_parse_sets(args.set)), experiment
+    return system.with_parameters(parse_assignments(args.set)), experiment
 
 
 def _describe_step(path: Path, experiment: Experiment, note: str) -> None:

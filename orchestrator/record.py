@@ -61,7 +61,7 @@ from fmus.trajectory_generator import scurve_durations
 
 from .master import simulate
 from .results import write_csv
-from .system import Experiment, ScenarioError, Value, default_system
+from .system import Experiment, ScenarioError, Value, default_system, parse_value
 
 INCH = 0.0254  # m
 LB_IN = 0.1129848290276167  # N.m per lb.in (SPEC section 2)
@@ -329,7 +329,6 @@ def parse_move(text: str) -> Move:
 
 
 def _parse_sets(items: Sequence[str]) -> tuple[dict, dict]:
-    from .cli import parse_value
 
     plant, servo = {}, {}
     for item in items:

@@ -174,6 +174,29 @@ def default_system(**trajectory: Value) -> System:
     )
 
 
+def parse_value(text: str) -> Value:
+    """A parameter value written on a command line: integer, float, true/false, else a string."""
+    for convert in (int, float):
+        try:
+            return convert(text)
+        except ValueError:
+            pass
+    if text.lower() in ("true", "false"):
+        return text.lower() == "true"
+    return text
+
+
+def parse_assignments(items: list[str]) -> dict[str, Value]:
+    """``["servo.kd=1.92", ...]`` (the CLI's ``--set``) as ``{"servo.kd": 1.92, ...}``."""
+    values = {}
+    for item in items:
+        key, equals, text = item.partition("=")
+        if not equals or "." not in key:
+            raise ScenarioError(f"--set {item!r}: expected INSTANCE.PARAM=VALUE, e.g. servo.kd=1.92")
+        values[key.strip()] = parse_value(text.strip())
+    return values
+
+
 def load_scenario(path: str | Path) -> tuple[System, Experiment]:
     """Read a TOML scenario file; relative FMU paths are taken from the file's folder."""
     path = Path(path)

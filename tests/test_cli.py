@@ -7,7 +7,8 @@ import pytest
 from fmpy.util import read_csv
 
 import orchestrator.master
-from orchestrator.cli import main, parse_value
+from orchestrator.cli import main
+from orchestrator.system import parse_value
 
 
 def test_default_comparison_prints_the_three_cases_and_writes_csv_and_plot(
