@@ -17,7 +17,13 @@ It runs what Tao et al. did, on this project's FMUs, and writes ``DIR/report.md`
    the final position;
 4. the paper's figures that have a model counterpart: root locus (Fig. 8), the constant-speed
    torque (Fig. 5), the breakaway friction along the track (Fig. 4), the acceleration before and
-   after smoothing (Fig. 10), and the residual vibrations overlaid.
+   after smoothing (Fig. 10), and the residual vibrations overlaid;
+5. the paper's open question, a systematic design of the smoother (issue 7): the optimizer of
+   ``robotrack optimize`` (:func:`orchestrator.sweep.optimize`, by default its ``--quick``
+   search) on the first motion, and its optimum against the paper's tau = 0.05 s on the paper's
+   own metrics (residual vibration on the encoder, nominal and worst case over the plant
+   variants; commanded motion time and its increase; throughput loss), with the ZV/ZVD shaped
+   and the smoothed commands side by side.
 
 Every model number in the report is computed while the report is made; the paper's numbers
 come from :data:`orchestrator.analysis.PAPER` and :data:`PAPER_TABLE_III`. Files are written
@@ -26,12 +32,15 @@ atomically (a temporary sibling renamed into place); ``report.html`` is written 
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import html
 import math
 import os
 import re
 import sys
+import tempfile
+import threading
 import time as clock
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -42,11 +51,18 @@ import numpy as np
 
 from fmus.trajectory_generator import scurve_durations, scurve_state
 
-from . import __version__
+from . import __version__, shaping, sweep
 from . import analysis as an
 from .build import default_build_dir
 from .master import Result, simulate
-from .metrics import DEFAULT_SETTLING_BAND, MoveMetrics, completion_time, residual_vibration, settling_time
+from .metrics import (
+    DEFAULT_SETTLING_BAND,
+    DEFAULT_WINDOW,
+    MoveMetrics,
+    completion_time,
+    residual_vibration,
+    settling_time,
+)
 from .metrics import move_metrics as _move_metrics
 from .results import atomic_path, save_figure
 from .system import BUILTIN_MODELS, Component, Experiment, System, default_system
@@ -153,6 +169,13 @@ class Configuration:
     moves_per_wafer: int = 1
     compliant: bool = True  # the compliant belt/arm plant, when it is built in
     locus_points: int = 400
+    #: the optimizer of section 5 (robotrack optimize) on the first motion: its search "quick"
+    #: (``--quick``) or "full", or "off"; the rest as its options (None: the optimizer's default)
+    optimizer: str = "quick"
+    optimizer_refinements: int | None = None  # rounds after the grid (default 1 quick, 2 full)
+    optimizer_uncertainty: float = shaping.DEFAULT_UNCERTAINTY  # a1, a2, friction +-20 %: 9 plants
+    optimizer_tolerances: tuple = shaping.DEFAULT_EXTRA_TOLERANCES  # extra completion tolerances, counts
+    optimizer_workers: int | None = None  # None: a local Dask cluster, one process per CPU; 0: no Dask
 
     @property
     def breakaway_positions(self) -> tuple[float, ...]:
@@ -162,16 +185,24 @@ class Configuration:
 
 FULL = Configuration()
 QUICK = Configuration(
-    motions=(Motion(1.0 * INCH, 4.0 * INCH), Motion(6.0 * INCH, -3.0 * INCH)),
+    # the first motion and the window are FULL's (the paper's 17.5 in move, 1 s): section 5's
+    # optimizer runs on that move, and its tau = 0.05 s figures are Table III's first move's
+    motions=(FIVE_MOTIONS[0], Motion(6.0 * INCH, -3.0 * INCH)),
     breakaway_spacing=8.0 * INCH,
     track_length=16.0 * INCH,
     repeat_target=8.0 * INCH,
     repeat_distances=(2.0 * INCH, 3.0 * INCH, 4.0 * INCH),
-    window=0.3,
     record_after=0.5,
     tolerances=(1, 10, 100),
     locus_points=60,
+    # a tiny real run of the optimizer: its quick grid (17 candidates), no refinement, the nominal
+    # plant only, the one-count completion only, in this process
+    optimizer_refinements=0,
+    optimizer_uncertainty=0.0,
+    optimizer_tolerances=(),
+    optimizer_workers=0,
 )
+OPTIMIZER_SEARCHES = ("quick", "full", "off")
 
 
 # --- the experiments -----------------------------------------------------------------------------
@@ -359,6 +390,9 @@ class Reproduction:
     figure_results: dict = field(default_factory=dict)  # (plant, case) -> Result of motion 0
     compliant_parameters: dict = field(default_factory=dict)  # the compliant plant's, if it runs
     commands: dict = field(default_factory=dict)  # smoother tau -> (time, position) of motion 0
+    study: shaping.Study | None = None  # the optimizer's, on motion 0 (None: not run)
+    optimizer_error: str = ""  # why the optimizer gave no study, if it ran and failed
+    shaped_commands: dict = field(default_factory=dict)  # shaper -> (Summary, command Result), motion 0
     started: float = 0.0
     elapsed: float = 0.0
 
@@ -382,8 +416,31 @@ def compliant_modes(plant: dict) -> dict[str, tuple[float, float]]:
     return modes
 
 
+#: shapers whose best candidate's command section 5 draws (the raw S-curve and tau = 0.05 s are
+#: section 3's commands)
+SHAPED_COMMANDS = ("smoother", "zv", "zvd")
+#: candidates a refinement round adds, for the progress bar's estimate: one seed per shaper
+#: (the completion tolerances agreeing), 2 smoother + 8 ZV + 8 ZVD neighbours
+_REFINED_PER_ROUND = 18
+
+
+def optimizer_runs(config: Configuration) -> int:
+    """The optimizer's co-simulations: exact for its grid, an estimate for each refinement round."""
+    if config.optimizer == "off":
+        return 0
+    quick = config.optimizer == "quick"
+    grid = len(shaping.candidate_grid(shaping.ClosedLoopMode(1.0, 0.1, True, ()), quick))
+    rounds = (1 if quick else 2) if config.optimizer_refinements is None else config.optimizer_refinements
+    return (grid + _REFINED_PER_ROUND * rounds) * len(shaping.plant_variants(config.optimizer_uncertainty))
+
+
 def simulation_count(config: Configuration) -> int:
-    """The number of co-simulations :func:`reproduce` runs (for the progress bar)."""
+    """The number of co-simulations :func:`reproduce` runs (for the progress bar).
+
+    Exact, except for the optimizer's refinement rounds (:func:`optimizer_runs`), whose
+    candidates depend on what the grid finds: with ``optimizer_refinements = 0`` (as in
+    :data:`QUICK`) the count is exact.
+    """
     n_plants = len(plants(config))
     repeat_plants = len([p for p in plants(config) if p.key != "friction"])
     return (
@@ -392,6 +449,7 @@ def simulation_count(config: Configuration) -> int:
         + n_plants * len(config.cases) * len(config.motions)
         + repeat_plants * len(config.cases) * len(config.repeat_distances)
         + 2
+        + (0 if config.optimizer == "off" else optimizer_runs(config) + len(SHAPED_COMMANDS))
     )
 
 
@@ -472,8 +530,100 @@ def reproduce(
     for tau in (0.0, smoothed):
         data.commands[tau] = _command(config.motions[0], tau, config, build_dir)
         tick(f"command of {config.motions[0].label}, tau {tau:g} s")
+
+    if config.optimizer != "off":
+        run_optimizer(data, build_dir, tick)
     data.elapsed = clock.perf_counter() - started
     return data
+
+
+def run_optimizer(data: Reproduction, build_dir: Path, tick: Progress) -> None:
+    """Section 5's work: :func:`orchestrator.sweep.optimize` on the first motion, then the command
+    of each shaper's best candidate (sets ``data.study`` and ``data.shaped_commands``).
+
+    The optimizer's table goes to a temporary folder, so that every number is computed now; the
+    progress ticks once per row it appends (one flushed line per co-simulation).
+    """
+    config = data.config
+    if config.optimizer not in OPTIMIZER_SEARCHES:
+        raise ValueError(f"optimizer = {config.optimizer!r}; allowed: {', '.join(OPTIMIZER_SEARCHES)}")
+    motion = config.motions[0]
+    with tempfile.TemporaryDirectory(prefix="robotrack-reproduce-") as folder:
+        scenario = _move_scenario(motion, data.plant_parameters["plant"]["lead"], Path(folder))
+        table = Path(folder) / "optimize.csv"
+        with _table_progress(table, tick):
+            try:
+                data.study = sweep.optimize(
+                    table,
+                    scenario=scenario,
+                    uncertainty=config.optimizer_uncertainty,
+                    tolerances=config.optimizer_tolerances,
+                    quick=config.optimizer == "quick",
+                    refinements=config.optimizer_refinements,
+                    workers=config.optimizer_workers,
+                    build_dir=build_dir,
+                )
+            except sweep.SweepError as error:
+                data.optimizer_error = str(error)
+    for shaper in SHAPED_COMMANDS:
+        best = None if data.study is None else best_of_shaper(data.study, shaper)
+        if best is not None:
+            data.shaped_commands[shaper] = (best, _command(motion, 0.0, config, build_dir, best.candidate))
+        tick(f"command of {motion.label}, {best.candidate.label() if best else f'no {shaper} candidate'}")
+
+
+def _move_scenario(motion: Motion, lead: float, folder: Path) -> Path | None:
+    """A scenario of the default system on ``motion`` (None if it is the default system's move)."""
+    move = default_system().component("trajectory").parameters
+    if motion.start == move.get("start_position", 0.0) and motion.distance == move["distance"]:
+        return None
+    path = folder / "move.toml"
+    path.write_text(
+        "[components.trajectory.parameters]\n"
+        f"start_position = {motion.start!r}\n"
+        f"distance = {motion.distance!r}\n\n"
+        "[components.plant.parameters]\n"
+        f"theta_start = {motion.start / lead!r}\n"
+    )
+    return path
+
+
+@contextlib.contextmanager
+def _table_progress(table: Path, tick: Progress, interval: float = 0.2):
+    """Call ``tick`` once per row appended to a sweep table while the block runs (a thread)."""
+    stop = threading.Event()
+    seen = [0]
+
+    def catch_up():
+        try:
+            rows = max(0, table.read_bytes().count(b"\n") - 1)  # complete lines, less the header
+        except FileNotFoundError:
+            rows = 0
+        while seen[0] < rows:
+            seen[0] += 1
+            tick(f"optimizer: {seen[0]} co-simulations")
+
+    def watch():
+        while not stop.wait(interval):
+            catch_up()
+
+    thread = threading.Thread(target=watch, name="reproduce-optimizer-progress", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+        catch_up()
+
+
+def best_of_shaper(study: shaping.Study, shaper: str, suffix: str = "") -> shaping.Summary | None:
+    """A shaper's best candidate within the study's bound, else its least worst-case vibration."""
+    summaries = study.summaries[suffix]
+    best = shaping.choose(summaries, study.objective, study.bound, shaper, study.rank_by)
+    if best is None:
+        best = shaping.choose(summaries, "vibration", math.inf, shaper, study.rank_by)
+    return best
 
 
 def _simulate_move(plant, case, motion, lead, config, build_dir) -> Result:
@@ -481,8 +631,11 @@ def _simulate_move(plant, case, motion, lead, config, build_dir) -> Result:
     return simulate(system, Experiment(stop_time=move_stop_time(motion, case, config)), build_dir=build_dir)
 
 
-def _command(motion: Motion, tau: float, config: Configuration, build_dir) -> Result:
-    """The trajectory generator alone on ``motion`` (completion tolerance 0: the raw record)."""
+def _command(
+    motion: Motion, tau: float, config: Configuration, build_dir, candidate: shaping.Candidate | None = None
+) -> Result:
+    """The trajectory generator alone on ``motion`` (completion tolerance 0: the raw record), with
+    the smoother at ``tau`` or, if given, the shaper of an optimizer's ``candidate``."""
     move = dict(default_system().component("trajectory").parameters)
     move.update(
         start_position=motion.start,
@@ -490,8 +643,13 @@ def _command(motion: Motion, tau: float, config: Configuration, build_dir) -> Re
         smoother_time_constant=tau,
         completion_tolerance=0.0,
     )
-    system = System((Component("trajectory", "TrajectoryGenerator", move),), ())
     stop = move_stop_time(motion, Case("", 0.0, tau), config)
+    if candidate is not None:
+        move.update(candidate.values())
+        delay = shaping.shaper_delay(candidate.shaper, candidate.shaper_frequency, candidate.shaper_damping)
+        stop = move_stop_time(motion, Case("", 0.0, candidate.smoother_time_constant), config) + delay
+        stop = math.ceil(stop / 1e-3 - 1e-9) * 1e-3
+    system = System((Component("trajectory", "TrajectoryGenerator", move),), ())
     return simulate(system, Experiment(stop_time=stop), build_dir=build_dir)
 
 
@@ -1589,6 +1747,375 @@ def _claims_section(data: Reproduction) -> list[Block]:
     ]
 
 
+OPTIMIZER_COLUMNS = (
+    "quantity",
+    "paper (tau = 0.05 s)",
+    "this model: tau = 0.05 s",
+    "this model: optimum",
+    "difference (optimum - tau = 0.05 s)",
+    "reason",
+)
+OPTIMIZER_TABLE = "Table 8:"
+
+
+def _of(summary: shaping.Summary | None, name: str) -> float | None:
+    return None if summary is None else getattr(summary, name)
+
+
+def _percent(fraction: float | None) -> float | None:
+    return None if fraction is None else 100.0 * fraction
+
+
+def _relative(new: float | None, old: float | None) -> str:
+    if new is None or old is None or old == 0:
+        return "n/a"
+    return f"{100 * (new / old - 1):+.1f} %"
+
+
+def _compared(new: float | None, old: float | None) -> str:
+    """A vibration ``new`` against ``old``: 'better than', 'as good as' or 'worse than'."""
+    if new is None or old is None:
+        return "not comparable with"
+    return "better than" if new < old else ("as good as" if new == old else "worse than")
+
+
+def _search_text(config: Configuration, study: shaping.Study) -> str:
+    """What the optimizer ran, in words."""
+    search = "`robotrack optimize --quick`'s" if config.optimizer == "quick" else "`robotrack optimize`'s"
+    rounds = (
+        (1 if config.optimizer == "quick" else 2)
+        if config.optimizer_refinements is None
+        else config.optimizer_refinements
+    )
+    n = len(study.variants)
+    plants_text = (
+        "on the nominal plant only"
+        if n == 1
+        else f"each on the nominal plant and the {n - 1} corners of a1, a2 and friction "
+        f"+-{100 * study.uncertainty:g} %"
+    )
+    return (
+        f"{search} search: the grid around the closed loop's mode and "
+        f"{rounds} refinement round{'' if rounds == 1 else 's'}, {len(study.summaries[''])} candidates "
+        f"{plants_text}; {study.runs} co-simulations ({study.failed} failed) in {study.elapsed:.1f} s on "
+        f"{study.where}"
+    )
+
+
+def _added(summary: shaping.Summary | None) -> float | None:
+    """Added commanded time per move over the raw S-curve [s]."""
+    if summary is None or summary.motion_time is None or summary.motion_time_increase is None:
+        return None
+    return summary.motion_time - summary.motion_time / (1.0 + summary.motion_time_increase)
+
+
+def optimizer_table(data: Reproduction) -> Table:
+    """Table 8: the optimum against the paper's tau = 0.05 s, on the paper's metrics (motion 0)."""
+    config, study = data.config, data.study
+    motion = config.motions[0]
+    paper, optimum = study.paper(""), study.optimum("")
+    count = data.plant_parameters["servo"]["travel_per_count"]
+    (p1, p2), _ = PAPER_TABLE_III["AC smoother"]
+    n = len(study.variants)
+    over = (
+        "the nominal plant only in this configuration"
+        if n == 1
+        else f"worst case over the {n} plant variants"
+    )
+
+    def mm(summary, name):
+        return _mm(_of(summary, name))
+
+    def vibration_row(quantity, name, paper_text, reason):
+        a, b = mm(paper, name), mm(optimum, name)
+        return (quantity, paper_text, fmt(a, 3), fmt(b, 3), difference(b, a, 3), reason)
+
+    t_paper, t_optimum = _of(paper, "motion_time"), _of(optimum, "motion_time")
+    raw = None if t_paper is None or paper.motion_time_increase is None else t_paper - _added(paper)
+    i_paper, i_optimum = (
+        _percent(_of(paper, "motion_time_increase")),
+        _percent(_of(optimum, "motion_time_increase")),
+    )
+    a_paper, a_optimum = _added(paper), _added(optimum)
+    loss_paper = (
+        (None, None)
+        if a_paper is None
+        else throughput_loss(a_paper, config.wafers_per_hour, config.moves_per_wafer)
+    )
+    loss_optimum = (
+        (None, None)
+        if a_optimum is None
+        else throughput_loss(a_optimum, config.wafers_per_hour, config.moves_per_wafer)
+    )
+    paper_added = PAPER_THROUGHPUT_SECONDS / PAPER_WAFERS_PER_HOUR
+    rows = [
+        (
+            "command shaper",
+            "first-order smoother, tau = 0.05 s, chosen by hand",
+            paper.candidate.label() if paper else "n/a (not evaluated)",
+            optimum.candidate.label() if optimum else "n/a (none within the bound)",
+            "n/a",
+            f"the least worst-case residual vibration within +{100 * study.bound:g} % commanded motion time "
+            f"({len(study.summaries[''])} candidates; smoother, ZV, ZVD)",
+        ),
+        vibration_row(
+            "residual vibration peak-to-peak on the encoder, nominal plant [mm]",
+            "vibration",
+            f"{quote(p1)} / {quote(p2)} (Table III, track 1 / 2)",
+            f"over {DEFAULT_WINDOW:g} s from completion (SPEC section 5), quantised: 1 count = "
+            f"{fmt(count * MM, 3)} mm; the paper's laser read the end-effector (Table 4)",
+        ),
+        vibration_row(
+            f"residual vibration peak-to-peak on the encoder, {over} [mm]",
+            "worst_vibration",
+            "not stated",
+            "what the optimizer minimises"
+            + (
+                ""
+                if n == 1
+                else f": the largest over the nominal plant and the corners of a1, a2 and friction "
+                f"+-{100 * study.uncertainty:g} %"
+            ),
+        ),
+        vibration_row(
+            f"residual vibration peak-to-peak of the plant's continuous position, {over} [mm]",
+            "worst_plant_vibration",
+            "not stated",
+            "not quantised: breaks the encoder's ties",
+        ),
+        (
+            "commanded motion time [s]",
+            "not stated",
+            fmt(t_paper, 4),
+            fmt(t_optimum, 4),
+            difference(t_optimum, t_paper, 3),
+            "the command alone: the same on every plant variant; complete within one encoder count of "
+            "the target (SPEC section 5), as in Table 5",
+        ),
+        (
+            f"commanded motion time increase over the raw S-curve ({fmt(raw, 4)} s) [%]",
+            quote(PAPER_MOTION_TIME_INCREASE),
+            fmt(i_paper, 3),
+            fmt(i_optimum, 3),
+            difference(i_optimum, i_paper, 3, relative=False),
+            f"the optimizer's bound is the paper's +{quote(PAPER_MOTION_TIME_INCREASE)} %; the smoother's "
+            "exponential tail costs tau = 0.05 s far more (Table 6)",
+        ),
+        (
+            "added time per move [s]",
+            f"{fmt(paper_added, 3)} ({quote(PAPER_THROUGHPUT_SECONDS)} s/h / {quote(PAPER_WAFERS_PER_HOUR)})",
+            fmt(a_paper, 3),
+            fmt(a_optimum, 3),
+            difference(a_optimum, a_paper, 3),
+            "commanded motion time less the raw S-curve's",
+        ),
+        (
+            f"throughput loss at {config.wafers_per_hour:g} wafers/h, {config.moves_per_wafer} move(s) per "
+            "wafer [s/h]",
+            quote(PAPER_THROUGHPUT_SECONDS),
+            fmt(loss_paper[0], 3),
+            fmt(loss_optimum[0], 3),
+            difference(loss_optimum[0], loss_paper[0], 3),
+            "follows from the added time",
+        ),
+        (
+            "throughput loss [%]",
+            quote(PAPER_THROUGHPUT_LOSS),
+            fmt(loss_paper[1], 3),
+            fmt(loss_optimum[1], 3),
+            difference(loss_optimum[1], loss_paper[1], 3, relative=False),
+            "of an hour",
+        ),
+    ]
+    for suffix, description in study.tolerances.items():
+        if not suffix:
+            continue
+        counts = suffix.removeprefix("_tol")
+        paper_n, optimum_n = study.paper(suffix), study.optimum(suffix)
+        label = optimum_n.candidate.label() if optimum_n else "none within the bound"
+        a, b = mm(paper_n, "worst_vibration"), mm(optimum_n, "worst_vibration")
+        rows.append(
+            (
+                f"within {counts} counts: residual vibration on the encoder, {over} [mm] (optimum at "
+                f"this tolerance: {label})",
+                "not stated",
+                fmt(a, 3),
+                fmt(b, 3),
+                difference(b, a, 3),
+                "a looser completion starts the window while the command still approaches: the approach "
+                "enters the peak-to-peak",
+            )
+        )
+        a = _percent(_of(paper_n, "motion_time_increase"))
+        b = _percent(_of(optimum_n, "motion_time_increase"))
+        rows.append(
+            (
+                f"within {counts} counts: commanded motion time increase [%]",
+                "not stated",
+                fmt(a, 3),
+                fmt(b, 3),
+                difference(b, a, 3, relative=False),
+                f"completion {description}",
+            )
+        )
+    return Table(
+        f"{OPTIMIZER_TABLE} the optimum against the paper's tau = 0.05 s on {motion.label}, on the "
+        "paper's metrics",
+        OPTIMIZER_COLUMNS,
+        tuple(rows),
+    )
+
+
+SHAPED_COLUMNS = (
+    "command",
+    "role",
+    "commanded motion time, trajectory alone [s]",
+    "commanded motion time, co-simulated [s]",
+    "increase [%]",
+    "residual vibration nominal / worst [mm]",
+    "worst, plant position [mm]",
+)
+
+
+def shaped_command_rows(data: Reproduction) -> list[tuple[shaping.Summary, Result, str]]:
+    """The commands section 5 compares: raw S-curve, tau = 0.05 s and each shaper's best."""
+    study = data.study
+    summaries, optimum = study.summaries[""], study.optimum("")
+    chosen = []
+    raw = shaping.reference(summaries, shaping.Candidate("none"))
+    if raw is not None and 0.0 in data.commands:
+        chosen.append((raw, data.commands[0.0], "no shaping"))
+    paper = study.paper("")
+    if paper is not None and shaping.PAPER_TAU in data.commands:
+        chosen.append((paper, data.commands[shaping.PAPER_TAU], "the paper's"))
+    for shaper, (summary, command) in data.shaped_commands.items():
+        if summary.candidate in {c[0].candidate for c in chosen}:
+            continue
+        if optimum is not None and summary.candidate == optimum.candidate:
+            role = "OPTIMUM"
+        elif shaping.feasible(summary, study.objective, study.bound, study.rank_by):
+            role = f"best {shaper} within the bound"
+        else:
+            role = f"{shaper} of least vibration, outside the bound"
+        chosen.append((summary, command, role))
+    return chosen
+
+
+def optimizer_section(data: Reproduction) -> list[Block]:
+    """Section 5: the optimizer's answer to the paper's open question, against tau = 0.05 s."""
+    config, study = data.config, data.study
+    blocks: list[Block] = [("h2", "5. The paper's open question: the optimal shaper against tau = 0.05 s")]
+    intro = (
+        "The paper chose tau = 0.05 s by hand and calls a systematic design of the smoother an interesting "
+        "research topic. `robotrack optimize` answers it (docs/sweeps.md): it searches the first-order "
+        "smoother, ZV and ZVD input shapers for the least worst-case residual vibration within a bound on "
+        "the commanded motion time increase, robust over the plant's uncertainty. "
+    )
+    if study is None:
+        why = (
+            f"the optimizer failed: {data.optimizer_error}"
+            if data.optimizer_error
+            else f"not run in this configuration (optimizer = {config.optimizer!r}); `robotrack reproduce "
+            "--optimizer quick` or `robotrack optimize --quick` gives it"
+        )
+        blocks.append(("p", intro + f"Here: {why}."))
+        return blocks
+    motion = config.motions[0]
+    blocks.append(
+        (
+            "p",
+            intro + f"Here it ran through its Python API (`orchestrator.sweep.optimize`) on {motion.label}, "
+            f"original gains, at each candidate: {_search_text(config, study)}. Closed loop's mode (python-"
+            f"control): {study.mode.frequency:.2f} rad/s, zeta {study.mode.damping:.4f} sampled. Its table "
+            "went to a temporary folder: every number below was computed for this report.",
+        )
+    )
+    blocks.append(("table", optimizer_table(data)))
+    paper, optimum = study.paper(""), study.optimum("")
+    if paper is not None and optimum is not None and paper.complete:
+        seconds = [
+            throughput_loss(_added(s), config.wafers_per_hour, config.moves_per_wafer)[0]
+            for s in (paper, optimum)
+        ]
+        summary = (
+            f"On the paper's own metrics, the optimum ({optimum.candidate.label()}) against tau = 0.05 s: "
+            f"residual vibration on the encoder {fmt(_mm(paper.vibration), 3)} -> "
+            f"{fmt(_mm(optimum.vibration), 3)} mm on the nominal plant "
+            f"({_relative(optimum.vibration, paper.vibration)}) and {fmt(_mm(paper.worst_vibration), 3)} -> "
+            f"{fmt(_mm(optimum.worst_vibration), 3)} mm in the worst case "
+            f"({_relative(optimum.worst_vibration, paper.worst_vibration)}); commanded motion time "
+            f"{fmt(paper.motion_time, 4)} -> {fmt(optimum.motion_time, 4)} s "
+            f"({_relative(optimum.motion_time, paper.motion_time)}), an increase over the raw S-curve of "
+            f"{100 * optimum.motion_time_increase:+.2f} % instead of {100 * paper.motion_time_increase:+.2f} "
+            f"% (the paper: +{quote(PAPER_MOTION_TIME_INCREASE)} %); throughput loss at "
+            f"{config.wafers_per_hour:g} wafers/h {fmt(seconds[1], 3)} instead of {fmt(seconds[0], 3)} s/h "
+            f"(the paper: {quote(PAPER_THROUGHPUT_SECONDS)} s/h). In short, in the worst case over the "
+            f"plants the optimum is {_compared(optimum.worst_vibration, paper.worst_vibration)} tau = 0.05 s "
+            "on the encoder and "
+            f"{_compared(optimum.worst_plant_vibration, paper.worst_plant_vibration)} it on the plant's "
+            f"continuous position, with a command {fmt(paper.motion_time - optimum.motion_time, 3)} s "
+            "shorter. The encoder resolves one count, "
+            f"{fmt(data.plant_parameters['servo']['travel_per_count'] * MM, 3)} mm: below three counts its "
+            "vibration is a count of counts, hence the plant's continuous position beside it."
+        )
+        if len(study.variants) == 1 or config.optimizer_refinements == 0:
+            summary += (
+                " This configuration runs a tiny search (no refinement"
+                + (", the nominal plant only" if len(study.variants) == 1 else "")
+                + "): its optimum shows the method, not the answer; `robotrack reproduce` runs the quick "
+                "search, `--optimizer full` the full one."
+            )
+        blocks.append(("p", summary))
+    elif optimum is None:
+        blocks.append(("p", "No candidate satisfies the bound: see the trade-off below for what each costs."))
+    rows = []
+    for summary, command, role in shaped_command_rows(data):
+        alone = command_completion(command, data.plant_parameters["servo"]["travel_per_count"])
+        rows.append(
+            (
+                summary.candidate.label(),
+                role,
+                fmt(alone, 4, "never completed"),
+                fmt(summary.motion_time, 4),
+                fmt(_percent(summary.motion_time_increase), 3),
+                f"{fmt(_mm(summary.vibration), 3)} / {fmt(_mm(summary.worst_vibration), 3)}",
+                fmt(_mm(summary.worst_plant_vibration), 3),
+            )
+        )
+    blocks.append(
+        (
+            "table",
+            Table(
+                f"Detail: the shaped and the smoothed commands on {motion.label}",
+                SHAPED_COLUMNS,
+                tuple(rows),
+                detail=True,
+            ),
+        )
+    )
+    blocks.append(
+        (
+            "image",
+            (
+                f"The shaped (ZV, ZVD) and the smoothed commands on {motion.label}",
+                "figures/shaped_command.png",
+            ),
+        )
+    )
+    blocks.append(("p", "The optimizer's own report (`Study.report`, as `robotrack optimize` prints it):"))
+    blocks.append(("code", "\n".join(study.report())))
+    blocks.append(
+        (
+            "image",
+            (
+                "The trade-off: worst-case residual vibration against the motion time increase",
+                "figures/optimize.png",
+            ),
+        )
+    )
+    return blocks
+
+
 def report_blocks(data: Reproduction) -> list[Block]:
     """The whole report as blocks (rendered to Markdown and HTML alike)."""
     import control
@@ -1642,6 +2169,7 @@ def report_blocks(data: Reproduction) -> list[Block]:
             )
         )
     blocks += _claims_section(data)
+    blocks += optimizer_section(data)
     return blocks
 
 
@@ -1778,7 +2306,53 @@ def write_figures(data: Reproduction, folder: Path) -> dict[str, Path]:
         figure = draw(plt, data)
         paths[name] = save_figure(figure, folder / f"{name}.png")
         plt.close(figure)
+    if data.study is not None:
+        figure = _figure_shaped_commands(plt, data)
+        paths["shaped_command"] = save_figure(figure, folder / "shaped_command.png")
+        plt.close(figure)
+        paths["optimize"] = data.study.plot(folder / "optimize.png")
     return paths
+
+
+SHAPER_COLOURS = {"none": "black", "smoother": "tab:blue", "zv": "tab:orange", "zvd": "tab:green"}
+
+
+def _figure_shaped_commands(plt, data: Reproduction):
+    figure, axes = plt.subplots(3, 1, figsize=(10, 10), constrained_layout=True, sharex=True)
+    motion = data.config.motions[0]
+    target = motion.start + motion.distance
+    count = data.plant_parameters["servo"]["travel_per_count"]
+    ends = []
+    for summary, command, role in shaped_command_rows(data):
+        candidate = summary.candidate
+        paper = role == "the paper's"
+        colour = "tab:red" if paper else SHAPER_COLOURS.get(candidate.shaper, "grey")
+        end = command_completion(command, count)
+        if end is not None:
+            ends.append(end + command.parameters["trajectory"]["move_start"])
+        label = f"{candidate.label()} ({role}): {fmt(end, 4, 'never completes')} s"
+        t = command.time
+        for axis, values, scale in (
+            (axes[0], command["trajectory.acceleration"], 1 / INCH),
+            (axes[1], command["trajectory.velocity"], 1 / INCH),
+            (axes[2], command["trajectory.position"] - target, MM),
+        ):
+            axis.plot(t, values * scale, color=colour, lw=1.8 if role == "OPTIMUM" else 1.1, label=label)
+    axes[2].axhspan(-count * MM, count * MM, color="0.85")
+    axes[2].set_ylim(-0.5, 0.1)
+    if ends:
+        axes[0].set_xlim(-0.02, max(ends) + 0.1)
+    axes[0].set(ylabel="a [in/s^2]", title=f"Commands on {motion.label}: shaped (ZV, ZVD) and smoothed")
+    axes[1].set(ylabel="v [in/s]")
+    axes[2].set(
+        xlabel="time [s]",
+        ylabel="x - target [mm]",
+        title="The approach to the target (grey: within one encoder count)",
+    )
+    for axis in axes:
+        axis.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=8)
+    return figure
 
 
 def _figure_root_locus(plt, data: Reproduction):
@@ -2126,11 +2700,12 @@ def write_report(data: Reproduction, out: Path) -> dict[str, Path]:
     return paths
 
 
-MAIN_TABLES = ("Table 2:", "Table 4:", "Table 5:")
+MAIN_TABLES = ("Table 2:", "Table 4:", "Table 5:", OPTIMIZER_TABLE)
 
 
 def main_tables(blocks: Sequence[Block]) -> str:
-    """The damping ratios, Table III side by side and the motion time table, as Markdown."""
+    """The damping ratios, Table III side by side, the motion time table and (if the optimizer ran)
+    the optimum against tau = 0.05 s, as Markdown."""
     chosen = [b for b in blocks if b[0] == "table" and b[1].title.startswith(MAIN_TABLES)]
     return render_markdown(chosen)
 
@@ -2141,17 +2716,22 @@ def _command_reproduce(args) -> int:
     if problem:
         print(f"robotrack reproduce: error: {problem}", file=sys.stderr)
         return 2
-    config = FULL
+    config = FULL if args.optimizer is None else replace(FULL, optimizer=args.optimizer)
     from tqdm import tqdm
 
     bar = tqdm(total=simulation_count(config), desc="reproduce", unit="run", disable=None, file=sys.stderr)
+    lock = threading.Lock()  # the optimizer's progress ticks from a thread
 
     def tick(label: str):
-        bar.set_postfix_str(label[:60], refresh=False)
-        bar.update(1)
+        with lock:
+            if bar.n >= bar.total:  # the optimizer's refinement rounds are an estimate
+                bar.total = bar.n + 1
+            bar.set_postfix_str(label[:60], refresh=False)
+            bar.update(1)
 
     try:
         data = reproduce(config, progress=tick)
+        bar.total = bar.n
         bar.set_postfix_str("figures and report")
         try:
             out.mkdir(parents=True, exist_ok=True)
@@ -2179,5 +2759,12 @@ def add_commands(subparsers) -> None:
     )
     parser.add_argument(
         "--out", default="results/reproduce", metavar="DIR", help="output folder (default results/reproduce)"
+    )
+    parser.add_argument(
+        "--optimizer",
+        choices=OPTIMIZER_SEARCHES,
+        default=None,
+        help="section 5, the optimal shaper against tau = 0.05 s: robotrack optimize's quick search "
+        "(default, about 40 s on two cores), its full search (about 4 min), or off",
     )
     parser.set_defaults(handler=_command_reproduce)

@@ -228,6 +228,8 @@ def test_report_files_are_written_atomically(report):
             "breakaway",
             "constant_speed",
             "motion_time",
+            "shaped_command",
+            "optimize",
         )
     )
     assert all((out / "figures" / name).stat().st_size > 10_000 for name in figures)
@@ -238,7 +240,7 @@ def test_every_comparison_table_has_paper_model_difference_and_reason(report):
     out, _, _ = report
     tables = parse_tables((out / "report.md").read_text())
     titles = [t for t in tables if t.startswith("Table ")]
-    assert [t.split(":")[0] for t in titles] == [f"Table {i}" for i in range(1, 8)]
+    assert [t.split(":")[0] for t in titles] == [f"Table {i}" for i in range(1, 9)]
     for title in titles:
         columns = list(tables[title][0])
         for word in ("paper", "this model", "difference", "reason"):
@@ -307,13 +309,18 @@ def test_html_holds_the_same_tables_and_figures(report):
     markdown, page = (out / "report.md").read_text(), (out / "report.html").read_text()
     assert page.count("<table>") == len(parse_tables(markdown))
     sources = re.findall(r'<img src="([^"]+)"', page)
-    assert len(sources) == 8 and all((out / s).is_file() for s in sources)
+    assert len(sources) == 10 and all((out / s).is_file() for s in sources)
     assert page.startswith("<!DOCTYPE html>") and page.rstrip().endswith("</html>")
 
 
 def test_the_command_prints_the_main_tables(report):
     out, stdout, _ = report
-    for title in ("Table 2: damping ratio", "Table 4: Table III side by side", "Table 5: motion time"):
+    for title in (
+        "Table 2: damping ratio",
+        "Table 4: Table III side by side",
+        "Table 5: motion time",
+        "Table 8: the optimum against the paper's tau = 0.05 s",
+    ):
         assert title in stdout
     assert f"report: {out / 'report.md'} and {out / 'report.html'}" in stdout
 
@@ -330,3 +337,111 @@ def test_simulation_count_matches_the_progress_ticks(report, build_dir):
     )
     rp.reproduce(config, Path(build_dir), ticks.append)
     assert len(ticks) == rp.simulation_count(config) and rp.simulation_count(data.config) > len(ticks)
+
+
+# --- section 5: the optimizer's optimum against tau = 0.05 s ---------------------------------------
+
+
+def number(cell: str) -> float:
+    """The leading number of a cell: '0.0293', '-0.0293 (-100.0 %)', '34.7'."""
+    return float(cell.split()[0])
+
+
+def row_starting(rows, prefix):
+    (row,) = [r for r in rows if r["quantity"].startswith(prefix)]
+    return row
+
+
+def test_the_optimizer_table_compares_the_optimum_with_tau_0_05(report):
+    out, _, data = report
+    tables = parse_tables((out / "report.md").read_text())
+    rows = table(tables, "Table 8:")
+    assert list(rows[0]) == list(rp.OPTIMIZER_COLUMNS)
+    assert list(rows[0])[1:5] == [
+        "paper (tau = 0.05 s)",
+        "this model: tau = 0.05 s",
+        "this model: optimum",
+        "difference (optimum - tau = 0.05 s)",
+    ]
+    study = data.study
+    tau, optimum = study.paper(""), study.optimum("")
+    assert tau is not None and optimum is not None and study.runs == 17 and study.failed == 0
+    shaper = row_starting(rows, "command shaper")
+    assert shaper["this model: tau = 0.05 s"] == "smoother tau 50 ms"
+    assert shaper["this model: optimum"] == optimum.candidate.label()
+
+    # the optimum within the optimizer's bound, the paper's +3.45 %; the paper's figures quoted
+    increase = row_starting(rows, "commanded motion time increase")
+    assert increase["paper (tau = 0.05 s)"] == "3.45"
+    assert study.bound == 0.0345 and number(increase["this model: optimum"]) <= 3.45
+    assert row_starting(rows, "throughput loss at 120")["paper (tau = 0.05 s)"] == "7.1"
+    assert row_starting(rows, "throughput loss [%]")["paper (tau = 0.05 s)"] == "0.19"
+    nominal = row_starting(rows, "residual vibration peak-to-peak on the encoder, nominal")
+    assert nominal["paper (tau = 0.05 s)"] == "0.71 / 0.44 (Table III, track 1 / 2)"
+
+    # tau = 0.05 s is Table III's AC smoother on the first motion, rigid plant: same figures
+    first = data.config.motions[0]
+    assert first == rp.FIVE_MOTIONS[0] and data.config.window == rp.DEFAULT_WINDOW
+    every = [
+        r for r in table(tables, "Detail: every move") if r["plant"] == "rigid" and r["motion"] == first.label
+    ]
+    smoothed = next(r for r in every if r["case"] == "AC smoother")
+    org = next(r for r in every if r["case"] == "ORG")
+    motion_time = row_starting(rows, "commanded motion time [s]")
+    assert motion_time["this model: tau = 0.05 s"] == smoothed["commanded motion time [s]"]
+    assert nominal["this model: tau = 0.05 s"] == smoothed["residual vibration [mm]"]
+    on_first = {r["quantity"]: r for r in table(tables, "Table 5:")}[f"increase on {first.label} [%]"]
+    assert increase["this model: tau = 0.05 s"] == on_first["this model"]
+    raw = float(re.search(r"raw S-curve \(([0-9.]+) s\)", increase["quantity"]).group(1))
+    assert raw == number(org["commanded motion time [s]"])
+    runs = {r.case: r for r in data.runs if r.plant == "rigid" and r.motion == first}
+    np.testing.assert_allclose(tau.motion_time, runs["AC smoother"].metrics.motion_time, rtol=1e-12)
+    np.testing.assert_allclose(tau.vibration, runs["AC smoother"].vibration, rtol=1e-12)
+    added = runs["AC smoother"].metrics.motion_time - runs["ORG"].metrics.motion_time
+    np.testing.assert_allclose(
+        number(row_starting(rows, "added time")["this model: tau = 0.05 s"]), added, rtol=5e-3
+    )
+    seconds = row_starting(rows, "throughput loss at 120")
+    np.testing.assert_allclose(number(seconds["this model: tau = 0.05 s"]), 120 * added, rtol=5e-3)
+    np.testing.assert_allclose(
+        number(seconds["this model: optimum"]), 120 * (optimum.motion_time - raw), rtol=5e-3, atol=1e-3
+    )
+
+    # the optimum's cells are the study's numbers; worst case >= nominal; difference = optimum - tau
+    assert nominal["this model: optimum"] == rp.fmt(optimum.vibration * 1e3, 3)
+    worst = row_starting(rows, "residual vibration peak-to-peak on the encoder, the nominal plant only")
+    for column in ("this model: tau = 0.05 s", "this model: optimum"):
+        assert number(worst[column]) >= number(nominal[column])
+    for row in rows[1:]:
+        try:
+            a, b = number(row["this model: tau = 0.05 s"]), number(row["this model: optimum"])
+        except ValueError:
+            continue
+        difference = number(row["difference (optimum - tau = 0.05 s)"])
+        assert abs(difference - (b - a)) <= 0.01 * (abs(a) + abs(b)) + 1e-12, row["quantity"]
+        assert row["reason"], row["quantity"]
+
+
+def test_the_shaped_commands_complete_when_the_optimizer_says(report):
+    out, _, data = report
+    tables = parse_tables((out / "report.md").read_text())
+    rows = table(tables, "Detail: the shaped and the smoothed commands")
+    assert [r["command"].split()[0] for r in rows] == ["none", "smoother", "smoother", "ZV", "ZVD"]
+    assert [r["role"] for r in rows].count("OPTIMUM") == 1
+    for r in rows:  # the trajectory FMU alone and the optimizer's co-simulation agree
+        assert (
+            r["commanded motion time, trajectory alone [s]"] == r["commanded motion time, co-simulated [s]"]
+        )
+    for shaper, (summary, command) in data.shaped_commands.items():
+        swept = rp.command_completion(command, COUNT)
+        np.testing.assert_allclose(swept, summary.motion_time, rtol=1e-12, err_msg=shaper)
+
+
+def test_without_the_optimizer_the_section_says_so(report):
+    _, _, data = report
+    off = replace(data, config=replace(data.config, optimizer="off"), study=None)
+    markdown = rp.render_markdown(rp.report_blocks(off))
+    assert "## 5. The paper's open question" in markdown
+    assert "not run in this configuration (optimizer = 'off')" in markdown
+    assert "Table 8:" not in markdown and "figures/optimize.png" not in markdown
+    assert rp.simulation_count(off.config) == rp.simulation_count(data.config) - 17 - 3
