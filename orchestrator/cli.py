@@ -80,7 +80,16 @@ def _describe(metrics: MoveMetrics) -> list[str]:
 
 def _command_build(args) -> int:
     out = Path(args.out) if args.out else default_build_dir()
-    for name, path in build_all(out).items():
+    if out.exists() and not out.is_dir():
+        raise BuildError(f"--out {str(out)!r} is a file; it must be a folder (created if missing)")
+    if args.fmi_version == "3":
+        from .fmi3 import build_all as build_all_fmi3  # needs pythonfmu3, only for this
+
+        out = out if args.out else out.with_name(out.name + "3")
+        paths = build_all_fmi3(out)
+    else:
+        paths = build_all(out)
+    for name, path in paths.items():
         print(f"{name:22s} {path}")
     return 0
 
@@ -193,6 +202,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     build = commands.add_parser("build", help="build the FMUs (default folder build/fmus)")
     build.add_argument("--out", help="destination folder (default: $ROBOTRACK_BUILD_DIR or build/fmus)")
+    build.add_argument(
+        "--fmi-version",
+        choices=["2", "3"],
+        default="2",
+        help="2: the FMI 2.0 FMUs (default); 3: the three components as FMI 3.0 FMUs with pythonfmu3, "
+        "from the same physics (default folder build/fmus3)",
+    )
     build.set_defaults(handler=_command_build)
 
     run = commands.add_parser("run", help="co-simulate a scenario, or the default comparison")

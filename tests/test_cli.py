@@ -77,11 +77,31 @@ def test_simulation_failure_is_exit_code_1_and_keeps_nothing_half_written(build_
     assert not output.exists()
 
 
+def test_build_command_fmi3(tmp_path, capsys):
+    from fmpy import read_model_description
+    from fmpy.validation import validate_fmu
+
+    assert main(["build", "--fmi-version", "3", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    for name in ("TrackPlant", "ServoChain", "TrajectoryGenerator"):
+        path = tmp_path / f"{name}.fmu"
+        assert str(path) in out
+        assert read_model_description(str(path)).fmiVersion == "3.0"
+        assert validate_fmu(str(path)) == []
+
+
+def test_build_refuses_an_out_that_is_a_file(tmp_path, capsys):
+    target = tmp_path / "file"
+    target.write_text("")
+    assert main(["build", "--out", str(target)]) == 2
+    assert "is a file; it must be a folder" in capsys.readouterr().err
+
+
 def test_build_command(tmp_path, capsys):
     assert main(["build", "--out", str(tmp_path)]) == 0
     for name in ("TrackPlant", "ServoChain", "TrajectoryGenerator"):
         assert (tmp_path / f"{name}.fmu").exists()
-        assert name in capsys.readouterr().out or True
+    assert "CompliantTrackPlant" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(
