@@ -103,7 +103,6 @@ import os
 import socket
 import sys
 import time
-import tomllib
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -118,7 +117,16 @@ from .build import default_build_dir, ensure_built, module_name
 from .master import resolve_fmus, simulate
 from .metrics import DEFAULT_WINDOW, completion_time, residual_vibration, result_metrics, settling_time
 from .results import MM, atomic_path
-from .system import Experiment, ScenarioError, System, default_system, load_scenario, model_info, validate
+from .system import (
+    Experiment,
+    ScenarioError,
+    System,
+    default_system,
+    load_scenario,
+    model_info,
+    read_toml,
+    validate,
+)
 
 DESIGNS = ("grid", "random", "lhs")
 DEFAULT_POINT_TIMEOUT = 300.0  # s of wall time per point before it is recorded as failed
@@ -297,12 +305,7 @@ def parse_factor(name: str, table: Mapping, where: str) -> Factor:
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read a sweep specification (TOML); relative paths are taken from the file's folder."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ScenarioError(f"sweep file {path} does not exist") from None
-    except tomllib.TOMLDecodeError as error:
-        raise ScenarioError(f"sweep file {path} is not valid TOML: {error}") from None
+    data = read_toml(path, "sweep file")
     unknown = set(data) - {"sweep", "experiment", "metrics", "parameters", "factors"}
     if unknown:
         _fail(

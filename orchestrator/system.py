@@ -197,15 +197,20 @@ def parse_assignments(items: list[str]) -> dict[str, Value]:
     return values
 
 
+def read_toml(path: Path, kind: str) -> dict:
+    """The TOML document at ``path``; ``kind`` ("scenario file") names it in the errors."""
+    try:
+        return tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ScenarioError(f"{kind} {path} does not exist") from None
+    except tomllib.TOMLDecodeError as error:
+        raise ScenarioError(f"{kind} {path} is not valid TOML: {error}") from None
+
+
 def load_scenario(path: str | Path) -> tuple[System, Experiment]:
     """Read a TOML scenario file; relative FMU paths are taken from the file's folder."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ScenarioError(f"scenario file {path} does not exist") from None
-    except tomllib.TOMLDecodeError as error:
-        raise ScenarioError(f"scenario file {path} is not valid TOML: {error}") from None
+    data = read_toml(path, "scenario file")
     unknown = set(data) - {"extends", "experiment", "components", "connections"}
     if unknown:
         raise ScenarioError(
