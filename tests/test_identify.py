@@ -340,20 +340,10 @@ def test_refused_start_and_held_values(initial, fixed, message):
 
 
 def run(argv):
-    """robotrack's sub-commands from this module only (the way cli.main runs them)."""
-    import argparse
-    import sys
+    """robotrack's sub-commands, through the real command line (orchestrator.cli.main)."""
+    from orchestrator.cli import main
 
-    from orchestrator.system import ScenarioError
-
-    parser = argparse.ArgumentParser(prog="robotrack")
-    ident.add_commands(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    try:
-        return args.handler(args)
-    except ScenarioError as error:
-        print(f"robotrack: error: {error}", file=sys.stderr)
-        return 2
+    return main(argv)
 
 
 @pytest.mark.parametrize(

@@ -176,20 +176,10 @@ def test_parse_move():
 
 
 def run(argv):
-    """robotrack's record and identify sub-commands (the way cli.main runs them)."""
-    import argparse
-    import sys
+    """robotrack's record and identify sub-commands, through orchestrator.cli.main."""
+    from orchestrator.cli import main
 
-    from orchestrator.identify import add_commands
-
-    parser = argparse.ArgumentParser(prog="robotrack")
-    add_commands(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    try:
-        return args.handler(args)
-    except ScenarioError as error:
-        print(f"robotrack: error: {error}", file=sys.stderr)
-        return 2
+    return main(argv)
 
 
 @pytest.mark.parametrize(
