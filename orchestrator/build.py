@@ -38,7 +38,7 @@ from pythonfmu import Fmi2Slave, FmuBuilder
 from fmus import MODELS
 
 from . import __version__
-from .results import atomic_path
+from .results import replacing
 
 DEFAULT_BUILD_DIR = Path("build") / "fmus"
 
@@ -197,18 +197,13 @@ def _write_reproducible(raw: Path, target: Path, cls: type[Fmi2Slave]) -> None:
 def write_zip(entries: Mapping[str, bytes], target: Path) -> Path:
     """A zip archive with sorted entries and fixed timestamps (byte-identical for equal input),
     written to a temporary name and renamed."""
-    partial = atomic_path(target)
-    try:
-        with zipfile.ZipFile(partial, "w") as archive:
-            for filename in sorted(entries):
-                info = zipfile.ZipInfo(filename, date_time=_FIXED_ZIP_TIME)
-                info.compress_type = zipfile.ZIP_DEFLATED
-                info.create_system = 3
-                info.external_attr = 0o644 << 16
-                archive.writestr(info, entries[filename])
-        partial.replace(target)
-    finally:
-        partial.unlink(missing_ok=True)
+    with replacing(target) as partial, zipfile.ZipFile(partial, "w") as archive:
+        for filename in sorted(entries):
+            info = zipfile.ZipInfo(filename, date_time=_FIXED_ZIP_TIME)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.create_system = 3
+            info.external_attr = 0o644 << 16
+            archive.writestr(info, entries[filename])
     return target
 
 

@@ -49,7 +49,7 @@ import numpy as np
 from . import __version__
 from .build import write_zip
 from .master import resolve_fmus, simulate
-from .results import atomic_path
+from .results import replacing, write_text
 from .system import (
     Experiment,
     ModelInfo,
@@ -343,12 +343,8 @@ def write_osp(
         _copy(path, directory / file)
     sources = {name: names[Path(path).resolve()] for name, path in paths.items()}
     target = directory / "OspSystemStructure.xml"
-    partial = atomic_path(target)
-    try:
+    with replacing(target) as partial:
         partial.write_bytes(osp_document(system, exported, models, sources))
-        partial.replace(target)
-    finally:
-        partial.unlink(missing_ok=True)
     return target
 
 
@@ -463,22 +459,9 @@ def _input_signal(result, source: str, target: str, order: list[str]):
     return values
 
 
-def _write_text(path: Path, text: str) -> None:
-    partial = atomic_path(path)
-    try:
-        partial.write_text(text)
-        partial.replace(path)
-    finally:
-        partial.unlink(missing_ok=True)
-
-
 def _copy(source: Path, target: Path) -> None:
-    partial = atomic_path(target)
-    try:
+    with replacing(target) as partial:
         shutil.copyfile(source, partial)
-        partial.replace(target)
-    finally:
-        partial.unlink(missing_ok=True)
 
 
 _CROSSCHECK_README = """{model}: {description}
@@ -536,7 +519,7 @@ def write_crosscheck(
         folder = root / model
         folder.mkdir(parents=True, exist_ok=True)
         _copy(paths[component.name], folder / f"{model}.fmu")
-        _write_text(
+        write_text(
             folder / f"{model}_ref.opt",
             f"StartTime, {float(experiment.start_time)!r}\nStopTime, {float(stop_time)!r}\n"
             f"StepSize, {step!r}\nRelTol, 1e-06\n",
@@ -548,9 +531,9 @@ def write_crosscheck(
             for port in inputs:
                 source = feeds[f"{component.name}.{port.name}"]
                 values[port.name] = _input_signal(result, source, component.name, order)
-            _write_text(folder / f"{model}_in.csv", _table(result.time, inputs, values, hold=True))
+            write_text(folder / f"{model}_in.csv", _table(result.time, inputs, values, hold=True))
         values = {p.name: result[f"{component.name}.{p.name}"] for p in outputs}
-        _write_text(folder / f"{model}_ref.csv", _table(result.time, outputs, values, hold=False))
+        write_text(folder / f"{model}_ref.csv", _table(result.time, outputs, values, hold=False))
         with zipfile.ZipFile(paths[component.name]) as archive:
             description = ET.fromstring(archive.read("modelDescription.xml")).get("description", "")
         note = (
@@ -559,7 +542,7 @@ def write_crosscheck(
             if inputs
             else ""
         )
-        _write_text(
+        write_text(
             folder / "ReadMe.txt",
             _CROSSCHECK_README.format(model=model, description=description, version=__version__, inputs=note),
         )

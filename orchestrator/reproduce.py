@@ -64,7 +64,7 @@ from .metrics import (
     settling_time,
 )
 from .metrics import move_metrics as _move_metrics
-from .results import atomic_path, save_figure
+from .results import save_figure, write_text
 from .system import BUILTIN_MODELS, Component, Experiment, System, default_system
 
 INCH = an.INCH
@@ -2260,17 +2260,6 @@ def render_html(blocks: Sequence[Block], title: str = "robotrack reproduce") -> 
             raise ValueError(f"unknown block kind {kind!r}")
     out.append("</body></html>")
     return "\n".join(out) + "\n"
-
-
-def write_text(path: Path, text: str) -> Path:
-    """Write a text file atomically (a temporary sibling renamed onto ``path``)."""
-    partial = atomic_path(path)
-    try:
-        partial.write_text(text, encoding="utf-8")
-        partial.replace(path)
-    finally:
-        partial.unlink(missing_ok=True)
-    return path
 
 
 # --- figures -------------------------------------------------------------------------------------

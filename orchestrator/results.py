@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import tempfile
 from collections.abc import Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -30,10 +31,29 @@ def atomic_path(path: Path):
     return Path(name)
 
 
+@contextmanager
+def replacing(path: str | Path):
+    """Yield a temporary sibling of ``path`` to write; it replaces ``path`` only if the block ends
+    without an exception, and never stays behind: no half-written file, ever."""
+    path = Path(path)
+    partial = atomic_path(path)
+    try:
+        yield partial
+        partial.replace(path)
+    finally:
+        partial.unlink(missing_ok=True)
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    """Write a UTF-8 text file atomically."""
+    with replacing(path) as partial:
+        partial.write_text(text, encoding="utf-8")
+    return Path(path)
+
+
 def write_csv(path: str | Path, rows: np.ndarray) -> Path:
     """Write a structured array as CSV (fmpy's format), atomically."""
     path = Path(path)
-    partial = atomic_path(path)
     columns = []
     for name in rows.dtype.names:
         values = rows[name]
@@ -45,23 +65,14 @@ def write_csv(path: str | Path, rows: np.ndarray) -> Path:
             columns.append([str(v) for v in values.tolist()])
     lines = [",".join(f'"{name}"' for name in rows.dtype.names)]
     lines.extend(",".join(row) for row in zip(*columns, strict=True))
-    try:
-        partial.write_text("\n".join(lines) + "\n")
-        partial.replace(path)
-    finally:
-        partial.unlink(missing_ok=True)
-    return path
+    return write_text(path, "\n".join(lines) + "\n")
 
 
 def save_figure(figure, path: str | Path) -> Path:
     """Save a matplotlib figure atomically (PNG unless the suffix says otherwise)."""
     path = Path(path)
-    partial = atomic_path(path)
-    try:
+    with replacing(path) as partial:
         figure.savefig(partial, format=path.suffix.lstrip(".") or "png", dpi=120)
-        partial.replace(path)
-    finally:
-        partial.unlink(missing_ok=True)
     return path
 
 
