@@ -113,11 +113,11 @@ import functools
 import math
 from dataclasses import dataclass
 
-from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
-from pythonfmu.enums import Fmi2Status
+from pythonfmu import DefaultExperiment, Fmi2Variability, Real
 
-LB_IN = 0.1129848290276167  # N.m per lb.in (SPEC section 2)
-INCH = 0.0254  # m
+from fmus.slave_support import INCH, LB_IN, RobotrackSlave, check_parameter
+
+CONTINUOUS = Fmi2Variability.continuous
 
 # The paper's Table I and identified a1 (SPEC section 2), and the lead as TrackPlant has it.
 DEFAULT_INERTIA = 0.028 * LB_IN  # a1 = 0.028 lb.in.s^2, the rigid-limit total on the motor
@@ -502,18 +502,7 @@ def mechanical_energy(state: tuple, track: CompliantTrack) -> float:
     return 0.5 * (kinetic + track.belt_stiffness * stretch**2 + track.arm_stiffness * deflection**2)
 
 
-def check_parameter(name: str, value: float, minimum: float, inclusive: bool) -> str:
-    """Return an error message if ``value`` is not finite or below its bound, else ''."""
-    relation = ">=" if inclusive else ">"
-    allowed = "a finite number" if minimum == -math.inf else f"a finite number {relation} {minimum!r}"
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        return f"parameter {name} = {value!r} is not a finite number: it must be {allowed}"
-    if (inclusive and value < minimum) or (not inclusive and value <= minimum):
-        return f"parameter {name} = {value!r} is out of range: it must be {relation} {minimum!r}"
-    return ""
-
-
-class CompliantTrackPlant(Fmi2Slave):
+class CompliantTrackPlant(RobotrackSlave):
     """Robot track with belt and arm compliance: motor, platform and end-effector, with stiction."""
 
     author = "robotrack"
@@ -602,55 +591,65 @@ class CompliantTrackPlant(Fmi2Slave):
         self.end_effector_velocity = 0.0
         self.belt_stretch = 0.0
 
-        def parameter(name, description):
-            self.register_variable(
-                Real(
-                    name,
-                    causality=Fmi2Causality.parameter,
-                    variability=Fmi2Variability.fixed,
-                    description=description,
-                )
-            )
+        self.parameter(
+            Real,
+            "motor_inertia",
+            "Rotor and pulleys on the motor shaft, I0 + (I1+I2)(r0/r1)^2 (paper, Table I)",
+        )
+        self.parameter(
+            Real, "platform_mass", "Platform and robot base (assumed: a1-derived translating mass - arm_mass)"
+        )
+        self.parameter(
+            Real, "arm_mass", "Effective moving mass of the robot arm along the track axis (assumed 5 kg)"
+        )
+        self.parameter(
+            Real, "belt_stiffness", "Belt stiffness referred to the track (assumed: 50 Hz, motor held)"
+        )
+        self.parameter(
+            Real, "belt_damping", "Belt damping referred to the track (assumed: damping ratio 0.05)"
+        )
+        self.parameter(
+            Real, "arm_stiffness", "Arm stiffness along the track (assumed: 10 Hz on a held platform)"
+        )
+        self.parameter(Real, "arm_damping", "Arm damping along the track (assumed: damping ratio 0.02)")
+        self.parameter(Real, "damping", "Viscous damping a2 on the motor shaft (paper: 0.0057 lb.in.s/rad)")
+        self.parameter(
+            Real,
+            "coulomb_friction",
+            "Sliding (Coulomb) friction torque m_f on the motor shaft (paper: 0.66 lb.in)",
+        )
+        self.parameter(
+            Real,
+            "static_friction",
+            "Breakaway (static) friction torque on the motor shaft (paper: 0.66 lb.in)",
+        )
+        self.parameter(Real, "lead", "Track travel per motor radian, r2*r0/r1 (paper: 0.367682 in/rad)")
+        self.parameter(
+            Real, "theta_start", "Motor angle at the start time (all bodies there, springs relaxed)"
+        )
+        self.parameter(Real, "omega_start", "Motor speed at the start time (all bodies at that speed)")
+        self.input(Real, "torque", "Motor torque M_m, held over each step")
+        self.output(Real, "theta", "Motor angle", CONTINUOUS)
+        self.output(Real, "omega", "Motor speed", CONTINUOUS)
+        self.output(Real, "position", "Track position seen by the encoder, lead * theta", CONTINUOUS)
+        self.output(Real, "velocity", "Track velocity seen by the encoder, lead * omega", CONTINUOUS)
+        self.output(Real, "load_position", "Platform position on the track", CONTINUOUS)
+        self.output(Real, "load_velocity", "Platform velocity on the track", CONTINUOUS)
+        self.output(
+            Real, "end_effector_position", "Robot end-effector position along the track axis", CONTINUOUS
+        )
+        self.output(
+            Real, "end_effector_velocity", "Robot end-effector velocity along the track axis", CONTINUOUS
+        )
+        self.output(
+            Real,
+            "belt_stretch",
+            "Belt stretch lead * theta - load_position (> 0 when the motor side leads)",
+            CONTINUOUS,
+        )
 
-        def output(name, description):
-            self.register_variable(Real(name, causality=Fmi2Causality.output, description=description))
-
-        parameter(
-            "motor_inertia", "Rotor and pulleys on the motor shaft, I0 + (I1+I2)(r0/r1)^2 (paper, Table I)"
-        )
-        parameter(
-            "platform_mass", "Platform and robot base (assumed: a1-derived translating mass - arm_mass)"
-        )
-        parameter("arm_mass", "Effective moving mass of the robot arm along the track axis (assumed 5 kg)")
-        parameter("belt_stiffness", "Belt stiffness referred to the track (assumed: 50 Hz, motor held)")
-        parameter("belt_damping", "Belt damping referred to the track (assumed: damping ratio 0.05)")
-        parameter("arm_stiffness", "Arm stiffness along the track (assumed: 10 Hz on a held platform)")
-        parameter("arm_damping", "Arm damping along the track (assumed: damping ratio 0.02)")
-        parameter("damping", "Viscous damping a2 on the motor shaft (paper: 0.0057 lb.in.s/rad)")
-        parameter(
-            "coulomb_friction", "Sliding (Coulomb) friction torque m_f on the motor shaft (paper: 0.66 lb.in)"
-        )
-        parameter(
-            "static_friction", "Breakaway (static) friction torque on the motor shaft (paper: 0.66 lb.in)"
-        )
-        parameter("lead", "Track travel per motor radian, r2*r0/r1 (paper: 0.367682 in/rad)")
-        parameter("theta_start", "Motor angle at the start time (all bodies there, springs relaxed)")
-        parameter("omega_start", "Motor speed at the start time (all bodies at that speed)")
-        self.register_variable(
-            Real("torque", causality=Fmi2Causality.input, description="Motor torque M_m, held over each step")
-        )
-        output("theta", "Motor angle")
-        output("omega", "Motor speed")
-        output("position", "Track position seen by the encoder, lead * theta")
-        output("velocity", "Track velocity seen by the encoder, lead * omega")
-        output("load_position", "Platform position on the track")
-        output("load_velocity", "Platform velocity on the track")
-        output("end_effector_position", "Robot end-effector position along the track axis")
-        output("end_effector_velocity", "Robot end-effector velocity along the track axis")
-        output("belt_stretch", "Belt stretch lead * theta - load_position (> 0 when the motor side leads)")
-
-    def exit_initialization_mode(self):
-        problems = [
+    def problems(self):
+        return [
             check_parameter("motor_inertia", self.motor_inertia, 0.0, inclusive=False),
             check_parameter("platform_mass", self.platform_mass, 0.0, inclusive=False),
             check_parameter("arm_mass", self.arm_mass, 0.0, inclusive=False),
@@ -665,11 +664,8 @@ class CompliantTrackPlant(Fmi2Slave):
             check_parameter("theta_start", self.theta_start, -math.inf, inclusive=True),
             check_parameter("omega_start", self.omega_start, -math.inf, inclusive=True),
         ]
-        problems = [p for p in problems if p]
-        for problem in problems:
-            self.log(f"{self.instance_name}: {problem}", Fmi2Status.error)
-        if problems:
-            raise ValueError("; ".join(problems))
+
+    def start(self):
         self.theta = float(self.theta_start)
         self.omega = float(self.omega_start)
         self.load_position = self.end_effector_position = self.lead * self.theta
@@ -696,14 +692,9 @@ class CompliantTrackPlant(Fmi2Slave):
         self.velocity = self.lead * self.omega
         self.belt_stretch = self.position - self.load_position
 
-    def do_step(self, current_time, step_size):
+    def step(self, current_time, step_size):
         if not math.isfinite(self.torque):
-            self.log(
-                f"{self.instance_name}: input torque = {self.torque!r} at t = {current_time!r} s "
-                "is not a finite number",
-                Fmi2Status.error,
-            )
-            return False
+            self.fail(f"input torque = {self.torque!r} at t = {current_time!r} s is not a finite number")
         state = (
             self.theta,
             self.omega,
@@ -715,8 +706,7 @@ class CompliantTrackPlant(Fmi2Slave):
         try:
             state = step_compliant_track(state, self.torque, step_size, self._track())
         except RuntimeError as error:
-            self.log(f"{self.instance_name}: at t = {current_time!r} s: {error}", Fmi2Status.error)
-            return False
+            self.fail(f"at t = {current_time!r} s: {error}; a smaller communication step resolves the events")
         (
             self.theta,
             self.omega,

@@ -17,11 +17,20 @@ the nearest integer with halves rounded away from zero. The "galil" convention t
 seconds; a real Galil controller's KD register value ``KD_reg`` (a per-sample difference gain)
 corresponds to ``kd = KD_reg * sample_time``.
 
-Co-simulation semantics: the inputs are sampled at the start of a ``doStep`` that begins on a
-sample instant, and the outputs after that ``doStep`` hold the new sample's values until the
-next sample instant (a zero-order hold). The communication step may be the sample time or an
-integer fraction of it. A step that would cross a sample instant (in particular one larger than
-the sample time) is refused with fmi2Discard and a logged message, the state left untouched.
+Co-simulation semantics (SPEC section 6), for any communication step h, fixed or variable, on
+the sample grid or off it: a ``doStep`` from ``t`` to ``t + h`` takes, in order, every sample
+instant ``t_k`` in ``[t, t + h)`` (within 1e-9 sample times), each with the inputs as they were
+set before the ``doStep`` (held: ``canInterpolateInputs="false"``); the outputs are those of
+the last sample taken, held until the next one (a zero-order hold). A step without a sample
+instant leaves everything as it was. For ``h = T/n`` (``n`` whole) this is one sample per
+``T``, taken in the step that starts on its instant: the sampled-data loop. For ``h > T`` the
+inputs are the same for every sample of the step, so the loop's feedback is sampled every
+``h``: the slave says so once in its log. Setting an input never changes an output before the
+next ``doStep`` (no direct feedthrough at communication points).
+
+Failure: a non-finite input at a sample instant, or a bad parameter at the end of
+initialization, is logged and returned as fmi2Fatal, with the Real outputs set to NaN and every
+later step refused (``fmus.slave_support``).
 
 Units: SI at every port (m, rad, N.m, V, A); counts are dimensionless.
 Runtime: standard library only.
@@ -29,11 +38,10 @@ Runtime: standard library only.
 
 import math
 
-from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu import DefaultExperiment, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
 
-LB_IN = 0.1129848290276167  # N.m per lb.in (SPEC section 2)
-MIL = 25.4e-6  # m
+from fmus.slave_support import LB_IN, MIL, RobotrackSlave, check_choice, check_parameter
 
 GAIN_CONVENTIONS = ("galil", "textbook")
 _TIME_TOLERANCE = 1e-9  # fraction of the sample time within which two instants are equal
@@ -99,23 +107,17 @@ def servo_sample(
     return encoder_counts, error, integral, dac_counts
 
 
-def check_parameter(name: str, value: float, minimum: float, inclusive: bool) -> str:
-    """Return an error message if ``value`` is not finite or below its bound, else ''."""
-    relation = ">=" if inclusive else ">"
-    allowed = "a finite number" if minimum == -math.inf else f"a finite number {relation} {minimum!r}"
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        return f"parameter {name} = {value!r} is not a finite number: it must be {allowed}"
-    if (inclusive and value < minimum) or (not inclusive and value <= minimum):
-        return f"parameter {name} = {value!r} is out of range: it must be {relation} {minimum!r}"
-    return ""
-
-
-class ServoChain(Fmi2Slave):
+class ServoChain(RobotrackSlave):
     """PID + 16-bit DAC + amplifier + encoder of the robot track's motion controller, sampled."""
 
     author = "robotrack"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=2.0, step_size=1e-3)
-    description = "Sampled PID + DAC + current amplifier + encoder (Galil-type controller)"
+    description = (
+        "Sampled PID + DAC + current amplifier + encoder (Galil-type controller). Any communication "
+        "step: a doStep from t to t+h takes every sample instant k*sample_time in [t, t+h) in order "
+        "with the inputs held as set before it; the outputs are those of the last sample, held "
+        "between samples (for h > sample_time the feedback is then sampled every h)"
+    )
 
     units = {
         "sample_time": ("s", None),
@@ -135,15 +137,15 @@ class ServoChain(Fmi2Slave):
         "current": ("A", None),
         "error_counts": ("1", None),
     }
-    # The outputs follow the inputs sampled at the start of the same step (direct feedthrough
-    # at a sample instant, held in between).
+    # No output changes when an input is set at a communication point: the inputs are sampled
+    # inside doStep only (FMI 2.0 ModelStructure: the dependencies hold "at Communication Points"
+    # for co-simulation).
     output_dependencies = {
-        name: ["position_command", "theta"]
-        for name in ("torque", "encoder_counts", "dac_counts", "voltage", "current", "error_counts")
+        name: [] for name in ("torque", "encoder_counts", "dac_counts", "voltage", "current", "error_counts")
     }
     # Before the first sample the chain outputs zero: no initial output depends on anything.
     initial_dependencies = {name: [] for name in output_dependencies}
-    internal_state = ("_next_sample", "_start_time", "_previous_error", "_integral")
+    internal_state = ("_next_sample", "_start_time", "_previous_error", "_integral", "_told_macro_step")
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -171,60 +173,42 @@ class ServoChain(Fmi2Slave):
         self._start_time = 0.0
         self._previous_error = 0.0
         self._integral = 0.0
+        self._told_macro_step = False
 
-        def parameter(variable_type, name, description):
-            self.register_variable(
-                variable_type(
-                    name,
-                    causality=Fmi2Causality.parameter,
-                    variability=Fmi2Variability.fixed,
-                    description=description,
-                )
-            )
-
-        parameter(Real, "sample_time", "Controller sample time T")
-        parameter(Real, "kp", "Proportional gain KP (paper, original: 320)")
-        parameter(
+        self.parameter(Real, "sample_time", "Controller sample time T")
+        self.parameter(Real, "kp", "Proportional gain KP (paper, original: 320)")
+        self.parameter(
             Real,
             "kd",
             "Derivative gain KD in seconds (paper: 0.96, retuned 1.92); a Galil KD register value "
             "KD_reg corresponds to kd = KD_reg * sample_time",
         )
-        parameter(Real, "ki", "Integral gain KI (paper: 1.5); per sample under galil, 1/s under textbook")
-        parameter(String, "gain_convention", "PID law: 'galil' (4*KP, 4*KD/T, KI/2) or 'textbook'")
-        parameter(Real, "integrator_limit", "Clamp on the integral term, DAC counts")
-        parameter(Real, "dac_gain", "DAC output voltage per count (paper: 0.0003 V)")
-        parameter(Integer, "dac_bits", "DAC resolution; counts clip at [-2^(bits-1), 2^(bits-1)-1]")
-        parameter(Real, "amplifier_gain", "Current amplifier gain (paper: 10/7 A/V)")
-        parameter(Real, "torque_constant", "Motor torque constant (paper: 16.8/16 lb.in/A)")
-        parameter(Real, "encoder_resolution", "Encoder counts per motor radian (paper: 636.62)")
-        parameter(Real, "travel_per_count", "Track travel per encoder count (paper: 0.57755 mil)")
-        self.register_variable(
-            Real("position_command", causality=Fmi2Causality.input, description="Commanded track position")
+        self.parameter(
+            Real, "ki", "Integral gain KI (paper: 1.5); per sample under galil, 1/s under textbook"
         )
-        self.register_variable(Real("theta", causality=Fmi2Causality.input, description="Motor angle"))
-
-        def output(variable_type, name, description):
-            self.register_variable(
-                variable_type(
-                    name,
-                    causality=Fmi2Causality.output,
-                    variability=Fmi2Variability.discrete,
-                    description=description,
-                )
-            )
-
-        output(Real, "torque", "Motor torque, held between samples")
-        output(Integer, "encoder_counts", "Encoder reading y_k at the last sample")
-        output(Integer, "dac_counts", "DAC output u_k after clipping and rounding")
-        output(Real, "voltage", "DAC output voltage")
-        output(Real, "current", "Amplifier output current")
-        output(Real, "error_counts", "Following error e_k = r_k - y_k, encoder counts")
+        self.parameter(String, "gain_convention", "PID law: 'galil' (4*KP, 4*KD/T, KI/2) or 'textbook'")
+        self.parameter(Real, "integrator_limit", "Clamp on the integral term, DAC counts")
+        self.parameter(Real, "dac_gain", "DAC output voltage per count (paper: 0.0003 V)")
+        self.parameter(Integer, "dac_bits", "DAC resolution; counts clip at [-2^(bits-1), 2^(bits-1)-1]")
+        self.parameter(Real, "amplifier_gain", "Current amplifier gain (paper: 10/7 A/V)")
+        self.parameter(Real, "torque_constant", "Motor torque constant (paper: 16.8/16 lb.in/A)")
+        self.parameter(Real, "encoder_resolution", "Encoder counts per motor radian (paper: 636.62)")
+        self.parameter(Real, "travel_per_count", "Track travel per encoder count (paper: 0.57755 mil)")
+        self.input(Real, "position_command", "Commanded track position, sampled at each sample instant")
+        self.input(Real, "theta", "Motor angle, sampled (encoder) at each sample instant")
+        self.output(Real, "torque", "Motor torque of the last sample, held until the next")
+        self.output(Integer, "encoder_counts", "Encoder reading y_k at the last sample")
+        self.output(Integer, "dac_counts", "DAC output u_k after clipping and rounding, at the last sample")
+        self.output(Real, "voltage", "DAC output voltage of the last sample")
+        self.output(Real, "current", "Amplifier output current of the last sample")
+        self.output(
+            Real, "error_counts", "Following error e_k = r_k - y_k at the last sample, encoder counts"
+        )
 
     def setup_experiment(self, start_time, stop_time, tolerance):
         self._start_time = float(start_time)
 
-    def exit_initialization_mode(self):
+    def problems(self):
         problems = [
             check_parameter("sample_time", self.sample_time, 0.0, inclusive=False),
             check_parameter("kp", self.kp, 0.0, inclusive=True),
@@ -236,68 +220,59 @@ class ServoChain(Fmi2Slave):
             check_parameter("torque_constant", self.torque_constant, 0.0, inclusive=False),
             check_parameter("encoder_resolution", self.encoder_resolution, 0.0, inclusive=False),
             check_parameter("travel_per_count", self.travel_per_count, 0.0, inclusive=False),
+            check_choice("gain_convention", self.gain_convention, GAIN_CONVENTIONS),
         ]
-        if self.gain_convention not in GAIN_CONVENTIONS:
-            problems.append(
-                f"parameter gain_convention = {self.gain_convention!r} is not one of "
-                f"{', '.join(repr(c) for c in GAIN_CONVENTIONS)}"
-            )
         if not 2 <= self.dac_bits <= 32:
             problems.append(f"parameter dac_bits = {self.dac_bits!r} is out of range: it must be in [2, 32]")
-        problems = [p for p in problems if p]
-        for problem in problems:
-            self.log(f"{self.instance_name}: {problem}", Fmi2Status.error)
-        if problems:
-            raise ValueError("; ".join(problems))
+        return problems
 
-    def _refuse(self, message):
-        self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
-        return False
+    def start(self):
+        self._next_sample = 0
+        self._previous_error = 0.0
+        self._integral = 0.0
+        self.torque = self.voltage = self.current = self.error_counts = 0.0
+        self.encoder_counts = self.dac_counts = 0
 
-    def do_step(self, current_time, step_size):
+    def step(self, current_time, step_size):
         T = self.sample_time
-        tolerance = _TIME_TOLERANCE * T
-        sample_instant = self._start_time + self._next_sample * T
-        sampling = current_time >= sample_instant - tolerance
-        next_instant = sample_instant + T if sampling else sample_instant
-        if current_time + step_size > next_instant + tolerance:
-            return self._refuse(
-                f"communication step {step_size!r} s from t = {current_time!r} s crosses the "
-                f"sample instant {next_instant!r} s: the step must be sample_time = {T!r} s or "
-                "an integer fraction of it"
-            )
-        if not sampling:
-            return True
+        end = current_time + step_size - _TIME_TOLERANCE * T
+        instant = self._start_time + self._next_sample * T
+        if instant >= end:
+            return True  # no sample instant in [t, t + h): the outputs hold
         if not (math.isfinite(self.position_command) and math.isfinite(self.theta)):
-            return self._refuse(
+            self.fail(
                 f"input position_command = {self.position_command!r} m, theta = {self.theta!r} rad "
                 f"at t = {current_time!r} s: inputs must be finite numbers"
             )
-        counts, error, integral, dac = servo_sample(
-            self.position_command,
-            self.theta,
-            self._previous_error,
-            self._integral,
-            T,
-            self.kp,
-            self.kd,
-            self.ki,
-            self.gain_convention,
-            self.integrator_limit,
-            self.dac_bits,
-            self.encoder_resolution,
-            self.travel_per_count,
-        )
-        self._next_sample += 1
-        self._previous_error, self._integral = error, integral
-        self.encoder_counts, self.error_counts, self.dac_counts = counts, error, dac
-        self.voltage = dac * self.dac_gain
+        if not self._told_macro_step and step_size > T * (1.0 + _TIME_TOLERANCE):
+            self._told_macro_step = True
+            self.log(
+                f"{self.instance_name}: communication step {step_size!r} s > sample_time {T!r} s: each step "
+                "takes every sample instant in it with the inputs held, so the loop's feedback is sampled "
+                "every communication step, not every sample (said once per instance)",
+                Fmi2Status.warning,
+            )
+        while instant < end:
+            counts, error, integral, dac = servo_sample(
+                self.position_command,
+                self.theta,
+                self._previous_error,
+                self._integral,
+                T,
+                self.kp,
+                self.kd,
+                self.ki,
+                self.gain_convention,
+                self.integrator_limit,
+                self.dac_bits,
+                self.encoder_resolution,
+                self.travel_per_count,
+            )
+            self._next_sample += 1
+            self._previous_error, self._integral = error, integral
+            self.encoder_counts, self.error_counts, self.dac_counts = counts, error, dac
+            instant = self._start_time + self._next_sample * T
+        self.voltage = self.dac_counts * self.dac_gain
         self.current = self.voltage * self.amplifier_gain
         self.torque = self.current * self.torque_constant
         return True
-
-    def _get_fmu_state(self):
-        # pythonfmu saves registered variables only: add the internal state.
-        state = super()._get_fmu_state()
-        state.update((name, getattr(self, name)) for name in self.internal_state)
-        return state

@@ -41,11 +41,11 @@ Runtime: standard library only (the FMU runs in whatever Python its host has).
 
 import math
 
-from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
-from pythonfmu.enums import Fmi2Status
+from pythonfmu import DefaultExperiment, Fmi2Variability, Real
 
-LB_IN = 0.1129848290276167  # N.m per lb.in (SPEC section 2)
-INCH = 0.0254  # m
+from fmus.slave_support import INCH, LB_IN, RobotrackSlave, check_parameter
+
+CONTINUOUS = Fmi2Variability.continuous
 
 # Defaults: the paper's system identification (SPEC section 2).
 DEFAULT_INERTIA = 0.028 * LB_IN  # a1 = 0.028 lb.in.s^2
@@ -146,18 +146,7 @@ def step_rigid_track(
     return theta, omega
 
 
-def check_parameter(name: str, value: float, minimum: float, inclusive: bool) -> str:
-    """Return an error message if ``value`` is not finite or below its bound, else ''."""
-    relation = ">=" if inclusive else ">"
-    allowed = "a finite number" if minimum == -math.inf else f"a finite number {relation} {minimum!r}"
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        return f"parameter {name} = {value!r} is not a finite number: it must be {allowed}"
-    if (inclusive and value < minimum) or (not inclusive and value <= minimum):
-        return f"parameter {name} = {value!r} is out of range: it must be {relation} {minimum!r}"
-    return ""
-
-
-class TrackPlant(Fmi2Slave):
+class TrackPlant(RobotrackSlave):
     """Rigid robot track on the motor shaft: a1*theta'' + a2*theta' = M + M_f, with stiction."""
 
     author = "robotrack"
@@ -210,62 +199,46 @@ class TrackPlant(Fmi2Slave):
         self.position = 0.0
         self.velocity = 0.0
 
-        def parameter(name, description):
-            self.register_variable(
-                Real(
-                    name,
-                    causality=Fmi2Causality.parameter,
-                    variability=Fmi2Variability.fixed,
-                    description=description,
-                )
-            )
-
-        def output(name, description):
-            self.register_variable(Real(name, causality=Fmi2Causality.output, description=description))
-
-        parameter("inertia", "Lumped inertia a1 on the motor shaft (paper: 0.028 lb.in.s^2)")
-        parameter("damping", "Viscous damping a2 on the motor shaft (paper: 0.0057 lb.in.s/rad)")
-        parameter("coulomb_friction", "Sliding (Coulomb) friction torque m_f (paper: 0.66 lb.in)")
-        parameter("static_friction", "Breakaway (static) friction torque (paper: 0.66 lb.in)")
-        parameter("lead", "Track travel per motor radian, r2*r0/r1 (paper: 0.367682 in/rad)")
-        parameter(
+        self.parameter(Real, "inertia", "Lumped inertia a1 on the motor shaft (paper: 0.028 lb.in.s^2)")
+        self.parameter(Real, "damping", "Viscous damping a2 on the motor shaft (paper: 0.0057 lb.in.s/rad)")
+        self.parameter(Real, "coulomb_friction", "Sliding (Coulomb) friction torque m_f (paper: 0.66 lb.in)")
+        self.parameter(Real, "static_friction", "Breakaway (static) friction torque (paper: 0.66 lb.in)")
+        self.parameter(Real, "lead", "Track travel per motor radian, r2*r0/r1 (paper: 0.367682 in/rad)")
+        self.parameter(
+            Real,
             "friction_asymmetry",
             "Direction dependence of friction: forward x (1 - a), backward x (1 + a); paper: ~0.15",
         )
-        parameter("friction_ripple", "Relative variation of friction along the track (0 = uniform)")
-        parameter("friction_ripple_period", "Track travel over which the friction variation repeats")
-        parameter("theta_start", "Motor angle at the start time")
-        parameter("omega_start", "Motor speed at the start time")
-        self.register_variable(
-            Real("torque", causality=Fmi2Causality.input, description="Motor torque M_m, held over each step")
+        self.parameter(
+            Real, "friction_ripple", "Relative variation of friction along the track (0 = uniform)"
         )
-        output("theta", "Motor angle")
-        output("omega", "Motor speed")
-        output("position", "Track position, lead * theta")
-        output("velocity", "Track velocity, lead * omega")
+        self.parameter(
+            Real, "friction_ripple_period", "Track travel over which the friction variation repeats"
+        )
+        self.parameter(Real, "theta_start", "Motor angle at the start time")
+        self.parameter(Real, "omega_start", "Motor speed at the start time")
+        self.input(Real, "torque", "Motor torque M_m, held over each step")
+        self.output(Real, "theta", "Motor angle", CONTINUOUS)
+        self.output(Real, "omega", "Motor speed", CONTINUOUS)
+        self.output(Real, "position", "Track position, lead * theta", CONTINUOUS)
+        self.output(Real, "velocity", "Track velocity, lead * omega", CONTINUOUS)
 
-    def exit_initialization_mode(self):
+    def problems(self):
         problems = [
             check_parameter("inertia", self.inertia, 0.0, inclusive=False),
             check_parameter("damping", self.damping, 0.0, inclusive=True),
             check_parameter("coulomb_friction", self.coulomb_friction, 0.0, inclusive=True),
             check_parameter("static_friction", self.static_friction, 0.0, inclusive=True),
             check_parameter("lead", self.lead, 0.0, inclusive=False),
-            check_parameter("friction_asymmetry", self.friction_asymmetry, 0.0, inclusive=True),
-            check_parameter("friction_ripple", self.friction_ripple, 0.0, inclusive=True),
+            check_parameter("friction_asymmetry", self.friction_asymmetry, 0.0, inclusive=True, below=1.0),
+            check_parameter("friction_ripple", self.friction_ripple, 0.0, inclusive=True, below=1.0),
             check_parameter("friction_ripple_period", self.friction_ripple_period, 0.0, inclusive=False),
             check_parameter("theta_start", self.theta_start, -math.inf, inclusive=True),
             check_parameter("omega_start", self.omega_start, -math.inf, inclusive=True),
         ]
-        for name in ("friction_asymmetry", "friction_ripple"):  # fractions: also below 1
-            value = getattr(self, name)
-            if not check_parameter(name, value, 0.0, inclusive=True) and value >= 1.0:
-                problems.append(f"parameter {name} = {value!r} is out of range: it must be < 1.0")
-        problems = [p for p in problems if p]
-        for problem in problems:
-            self.log(f"{self.instance_name}: {problem}", Fmi2Status.error)
-        if problems:
-            raise ValueError("; ".join(problems))
+        return problems
+
+    def start(self):
         self.theta = float(self.theta_start)
         self.omega = float(self.omega_start)
         self._update_outputs()
@@ -274,14 +247,9 @@ class TrackPlant(Fmi2Slave):
         self.position = self.lead * self.theta
         self.velocity = self.lead * self.omega
 
-    def do_step(self, current_time, step_size):
+    def step(self, current_time, step_size):
         if not math.isfinite(self.torque):
-            self.log(
-                f"{self.instance_name}: input torque = {self.torque!r} at t = {current_time!r} s "
-                "is not a finite number",
-                Fmi2Status.error,
-            )
-            return False
+            self.fail(f"input torque = {self.torque!r} at t = {current_time!r} s is not a finite number")
         ripple = 1.0
         if self.friction_ripple != 0.0:
             phase = 2.0 * math.pi * self.position / self.friction_ripple_period

@@ -66,22 +66,45 @@ Outputs, held between samples: ``position`` [m], ``velocity`` [m/s], ``accelerat
 monotone and the smoother's impulse response and the shapers' taps are positive, so the
 command never leaves the tolerance band again once inside it.
 
+Co-simulation semantics (SPEC section 6), for any communication step, fixed or variable, on the
+sample grid or off it: after a ``doStep`` to ``t + h`` the outputs are the sample of the last
+sample instant at or before ``t + h`` (within 1e-9 sample times), every instant in between taken
+in order (the smoother is a recursion). The generator has no inputs, so its value at ``t + h``
+is known at the end of the step: at ``h = T`` the servo, stepped first, reads the command of the
+instant at which it samples. The first sample is taken at the start time, in initialization
+mode already (an importer that reads the outputs then gets it). A bad parameter is logged and
+returned as fmi2Fatal at the end of initialization, with the Real outputs NaN
+(``fmus.slave_support``).
+
 Runtime: standard library only.
 """
 
 import math
 
-from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real, String
-from pythonfmu.enums import Fmi2Status
+from pythonfmu import Boolean, DefaultExperiment, Real, String
 
-INCH = 0.0254  # m
-ENCODER_COUNT = 0.57755e-3 * INCH  # track travel per encoder count [m] (SPEC section 2)
+from fmus.slave_support import INCH, MIL, RobotrackSlave, check_choice, check_parameter
+
+ENCODER_COUNT = 0.57755 * MIL  # track travel per encoder count [m] (SPEC section 2)
 _TIME_TOLERANCE = 1e-9  # fraction of the sample time within which two instants are equal
 SHAPERS = ("smoother", "zv", "zvd", "none")
 #: the default closed loop's sampled dominant mode (orchestrator.shaping.closed_loop_mode)
 DEFAULT_SHAPER_FREQUENCY = 116.58  # rad/s
 DEFAULT_SHAPER_DAMPING = 0.1429
-_SHAPER_PARAMETERS = ["shaper", "shaper_frequency", "shaper_damping"]
+_PARAMETERS = (
+    "start_position",
+    "distance",
+    "max_velocity",
+    "max_acceleration",
+    "max_jerk",
+    "smoother_time_constant",
+    "shaper",
+    "shaper_frequency",
+    "shaper_damping",
+    "sample_time",
+    "move_start",
+    "completion_tolerance",
+)
 
 
 def scurve_durations(distance: float, max_velocity: float, max_acceleration: float, max_jerk: float) -> tuple:
@@ -220,23 +243,16 @@ def shaped_sample(
     return deviation, velocity, acceleration
 
 
-def check_parameter(name: str, value: float, minimum: float, inclusive: bool) -> str:
-    """Return an error message if ``value`` is not finite or below its bound, else ''."""
-    relation = ">=" if inclusive else ">"
-    allowed = "a finite number" if minimum == -math.inf else f"a finite number {relation} {minimum!r}"
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        return f"parameter {name} = {value!r} is not a finite number: it must be {allowed}"
-    if (inclusive and value < minimum) or (not inclusive and value <= minimum):
-        return f"parameter {name} = {value!r} is out of range: it must be {relation} {minimum!r}"
-    return ""
-
-
-class TrajectoryGenerator(Fmi2Slave):
+class TrajectoryGenerator(RobotrackSlave):
     """7-segment jerk-limited S-curve with a first-order acceleration smoother or a ZV/ZVD shaper."""
 
     author = "robotrack"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=2.0, step_size=1e-3)
-    description = "Jerk-limited S-curve point-to-point move with the acceleration smoother or an input shaper"
+    description = (
+        "Jerk-limited S-curve point-to-point move with the acceleration smoother or an input shaper, "
+        "sampled every sample_time. Any communication step: after a doStep to t+h the outputs are "
+        "the sample at the last sample instant at or before t+h (the generator has no inputs)"
+    )
 
     units = {
         "start_position": ("m", "in"),
@@ -255,12 +271,8 @@ class TrajectoryGenerator(Fmi2Slave):
         "acceleration": ("m/s2", "in/s2"),
     }
     output_dependencies = {"position": [], "velocity": [], "acceleration": [], "done": []}
-    initial_dependencies = {
-        "position": ["start_position", "distance", "move_start", *_SHAPER_PARAMETERS],
-        "velocity": [],
-        "acceleration": [],
-        "done": ["distance", "move_start", "completion_tolerance", *_SHAPER_PARAMETERS],
-    }
+    # The first sample depends on every parameter: the move may start before the start time.
+    initial_dependencies = {name: list(_PARAMETERS) for name in output_dependencies}
     internal_state = ("_sample", "_start_time", "_filtered", "_durations", "_taps")
 
     def __init__(self, **kwargs):
@@ -287,52 +299,39 @@ class TrajectoryGenerator(Fmi2Slave):
         self._durations = [0.0, 0.0, 0.0]
         self._taps = []  # [delay in samples, weight] of an input shaper; empty otherwise
 
-        def parameter(name, description, variable_type=Real):
-            self.register_variable(
-                variable_type(
-                    name,
-                    causality=Fmi2Causality.parameter,
-                    variability=Fmi2Variability.fixed,
-                    description=description,
-                )
-            )
-
-        parameter("start_position", "Track position at rest before the move")
-        parameter("distance", "Signed travel of the move (paper: 17.5 in end to end)")
-        parameter("max_velocity", "Velocity limit (paper's case: 30 in/s)")
-        parameter("max_acceleration", "Acceleration limit (paper's case: 100 in/s^2)")
-        parameter("max_jerk", "Jerk limit (paper's case: 20000 in/s^3)")
-        parameter(
+        self.parameter(Real, "start_position", "Track position at rest before the move")
+        self.parameter(Real, "distance", "Signed travel of the move (paper: 17.5 in end to end)")
+        self.parameter(Real, "max_velocity", "Velocity limit (paper's case: 30 in/s)")
+        self.parameter(Real, "max_acceleration", "Acceleration limit (paper's case: 100 in/s^2)")
+        self.parameter(Real, "max_jerk", "Jerk limit (paper's case: 20000 in/s^3)")
+        self.parameter(
+            Real,
             "smoother_time_constant",
             "Acceleration smoother time constant tau, 0 = off (paper: 0.05 s); used when shaper = 'smoother'",
         )
-        parameter(
+        self.parameter(
+            String,
             "shaper",
             "Command shaping: 'smoother' (first-order, smoother_time_constant), 'zv', 'zvd' or 'none'",
-            String,
         )
-        parameter("shaper_frequency", "ZV/ZVD design mode: undamped natural frequency wn (rad/s, not Hz)")
-        parameter("shaper_damping", "ZV/ZVD design mode: damping ratio, 0 <= zeta < 1")
-        parameter("sample_time", "Trajectory sample time T")
-        parameter("move_start", "Time at which the move begins")
-        parameter("completion_tolerance", "Distance to the target within which the motion is complete")
-
-        def output(variable_type, name, description, variability=Fmi2Variability.discrete):
-            self.register_variable(
-                variable_type(
-                    name, causality=Fmi2Causality.output, variability=variability, description=description
-                )
-            )
-
-        output(Real, "position", "Commanded track position, held between samples")
-        output(Real, "velocity", "Commanded track velocity, held between samples")
-        output(Real, "acceleration", "Commanded track acceleration, held between samples")
-        output(Boolean, "done", "Commanded motion complete: within completion_tolerance of the target")
+        self.parameter(
+            Real, "shaper_frequency", "ZV/ZVD design mode: undamped natural frequency wn (rad/s, not Hz)"
+        )
+        self.parameter(Real, "shaper_damping", "ZV/ZVD design mode: damping ratio, 0 <= zeta < 1")
+        self.parameter(Real, "sample_time", "Trajectory sample time T")
+        self.parameter(Real, "move_start", "Time at which the move begins")
+        self.parameter(
+            Real, "completion_tolerance", "Distance to the target within which the motion is complete"
+        )
+        self.output(Real, "position", "Commanded track position, held between samples")
+        self.output(Real, "velocity", "Commanded track velocity, held between samples")
+        self.output(Real, "acceleration", "Commanded track acceleration, held between samples")
+        self.output(Boolean, "done", "Commanded motion complete: within completion_tolerance of the target")
 
     def setup_experiment(self, start_time, stop_time, tolerance):
         self._start_time = float(start_time)
 
-    def exit_initialization_mode(self):
+    def problems(self):
         problems = [
             check_parameter("start_position", self.start_position, -math.inf, inclusive=True),
             check_parameter("distance", self.distance, -math.inf, inclusive=True),
@@ -343,25 +342,17 @@ class TrajectoryGenerator(Fmi2Slave):
             check_parameter("sample_time", self.sample_time, 0.0, inclusive=False),
             check_parameter("move_start", self.move_start, -math.inf, inclusive=True),
             check_parameter("completion_tolerance", self.completion_tolerance, 0.0, inclusive=True),
+            check_choice("shaper", self.shaper, SHAPERS),
         ]
-        if self.shaper not in SHAPERS:
-            problems.append(
-                f"parameter shaper = {self.shaper!r} is not one of {', '.join(repr(s) for s in SHAPERS)}"
-            )
-        elif self.shaper in ("zv", "zvd"):
+        if self.shaper in ("zv", "zvd"):
             problems.append(check_parameter("shaper_frequency", self.shaper_frequency, 0.0, inclusive=False))
-            problem = check_parameter("shaper_damping", self.shaper_damping, 0.0, inclusive=True)
-            if not problem and self.shaper_damping >= 1.0:
-                problem = (
-                    f"parameter shaper_damping = {self.shaper_damping!r} is out of range: it must be < 1.0 "
-                    "(an underdamped mode)"
-                )
-            problems.append(problem)
-        problems = [p for p in problems if p]
-        for problem in problems:
-            self.log(f"{self.instance_name}: {problem}", Fmi2Status.error)
-        if problems:
-            raise ValueError("; ".join(problems))
+            damping = check_parameter("shaper_damping", self.shaper_damping, 0.0, inclusive=True, below=1.0)
+            if damping.endswith("it must be < 1.0"):
+                damping += " (an underdamped mode)"
+            problems.append(damping)
+        return problems
+
+    def start(self):
         self._durations = list(
             scurve_durations(self.distance, self.max_velocity, self.max_acceleration, self.max_jerk)
         )
@@ -372,6 +363,7 @@ class TrajectoryGenerator(Fmi2Slave):
         self._sample = 0
         # The smoother has been at rest on the start position before the start time.
         self._filtered = [-self.distance, 0.0, 0.0]
+        self.done = False
         self._take_sample()
 
     def _take_sample(self):
@@ -406,7 +398,7 @@ class TrajectoryGenerator(Fmi2Slave):
         if not self.done and t >= self.move_start - _TIME_TOLERANCE * self.sample_time:
             self.done = abs(self._filtered[0]) <= self.completion_tolerance
 
-    def do_step(self, current_time, step_size):
+    def step(self, current_time, step_size):
         T = self.sample_time
         end = current_time + step_size
         # Advance to the last sample instant at or before the end of the step.
@@ -415,13 +407,3 @@ class TrajectoryGenerator(Fmi2Slave):
             self._sample += 1
             self._take_sample()
         return True
-
-    def _get_fmu_state(self):
-        # pythonfmu saves registered variables only: add the internal state (copies of lists).
-        state = super()._get_fmu_state()
-        for name in self.internal_state:
-            value = getattr(self, name)
-            state[name] = (
-                [list(x) if isinstance(x, list) else x for x in value] if isinstance(value, list) else value
-            )
-        return state

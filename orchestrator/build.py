@@ -11,7 +11,9 @@ that the slave class declares (``units``, ``output_dependencies``, ``initial_dep
 - the capability flags say what is true (``needsExecutionTool="false"``; FMU state get/set and
   serialisation, since every piece of state is saved);
 - the build is reproducible: the slave module is named after a digest of its source
-  (``robotrack_track_plant_<digest>``), which keeps two versions of one FMU, or our FMUs and
+  (``robotrack_track_plant_<digest>``), and so is the module every slave shares
+  (``fmus/slave_support.py`` as ``robotrack_slave_support_<digest>``, packed beside it, the
+  slave's import rewritten to that name), which keeps two versions of one FMU, or our FMUs and
   another vendor's, apart in one interpreter and defeats pythonfmu's stale-module trap; the GUID
   is derived from the content; the zip entries are sorted and carry a fixed timestamp.
   Rebuilding unchanged sources gives byte-identical FMUs.
@@ -26,6 +28,7 @@ import io
 import os
 import sys
 import tempfile
+import threading
 import uuid
 import xml.etree.ElementTree as ET
 import zipfile
@@ -35,12 +38,15 @@ from pathlib import Path
 import pythonfmu
 from pythonfmu import Fmi2Slave, FmuBuilder
 
-from fmus import MODELS
+from fmus import FMU_DIR, MODELS
 
 from . import __version__
 from .results import replacing
 
 DEFAULT_BUILD_DIR = Path("build") / "fmus"
+#: the module every slave shares (fmus/slave_support.py), packed beside it under a digest name
+SUPPORT = FMU_DIR / "slave_support.py"
+_SUPPORT_IMPORT = b"from fmus.slave_support import "
 
 LB_IN = 0.1129848290276167  # N.m per lb.in (SPEC section 2)
 INCH = 0.0254  # m
@@ -70,6 +76,8 @@ UNITS: dict[str, tuple[dict[str, int], dict[str, float]]] = {
     "A/V": ({"kg": -1, "m": -2, "s": 3, "A": 2}, {}),
 }
 _FIXED_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+# pythonfmu's builder changes process-wide state (sys.path, sys.modules): one build at a time
+_BUILD_LOCK = threading.Lock()
 _GUID_NAMESPACE = uuid.UUID("6f1d3c2a-5b8e-4f0a-9c7d-2e4b6a8c0d1f")  # robotrack's own namespace
 
 
@@ -93,16 +101,39 @@ def slave_class(source: Path) -> type[Fmi2Slave]:
     return classes[0]
 
 
+def _digest(*parts: bytes) -> str:
+    return hashlib.sha256(b"".join(parts) + pythonfmu.__version__.encode()).hexdigest()[:12]
+
+
+def support_module_name() -> str:
+    """The name of the shared slave module inside an FMU: ``robotrack_slave_support_<digest>``."""
+    return f"robotrack_slave_support_{_digest(SUPPORT.read_bytes(), Path(__file__).read_bytes())}"
+
+
 def module_name(source: Path) -> str:
     """The unique module name of a slave inside its FMU: stem plus a digest of what built it.
 
-    The digest covers the slave source, this build module and the pythonfmu version, so an FMU
-    whose module name matches is up to date (see :func:`ensure_built`).
+    The digest covers the slave source, the shared slave module, this build module and the
+    pythonfmu version, so an FMU whose module name matches is up to date (see
+    :func:`ensure_built`).
     """
-    digest = hashlib.sha256(
-        Path(source).read_bytes() + Path(__file__).read_bytes() + pythonfmu.__version__.encode()
-    ).hexdigest()
-    return f"robotrack_{Path(source).stem}_{digest[:12]}"
+    digest = _digest(Path(source).read_bytes(), SUPPORT.read_bytes(), Path(__file__).read_bytes())
+    return f"robotrack_{Path(source).stem}_{digest}"
+
+
+def slave_modules(source: Path) -> dict[str, bytes]:
+    """The Python modules of a slave inside its FMU: module name -> source.
+
+    The slave under :func:`module_name`, its import of ``fmus.slave_support`` rewritten to the
+    digest-named copy of that module, which comes second (when the slave uses it).
+    """
+    code = Path(source).read_bytes()
+    modules = {module_name(source): code}
+    if _SUPPORT_IMPORT in code:
+        support = support_module_name()
+        modules[module_name(source)] = code.replace(_SUPPORT_IMPORT, f"from {support} import ".encode())
+        modules[support] = SUPPORT.read_bytes()
+    return modules
 
 
 def default_build_dir() -> Path:
@@ -152,18 +183,21 @@ def build_fmu(source: Path, out_dir: Path = DEFAULT_BUILD_DIR) -> Path:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cls = slave_class(source)
-    name = module_name(source)
-    with tempfile.TemporaryDirectory(prefix="robotrack_build_") as tmp:
+    modules = slave_modules(source)
+    with _BUILD_LOCK, tempfile.TemporaryDirectory(prefix="robotrack_build_") as tmp:
         tmp = Path(tmp)
-        script = tmp / f"{name}.py"
-        script.write_bytes(source.read_bytes())
+        files = []
+        for name, code in modules.items():
+            files.append(tmp / f"{name}.py")
+            files[-1].write_bytes(code)
         dont_write_bytecode = sys.dont_write_bytecode
         sys.dont_write_bytecode = True
         try:
-            raw = FmuBuilder.build_FMU(script, dest=tmp / "raw")
+            raw = FmuBuilder.build_FMU(files[0], dest=tmp / "raw", project_files=files[1:])
         finally:
             sys.dont_write_bytecode = dont_write_bytecode
-            sys.modules.pop(name, None)
+            for name in modules:
+                sys.modules.pop(name, None)
             while str(tmp) in sys.path:
                 sys.path.remove(str(tmp))
         target = out_dir / raw.name

@@ -16,6 +16,7 @@ import argparse
 import importlib
 import os
 import sys
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -232,10 +233,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    print(f"robotrack: warning: {message}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return args.handler(args)
+        with warnings.catch_warnings():
+            # what a run's settings do (a step that is not sample_time / n, ...): one line each
+            warnings.simplefilter("default", UserWarning)
+            warnings.showwarning = _show_warning
+            return args.handler(args)
     except (ScenarioError, BuildError) as error:
         print(f"robotrack: error: {error}", file=sys.stderr)
         return 2

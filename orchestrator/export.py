@@ -10,10 +10,12 @@ What each writes:
 - ``ssp``: an SSP 1.0 package (System Structure and Parameterization, Modelica Association
   Project "SSP"): ``SystemStructure.ssd`` with one component per instance, its input and output
   connectors with their types and units, its parameter values (inline ``ssv:ParameterSet``,
-  the values the scenario sets), the connections, the units and a DefaultExperiment; the FMUs
-  under ``resources/``. The document is valid against the SSP 1.0 schema (tested with the
-  XSDs that pyssp-standard ships). The DefaultExperiment carries libcosim's annotation
-  (``osp:FixedStepAlgorithm baseStepSize``), so libcosim runs it at the exported step.
+  the values the scenario sets, every component's set named :data:`PARAMETER_SET`, so that an
+  importer that applies one named set, such as Ecos, applies them all), the connections, the
+  units and a DefaultExperiment; the FMUs under ``resources/``. The document is valid against
+  the SSP 1.0 schema (tested with the XSDs that pyssp-standard ships). The DefaultExperiment
+  carries libcosim's annotation (``osp:FixedStepAlgorithm baseStepSize``), so libcosim runs it
+  at the exported step.
 - ``osp``: the same system as libcosim's native ``OspSystemStructure.xml``, the FMUs beside it
   in DIR: what the ``cosim`` command line and libcosimpy's ``from_osp_config_file`` load.
 - ``container``: the closed loop as one FMI 2.0 co-simulation FMU (fmu-manipulation-toolbox's
@@ -28,8 +30,9 @@ algorithm, fmpy's SSP simulator) is a Jacobi master: all components step in para
 outputs of the previous communication point, so the plant sees the servo's torque one
 communication step late. The exported step is therefore, unless ``--step-size`` says
 otherwise, a tenth of the smallest ``sample_time`` of the system (0.1 ms for the robot track):
-the delay becomes a tenth of a servo sample. It must divide every ``sample_time``: the servo
-refuses a step that crosses its sample instant.
+the delay becomes a tenth of a servo sample. Any other step runs too (the servo takes every
+sample instant of a step); one that does not divide a ``sample_time`` is exported with the
+warning that says what it does to the loop.
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ import io
 import logging
 import shutil
 import tempfile
+import warnings
 import xml.etree.ElementTree as ET
 import zipfile
 from collections.abc import Mapping
@@ -54,12 +58,14 @@ from .system import (
     Experiment,
     ModelInfo,
     ScenarioError,
+    StepSizeWarning,
     System,
     default_system,
     gauss_seidel_order,
     load_scenario,
     model_info,
     parse_assignments,
+    step_warnings,
     validate,
 )
 
@@ -70,6 +76,9 @@ OSP_ANNOTATION_NS = "http://opensimulationplatform.com/SSP/OSPAnnotations"
 OSP_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
 #: libcosim's SSP reader looks elements up by these literal prefixes: keep them
 PREFIXES = {"ssd": SSD_NS, "ssc": SSC_NS, "ssv": SSV_NS, "osp": OSP_ANNOTATION_NS}
+#: the name of every component's parameter set: an importer that applies one named set (Ecos)
+#: applies them all when given this name
+PARAMETER_SET = "parameters"
 JACOBI_FRACTION = 10  # exported step = smallest sample_time / 10 (one step of coupling delay)
 _BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad", "factor", "offset")
 
@@ -120,7 +129,9 @@ def prepare(
     if step_size is None:
         step_size = exchange_step(system, models, experiment) if jacobi else experiment.step_size
     exported = replace(experiment, step_size=float(step_size), output_interval=None)
-    validate(system, exported, models)
+    multiples = validate(system, exported, models)
+    for message in step_warnings(system, exported, models, multiples):
+        warnings.warn(message, StepSizeWarning, stacklevel=2)
     return paths, models, exported
 
 
@@ -227,9 +238,7 @@ def ssd_document(
             bindings = ET.SubElement(element, ssd("ParameterBindings"))
             binding = ET.SubElement(bindings, ssd("ParameterBinding"))
             values = ET.SubElement(binding, ssd("ParameterValues"))
-            parameter_set = ET.SubElement(
-                values, ssv("ParameterSet"), version="1.0", name=f"{component.name}_parameters"
-            )
+            parameter_set = ET.SubElement(values, ssv("ParameterSet"), version="1.0", name=PARAMETER_SET)
             parameters = ET.SubElement(parameter_set, ssv("Parameters"))
             for parameter, value in component.parameters.items():
                 port = info.ports[parameter]

@@ -4,8 +4,9 @@ Coupling schemes (one macro step from ``t = start + k*h``, ``k`` an integer coun
 
 - **Gauss-Seidel**: the components step one after the other in a fixed order; each one first
   takes the newest outputs of its sources, including those computed earlier in the same macro
-  step. The order is given, or derived from the connection graph and the outputs' declared
-  dependencies (:func:`orchestrator.system.gauss_seidel_order`). For the robot track,
+  step. The order is given, or derived from the connection graph, the outputs' declared
+  dependencies and which components sample their inputs
+  (:func:`orchestrator.system.gauss_seidel_order`). For the robot track,
   servo -> plant -> trajectory at ``h = T`` reproduces the sampled-data loop exactly: the
   servo samples the plant and the command at ``t_k`` and its torque drives the plant over
   ``[t_k, t_k + T)``.
@@ -13,10 +14,25 @@ Coupling schemes (one macro step from ``t = start + k*h``, ``k`` an integer coun
   plant then sees the servo's torque one macro step late: one step of delay between servo and
   plant, as any parallel (Jacobi) master adds.
 
+Any communication step: the servo and the trajectory generator take every sample instant of a
+step (SPEC section 6). When ``h`` is not ``sample_time / n`` the run goes on, with a
+:class:`StepSizeWarning` that says what the step does to the loop.
+
 A component with a step multiple ``m`` steps every ``m`` macro steps with a step of ``m*h``
-(multi-rate). Results are recorded every ``output_every`` macro steps, at ``time = start +
-k*h`` exactly, as a structured array with ``time`` first and one ``instance.variable`` column
-per output.
+(multi-rate); its last step is cut to end on the stop time. Results are recorded every
+``output_every`` macro steps, at ``time = start + k*h`` exactly, as a structured array with
+``time`` first and one ``instance.variable`` column per output.
+
+Initialization: every instance is instantiated, enters initialization mode and gets its
+parameters; then the initial values are exchanged in dependency order (:func:`_initialize`),
+every instance leaves initialization mode (in the stepping order) and its outputs are read for
+the first row.
+
+Concurrency: several :func:`simulate` calls may run at once on threads of one process: the log
+messages of each instance reach its own run (:class:`_LogRouter`), and the FMUs' libraries are
+loaded one at a time (fmpy changes the process's working directory while it loads one). A
+concurrent ``fmpy.simulate_fmu`` in the same process replaces fmpy's one logger proxy; each
+:func:`simulate` reinstalls it when it starts.
 
 Every FMI call goes through :meth:`_Instance.call`: a status other than OK becomes a
 :class:`SimulationError` naming the component, the call, the time and the FMU's last log
@@ -29,6 +45,8 @@ from __future__ import annotations
 import ctypes
 import shutil
 import tempfile
+import threading
+import warnings
 from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -58,9 +76,11 @@ from .system import (
     Experiment,
     ModelInfo,
     ScenarioError,
+    StepSizeWarning,
     System,
     gauss_seidel_order,
     model_info,
+    step_warnings,
     validate,
 )
 
@@ -106,46 +126,86 @@ class SimulationError(RuntimeError):
         self.result: Result | None = None
 
 
-class _Logger:
-    """One FMI logger callback for every instance of a run, filing messages by instance name.
+class InitializationWarning(UserWarning):
+    """The initial values could not be exchanged in dependency order (an algebraic loop)."""
 
-    fmpy formats the FMU's variadic message in a native proxy that holds a single Python
-    callback (the last one registered), so every instance of a run shares this one and the
-    messages are told apart by the instance name the FMU passes.
+
+class _LogRouter:
+    """The process's one FMI logger: every instance of every run logs through it.
+
+    fmpy formats an FMU's variadic message in a native proxy that holds one Python callback for
+    the whole process (the last one registered). So the router's callback is registered once,
+    lives as long as the process (an FMU left after fmi2Fatal may still log), and each instance
+    gets callbacks of its own whose ``componentEnvironment`` is a key: FMI hands it back with
+    every message, and pythonfmu does, so messages reach the run and instance that caused them
+    even with several runs on several threads.
     """
 
     def __init__(self):
-        self.messages: dict[str, deque] = {}
-        self.callbacks = fmi2CallbackFunctions()
-        self.callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
-        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(ctypes.byref(self.callbacks))
+        self._lock = threading.Lock()
+        self._queues: dict[int, deque] = {}
+        self._next_key = 1
+        self._callback = fmi2CallbackLoggerTYPE(self._log)
+        self._allocate = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._free = fmi2CallbackFreeMemoryTYPE(free)
+        self._proxy = None
 
-    def messages_of(self, instance: str) -> deque:
-        return self.messages.setdefault(instance, deque(maxlen=20))
+    def register(self) -> None:
+        """(Re)install the callback behind fmpy's proxy (another fmpy user may have replaced it)."""
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = self._callback
+        addLoggerProxy(ctypes.byref(callbacks))
+        self._proxy = callbacks.logger  # now the native proxy, which calls self._callback
 
-    def _log(self, component, instance_name, status, category, message):
-        label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
-        name = instance_name.decode("utf-8", "replace") if instance_name else "?"
-        self.messages_of(name).append(f"[{label}] {message.decode('utf-8', 'replace')}")
+    def callbacks(self, queue=None) -> tuple[fmi2CallbackFunctions, deque, int]:
+        """Callbacks for one new instance, the queue its messages go to, and its key.
+
+        ``queue`` (anything with ``append``) receives the messages; default: the last 20.
+        """
+        with self._lock:
+            key = self._next_key
+            self._next_key += 1
+            queue = self._queues[key] = deque(maxlen=20) if queue is None else queue
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = self._proxy
+        callbacks.allocateMemory = self._allocate
+        callbacks.freeMemory = self._free
+        callbacks.componentEnvironment = key
+        return callbacks, queue, key
+
+    def release(self, key: int) -> None:
+        with self._lock:
+            self._queues.pop(key, None)
+
+    def _log(self, environment, instance_name, status, category, message):
+        queue = self._queues.get(environment or 0)
+        if queue is not None:
+            label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+            queue.append(f"[{label}] {message.decode('utf-8', 'replace')}")
+
+
+_ROUTER = _LogRouter()
+_LOAD_LOCK = threading.Lock()
+#: instances left after fmi2Fatal: never freed (FMI 2.0, 2.1.3), their callbacks kept alive
+_ABANDONED: list = []
 
 
 class _Instance:
     """One FMU instance: its FMI calls, its input and output buffers."""
 
-    def __init__(self, component: Component, info: ModelInfo, unzip_dir: str, multiple: int, logger: _Logger):
+    def __init__(self, component: Component, info: ModelInfo, unzip_dir: str, multiple: int, step: float):
         self.name = component.name
         self.info = info
         self.multiple = multiple
-        self.log = logger.messages_of(component.name)
-        self.callbacks = logger.callbacks
-        self.fmu = FMU2Slave(
-            guid=info.guid,
-            unzipDirectory=unzip_dir,
-            modelIdentifier=info.model_identifier,
-            instanceName=component.name,
-        )
+        self.step = multiple * step  # its communication step
+        self.callbacks, self.log, self.log_key = _ROUTER.callbacks()
+        with _LOAD_LOCK:  # fmpy changes the process's working directory while it loads a library
+            self.fmu = FMU2Slave(
+                guid=info.guid,
+                unzipDirectory=unzip_dir,
+                modelIdentifier=info.model_identifier,
+                instanceName=component.name,
+            )
         self.functions = {}  # FMI function name -> ctypes function, resolved on first use
         self.instantiated = False
         self.initialized = False
@@ -219,7 +279,9 @@ class _Instance:
         fault at a later garbage collection, measured here).
         """
         if self.fatal:
+            _ABANDONED.append(self)  # its callbacks must outlive it
             return
+        _ROUTER.release(self.log_key)
         if self.instantiated:
             try:
                 if self.initialized and not self.failed:
@@ -291,6 +353,8 @@ def simulate(
     paths = resolve_fmus(system, build_dir)
     models = {name: model_info(path) for name, path in paths.items()}
     multiples = validate(system, experiment, models)
+    for message in step_warnings(system, experiment, models, multiples):
+        warnings.warn(message, StepSizeWarning, stacklevel=2)
     parameters = parameter_values(system, models)
     if experiment.algorithm == "gauss-seidel":
         order = list(experiment.order) if experiment.order else gauss_seidel_order(system, models)
@@ -301,17 +365,17 @@ def simulate(
     n_steps, every = experiment.n_steps, experiment.output_every
     extracted = {}
     instances: dict[str, _Instance] = {}
-    logger = _Logger()
     columns = []
     rows = np.zeros(0)
     n_rows = 0
+    _ROUTER.register()
     try:
         for component in system.components:
             path = paths[component.name]
             if path not in extracted:
                 extracted[path] = extract(str(path), unzipdir=tempfile.mkdtemp(prefix="robotrack_fmu_"))
             instances[component.name] = _Instance(
-                component, models[component.name], extracted[path], multiples[component.name], logger
+                component, models[component.name], extracted[path], multiples[component.name], h
             )
         _connect(system, instances)
         for component in system.components:
@@ -319,12 +383,10 @@ def simulate(
             instance.instantiate(start, float(experiment.stop_time))
             instance.call("EnterInitializationMode", start)
             instance.set_parameters(component.parameters, start)
+        _initialize(system, instances, start)
         for name in order:
-            instance = instances[name]
-            instance.read_outputs(start)
-            instance.write_inputs(start)
-            instance.call("ExitInitializationMode", start)
-            instance.initialized = True
+            instances[name].call("ExitInitializationMode", start)
+            instances[name].initialized = True
         for instance in instances.values():
             instance.read_outputs(start)
 
@@ -349,14 +411,16 @@ def simulate(
                 for instance in due:
                     instance.write_inputs(t)
             for instance in due:
+                # a slow component's last step ends on the stop time, not beyond it
+                size = instance.step if step + instance.multiple <= n_steps else (n_steps - step) * h
                 if not jacobi:
                     instance.write_inputs(t)
-                instance.call("DoStep", t, t, instance.multiple * h, fmi2True)
+                instance.call("DoStep", t, t, size, fmi2True)
                 if not jacobi:
-                    instance.read_outputs(t + instance.multiple * h)
+                    instance.read_outputs(t + size)
             if jacobi:
                 for instance in due:
-                    instance.read_outputs(t + instance.multiple * h)
+                    instance.read_outputs(t + instance.step)
             if (step + 1) % every == 0:
                 record(start + (step + 1) * h)
             if progress is not None and (step + 1) % 1000 == 0:
@@ -370,6 +434,44 @@ def simulate(
         for folder in extracted.values():
             shutil.rmtree(folder, ignore_errors=True)
     return _result(rows, columns, order, experiment, parameters)
+
+
+def _initialize(system: System, instances: Mapping[str, _Instance], start: float) -> None:
+    """Exchange the initial values in initialization mode, in dependency order, with real values.
+
+    An instance's inputs are written once every instance feeding it has had its outputs read;
+    its outputs are read once its inputs are written, or at once if its InitialUnknowns say they
+    depend on no input. So an FMU whose initial outputs follow its inputs gets the initial
+    values of its sources, not zeros. A loop of such dependencies (an algebraic loop at
+    initialization) is broken at the first component of the system, with a warning.
+    """
+    names = system.names()
+    sources = {name: set() for name in names}
+    for connection in system.connections:
+        sources[connection.target.partition(".")[0]].add(connection.source.partition(".")[0])
+    read, written = set(), set()
+    while len(read) < len(names) or len(written) < len(names):
+        progress = False
+        for name in names:
+            instance = instances[name]
+            if name not in written and sources[name] <= read:
+                instance.write_inputs(start)
+                written.add(name)
+                progress = True
+            if name not in read and (name in written or not instance.info.initial_outputs_depend_on_inputs()):
+                instance.read_outputs(start)
+                read.add(name)
+                progress = True
+        if not progress:
+            stuck = next(name for name in names if name not in read)
+            warnings.warn(
+                f"initialization: the initial outputs of {sorted(set(names) - read)} depend on each other's "
+                f"(an algebraic loop); {stuck}'s outputs are read before its inputs are set",
+                InitializationWarning,
+                stacklevel=3,
+            )
+            instances[stuck].read_outputs(start)
+            read.add(stuck)
 
 
 def _result(rows, columns, order, experiment, parameters) -> Result:

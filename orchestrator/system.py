@@ -40,6 +40,8 @@ from types import MappingProxyType
 from fmpy import read_model_description
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
+#: variable types that a connection may carry (the master exchanges these every step)
+CONNECTABLE = ("Real", "Integer", "Boolean")
 INCH = 0.0254  # m
 #: built-in model names that a scenario may use instead of a path
 BUILTIN_MODELS = ("TrackPlant", "ServoChain", "TrajectoryGenerator", "CompliantTrackPlant")
@@ -48,6 +50,10 @@ _RELATIVE_TOLERANCE = 1e-9  # for "is an integer multiple of" checks on times
 
 class ScenarioError(ValueError):
     """A system, experiment or scenario file that cannot run; the message says what and where."""
+
+
+class StepSizeWarning(UserWarning):
+    """The communication step is not a whole fraction of a sampled component's sample time."""
 
 
 Value = float | int | bool | str
@@ -95,6 +101,7 @@ class Experiment:
 
     @property
     def n_steps(self) -> int:
+        check_experiment(self)
         return round((self.stop_time - self.start_time) / self.step_size)
 
     @property
@@ -281,6 +288,25 @@ class ModelInfo:
     model_identifier: str
     ports: Mapping[str, Port]
     output_dependencies: Mapping[str, tuple[str, ...] | None]  # None: depends on all inputs
+    #: InitialUnknowns: output -> the variables its initial value depends on (None: all knowns)
+    initial_dependencies: Mapping[str, tuple[str, ...] | None] = field(default_factory=dict)
+
+    def inputs(self) -> list[str]:
+        return [p.name for p in self.ports.values() if p.causality == "input"]
+
+    def initial_outputs_depend_on_inputs(self) -> bool:
+        """True if an output's initial value depends on an input (InitialUnknowns)."""
+        inputs = set(self.inputs())
+        return bool(inputs) and any(
+            names is None or inputs.intersection(names) for names in self.initial_dependencies.values()
+        )
+
+    def sample_time(self, parameters: Mapping[str, Value]) -> float | None:
+        """The ``sample_time`` parameter's value (given or the start value), if the FMU has one."""
+        port = self.ports.get("sample_time")
+        if port is None or port.causality != "parameter" or port.type != "Real":
+            return None
+        return float(parameters.get("sample_time", float(port.start)))
 
 
 @lru_cache(maxsize=64)
@@ -295,11 +321,30 @@ def _model_info(path: Path, mtime_ns: int) -> ModelInfo:
     for v in description.modelVariables:
         unit = v.unit if v.unit is not None else (v.declaredType.unit if v.declaredType else None)
         ports[v.name] = Port(v.name, v.valueReference, v.type, v.causality, v.variability, unit, v.start)
-    dependencies = {}
-    for unknown in description.outputs:
-        names = None if unknown.dependencies is None else tuple(d.name for d in unknown.dependencies)
-        dependencies[unknown.variable.name] = names
-    return ModelInfo(path, description.guid, description.coSimulation.modelIdentifier, ports, dependencies)
+
+    def dependencies(unknowns):
+        return {
+            u.variable.name: None if u.dependencies is None else tuple(d.name for d in u.dependencies)
+            for u in unknowns
+        }
+
+    outputs = [p.name for p in ports.values() if p.causality == "output"]
+    # InitialUnknowns lists the outputs computed in initialization mode; one missing from a
+    # listed structure has an exact start value. Without the list, assume the worst: every
+    # output depends on every known (FMI 2.0's default for a missing dependency list).
+    if description.initialUnknowns:
+        listed = dependencies(description.initialUnknowns)
+        initial = {name: listed.get(name, ()) for name in outputs}
+    else:
+        initial = dict.fromkeys(outputs)
+    return ModelInfo(
+        path,
+        description.guid,
+        description.coSimulation.modelIdentifier,
+        ports,
+        dependencies(description.outputs),
+        initial,
+    )
 
 
 def model_info(path: Path) -> ModelInfo:
@@ -328,13 +373,8 @@ def _split(endpoint: str, role: str, connection: Connection) -> tuple[str, str]:
     return instance, variable
 
 
-def validate(system: System, experiment: Experiment, models: Mapping[str, ModelInfo]) -> dict[str, int]:
-    """Check a system and experiment against the FMUs; return each component's step multiple.
-
-    ``models`` maps instance names to their model descriptions. Raises :class:`ScenarioError`
-    naming the connection, component or parameter at fault.
-    """
-    e = experiment
+def check_experiment(e: Experiment) -> None:
+    """Check the experiment's own settings; raise :class:`ScenarioError` naming the one at fault."""
     for name in ("start_time", "stop_time", "step_size"):
         value = getattr(e, name)
         if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
@@ -360,6 +400,16 @@ def validate(system: System, experiment: Experiment, models: Mapping[str, ModelI
             )
     if e.algorithm not in ALGORITHMS:
         raise ScenarioError(f"experiment algorithm = {e.algorithm!r}; allowed: {', '.join(ALGORITHMS)}")
+
+
+def validate(system: System, experiment: Experiment, models: Mapping[str, ModelInfo]) -> dict[str, int]:
+    """Check a system and experiment against the FMUs; return each component's step multiple.
+
+    ``models`` maps instance names to their model descriptions. Raises :class:`ScenarioError`
+    naming the connection, component or parameter at fault.
+    """
+    e = experiment
+    check_experiment(e)
 
     names = system.names()
     if len(set(names)) != len(names):
@@ -410,6 +460,11 @@ def validate(system: System, experiment: Experiment, models: Mapping[str, ModelI
         source, target = (_port(models, x) for x in (connection.source, connection.target))
         if source.type != target.type and not (source.type == "Integer" and target.type == "Real"):
             raise ScenarioError(f"connection {connection}: type mismatch, {source.type} -> {target.type}")
+        if source.type not in CONNECTABLE:
+            raise ScenarioError(
+                f"connection {connection}: a {source.type} connection; the master connects "
+                f"{', '.join(CONNECTABLE)} variables (set a String as a parameter instead)"
+            )
         if source.unit != target.unit:
             raise ScenarioError(
                 f"connection {connection}: unit mismatch, {connection.source} is in "
@@ -428,53 +483,102 @@ def _port(models: Mapping[str, ModelInfo], endpoint: str) -> Port:
 
 
 def _step_multiple(component: Component, info: ModelInfo, e: Experiment) -> int:
-    """The component's step multiple, checked against a ``sample_time`` parameter if it has one."""
+    """The component's step multiple: given, or ``"auto"`` from its ``sample_time`` parameter."""
     multiple = component.step_multiple
-    sample_port = info.ports.get("sample_time")
-    sample_time = None
-    if sample_port is not None and sample_port.causality == "parameter":
-        sample_time = float(component.parameters.get("sample_time", float(sample_port.start)))
+    sample_time = info.sample_time(component.parameters)
     if multiple == "auto":
         if sample_time is None:
             raise ScenarioError(
                 f"component {component.name}: step_multiple = 'auto' needs a sample_time parameter, "
                 f"{info.model_identifier} has none"
             )
-        multiple = max(1, round(sample_time / e.step_size))
+        multiple = max(1, round(sample_time / e.step_size)) if sample_time > 0 else 1
     if isinstance(multiple, bool) or not isinstance(multiple, int) or multiple < 1:
         raise ScenarioError(
             f"component {component.name}: step_multiple = {multiple!r} must be a positive integer or 'auto'"
         )
-    if sample_time is not None and sample_time > 0:
-        step = multiple * e.step_size
-        n = sample_time / step
-        if n < 1 - _RELATIVE_TOLERANCE or abs(n - round(n)) > _RELATIVE_TOLERANCE * n:
-            raise ScenarioError(
-                f"component {component.name}: its communication step {step!r} s does not fit its "
-                f"sample_time = {sample_time!r} s; use sample_time / n for a whole n "
-                f"(e.g. step_size = {sample_time!r} or {sample_time / 10!r})"
-            )
     return multiple
 
 
-def gauss_seidel_order(system: System, models: Mapping[str, ModelInfo]) -> list[str]:
-    """Order the components so that each one steps after those that feed it directly.
+def step_warnings(
+    system: System, experiment: Experiment, models: Mapping[str, ModelInfo], multiples: Mapping[str, int]
+) -> list[str]:
+    """What a communication step does to a sampled component, for the components where it matters.
 
-    A connection ``a.y -> b.u`` forces ``a`` before ``b`` only when ``a.y`` depends on an
-    input of ``a`` at the same instant (direct feedthrough, from ModelStructure); otherwise the
-    output is a function of ``a``'s state and ``b`` may go first. Among free choices, a
-    component that feeds others directly goes first. The default system gives
-    servo -> plant -> trajectory, the sampled-data loop of SPEC section 6.
+    A component with inputs and a ``sample_time`` runs at any step, but the loop is the
+    sampled-data loop only when its step divides the sample time: a larger step holds its inputs
+    over several samples (the feedback is then sampled every step), a step that does not divide
+    it takes each sample with the inputs of the communication point before it. A component
+    without inputs (the trajectory generator) is exact at any step.
+    """
+    warnings = []
+    for component in system.components:
+        sample_time = models[component.name].sample_time(component.parameters)
+        if sample_time is None or not sample_time > 0 or not models[component.name].inputs():
+            continue
+        step = multiples[component.name] * experiment.step_size
+        ratio = sample_time / step
+        if ratio < 1 - _RELATIVE_TOLERANCE:
+            warnings.append(
+                f"component {component.name}: communication step {step!r} s > its sample_time = "
+                f"{sample_time!r} s: its inputs are held over {1 / ratio:.3g} samples, so the loop's "
+                "feedback is sampled every communication step (use a step of sample_time / n for the "
+                "sampled-data loop)"
+            )
+        elif abs(ratio - round(ratio)) > _RELATIVE_TOLERANCE * ratio:
+            warnings.append(
+                f"component {component.name}: communication step {step!r} s does not divide its "
+                f"sample_time = {sample_time!r} s: each sample takes the inputs of the communication "
+                "point before it (up to one step early); use sample_time / n for the sampled-data loop"
+            )
+    return warnings
+
+
+def is_sampled(info: ModelInfo) -> bool:
+    """A sampled-data component: it has inputs, a ``sample_time`` and only discrete outputs.
+
+    Such a component reads its inputs at the start of a step (its sample instant) and holds its
+    outputs over the step: in a Gauss-Seidel master it must step before the components that
+    feed it, or it would sample their values at the end of the step.
+    """
+    outputs = [p for p in info.ports.values() if p.causality == "output"]
+    return (
+        bool(info.inputs())
+        and info.sample_time({}) is not None
+        and bool(outputs)
+        and all(p.variability == "discrete" for p in outputs)
+    )
+
+
+def gauss_seidel_order(system: System, models: Mapping[str, ModelInfo]) -> list[str]:
+    """Order the components for a Gauss-Seidel master, from what their model descriptions say.
+
+    Two rules, for a connection ``a.y -> b.u``:
+
+    - **direct feedthrough**: if ``a.y`` depends on an input of ``a`` at communication points
+      (ModelStructure/Outputs, which FMI 2.0 defines "for Communication Points (CoSimulation)"),
+      ``a`` steps before ``b``, so that ``b`` gets the value that follows ``a``'s inputs;
+    - **sampled data**: if ``b`` is a sampled-data component (:func:`is_sampled`: it samples its
+      inputs when its step begins and holds its outputs), ``b`` steps before ``a``, so that it
+      samples ``a``'s output at the start of the step, not at its end.
+
+    Among free choices, a component that others wait for goes first, then one fed by a component
+    already placed, then the system's order. The default system gives servo -> plant ->
+    trajectory: the servo samples the plant and the command at ``t_k``, and its torque drives the
+    plant over ``[t_k, t_k + T)``, the sampled-data loop of SPEC section 6.
     """
     names = system.names()
-    # b must wait for a when a feeds b and is "direct" (its output depends on its inputs).
-    before = {name: set() for name in names}
+    before = {name: set() for name in names}  # before[b]: the components that must step before b
+    feeds = {name: set() for name in names}
     for connection in system.connections:
         a, _, y = connection.source.partition(".")
         b, _, _ = connection.target.partition(".")
+        feeds[b].add(a)
         dependencies = models[a].output_dependencies.get(y)
         if dependencies is None or dependencies:
             before[b].add(a)
+        if is_sampled(models[b]) and a != b:
+            before[a].add(b)
     order = []
     remaining = list(names)
     while remaining:
@@ -482,12 +586,12 @@ def gauss_seidel_order(system: System, models: Mapping[str, ModelInfo]) -> list[
         if not ready:
             loop = ", ".join(remaining)
             raise ScenarioError(
-                f"algebraic loop between {loop}: every one has an output that depends on its inputs at "
-                "the same instant; give an explicit experiment order or use the jacobi algorithm"
+                f"no Gauss-Seidel order for {loop}: each one must step before another of them (direct "
+                "feedthrough or a sampled input); give an explicit experiment order or use the jacobi "
+                "algorithm"
             )
-        # first those that others wait for (direct feedthrough), then those that wait for
-        # something already placed: servo -> plant -> trajectory for the default system
-        ready.sort(key=lambda n: (-sum(n in before[m] for m in remaining), -len(before[n])))
+        waited_for = {n: sum(n in before[m] for m in remaining) for n in ready}
+        ready.sort(key=lambda n: (-waited_for[n], -len(feeds[n] & set(order)), names.index(n)))
         order.append(ready[0])
         remaining.remove(ready[0])
     return order

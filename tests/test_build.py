@@ -71,11 +71,48 @@ def test_model_structure_lists_the_real_dependencies(fmu_paths):
     # the plant's outputs depend on its state only, not on the torque at the same instant
     assert plant_outputs == {"theta": [], "omega": [], "position": [], "velocity": []}
     assert plant_initial["position"] == ["lead", "theta_start"]
+    # the servo samples its inputs inside doStep only: setting an input at a communication point
+    # changes no output (FMI 2.0 defines Outputs' dependencies "for Communication Points")
     servo_outputs, servo_initial = _dependencies(read_model_description(str(fmu_paths["ServoChain"])))
-    assert servo_outputs["torque"] == ["position_command", "theta"]
+    assert servo_outputs == dict.fromkeys(
+        ("torque", "encoder_counts", "dac_counts", "voltage", "current", "error_counts"), []
+    )
     assert servo_initial["torque"] == []
-    trajectory_outputs, _ = _dependencies(read_model_description(str(fmu_paths["TrajectoryGenerator"])))
+    trajectory_outputs, trajectory_initial = _dependencies(
+        read_model_description(str(fmu_paths["TrajectoryGenerator"]))
+    )
     assert trajectory_outputs["position"] == []
+    # the first sample depends on the whole move, the sample time and the shaping
+    move = {"max_velocity", "max_acceleration", "max_jerk", "sample_time", "smoother_time_constant",
+            "move_start", "distance", "start_position"}  # fmt: skip
+    for name in ("position", "velocity", "acceleration", "done"):
+        assert move <= set(trajectory_initial[name]), name
+
+
+def test_an_output_read_in_initialization_mode_follows_the_parameters(fmu_paths):
+    """An importer that reads the initial outputs before leaving initialization mode gets the
+    values the parameters imply (InitialUnknowns), not the start values."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    path = fmu_paths["TrajectoryGenerator"]
+    md = read_model_description(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="trajectory")  # fmt: skip
+    fmu.instantiate()
+    try:
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.setReal([vr["start_position"], vr["move_start"]], [0.1, -0.05])
+        position, velocity = fmu.getReal([vr["position"], vr["velocity"]])
+        # 50 ms into the paper's move, smoothed: under way, beyond the start
+        assert position > 0.1 and velocity > 0.0, (position, velocity)
+        fmu.exitInitializationMode()
+        assert fmu.getReal([vr["position"], vr["velocity"]]) == [position, velocity]
+        fmu.terminate()
+    finally:
+        fmu.freeInstance()
 
 
 @pytest.mark.parametrize("name", THREE)

@@ -57,7 +57,7 @@ def test_run_scenario_file(build_dir, tmp_path, capsys):
     [
         (["run", "--set", "servo.kd"], "--set 'servo.kd': expected INSTANCE.PARAM=VALUE"),
         (["run", "--set", "servo.kq=1"], "component servo: parameter kq is not a parameter of ServoChain"),
-        (["run", "--set", "servo.kp=1", "--step-size", "0.002"], "does not fit its sample_time = 0.001 s"),
+        (["run", "--set", "servo.kp=1", "--step-size", "0"], "experiment step_size = 0.0 s must be > 0"),
         (["run", "no_such.toml"], "scenario file no_such.toml does not exist"),
     ],
 )
@@ -66,6 +66,21 @@ def test_bad_input_is_a_clear_error_and_exit_code_2(build_dir, tmp_path, monkeyp
     assert main(argv) == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "results").exists(), "nothing may be written for refused input"
+
+
+def test_a_step_larger_than_the_sample_time_runs_with_one_warning_line(build_dir, tmp_path, capsys):
+    output = tmp_path / "h2.csv"
+    argv = ["run", "--set", "servo.kd=0.96", "--step-size", "0.002", "--stop-time", "0.2"]
+    assert main([*argv, "--output-file", str(output)]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err == [
+        "robotrack: warning: component servo: communication step 0.002 s > its sample_time = 0.001 s: its "
+        "inputs are held over 2 samples, so the loop's feedback is sampled every communication step (use a "
+        "step of sample_time / n for the sampled-data loop)"
+    ]
+    rows = read_csv(output)
+    np.testing.assert_array_equal(rows["time"], np.arange(101) * 2e-3)
+    assert rows["plant.position"][-1] > 0.01, "the track moves"
 
 
 def test_simulation_failure_is_exit_code_1_and_keeps_nothing_half_written(build_dir, tmp_path, capsys):

@@ -21,6 +21,7 @@ References, each independent of the module's matrices:
 """
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +47,7 @@ from fmus.compliant_track_plant import (
     mechanical_energy,
     step_compliant_track,
 )
+from fmus.slave_support import SlaveFailure
 from fmus.track_plant import DEFAULT_DAMPING, DEFAULT_INERTIA, DEFAULT_LEAD, step_rigid_track
 from orchestrator.build import build_fmu
 
@@ -483,7 +485,7 @@ def test_bad_parameter_is_refused_with_its_message(name, value, expected):
     s = CompliantTrackPlant(instance_name="plant")
     setattr(s, name, value)
     s.setup_experiment(0.0, None, None)
-    with pytest.raises(ValueError, match=f"parameter {name} = {value!r}") as info:
+    with pytest.raises(SlaveFailure, match=f"parameter {name} = {value!r}") as info:
         s.exit_initialization_mode()
     logged = [m for m in s.log_queue if m.status == Fmi2Status.error]
     np.testing.assert_array_equal(len(logged), 1, err_msg="one error logged")
@@ -497,26 +499,27 @@ def test_bad_parameter_is_refused_with_its_message(name, value, expected):
 def test_several_bad_parameters_are_all_reported():
     s = CompliantTrackPlant(instance_name="plant")
     s.arm_mass, s.belt_stiffness = -1.0, 0.0
-    with pytest.raises(ValueError, match="arm_mass.*belt_stiffness"):
+    with pytest.raises(SlaveFailure, match="arm_mass.*belt_stiffness"):
         s.exit_initialization_mode()
     names = sorted(m.msg.split(" = ")[0] for m in s.log_queue)
     np.testing.assert_array_equal(names, ["plant: parameter arm_mass", "plant: parameter belt_stiffness"])
 
 
 @pytest.mark.parametrize("torque", [math.nan, math.inf, -math.inf])
-def test_non_finite_torque_is_refused(torque):
+def test_non_finite_torque_fails_loudly_and_latches(torque):
     s = make_plant(omega_start=1.0)
     s.torque = 0.1
     s.do_step(0.0, T)
-    before = s._get_fmu_state()
     s.torque = torque
-    np.testing.assert_array_equal(s.do_step(T, T), False, err_msg="do_step refuses")
+    with pytest.raises(SlaveFailure, match=re.escape(f"input torque = {torque!r}")):  # fmi2Fatal
+        s.do_step(T, T)
     logged = [m for m in s.log_queue if m.status == Fmi2Status.error]
     np.testing.assert_array_equal(len(logged), 1, err_msg="one error logged")
     np.testing.assert_array_equal(f"input torque = {torque!r}" in logged[0].msg, True, err_msg=logged[0].msg)
-    after = s._get_fmu_state()
-    after["torque"] = before["torque"]
-    np.testing.assert_array_equal(after == before, True, err_msg="state untouched by the refused step")
+    # a master that ignores the status records NaN and gets no more steps
+    np.testing.assert_array_equal(math.isnan(s.theta) and math.isnan(s.position), True, err_msg="NaN outputs")
+    s.torque = 0.0
+    np.testing.assert_array_equal(s.do_step(2 * T, T), False, err_msg="latched")
 
 
 def _continue(s, k0, torques) -> np.ndarray:

@@ -1,23 +1,17 @@
 """Second tier: each built FMU simulated by fmpy, compared with the same slave run in-process."""
 
-from ctypes import byref
-
 import numpy as np
 import pytest
-from fmpy import calloc, extract, free, read_model_description, simulate_fmu
+from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
     FMU2Slave,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
 )
-from fmpy.logging import addLoggerProxy
 
 from fmus.servo_chain import ServoChain
 from fmus.track_plant import TrackPlant
 from fmus.trajectory_generator import TrajectoryGenerator
+from orchestrator.master import _ROUTER
 
 T = 1e-3
 
@@ -109,7 +103,12 @@ def test_trajectory_generator_through_fmpy_equals_in_process(fmu_paths):
 
 
 def _instance(path, name="x", messages=None):
-    """A plain fmpy FMU2Slave, initialised; log messages go to ``messages`` if given."""
+    """A plain fmpy FMU2Slave, initialised; log messages go to ``messages`` if given.
+
+    The callbacks come from the master's process-wide log router: fmpy's native logger proxy
+    holds one callback for the whole process, and a callback freed after a test (while an FMU
+    left after fmi2Fatal, or the next test's FMU, may still log) would crash the process.
+    """
     md = read_model_description(str(path))
     fmu = FMU2Slave(
         guid=md.guid,
@@ -117,19 +116,17 @@ def _instance(path, name="x", messages=None):
         modelIdentifier=md.coSimulation.modelIdentifier,
         instanceName=name,
     )
-    callbacks = None
-    if messages is not None:
-        callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(_logger_capture(messages))
-        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(byref(callbacks))
-        fmu.keep_alive = callbacks
+    _ROUTER.register()
+    callbacks, _, _ = _ROUTER.callbacks(messages)
+    _KEPT.append(callbacks)  # an instance left after fmi2Fatal keeps pointing at them
     fmu.instantiate(callbacks=callbacks, loggingOn=True)
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
     fmu.exitInitializationMode()
     return fmu, {v.name: v for v in md.modelVariables}
+
+
+_KEPT = []
 
 
 def _outputs(fmu, variables):
@@ -216,36 +213,36 @@ def test_bad_parameters_are_refused_at_initialization_with_a_message(fmu_paths, 
 
 
 @pytest.mark.parametrize(
-    ("name", "inputs", "step", "expected"),
+    ("name", "inputs", "expected"),
     [
-        (
-            "ServoChain",
-            {},
-            2e-3,
-            "communication step 0.002 s from t = 0.0 s crosses the sample instant 0.001 s: the step must be "
-            "sample_time = 0.001 s or an integer fraction of it",
-        ),
-        ("ServoChain", {}, 0.3e-3, None),  # 0.3 ms steps: the fourth one crosses t = 1 ms
-        ("TrackPlant", {"torque": float("nan")}, T, "input torque = nan at t = 0.0 s is not a finite number"),
-        ("ServoChain", {"theta": float("inf")}, T, "inputs must be finite numbers"),
+        ("TrackPlant", {"torque": float("nan")}, "input torque = nan at t = 0.0 s is not a finite number"),
+        ("ServoChain", {"theta": float("inf")}, "inputs must be finite numbers"),
+        ("CompliantTrackPlant", {"torque": float("-inf")}, "input torque = -inf at t = 0.0 s"),
     ],
 )
-def test_refused_steps_return_discard_with_a_message(fmu_paths, name, inputs, step, expected):
+def test_a_non_finite_input_is_fatal_with_a_message(fmu_paths, name, inputs, expected):
     messages = []
     fmu, variables = _instance(fmu_paths[name], messages=messages)
+    for key, value in inputs.items():
+        fmu.setReal([variables[key].valueReference], [value])
+    with pytest.raises(FMICallException, match="fmi2DoStep failed with status 4") as refused:
+        fmu.doStep(0.0, T)
+    assert refused.value.status == 4  # fmi2Fatal: every importer measured here stops on it
+    # no further call after fmi2Fatal (FMI 2.0, 2.1.3), fmi2FreeInstance included
+    assert any(expected in m for m in messages), messages
+
+
+@pytest.mark.parametrize("step", [2e-3, 5e-3, 0.3e-3, 1e-3 / 3])
+def test_the_servo_takes_any_communication_step(fmu_paths, step):
+    fmu, variables = _instance(fmu_paths["ServoChain"])
+    vr = {name: variables[name].valueReference for name in ("position_command", "dac_counts")}
     try:
-        for key, value in inputs.items():
-            fmu.setReal([variables[key].valueReference], [value])
-        with pytest.raises(FMICallException, match="fmi2DoStep failed with status 2") as refused:
-            for k in range(10):
-                fmu.doStep(k * step, step)
-        assert refused.value.status == 2  # fmi2Discard: the state is left as it was
-        if expected is None:
-            assert k == 3, "the step crossing the first sample instant must be the one refused"
+        fmu.setReal([vr["position_command"]], [0.5e-3])
+        n = round(20e-3 / step)
+        for k in range(n):
+            fmu.doStep(k * step, step)
+        # a constant error of 34 counts: the integral term has grown with every sample taken
+        assert fmu.getInteger([vr["dac_counts"]])[0] > 0
     finally:
         fmu.terminate()
         fmu.freeInstance()
-    if expected is not None:
-        assert any(expected in m for m in messages), messages
-    else:
-        assert any("crosses the sample instant 0.001 s" in m for m in messages), messages

@@ -1,15 +1,19 @@
 """The master: exactness against an independent sampled-data loop, coupling schemes, time grid."""
 
-import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
+from decimal import ROUND_HALF_UP, Decimal
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from fmus.track_plant import DEFAULT_DAMPING, DEFAULT_FRICTION, DEFAULT_INERTIA, step_rigid_track
 from fmus.trajectory_generator import scurve_durations, scurve_state
-from orchestrator import Experiment, default_system, simulate
-from orchestrator.system import Component
+from orchestrator import Experiment, ScenarioError, SimulationError, System, default_system, simulate
+from orchestrator.build import build_fmu
+from orchestrator.system import Component, Connection
 
 T = 1e-3
 LB_IN = 0.1129848290276167
@@ -19,8 +23,12 @@ SHORT = {"distance": 0.05, "max_velocity": 0.5, "max_acceleration": 2.5, "max_je
 
 
 def _round(x):
-    """Nearest integer, halves away from zero, written independently of fmus.servo_chain."""
-    return int(math.floor(x + 0.5)) if x >= 0 else -int(math.floor(-x + 0.5))
+    """Nearest integer, halves away from zero, written independently of fmus.servo_chain.
+
+    Decimal(x) is the double's exact value, so a value just below a half is not taken for one
+    (floor(x + 0.5) rounds 0.49999999999999994 to 1: the sum rounds up to 1.0).
+    """
+    return int(Decimal(x).quantize(Decimal(1), rounding=ROUND_HALF_UP))
 
 
 def sampled_data_loop(n, move, kp=320.0, kd=0.96, ki=1.5, delay=0):
@@ -134,3 +142,73 @@ def test_a_second_instance_of_the_same_fmu_runs_alongside(build_dir):
     result = simulate(system, Experiment(stop_time=0.05))
     np.testing.assert_array_equal(result["spare.theta"], 1.0)  # no torque: it stays where it started
     assert result["plant.theta"][-1] > 0.0
+
+
+# --- the master's defects found by reading (issue: correctness) -----------------------------------
+
+SLAVES = Path(__file__).parent / "slaves"
+
+
+@pytest.fixture(scope="module")
+def test_fmus(tmp_path_factory) -> dict[str, Path]:
+    folder = tmp_path_factory.mktemp("test_fmus")
+    return {name: build_fmu(SLAVES / f"{name}_slave.py", folder) for name in ("clock", "gain", "text")}
+
+
+def test_a_slow_component_never_steps_past_the_stop_time(build_dir, test_fmus):
+    # 10 steps of 1 ms, a component stepped every 3: its fourth step is cut to 1 ms
+    system = default_system(**SHORT).with_component(Component("clock", test_fmus["clock"], step_multiple=3))
+    result = simulate(system, Experiment(stop_time=0.01, step_size=T))
+    np.testing.assert_allclose(
+        result["clock.reached"][[3, 6, 9, 10]], [0.003, 0.006, 0.009, 0.01], rtol=1e-12
+    )
+    assert not result["clock.overran"].any(), "a step ended after the stop time given to fmi2SetupExperiment"
+
+
+def test_initial_values_are_exchanged_in_dependency_order(build_dir, test_fmus):
+    # a feedthrough FMU stepped first: its input must still be the command's initial value
+    system = default_system(**SHORT, start_position=0.1).with_component(Component("gain", test_fmus["gain"]))
+    system = replace(system, connections=(*system.connections, Connection("trajectory.position", "gain.u")))
+    result = simulate(system, Experiment(stop_time=0.005, order=("gain", "servo", "plant", "trajectory")))
+    np.testing.assert_allclose(result["trajectory.position"][0], 0.1, rtol=1e-15)
+    np.testing.assert_allclose(result["gain.y"][0], 0.2, rtol=1e-15, err_msg="y = 2 u at the start time")
+
+
+def test_a_string_connection_is_refused_before_anything_runs(test_fmus):
+    system = System(
+        (Component("a", test_fmus["text"]), Component("b", test_fmus["text"])),
+        (Connection("a.label", "b.note"),),
+    )
+    with pytest.raises(ScenarioError, match="connection a.label -> b.note: a String connection; the master "
+                       "connects Real, Integer, Boolean variables"):  # fmt: skip
+        simulate(system, Experiment(stop_time=0.01))
+
+
+def test_concurrent_runs_on_threads_are_each_exact_and_keep_their_own_messages(build_dir):
+    gains = [0.96, 1.92, 0.5, 1.2]
+    cases = [default_system(**SHORT).with_parameters({"servo.kd": kd}) for kd in gains]
+    bad = default_system(**SHORT).with_parameters({"plant.inertia": -1.0})
+    experiment = Experiment(stop_time=0.2)
+    alone = [simulate(case, experiment).rows for case in cases]
+
+    def run(system):
+        try:
+            return simulate(system, experiment).rows
+        except SimulationError as error:
+            return error
+
+    cwd = os.getcwd()
+    with ThreadPoolExecutor(max_workers=5) as pool:
+        together = list(pool.map(run, [*cases, bad, *cases]))
+    assert os.getcwd() == cwd, "fmpy changes the working directory while it loads a library"
+    for i, rows in enumerate(together[:4] + together[5:]):
+        np.testing.assert_array_equal(rows, alone[i % 4], err_msg=f"run {i} on a thread")
+    error = together[4]
+    assert isinstance(error, SimulationError) and error.component == "plant", error
+    assert [line for line in error.log if "inertia = -1.0" in line], error.log
+    assert not [line for line in error.log if "kd" in line or "servo" in line], error.log
+
+
+def test_the_reference_rounds_halves_away_from_zero_and_only_halves():
+    values = (0.49999999999999994, 0.5, 2.5, -2.5, -0.49999999999999994)
+    assert [_round(x) for x in values] == [0, 1, 3, -3, 0]

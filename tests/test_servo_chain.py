@@ -15,6 +15,7 @@ in floating point and the designed halves (12.5 counts, u = -31.5) are really ha
 """
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -22,6 +23,7 @@ from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
 from fmus.servo_chain import LB_IN, MIL, ServoChain, nearest_integer, servo_sample
+from fmus.slave_support import SlaveFailure
 
 RTOL = 1e-12  # exact discrete sequences: rounding only
 
@@ -314,40 +316,103 @@ def _state(s: ServoChain) -> dict:
     return s._get_fmu_state()
 
 
-def _check_refused(s: ServoChain, t: float, h: float):
-    before = _state(s)
-    count = len(s.log_queue)
-    np.testing.assert_array_equal(s.do_step(t, h), False, err_msg=f"step {h!r} from {t!r} refused")
-    new = s.log_queue[count:]
-    np.testing.assert_array_equal(len(new), 1, err_msg="one message logged")
-    np.testing.assert_array_equal(new[0].status, Fmi2Status.error, err_msg="logged as an error")
-    for part in (f"communication step {h!r} s", f"sample_time = {s.sample_time!r} s"):
-        np.testing.assert_array_equal(part in new[0].msg, True, err_msg=f"{part!r} not in {new[0].msg!r}")
-    np.testing.assert_array_equal(_state(s) == before, True, err_msg="state untouched by the refused step")
+def _outputs(s: ServoChain) -> list:
+    return [s.torque, s.encoder_counts, s.dac_counts, s.voltage, s.current, s.error_counts]
 
 
-@pytest.mark.parametrize("factor", [2.0, 1.5, 1.0 + 1e-6])
-def test_step_larger_than_sample_time_is_refused(factor):
+def sampled_reference(points, inputs, T):
+    """The servo's outputs after each step, written from SPEC section 6 without the slave's loop.
+
+    ``points`` are the communication points t_0 < t_1 < ...; ``inputs[i]`` the (command, theta)
+    set before the step from t_i. A sample instant k*T belongs to the step whose interval
+    [t_i, t_(i+1)) holds it, and uses that step's inputs. Returns the DAC counts after each step.
+    """
+    error = integral = 0.0
+    dac = 0
+    k = 0
+    out = []
+    for i in range(len(points) - 1):
+        while k * T < points[i + 1] - 1e-9 * T:
+            assert k * T >= points[i] - 1e-9 * T, (
+                "a sample instant before the step: the steps must be contiguous"
+            )
+            command, theta = inputs[i]
+            _, error, integral, dac = servo_sample(
+                command,
+                theta,
+                error,
+                integral,
+                T,
+                320.0,
+                0.96,
+                1.5,
+                "galil",
+                32767.0,
+                16,
+                636.62,
+                0.57755 * MIL,
+            )
+            k += 1
+        out.append(dac)
+    return out
+
+
+@pytest.mark.parametrize(
+    "steps",
+    [
+        [1e-3] * 12,  # h = T
+        [1e-4] * 40,  # T/10
+        [1e-3 / 3] * 30,  # T/3, off the grid in floating point
+        [3e-4] * 30,  # 0.3 T: sample instants inside steps
+        [2e-3] * 8,  # 2T
+        [5e-3] * 4,  # 5T
+        [0.4e-3, 1.7e-3, 0.1e-3, 0.8e-3, 2.5e-3, 1e-3, 0.25e-3, 3.1e-3],  # variable
+    ],
+    ids=["T", "T/10", "T/3", "0.3T", "2T", "5T", "variable"],
+)
+def test_any_communication_step_takes_every_sample_instant_with_the_held_inputs(steps):
+    s = make_servo()
+    rng = np.random.default_rng(7)
+    points = np.concatenate([[0.0], np.cumsum(steps)])
+    inputs = [(rng.normal(0.0, 2e-4), rng.normal(0.0, 0.3)) for _ in steps]
+    dac = []
+    for i, h in enumerate(steps):
+        s.position_command, s.theta = inputs[i]
+        np.testing.assert_array_equal(s.do_step(points[i], h), True, err_msg=f"step {i} accepted")
+        dac.append(s.dac_counts)
+    np.testing.assert_array_equal(dac, sampled_reference(points, inputs, s.sample_time), err_msg="dac_k")
+    np.testing.assert_array_equal(s._next_sample, math.ceil(points[-1] / s.sample_time - 1e-9))
+
+
+def test_a_long_step_equals_as_many_samples_with_the_same_inputs_and_says_so_once():
+    one, many = make_servo(), make_servo()
+    for s in (one, many):
+        s.position_command, s.theta = 40.0 * s.travel_per_count, 0.01
+    one.do_step(0.0, 3e-3)
+    for k in range(3):
+        many.do_step(k * 1e-3, 1e-3)
+    np.testing.assert_array_equal(_outputs(one), _outputs(many), err_msg="outputs")
+    # the same state but for having said so (below)
+    np.testing.assert_array_equal(
+        dict(_state(one), _told_macro_step=False) == _state(many), True, err_msg="state"
+    )
+    one.do_step(3e-3, 3e-3)
+    said = [m.msg for m in one.log_queue if "communication step" in m.msg]
+    np.testing.assert_array_equal(len(said), 1, err_msg=f"said once per instance: {said}")
+    np.testing.assert_array_equal(
+        "feedback is sampled every communication step" in said[0], True, err_msg=said[0]
+    )
+    np.testing.assert_array_equal([m.msg for m in many.log_queue if "communication step" in m.msg], [])
+
+
+def test_setting_an_input_changes_no_output_before_the_next_step():
+    # no direct feedthrough at communication points (the declared, empty, output dependencies)
     s = make_servo()
     s.position_command = 3.0 * s.travel_per_count
-    _check_refused(s, 0.0, factor * s.sample_time)
-    s.do_step(0.0, s.sample_time)  # and then a correct step works
-    _check_refused(s, s.sample_time, factor * s.sample_time)
-
-
-def test_step_crossing_a_sample_instant_is_refused():
-    # Steps of 0.3*T: 0 -> 0.3T -> 0.6T -> 0.9T are fine, 0.9T -> 1.2T crosses T and is refused;
-    # the master can then finish with 0.1T and go on.
-    s = make_servo()
-    T = s.sample_time
-    s.position_command = 3.0 * s.travel_per_count
-    for i in range(3):
-        np.testing.assert_array_equal(s.do_step(i * 0.3 * T, 0.3 * T), True, err_msg=f"step {i} accepted")
-    _check_refused(s, 0.9 * T, 0.3 * T)
-    np.testing.assert_array_equal(s.do_step(0.9 * T, 0.1 * T), True, err_msg="step up to the sample instant")
-    s.position_command = 8.0 * s.travel_per_count
-    np.testing.assert_array_equal(s.do_step(T, 0.3 * T), True, err_msg="step from the sample instant")
-    np.testing.assert_allclose(s.error_counts, 8.0, rtol=RTOL, err_msg="second sample taken at T")
+    s.do_step(0.0, s.sample_time)
+    before = _outputs(s)
+    s.position_command, s.theta = 9.0 * s.travel_per_count, 0.5
+    np.testing.assert_array_equal(_outputs(s), before)
 
 
 @pytest.mark.parametrize(
@@ -359,17 +424,28 @@ def test_step_crossing_a_sample_instant_is_refused():
         (0.0, -math.inf, "theta = -inf"),
     ],
 )
-def test_non_finite_input_is_refused(command, theta, named):
+def test_non_finite_input_fails_loudly_and_latches(command, theta, named):
     s = make_servo()
     s.position_command = 3.0 * s.travel_per_count
     s.do_step(0.0, s.sample_time)
     s.position_command, s.theta = command, theta
-    before = _state(s)
-    np.testing.assert_array_equal(s.do_step(s.sample_time, s.sample_time), False, err_msg="refused")
+    with pytest.raises(SlaveFailure, match=re.escape(named)):  # pythonfmu: fmi2Fatal
+        s.do_step(s.sample_time, s.sample_time)
     logged = [m for m in s.log_queue if m.status == Fmi2Status.error]
     np.testing.assert_array_equal(len(logged), 1, err_msg="one error logged")
     np.testing.assert_array_equal(named in logged[0].msg, True, err_msg=logged[0].msg)
-    np.testing.assert_array_equal(_state(s) == before, True, err_msg="state untouched")
+    # a master that ignores the status records NaN, never a plausible torque, and gets no more steps
+    np.testing.assert_array_equal([s.torque, s.voltage, s.current, s.error_counts], [math.nan] * 4)
+    s.position_command, s.theta = 0.0, 0.0
+    np.testing.assert_array_equal(s.do_step(2 * s.sample_time, s.sample_time), False, err_msg="latched")
+    np.testing.assert_array_equal(math.isnan(s.torque), True, err_msg="still NaN")
+
+
+def test_a_non_finite_input_between_samples_is_not_read():
+    s = make_servo()
+    s.do_step(0.0, 0.5 * s.sample_time)
+    s.theta = math.nan  # set by a master between two sample instants, replaced before the next one
+    np.testing.assert_array_equal(s.do_step(0.5 * s.sample_time, 0.5 * s.sample_time), True)
 
 
 # --- parameters ---------------------------------------------------------------------------------------
@@ -401,7 +477,7 @@ def test_bad_parameter_is_refused_with_its_message(name, value, expected):
     s = ServoChain(instance_name="servo")
     setattr(s, name, value)
     s.setup_experiment(0.0, None, None)
-    with pytest.raises(ValueError) as info:
+    with pytest.raises(SlaveFailure) as info:
         s.exit_initialization_mode()
     message = f"servo: parameter {name} = {value!r} {expected}"
     logged = [m for m in s.log_queue if m.status == Fmi2Status.error]

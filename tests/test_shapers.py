@@ -25,6 +25,7 @@ from fmpy import read_model_description
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
+from fmus.slave_support import SlaveFailure
 from fmus.trajectory_generator import (
     DEFAULT_SHAPER_DAMPING,
     DEFAULT_SHAPER_FREQUENCY,
@@ -348,7 +349,7 @@ def test_bad_shaper_parameters_are_refused_with_their_message(parameters, expect
     for name, value in parameters.items():
         setattr(s, name, value)
     s.setup_experiment(0.0, None, None)
-    with pytest.raises(ValueError) as info:
+    with pytest.raises(SlaveFailure) as info:
         s.exit_initialization_mode()
     logged = [m.msg for m in s.log_queue if m.status == Fmi2Status.error]
     np.testing.assert_array_equal(logged, [f"trajectory: {expected}"], err_msg="the logged message")

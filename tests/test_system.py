@@ -91,11 +91,6 @@ def test_invalid_systems_are_refused_with_a_message(build_dir, change, message):
 @pytest.mark.parametrize(
     ("experiment", "message"),
     [
-        (
-            Experiment(step_size=2e-3),
-            "component trajectory: its communication step 0.002 s does not fit its sample_time = 0.001 s",
-        ),  # fmt: skip
-        (Experiment(step_size=0.3e-3, stop_time=0.3), "does not fit its sample_time = 0.001 s"),
         (Experiment(step_size=0.0), "experiment step_size = 0.0 s must be > 0"),
         (Experiment(stop_time=0.0), "experiment stop_time = 0.0 s must be > start_time = 0.0 s"),
         (Experiment(stop_time=0.0105), "is not a whole number of steps of step_size = 0.001 s"),
@@ -133,7 +128,7 @@ def test_an_algebraic_loop_is_named(build_dir, fmu_paths):
         (Connection("a.torque", "b.position_command"), Connection("b.torque", "a.position_command")),
     )
     models = {c.name: model_info(fmu_paths["ServoChain"]) for c in system.components}
-    with pytest.raises(ScenarioError, match="algebraic loop between a, b"):
+    with pytest.raises(ScenarioError, match="no Gauss-Seidel order for a, b: each one must step before"):
         gauss_seidel_order(system, models)
 
 

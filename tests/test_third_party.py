@@ -174,8 +174,6 @@ def test_export_ssp_command(build_dir, tmp_path, capsys):
     ("argv", "message"),
     [
         (["export", "ssp", "x.ssp", "--step-size", "3e-4"], "is not a whole number of steps of step_size"),
-        (["export", "ssp", "x.ssp", "--step-size", "0.002", "--stop-time", "0.3"],
-         "does not fit its sample_time = 0.001 s"),
         (["export", "osp", "d", "--set", "servo.kq=1"], "parameter kq is not a parameter of ServoChain"),
         (["export", "container", "x.fmu", "--set", "servo.kd"], "expected INSTANCE.PARAM=VALUE"),
     ],

@@ -31,6 +31,7 @@ import pytest
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
+from fmus.slave_support import SlaveFailure
 from fmus.track_plant import (
     DEFAULT_DAMPING,
     DEFAULT_FRICTION,
@@ -373,7 +374,7 @@ def test_bad_parameter_is_refused_with_its_message(name, value, expected):
     s = TrackPlant(instance_name="plant")
     setattr(s, name, value)
     s.setup_experiment(0.0, None, None)
-    with pytest.raises(ValueError, match=re.escape(f"parameter {name} = {value!r}")) as info:
+    with pytest.raises(SlaveFailure, match=re.escape(f"parameter {name} = {value!r}")) as info:
         s.exit_initialization_mode()
     message = f"plant: parameter {name} = {value!r}"
     logged = [m for m in s.log_queue if m.status == Fmi2Status.error]
@@ -386,7 +387,7 @@ def test_bad_parameter_is_refused_with_its_message(name, value, expected):
 def test_several_bad_parameters_are_all_reported():
     s = TrackPlant(instance_name="plant")
     s.inertia, s.lead = -1.0, 0.0
-    with pytest.raises(ValueError, match="inertia.*lead"):
+    with pytest.raises(SlaveFailure, match="inertia.*lead"):
         s.exit_initialization_mode()
     names = sorted(m.msg.split(" = ")[0] for m in s.log_queue)
     np.testing.assert_array_equal(
@@ -395,19 +396,20 @@ def test_several_bad_parameters_are_all_reported():
 
 
 @pytest.mark.parametrize("torque", [math.nan, math.inf, -math.inf])
-def test_non_finite_torque_is_refused(torque):
+def test_non_finite_torque_fails_loudly_and_latches(torque):
     s = make_plant(theta_start=0.5, omega_start=1.0)
     s.torque = 0.1
     s.do_step(0.0, 1e-3)
-    before = s._get_fmu_state()
     s.torque = torque
-    np.testing.assert_array_equal(s.do_step(1e-3, 1e-3), False, err_msg="do_step refuses")
+    with pytest.raises(SlaveFailure, match=re.escape(f"input torque = {torque!r}")):  # fmi2Fatal
+        s.do_step(1e-3, 1e-3)
     logged = [m for m in s.log_queue if m.status == Fmi2Status.error]
     np.testing.assert_array_equal(len(logged), 1, err_msg="one error logged")
     np.testing.assert_array_equal(f"input torque = {torque!r}" in logged[0].msg, True, err_msg=logged[0].msg)
-    after = s._get_fmu_state()
-    after["torque"] = before["torque"]  # the input itself is what the master set
-    np.testing.assert_array_equal(after == before, True, err_msg="state untouched by the refused step")
+    # a master that ignores the status records NaN and gets no more steps
+    np.testing.assert_array_equal(math.isnan(s.theta) and math.isnan(s.position), True, err_msg="NaN outputs")
+    s.torque = 0.0
+    np.testing.assert_array_equal(s.do_step(2 * 1e-3, 1e-3), False, err_msg="latched")
 
 
 # --- FMU state -----------------------------------------------------------------------------------
@@ -509,6 +511,6 @@ def test_default_friction_shape_is_the_uniform_model_bit_for_bit():
 def test_friction_shape_parameters_are_checked(name, value, message):
     slave = TrackPlant(instance_name="plant")
     setattr(slave, name, value)
-    with pytest.raises(ValueError, match=re.escape(message)):
+    with pytest.raises(SlaveFailure, match=re.escape(message)):
         slave.exit_initialization_mode()
     assert [m.msg for m in slave.log_queue] == [f"plant: {message}"]

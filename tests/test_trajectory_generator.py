@@ -25,6 +25,7 @@ import pytest
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
+from fmus.slave_support import SlaveFailure
 from fmus.trajectory_generator import ENCODER_COUNT, TrajectoryGenerator, scurve_durations, scurve_state
 
 RTOL = 1e-12  # exact closed forms and exact discrete sequences: rounding only
@@ -419,7 +420,7 @@ def test_bad_parameter_is_refused_with_its_message(name, value, expected):
     s = TrajectoryGenerator(instance_name="trajectory")
     setattr(s, name, value)
     s.setup_experiment(0.0, None, None)
-    with pytest.raises(ValueError) as info:
+    with pytest.raises(SlaveFailure) as info:
         s.exit_initialization_mode()
     message = f"trajectory: parameter {name} = {value!r} {expected}"
     logged = [m for m in s.log_queue if m.status == Fmi2Status.error]
