@@ -38,7 +38,7 @@ import pythonfmu3
 
 from fmus import FMU_DIR, SOURCES
 
-from .build import UNITS, module_name, slave_class
+from .build import SUPPORT, UNITS, module_name, slave_class, slave_modules
 from .system import Experiment, default_system, gauss_seidel_order
 
 FACADE = FMU_DIR / "fmi3" / "facade.py"
@@ -73,8 +73,8 @@ def build_fmi3(model: str, out_dir: Path) -> Path:
 
     source = SOURCES[model]
     core = module_name(source)
-    digest = _digest(source.read_bytes(), FACADE.read_bytes(), Path(__file__).read_bytes(),
-                     pythonfmu3.__version__.encode())  # fmt: skip
+    digest = _digest(source.read_bytes(), SUPPORT.read_bytes(), FACADE.read_bytes(),
+                     Path(__file__).read_bytes(), pythonfmu3.__version__.encode())  # fmt: skip
     facade = f"robotrack_fmi3_facade_{_digest(FACADE.read_bytes())}"
     script_name = f"robotrack3_{source.stem}_{digest}"
     cls = slave_class(source)
@@ -89,7 +89,9 @@ def build_fmi3(model: str, out_dir: Path) -> Path:
         )
         project = tmp / "project"
         project.mkdir()
-        shutil.copyfile(source, project / f"{core}.py")
+        modules = slave_modules(source)  # the core under its digest name, and what it imports
+        for name, code in modules.items():
+            (project / f"{name}.py").write_bytes(code)
         shutil.copyfile(FACADE, project / f"{facade}.py")
         shutil.copytree(Path(pythonfmu.__file__).parent, project / "pythonfmu",
                         ignore=shutil.ignore_patterns("__pycache__", "resources"))  # fmt: skip
@@ -105,7 +107,7 @@ def build_fmi3(model: str, out_dir: Path) -> Path:
             )
         finally:
             sys.dont_write_bytecode = dont_write_bytecode
-            for name in (script_name, core, facade):
+            for name in (script_name, facade, *modules):
                 sys.modules.pop(name, None)
     _complete(built, cls)
     return built

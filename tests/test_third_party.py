@@ -469,3 +469,15 @@ def test_fmi3_loop_under_fmpy_is_the_sampled_data_loop(fmi3_dir, build_dir, tmp_
     result = run_tool("fmpy-fmi3", fmi3_dir, tmp_path, T)
     counts, mm, torque = differences(result, reference, T)
     assert (counts, mm, torque) == (0, 0.0, 0.0), f"FMI 3.0 loop: {counts} counts, {mm} mm, {torque} N.m"
+
+
+def test_no_fmu_imports_the_project_package_at_run_time(fmi3_dir, fmu_paths):
+    """Inside an FMU the slave must import only what is packed with it: an import of ``fmus``
+    would silently run this checkout's code wherever robotrack happens to be installed."""
+    for path in [*fmu_paths.values(), *fmi3_dir.glob("*.fmu")]:
+        with zipfile.ZipFile(path) as archive:
+            ours = [n for n in archive.namelist() if n.startswith("resources/robotrack")]
+            assert ours, f"{path.name}: no robotrack module packed"
+            for name in ours:
+                code = archive.read(name).decode()
+                assert "from fmus" not in code and "import fmus" not in code, f"{path.name}: {name}"

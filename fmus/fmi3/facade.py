@@ -63,10 +63,16 @@ class Fmi3Facade:
     def _variable(self, variable, units):
         name = variable.name
         kind = type(variable).__name__
+        core = self._core
+
+        def getter():
+            core._initial()  # in initialization mode: the outputs the parameters imply
+            return getattr(core, name)
+
         options = dict(
             causality=Fmi3Causality[variable.causality.name],
             description=variable.description,
-            getter=lambda: getattr(self._core, name),
+            getter=getter,
             setter=lambda value: setattr(self._core, name, value),
         )
         if variable.variability is not None:
