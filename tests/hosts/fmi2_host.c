@@ -17,6 +17,8 @@
  *     record real|integer NAME VR LABEL
  *     order NAME...
  *     experiment STEP_SIZE N_STEPS
+ *     points FILE          (optional: the communication points t_0 .. t_n, one a line, for a
+ *                           variable step; they replace the experiment's grid)
  *
  * After the CSV is written and closed, the instances are terminated and freed, and the
  * program leaves with _exit(0): the embedded Python interpreter of pythonfmu can abort in its
@@ -68,6 +70,27 @@ static Record records[MAX_ITEMS];
 static int n_records = 0;
 static int order[MAX_FMUS];
 static int n_order = 0;
+static double *points = NULL; /* variable communication points, or NULL for t = k*h */
+
+static void fail(const char *format, ...);
+
+/* Read the communication points of a variable-step run; return how many steps they make. */
+static long read_points(const char *path) {
+    FILE *file = fopen(path, "r");
+    long n = 0, size = 1024;
+    double value;
+    if (!file) fail("cannot open %s", path);
+    points = malloc(size * sizeof *points);
+    while (fscanf(file, "%lf", &value) == 1) {
+        if (n == size) points = realloc(points, (size *= 2) * sizeof *points);
+        if (!points) fail("out of memory");
+        if (n > 0 && !(value > points[n - 1])) fail("%s: the points must increase", path);
+        points[n++] = value;
+    }
+    fclose(file);
+    if (n < 2 || points[0] != 0.0) fail("%s: at least two points, the first 0", path);
+    return n - 1;
+}
 
 static void fail(const char *format, ...) {
     va_list args;
@@ -179,15 +202,18 @@ int main(int argc, char **argv) {
     char line[4 * MAX_TEXT];
     /* first pass: the experiment (the stop time is needed at instantiation) */
     while (fgets(line, sizeof line, config)) {
-        if (sscanf(line, "experiment %lf %ld", &h, &n_steps) == 2) break;
+        char file[MAX_TEXT];
+        sscanf(line, "experiment %lf %ld", &h, &n_steps);
+        if (sscanf(line, "points %1023s", file) == 1) n_steps = read_points(file);
     }
-    if (h <= 0.0 || n_steps <= 0) fail("%s: no valid 'experiment STEP_SIZE N_STEPS' line", argv[1]);
+    if ((h <= 0.0 && !points) || n_steps <= 0) fail("%s: no valid 'experiment STEP_SIZE N_STEPS' line", argv[1]);
+    double stop = points ? points[n_steps] : n_steps * h;
     rewind(config);
     while (fgets(line, sizeof line, config)) {
         char a[MAX_TEXT], b[MAX_TEXT], c[MAX_TEXT], d[MAX_TEXT], e[MAX_TEXT];
         unsigned vr, vr2;
         if (sscanf(line, "fmu %1023s %1023s %1023s %1023s", a, b, c, d) == 4) {
-            load(a, b, c, d, n_steps * h);
+            load(a, b, c, d, stop);
         } else if (sscanf(line, "connect %1023s %1023s %u %1023s %u", a, b, &vr, c, &vr2) == 5) {
             if (n_links == MAX_ITEMS) fail("too many connections");
             links[n_links++] = (Link){a[0], find_fmu(b), vr, find_fmu(c), vr2};
@@ -253,21 +279,23 @@ int main(int argc, char **argv) {
     fprintf(out, "\n");
     record(out, 0.0);
     for (long k = 0; k < n_steps; k++) {
-        double t = k * h;
+        double t = points ? points[k] : k * h;
+        double end = points ? points[k + 1] : (k + 1) * h;
         for (int i = 0; i < n_order; i++) {
             Fmu *fmu = &fmus[order[i]];
             set_inputs(order[i], t);
-            check(fmu->doStep(fmu->component, t, h, fmi2True), fmu, "fmi2DoStep", t);
+            check(fmu->doStep(fmu->component, t, end - t, fmi2True), fmu, "fmi2DoStep", t);
         }
-        record(out, (k + 1) * h);
+        record(out, end);
     }
     if (fclose(out) != 0) fail("cannot close %s", argv[2]);
 
     for (int i = 0; i < n_fmus; i++) {
-        check(fmus[i].terminate(fmus[i].component), &fmus[i], "fmi2Terminate", n_steps * h);
+        check(fmus[i].terminate(fmus[i].component), &fmus[i], "fmi2Terminate", stop);
         fmus[i].freeInstance(fmus[i].component);
     }
-    printf("fmi2_host: %ld steps of %.17g s, %d FMUs, results in %s\n", n_steps, h, n_fmus, argv[2]);
+    printf("fmi2_host: %ld steps to %.17g s, %d FMUs, results in %s\n", n_steps, stop, n_fmus, argv[2]);
+    free(points);
     fflush(stdout);
     if (exit_normally) return 0;
     _exit(0);

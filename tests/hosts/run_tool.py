@@ -13,12 +13,20 @@ TOOL and SOURCE:
 - ``fmpy-container``: ``fmpy.simulate_fmu`` on SOURCE, an FMU written by ``robotrack export
   container``;
 - ``fmpy-fmi3``: ``fmpy.simulate_fmu`` on each FMI 3.0 FMU in SOURCE, a folder written by
-  ``orchestrator.fmi3.build_all``, closed in a loop by :mod:`orchestrator.fmi3`'s master.
+  ``orchestrator.fmi3.build_all``, closed in a loop by :mod:`orchestrator.fmi3`'s master;
+- ``ecos-ssp``: Ecos (``ecospy``, a C++ co-simulation engine) on an .ssp file, initialised with
+  the one parameter set name that ``robotrack export ssp`` gives every component;
+- ``fmpy-fmu``: each FMU of the default system alone under ``fmpy.simulate_fmu`` (open loop),
+  fed the inputs that our Gauss-Seidel master gave it at the same step (SOURCE ``default``):
+  the trajectory with none, the servo with the command and the angle at each communication
+  point, the plant with the torque the servo held over each step.
 
-OUTPUT.json holds ``time`` (t_k = k*h, k = 1..n), the columns of :data:`COLUMNS`, ``elapsed``
-(seconds from loading the system to the last value read) and ``tool``. The file is written,
-flushed and synced, then the process leaves with ``os._exit(0)``: some of these hosts crash in
-their exit handlers (SPEC section 6), and the caller checks the numbers, not the exit code.
+With one ``--step-size``, OUTPUT.json holds ``time`` (the tool's t_k, k = 1..n), the columns of
+:data:`COLUMNS`, ``step`` (the step the tool ran: libcosim's is a whole number of nanoseconds),
+``elapsed`` (seconds from loading the system to the last value read) and ``tool``; with several,
+``runs``, a list of such results. The file is written, flushed and synced, then the process
+leaves with ``os._exit(0)``: some of these hosts crash in their exit handlers (SPEC section 6),
+and the caller checks the numbers, not the exit code.
 """
 
 from __future__ import annotations
@@ -33,11 +41,16 @@ from pathlib import Path
 COLUMNS = ("trajectory.position", "servo.encoder_counts", "servo.torque", "plant.position")
 
 
+def _nanoseconds(step_size: float) -> int:
+    return round(step_size * 1e9)
+
+
 def _libcosim(execution, stop_time: float, step_size: float) -> dict:
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimObserver import CosimObserver
 
-    n = round(stop_time / step_size)
+    step = _nanoseconds(step_size)  # libcosim's time is integer nanoseconds
+    n = round(stop_time / (step * 1e-9))
     observer = CosimObserver.create_time_series(buffer_size=n + 1)
     execution.add_observer(observer)
     observed = {}
@@ -48,7 +61,7 @@ def _libcosim(execution, stop_time: float, step_size: float) -> dict:
         kind = CosimVariableType(variable.type)
         observer.start_time_series(index, variable.reference, kind)
         observed[column] = (index, variable.reference, kind)
-    if not execution.simulate_until(round(stop_time * 1e9)):
+    if not execution.simulate_until(n * step):
         raise RuntimeError("libcosim: simulate_until failed")
     values = {}
     times = None
@@ -64,13 +77,15 @@ def _libcosim(execution, stop_time: float, step_size: float) -> dict:
             raise RuntimeError(f"libcosim returned {len(samples)} samples of {column}, expected {n}")
         times = [x * 1e-9 for x in t]
         values[column] = list(samples)
-    return {"time": times, **values}
+    return {"time": times, "step": step * 1e-9, **values}
 
 
 def libcosim_ssp(source: str, stop_time: float, step_size: float) -> dict:
     from libcosimpy.CosimExecution import CosimExecution
 
-    return _libcosim(CosimExecution.from_ssp_file(source), stop_time, step_size)
+    return _libcosim(
+        CosimExecution.from_ssp_file(source, step_size=_nanoseconds(step_size)), stop_time, step_size
+    )
 
 
 def libcosim_osp(source: str, stop_time: float, step_size: float) -> dict:
@@ -91,7 +106,7 @@ def libcosim_code(source: str, stop_time: float, step_size: float) -> dict:
 
     system = default_system() if source == "default" else load_scenario(source)[0]
     paths = resolve_fmus(system)
-    execution = CosimExecution.from_step_size(round(step_size * 1e9))
+    execution = CosimExecution.from_step_size(_nanoseconds(step_size))
     index = {}
     for component in system.components:
         slave = CosimLocalSlave(fmu_path=str(paths[component.name]), instance_name=component.name)
@@ -160,6 +175,72 @@ def fmpy_fmi3(source: str, stop_time: float, step_size: float) -> dict:
     return simulate_fmi3(Path(source), stop_time, step_size, COLUMNS)
 
 
+def ecos_ssp(source: str, stop_time: float, step_size: float) -> dict:
+    from ecospy import EcosLib, EcosSimulation
+
+    from orchestrator.export import PARAMETER_SET
+
+    EcosLib.set_log_level("warn")
+    simulation = EcosSimulation(ssp_path=source, step_size=step_size)
+    if not simulation.init(parameter_set=PARAMETER_SET):
+        raise RuntimeError(f"Ecos: init failed: {EcosLib.get_last_error()}")
+    n = round(stop_time / step_size)
+    result = {"time": [], **{column: [] for column in COLUMNS}}
+    for _ in range(n):
+        result["time"].append(simulation.step())  # Ecos adds up its time: t_k may drift by ulps
+        for column in COLUMNS:
+            identifier = column.replace(".", "::")
+            get = simulation.get_integer if column == "servo.encoder_counts" else simulation.get_real
+            result[column].append(get(identifier))
+    simulation.terminate()
+    return result
+
+
+def fmpy_fmu(source: str, stop_time: float, step_size: float) -> dict:
+    import warnings
+
+    import numpy as np
+    from fmpy import simulate_fmu
+
+    from orchestrator import Experiment, default_system, simulate
+    from orchestrator.master import resolve_fmus
+
+    system = default_system() if source == "default" else None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the step warnings: what the caller measures
+        ours = simulate(system, Experiment(stop_time=stop_time, step_size=step_size))
+    paths = resolve_fmus(system)
+    n = round(stop_time / step_size)
+    times = ours.time
+
+    def alone(name, inputs):
+        signals = None
+        if inputs:
+            dtype = [("time", np.float64)] + [(port, np.float64) for port, _ in inputs]
+            signals = np.zeros(n + 1, dtype=dtype)
+            signals["time"] = times
+            for port, values in inputs:
+                signals[port] = values
+        return simulate_fmu(
+            str(paths[name]), stop_time=stop_time, step_size=step_size, output_interval=step_size,
+            start_values=dict(system.component(name).parameters), input=signals,
+        )  # fmt: skip
+
+    trajectory = alone("trajectory", [])
+    command, theta = ours["trajectory.position"], ours["plant.theta"]
+    servo = alone("servo", [("position_command", command), ("theta", theta)])
+    # the torque over [t_k, t_(k+1)) is the servo's output after its step at t_k: row k + 1
+    torque = np.append(ours["servo.torque"][1:], ours["servo.torque"][-1])
+    plant = alone("plant", [("torque", torque)])
+    return {
+        "time": list(times[1:]),
+        "trajectory.position": trajectory["position"][1 : n + 1].tolist(),
+        "servo.encoder_counts": servo["encoder_counts"][1 : n + 1].tolist(),
+        "servo.torque": servo["torque"][1 : n + 1].tolist(),
+        "plant.position": plant["position"][1 : n + 1].tolist(),
+    }
+
+
 TOOLS = {
     "libcosim-ssp": libcosim_ssp,
     "libcosim-osp": libcosim_osp,
@@ -167,27 +248,33 @@ TOOLS = {
     "fmpy-ssp": fmpy_ssp,
     "fmpy-container": fmpy_container,
     "fmpy-fmi3": fmpy_fmi3,
+    "ecos-ssp": ecos_ssp,
+    "fmpy-fmu": fmpy_fmu,
 }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("tool", choices=sorted(TOOLS))
-    parser.add_argument("source")
+    parser.add_argument("source", help="the system, as the tool takes it; '{step}' is replaced by the step")
     parser.add_argument("output")
     parser.add_argument("--stop-time", type=float, required=True)
-    parser.add_argument("--step-size", type=float, required=True)
+    parser.add_argument("--step-size", type=float, required=True, action="append")
     args = parser.parse_args()
     if args.tool.startswith("libcosim"):
         from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 
         log_output_level(CosimLogLevel.WARNING)
-    start = time.perf_counter()
-    result = TOOLS[args.tool](args.source, args.stop_time, args.step_size)
-    result["elapsed"] = time.perf_counter() - start
-    result["tool"] = args.tool
+    runs = []
+    for step in args.step_size:
+        start = time.perf_counter()
+        result = TOOLS[args.tool](args.source.replace("{step}", repr(step)), args.stop_time, step)
+        result["elapsed"] = time.perf_counter() - start
+        result["tool"] = args.tool
+        result.setdefault("step", step)
+        runs.append(result)
     with open(args.output, "w") as file:
-        json.dump(result, file)
+        json.dump(runs[0] if len(runs) == 1 else {"runs": runs}, file)
         file.flush()
         os.fsync(file.fileno())
     sys.stdout.flush()
