@@ -8,11 +8,13 @@
 What each writes:
 
 - ``ssp``: an SSP 1.0 package (System Structure and Parameterization, Modelica Association
-  Project "SSP"): ``SystemStructure.ssd`` with one component per instance, its input and output
-  connectors with their types and units, its parameter values (inline ``ssv:ParameterSet``,
-  the values the scenario sets, every component's set named :data:`PARAMETER_SET`, so that an
-  importer that applies one named set, such as Ecos, applies them all), the connections, the
-  units and a DefaultExperiment; the FMUs under ``resources/``. The document is valid against
+  Project "SSP"): ``SystemStructure.ssd`` with one component per instance, its output and its
+  connected input connectors with their types and units (an input that no connection drives
+  keeps its start value and is left out: fmpy's SSP simulator fails on a loose input), its
+  parameter values (inline ``ssv:ParameterSet``, the values the scenario sets, every
+  component's set named :data:`PARAMETER_SET`, so that an importer that applies one named set,
+  such as Ecos, applies them all), the connections, the units and a DefaultExperiment; the FMUs
+  under ``resources/``. The document is valid against
   the SSP 1.0 schema (tested with the XSDs that pyssp-standard ships). The DefaultExperiment
   carries libcosim's annotation (``osp:FixedStepAlgorithm baseStepSize``), so libcosim runs it
   at the exported step.
@@ -215,6 +217,7 @@ def ssd_document(
     )
     elements = ET.SubElement(top, ssd("Elements"))
     used_units = set()
+    driven = {connection.target for connection in system.connections}
     for component in system.components:
         info = models[component.name]
         element = ET.SubElement(
@@ -229,6 +232,8 @@ def ssd_document(
         for port in info.ports.values():
             if port.causality not in ("input", "output"):
                 continue
+            if port.causality == "input" and f"{component.name}.{port.name}" not in driven:
+                continue  # an input left at its start value: fmpy's SSP reader fails on a loose one
             connector = ET.SubElement(connectors, ssd("Connector"), name=port.name, kind=port.causality)
             typed = ET.SubElement(connector, ssc(port.type))
             if port.type == "Real" and port.unit:
@@ -244,7 +249,8 @@ def ssd_document(
                 port = info.ports[parameter]
                 entry = ET.SubElement(parameters, ssv("Parameter"), name=parameter)
                 ET.SubElement(entry, ssv(port.type), value=_format(value, port.type))
-    connections = ET.SubElement(top, ssd("Connections"))
+    # the schema wants at least one Connection in a Connections element: none for a lone FMU
+    connections = ET.SubElement(top, ssd("Connections")) if system.connections else None
     for connection in system.connections:
         source, _, output = connection.source.partition(".")
         target, _, input_ = connection.target.partition(".")

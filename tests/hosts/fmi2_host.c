@@ -281,10 +281,11 @@ int main(int argc, char **argv) {
     for (long k = 0; k < n_steps; k++) {
         double t = points ? points[k] : k * h;
         double end = points ? points[k + 1] : (k + 1) * h;
+        double step = points ? end - t : h;
         for (int i = 0; i < n_order; i++) {
             Fmu *fmu = &fmus[order[i]];
             set_inputs(order[i], t);
-            check(fmu->doStep(fmu->component, t, end - t, fmi2True), fmu, "fmi2DoStep", t);
+            check(fmu->doStep(fmu->component, t, step, fmi2True), fmu, "fmi2DoStep", t);
         }
         record(out, end);
     }

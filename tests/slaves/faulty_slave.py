@@ -1,8 +1,9 @@
-"""A small real FMU for the master's failure tests: it refuses to step from ``fail_time`` on.
+"""A small real FMU for the master's failure tests: it fails on purpose from ``fail_time`` on.
 
 ``mode`` chooses the failure: 0 returns False from do_step (fmi2Discard), 1 raises (pythonfmu
-turns that into fmi2Fatal). pythonfmu 0.7.0 has no way to return fmi2Warning or fmi2Error: a
-logged warning leaves the status OK.
+turns that into fmi2Fatal), 2 steps on but its output ``y`` becomes NaN (a broken upstream
+component, for what our FMUs do with a non-finite input). pythonfmu 0.7.0 has no way to return
+fmi2Warning or fmi2Error: a logged warning leaves the status OK.
 """
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
@@ -13,9 +14,9 @@ class FaultySlave(Fmi2Slave):
     """Counts its steps and fails on purpose from fail_time on."""
 
     description = "Test FMU that fails on purpose"
-    units = {"fail_time": ("s", None), "steps": ("1", None), "u": ("N.m", None)}
-    output_dependencies = {"steps": []}
-    initial_dependencies = {"steps": []}
+    units = {"fail_time": ("s", None), "steps": ("1", None), "u": ("N.m", None), "y": ("N.m", None)}
+    output_dependencies = {"steps": [], "y": []}
+    initial_dependencies = {"steps": [], "y": []}
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -23,6 +24,7 @@ class FaultySlave(Fmi2Slave):
         self.mode = 0
         self.u = 0.0
         self.steps = 0.0
+        self.y = 0.0
         self.register_variable(
             Real(
                 "fail_time",
@@ -36,11 +38,12 @@ class FaultySlave(Fmi2Slave):
                 "mode",
                 causality=Fmi2Causality.parameter,
                 variability=Fmi2Variability.fixed,
-                description="0: discard, 1: raise (fatal)",
+                description="0: discard, 1: raise (fatal), 2: output NaN",
             )  # fmt: skip
         )
         self.register_variable(Real("u", causality=Fmi2Causality.input, description="An input to connect"))
         self.register_variable(Real("steps", causality=Fmi2Causality.output, description="Steps taken"))
+        self.register_variable(Real("y", causality=Fmi2Causality.output, description="0, or NaN in mode 2"))
 
     def do_step(self, current_time, step_size):
         if current_time >= self.fail_time - 1e-12:
@@ -49,5 +52,7 @@ class FaultySlave(Fmi2Slave):
                 return False
             if self.mode == 1:
                 raise RuntimeError("failing on purpose")
+            if self.mode == 2:
+                self.y = float("nan")
         self.steps += 1
         return True
