@@ -28,6 +28,7 @@ import shutil
 import subprocess
 import sys
 import sysconfig
+import warnings
 import zipfile
 from pathlib import Path
 
@@ -43,11 +44,11 @@ from fmpy.util import read_csv, read_ref_opt_file
 from pyssp_standard.standard import ModelicaStandard
 
 from fmus import SOURCES
-from orchestrator import Experiment, default_system, simulate
+from orchestrator import Component, Experiment, System, default_system, simulate
 from orchestrator.build import build_fmu, module_name
 from orchestrator.cli import main
-from orchestrator.export import write_container, write_osp, write_ssp
-from orchestrator.system import gauss_seidel_order, model_info
+from orchestrator.export import PARAMETER_SET, write_container, write_osp, write_ssp
+from orchestrator.system import StepSizeWarning, gauss_seidel_order, model_info
 
 HOSTS = Path(__file__).parent / "hosts"
 RUN_TOOL = HOSTS / "run_tool.py"
@@ -225,6 +226,74 @@ def test_container_fmu_simulated_by_fmpy_is_the_sampled_data_loop(references, tm
     result = run_tool("fmpy-container", container, tmp_path, T)
     counts, mm, torque = differences(result, references["gauss-seidel"], T)
     assert (counts, mm, torque) == (0, 0.0, 0.0), f"container: {counts} counts, {mm} mm, {torque} N.m"
+
+
+# --- Ecos, and the SSP's one parameter set name --------------------------------------------------
+
+
+def test_every_parameter_set_of_the_ssp_has_the_one_name(ssp_file):
+    ssd = read_ssd(str(ssp_file))
+    names = {s.name for c in ssd.system.elements for b in c.parameterBindings for s in b.parameterValues}
+    assert names == {PARAMETER_SET} == {"parameters"}
+
+
+def test_ecos_runs_the_ssp_like_our_jacobi_master_over_the_whole_move(build_dir, tmp_path):
+    """Over the paper's 2 s move: at T/10, and at 2 ms and 5 ms, where the servo takes two and
+    five samples per step with its inputs held (the track still moves; the loop rings)."""
+    ssp = write_ssp(SYSTEM, Experiment(stop_time=2.0), tmp_path / "track.ssp")
+    output = tmp_path / "ecos.json"
+    lib = str(Path(sys.prefix) / "lib")  # the tbb wheel's libtbb.so.12, which Ecos's library needs
+    env = dict(
+        os.environ, LD_LIBRARY_PATH=os.pathsep.join(filter(None, [lib, os.environ.get("LD_LIBRARY_PATH")]))
+    )
+    command = [sys.executable, str(RUN_TOOL), "ecos-ssp", str(ssp), str(output), "--stop-time", "2.0",
+               "--step-size", "1e-4", "--step-size", "2e-3", "--step-size", "5e-3"]  # fmt: skip
+    process = subprocess.run(command, capture_output=True, text=True, timeout=300, env=env)
+    assert output.exists(), f"Ecos wrote nothing ({process.returncode}): {process.stderr[-2000:]}"
+    for run in json.loads(output.read_text())["runs"]:
+        h, n = run["step"], len(run["time"])
+        assert n == round(2.0 / h)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", StepSizeWarning)
+            ours = simulate(SYSTEM, Experiment(stop_time=2.0, step_size=h, algorithm="jacobi"))
+        counts = np.abs(np.asarray(run["servo.encoder_counts"]) - ours["servo.encoder_counts"][1:])
+        assert counts.max() <= 1, f"Ecos at h = {h}: {counts.max()} counts from our Jacobi master"
+        moved = np.max(run["plant.position"]) / 0.0254
+        assert moved > 17.0, f"Ecos at h = {h}: the track got to {moved:.3f} in, not to the 17.5 in target"
+
+
+def test_an_ssp_of_a_lone_fmu_validates(build_dir, tmp_path):
+    system = System((Component("plant", "TrackPlant", {"omega_start": 1.0}),), ())
+    document = zipfile.ZipFile(write_ssp(system, Experiment(stop_time=0.1), tmp_path / "x.ssp"))
+    errors = list(xmlschema.XMLSchema10(str(ModelicaStandard.schemas["ssd"])).iter_errors(
+        io.BytesIO(document.read("SystemStructure.ssd"))))  # fmt: skip
+    assert errors == [], errors  # an empty Connections element is not allowed
+    read_ssd(str(tmp_path / "x.ssp"), validate=True)
+
+
+# --- fmpy simulate with no options -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "model", ["TrajectoryGenerator", "ServoChain", "TrackPlant", "CompliantTrackPlant", "container"]
+)
+def test_fmpy_simulate_with_no_options_gives_the_whole_default_experiment(model, fmu_paths, tmp_path):
+    """``fmpy simulate X.fmu`` (fmpy's command line) with no options: fmpy picks a 2 ms step for the
+    2 s default experiment, more than the servo's sample time; every FMU must run it through."""
+    if model == "container":
+        path = write_container(default_system(), Experiment(stop_time=2.0), tmp_path / "RobotTrack.fmu")
+    else:
+        path = fmu_paths[model]
+    output = tmp_path / "out.csv"
+    fmpy_cli = [sys.executable, "-c", 'import sys; from fmpy.cli import main; sys.argv[0] = "fmpy"; main()']
+    process = subprocess.run([*fmpy_cli, "simulate", str(path), "--output-file", str(output)],
+                             capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert process.returncode == 0, process.stderr[-2000:]
+    rows = np.genfromtxt(output, delimiter=",", names=True, dtype=None, encoding="utf-8", deletechars="")
+    assert len(rows) >= 1000 and rows["time"][-1] == 2.0, (len(rows), rows["time"][-1])
+    if model in ("TrajectoryGenerator", "container"):
+        end = rows["position" if model == "TrajectoryGenerator" else "plant.position"][-1] / 0.0254
+        assert abs(end - 17.5) < 0.01, f"{model} ends at {end} in"
 
 
 # --- a host that is not Python: the FMI C API from C ----------------------------------------------

@@ -38,10 +38,14 @@ T = 1e-3
 
 def child(tool: str, source, folder: Path, stop: float, step: float) -> dict:
     output = folder / f"{tool}.json"
+    lib = str(Path(sys.prefix) / "lib")  # Ecos: the tbb wheel's libtbb.so.12
+    env = dict(
+        os.environ, LD_LIBRARY_PATH=os.pathsep.join(filter(None, [lib, os.environ.get("LD_LIBRARY_PATH")]))
+    )
     subprocess.run(
         [sys.executable, str(HERE / "run_tool.py"), tool, str(source), str(output),
          "--stop-time", repr(stop), "--step-size", repr(step)],
-        capture_output=True, text=True, timeout=600,
+        capture_output=True, text=True, timeout=600, env=env,
     )  # fmt: skip
     return json.loads(output.read_text())
 
@@ -79,6 +83,7 @@ def main() -> None:
             ("libcosim (OSP)", "libcosim-osp", osp, T / 10),
             ("libcosim (from code)", "libcosim-code", "default", T / 10),
             ("fmpy SSP simulator", "fmpy-ssp", ssp, T / 10),
+            ("Ecos (SSP)", "ecos-ssp", ssp, T / 10),
             ("FMU container under fmpy", "fmpy-container", container, T),
         ):
             result = child(tool, source, folder, stop, step)
