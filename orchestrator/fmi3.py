@@ -38,7 +38,7 @@ import pythonfmu3
 
 from fmus import FMU_DIR, SOURCES
 
-from .build import SUPPORT, UNITS, module_name, slave_class, slave_modules
+from .build import SUPPORT, UNITS, module_name, slave_class, slave_modules, write_zip
 from .system import Experiment, default_system, gauss_seidel_order
 
 FACADE = FMU_DIR / "fmi3" / "facade.py"
@@ -149,15 +149,7 @@ def _complete(fmu: Path, cls) -> None:
     buffer = io.BytesIO()
     ET.ElementTree(root).write(buffer, encoding="UTF-8", xml_declaration=True)
     entries["modelDescription.xml"] = buffer.getvalue() + b"\n"
-    partial = fmu.with_name(fmu.name + ".part")
-    with zipfile.ZipFile(partial, "w") as archive:
-        for filename in sorted(entries):
-            info = zipfile.ZipInfo(filename, date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.create_system = 3
-            info.external_attr = 0o644 << 16
-            archive.writestr(info, entries[filename])
-    partial.replace(fmu)
+    write_zip(entries, fmu)
 
 
 def build_all(out_dir: Path) -> dict[str, Path]:

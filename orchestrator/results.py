@@ -20,14 +20,29 @@ import numpy as np
 MM = 1e3  # mm per m
 
 
+def _process_umask() -> int:
+    """The process's umask, read without changing it where the system allows (Linux)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    umask = os.umask(0)  # elsewhere: at import, before any thread of ours runs
+    os.umask(umask)
+    return umask
+
+
+#: read once: os.umask() sets it to read it, which races with other threads' file creation
+_UMASK = _process_umask()
+
+
 def atomic_path(path: Path):
     """A temporary sibling of ``path``; rename it onto ``path`` when complete."""
     path.parent.mkdir(parents=True, exist_ok=True)
     handle, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
     os.close(handle)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(name, 0o666 & ~umask)  # mkstemp makes it private; the result is an ordinary file
+    os.chmod(name, 0o666 & ~_UMASK)  # mkstemp makes it private; the result is an ordinary file
     return Path(name)
 
 

@@ -203,3 +203,46 @@ def test_start_values_in_the_model_description_are_the_slaves_defaults_exactly(f
     for v in read_model_description(str(fmu_paths[name])).modelVariables:
         if v.type == "Real" and v.start is not None:
             assert float(v.start) == getattr(defaults, v.name), f"{name}.{v.name}"
+
+
+def test_atomic_writes_never_touch_the_process_umask(tmp_path, monkeypatch):
+    # os.umask() can only be read by setting it: a write on one thread would race with file
+    # creation on another. The writers use the value read once, at import.
+    import os
+
+    from orchestrator.results import write_csv
+
+    def forbidden(mask):
+        raise AssertionError("os.umask called while writing")
+
+    monkeypatch.setattr(os, "umask", forbidden)
+    rows = np.zeros(3, dtype=[("time", np.float64)])
+    path = write_csv(tmp_path / "a.csv", rows)
+    monkeypatch.undo()
+    mask = os.umask(0)
+    os.umask(mask)
+    assert path.stat().st_mode & 0o777 == 0o666 & ~mask
+
+
+def test_a_zip_that_fails_mid_write_leaves_nothing_behind(tmp_path, monkeypatch):
+    """write_zip (the FMI 2.0 and FMI 3.0 builds, the SSP and container exports) writes to a
+    temporary name and renames it: a failure keeps the old file and leaves no part file."""
+    import zipfile
+
+    from orchestrator.build import write_zip
+
+    target = write_zip({"a.txt": b"old"}, tmp_path / "x.zip")
+    calls = []
+
+    def failing(self, info, data):
+        calls.append(info)
+        if len(calls) == 2:
+            raise OSError("disk full")
+        return original(self, info, data)
+
+    original = zipfile.ZipFile.writestr
+    monkeypatch.setattr(zipfile.ZipFile, "writestr", failing)
+    with pytest.raises(OSError, match="disk full"):
+        write_zip({"a.txt": b"new", "b.txt": b"new"}, target)
+    assert [p.name for p in tmp_path.iterdir()] == ["x.zip"]
+    assert zipfile.ZipFile(target).read("a.txt") == b"old"
