@@ -326,6 +326,23 @@ def loop_transfer_function(gains: Gains, chain: Chain = DEFAULT_CHAIN, sampled: 
     return control.tf(chain.loop_gain * np.polymul(num_g, rest), np.polymul(den_c, den_g), dt)
 
 
+#: relative size of the imaginary part below which a pole pair is a real pole split by rounding
+SPLIT_TOLERANCE = 1e-12
+
+
+def underdamped_poles(poles: np.ndarray, damping_ratios: np.ndarray) -> np.ndarray:
+    """Indices of the underdamped pole pairs: of each pair, the pole with the positive imaginary part.
+
+    A pair is underdamped when its imaginary part is more than rounding (``SPLIT_TOLERANCE`` times
+    ``max(1, |p|)``, in the plane of the poles) and its damping ratio is below 1 (a pair whose
+    ratio rounds to 1 is a real double pole). A sampled pole on the negative real axis, alone,
+    oscillates at the Nyquist frequency but is no pair: it is not counted.
+    """
+    poles = np.asarray(poles, dtype=complex)
+    split = poles.imag > SPLIT_TOLERANCE * np.maximum(1.0, np.abs(poles))
+    return np.flatnonzero(split & (np.asarray(damping_ratios) < 1.0))
+
+
 @dataclass(frozen=True)
 class ClosedLoop:
     """Closed-loop poles of the servo loop and their natural frequencies and damping ratios.
@@ -341,16 +358,22 @@ class ClosedLoop:
     damping_ratios: np.ndarray
 
     @property
+    def underdamped(self) -> np.ndarray:
+        """Indices of the underdamped pole pairs, one pole of each: see :func:`underdamped_poles`."""
+        return underdamped_poles(self.poles, self.damping_ratios)
+
+    @property
     def dominant(self) -> int:
-        """Index of the least damped pole with a positive imaginary part (else the slowest)."""
-        oscillatory = np.flatnonzero(self.poles.imag > 1e-12 * np.maximum(1.0, np.abs(self.poles)))
-        if oscillatory.size:
-            return int(oscillatory[np.argmin(self.damping_ratios[oscillatory])])
+        """Index of the dominant mode: the least damped underdamped pair's pole with the positive
+        imaginary part; the slowest pole if there is no underdamped pair."""
+        underdamped = self.underdamped
+        if underdamped.size:
+            return int(underdamped[np.argmin(self.damping_ratios[underdamped])])
         return int(np.argmin(self.natural_frequencies))
 
     @property
     def damping_ratio(self) -> float:
-        """Damping ratio of the dominant (least damped oscillatory) pole pair."""
+        """Damping ratio of the dominant (least damped underdamped) pole pair."""
         return float(self.damping_ratios[self.dominant])
 
     @property

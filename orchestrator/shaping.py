@@ -21,7 +21,8 @@ at ``t_k``, SPEC section 6). The continuous loop replaces ``D(z)`` by its contin
 counterpart, ``4*KP + 4*KD*s + (KI/2)/(T*s)`` under galil. Coulomb friction and the
 quantisers are left out: they are not linear. python-control's ``damp`` gives each pole's
 natural frequency and damping ratio (for a sampled pole ``z``, those of ``s = ln(z)/T``); the
-dominant mode is the complex pair with the smallest damping ratio.
+dominant mode is the underdamped pair with the smallest damping ratio
+(:func:`orchestrator.analysis.underdamped_poles`, the one definition of both modules).
 """
 
 from __future__ import annotations
@@ -31,8 +32,6 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import numpy as np
 
 from fmus.trajectory_generator import (
     DEFAULT_SHAPER_DAMPING,
@@ -83,8 +82,11 @@ def closed_loop_mode(system: System | None = None, sampled: bool = True) -> Clos
     """
     chain, gains = analysis.chain_from_system(default_system() if system is None else system)
     loop = analysis.closed_loop(gains, chain, sampled=sampled)
-    if not np.any(np.abs(loop.poles.imag) > 0):
-        raise ValueError("the closed loop has no complex pole pair: no oscillatory mode to shape for")
+    if not loop.underdamped.size:
+        raise ValueError(
+            "the closed loop has no underdamped pole pair (damping ratio < 1): no oscillatory mode "
+            f"to shape for; its poles: {', '.join(f'{p:.6g}' for p in loop.poles)}"
+        )
     return ClosedLoopMode(
         loop.natural_frequency,
         loop.damping_ratio,
@@ -93,11 +95,29 @@ def closed_loop_mode(system: System | None = None, sampled: bool = True) -> Clos
     )
 
 
+def shapeable(frequency: float, damping: float) -> bool:
+    """Whether ZV and ZVD have an impulse train for the mode ``(frequency, damping)``: an
+    underdamped mode, ``frequency > 0`` and ``0 <= damping < 1`` (the TrajectoryGenerator's range)."""
+    return frequency > 0 and 0 <= damping < 1
+
+
 def shaper_delay(shaper: str, frequency: float = 0.0, damping: float = 0.0) -> float:
-    """How long a shaper's impulse train lasts [s]: its last impulse time (0 for the others)."""
-    if shaper in ("zv", "zvd"):
-        return shaper_impulses(shaper, frequency, damping)[1][-1]
-    return 0.0
+    """How long a shaper's impulse train lasts [s]: its last impulse time (0 for the others).
+
+    ZV and ZVD need an underdamped mode (:func:`shapeable`); another is a ``ValueError``.
+    """
+    if shaper not in ("zv", "zvd"):
+        return 0.0
+    if not frequency > 0:
+        raise ValueError(
+            f"shaper_frequency = {frequency!r} rad/s: a {shaper.upper()} shaper needs a frequency > 0"
+        )
+    if not 0 <= damping < 1:
+        raise ValueError(
+            f"shaper_damping = {damping!r}: a {shaper.upper()} shaper needs 0 <= shaper_damping < 1 "
+            "(an underdamped mode)"
+        )
+    return shaper_impulses(shaper, frequency, damping)[1][-1]
 
 
 # --- the optimal shaper: candidates, plant variants, trade-off -------------------------------------
@@ -184,7 +204,8 @@ def candidate_grid(mode: ClosedLoopMode, quick: bool = False) -> list[Candidate]
     """The first, coarse set of candidates around the identified mode ``(wn, zeta)``.
 
     No shaping; the smoother over a range of tau (the paper's 0.05 s among them); ZV and ZVD
-    at frequencies of 0.8..1.2 wn and damping ratios of 0..2 zeta (fewer with ``quick``).
+    at frequencies of 0.8..1.2 wn and damping ratios of 0..2 zeta (fewer with ``quick``), those
+    that have an impulse train (:func:`shapeable`: a damping ratio below 1).
     """
     ratios, dampings, taus = (
         (_QUICK_RATIOS, _QUICK_DAMPINGS, _QUICK_TAUS) if quick else (_GRID_RATIOS, _GRID_DAMPINGS, _GRID_TAUS)
@@ -193,7 +214,9 @@ def candidate_grid(mode: ClosedLoopMode, quick: bool = False) -> list[Candidate]
     candidates = [Candidate("none"), *(Candidate("smoother", tau) for tau in taus)]
     for shaper in ("zv", "zvd"):
         candidates += [
-            Candidate(shaper, 0.0, wn * r, zeta * d) for r, d in itertools.product(ratios, dampings)
+            Candidate(shaper, 0.0, wn * r, zeta * d)
+            for r, d in itertools.product(ratios, dampings)
+            if shapeable(wn * r, zeta * d)
         ]
     return candidates
 
@@ -217,7 +240,7 @@ def refine_around(
             continue
         frequency = candidate.shaper_frequency + i * ratio_step
         damping = candidate.shaper_damping + j * damping_step
-        if frequency > 0 and 0 <= damping < 1:
+        if shapeable(frequency, damping):
             neighbours.append(Candidate(candidate.shaper, 0.0, frequency, damping))
     return neighbours
 

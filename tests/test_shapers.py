@@ -36,8 +36,9 @@ from fmus.trajectory_generator import (
     shaper_impulses,
 )
 from orchestrator import Experiment, default_system, simulate
+from orchestrator import analysis as an
 from orchestrator.metrics import result_metrics
-from orchestrator.shaping import closed_loop_mode
+from orchestrator.shaping import candidate_grid, closed_loop_mode, refine_around, shaper_delay
 
 RTOL = 1e-12
 INCH = 0.0254
@@ -152,6 +153,77 @@ def test_closed_loop_mode_of_the_default_system():
     s = complex(-sampled.damping * sampled.frequency, sampled.damped_frequency)
     nearest = min(abs(p - cmath.exp(s * T)) for p in sampled.poles)
     np.testing.assert_allclose(nearest, 0.0, atol=1e-12, err_msg="the z-plane pole of the mode")
+
+
+def _loop(poles) -> an.ClosedLoop:
+    """A continuous closed loop with the given s-plane poles (wn = |s|, zeta = -Re(s)/|s|, as
+    python-control's damp gives them)."""
+    poles = np.asarray(poles, dtype=complex)
+    return an.ClosedLoop(an.ORIGINAL, False, poles, np.abs(poles), -poles.real / np.abs(poles))
+
+
+@pytest.mark.parametrize(
+    "poles",
+    [
+        # a real double pole that rounding split into a pair 1e-14 of its size apart
+        [-5 + 5e-14j, -5 - 5e-14j, -100],
+        # the same split 2e-10 apart: python-control's damping ratio rounds to exactly 1
+        [-5 + 1e-9j, -5 - 1e-9j, -100],
+    ],
+)
+def test_a_loop_without_an_underdamped_pair_has_no_mode_to_shape_for(poles, monkeypatch):
+    monkeypatch.setattr(an, "chain_from_system", lambda system: (an.DEFAULT_CHAIN, an.ORIGINAL))
+    monkeypatch.setattr(an, "closed_loop", lambda gains, chain, sampled: _loop(poles))
+    with pytest.raises(ValueError, match="no underdamped pole pair"):
+        closed_loop_mode(default_system(), sampled=False)
+
+
+def test_the_dominant_mode_is_the_least_damped_underdamped_pair(monkeypatch):
+    # one definition for the analysis (ClosedLoop.dominant) and the shaper design
+    poles = [-5 + 5e-14j, -5 - 5e-14j, -20 + 80j, -20 - 80j, -60 + 60j, -60 - 60j, -100]
+    loop = _loop(poles)
+    monkeypatch.setattr(an, "chain_from_system", lambda system: (an.DEFAULT_CHAIN, an.ORIGINAL))
+    monkeypatch.setattr(an, "closed_loop", lambda gains, chain, sampled: loop)
+    mode = closed_loop_mode(default_system(), sampled=False)
+    np.testing.assert_allclose(
+        [mode.frequency, mode.damping, loop.natural_frequency, loop.damping_ratio],
+        [math.hypot(20, 80), 20 / math.hypot(20, 80)] * 2,
+        rtol=1e-12,
+        err_msg="the pair -20 +- 80i, in both",
+    )
+    np.testing.assert_array_equal(loop.underdamped, [2, 4], err_msg="one pole of each underdamped pair")
+
+
+def test_the_candidates_are_underdamped_shapers_when_the_loop_is_well_damped():
+    # KD 3.5: python-control gives the sampled loop zeta = 0.644, so twice zeta would be 1.29,
+    # a damping ratio that the TrajectoryGenerator refuses
+    mode = closed_loop_mode(default_system().with_parameters({"servo.kd": 3.5}))
+    np.testing.assert_array_equal(0.6 < mode.damping < 0.7, True, err_msg=f"zeta = {mode.damping}")
+    for quick, allowed in ((False, (0.0, 0.5, 1.0, 1.5)), (True, (0.5, 1.0))):
+        candidates = [c for c in candidate_grid(mode, quick) if c.shaper in ("zv", "zvd")]
+        dampings = sorted({c.shaper_damping for c in candidates})
+        np.testing.assert_allclose(
+            dampings, [mode.damping * d for d in allowed], rtol=1e-15, err_msg=f"quick = {quick}"
+        )
+        delays = [shaper_delay(c.shaper, c.shaper_frequency, c.shaper_damping) for c in candidates]
+        np.testing.assert_array_equal(np.isfinite(delays), True, err_msg="every train has a length")
+        for candidate in candidates:
+            for neighbour in refine_around(candidate, mode, 1, quick):
+                assert 0 <= neighbour.shaper_damping < 1, neighbour
+
+
+@pytest.mark.parametrize(
+    ("frequency", "damping", "message"),
+    [
+        (116.58, 1.0, "shaper_damping = 1.0: a ZV shaper needs 0 <= shaper_damping < 1"),
+        (116.58, 1.29, "shaper_damping = 1.29: a ZV shaper needs 0 <= shaper_damping < 1"),
+        (116.58, -0.1, "shaper_damping = -0.1: a ZV shaper needs 0 <= shaper_damping < 1"),
+        (0.0, 0.1, r"shaper_frequency = 0.0 rad/s: a ZV shaper needs a frequency > 0"),
+    ],
+)
+def test_shaper_delay_refuses_what_the_generator_refuses(frequency, damping, message):
+    with pytest.raises(ValueError, match=f"^{message}"):
+        shaper_delay("zv", frequency, damping)
 
 
 # --- the slave ------------------------------------------------------------------------------------------
