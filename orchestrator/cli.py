@@ -78,6 +78,25 @@ def _describe(metrics: MoveMetrics) -> list[str]:
     ]
 
 
+def _against(metrics: MoveMetrics, baseline: MoveMetrics) -> str:
+    """A case's residual vibration and commanded motion time against the original's, in %; each
+    missing one says why."""
+
+    def change(name: str) -> str:
+        value, reference = getattr(metrics, name), getattr(baseline, name)
+        for case, which in ((metrics, value), (baseline, reference)):
+            if which is None:
+                whose = "" if case is metrics else "the original's "
+                if case.completion_time is None:
+                    return f"n/a ({whose}motion not completed)"
+                return f"n/a ({whose}record ends inside the window)"
+        if reference == 0:
+            return "n/a (the original's is 0)"
+        return f"{100.0 * (value / reference - 1):+.1f} %"
+
+    return f"residual vibration {change('residual_vibration')}, commanded motion time {change('motion_time')}"
+
+
 def _command_build(args) -> int:
     out = Path(args.out) if args.out else default_build_dir()
     if out.exists() and not out.is_dir():
@@ -180,13 +199,7 @@ def _run_comparison(system, experiment, args, build_dir) -> int:
     baseline = cases[0][2]
     print("\nagainst the original:")
     for label, _, metrics in cases[1:]:
-        if baseline.residual_vibration and metrics.residual_vibration is not None:
-            change = 100.0 * (metrics.residual_vibration / baseline.residual_vibration - 1)
-            print(f"  {label:18s} residual vibration {change:+.1f} %", end="")
-        if baseline.motion_time and metrics.motion_time is not None:
-            print(
-                f", commanded motion time {100.0 * (metrics.motion_time / baseline.motion_time - 1):+.1f} %"
-            )
+        print(f"  {label:18s} {_against(metrics, baseline)}")
     print(f"\nplot: {plot_moves(cases, plot, title='Robot track: original vs retuned PID vs smoother')}")
     print(
         "note: a rigid track model; the paper measured the end-effector (Table III: 1.35 / 1.02 / 0.71 mm on"

@@ -232,8 +232,10 @@ def refine_around(
         return [Candidate("smoother", tau * (1 + s)) for s in (-step, step)]
     if candidate.shaper not in ("zv", "zvd"):
         return []
+    # half the grid's spacing in round 1: frequency 0.1 wn (quick) or 0.05 wn; the damping ratio
+    # is spaced 0.5 zeta in both grids (_QUICK_DAMPINGS, _GRID_DAMPINGS)
     ratio_step = (0.1 if quick else 0.05) * shrink * mode.frequency
-    damping_step = (0.5 if quick else 0.5) * shrink * mode.damping
+    damping_step = 0.5 * shrink * mode.damping
     neighbours = []
     for i, j in itertools.product((-1, 0, 1), repeat=2):
         if i == j == 0:

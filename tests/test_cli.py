@@ -1,6 +1,7 @@
 """The robotrack command line, run as a user runs it (in-process, through its main())."""
 
 import doctest
+import re
 
 import numpy as np
 import pytest
@@ -144,3 +145,29 @@ def test_swapping_the_plant_for_the_compliant_one_shows_the_end_effector(build_d
         == 0
     )
     assert "compliant_smoother: 2500 steps" in capsys.readouterr().out
+
+
+CHANGE = r"[+-]\d+\.\d %"
+MISSING = r"n/a \(record ends inside the window\)"
+
+
+@pytest.mark.parametrize(
+    ("stop_time", "expected"),
+    [
+        # the smoother completes at 1.19 s: its 1 s window ends after 1.95 s, the others' before
+        ("1.95", [("new PID (KD x2)", CHANGE, CHANGE), ("smoother 0.05 s", MISSING, CHANGE)]),
+        # no case records its whole window, the original (the reference) neither
+        ("1.5", [("new PID (KD x2)", MISSING, CHANGE), ("smoother 0.05 s", MISSING, CHANGE)]),
+    ],
+)
+def test_the_comparison_summary_labels_every_line_when_a_metric_is_missing(
+    build_dir, tmp_path, monkeypatch, capsys, stop_time, expected
+):
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "--stop-time", stop_time]) == 0
+    out = capsys.readouterr().out
+    summary = out.split("against the original:\n")[1].split("\n\n")[0].splitlines()
+    np.testing.assert_array_equal(len(summary), len(expected), err_msg=out)
+    for line, (label, vibration, time) in zip(summary, expected, strict=True):
+        pattern = rf"  {re.escape(label)} +residual vibration {vibration}, commanded motion time {time}.*"
+        assert re.fullmatch(pattern, line), (pattern, line)
