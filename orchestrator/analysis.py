@@ -46,6 +46,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from types import MappingProxyType
 
 import control
 import numpy as np
@@ -104,6 +105,20 @@ class PaperFigures:
 
 PAPER = PaperFigures()
 TABLE_I = TableI()
+
+
+#: TrackPlant's friction of the paper's Figure 4 (the breakaway torque along the track, both
+#: directions), from the figures the paper prints, to their two digits: the direction split of
+#: 0.56 / 0.76 lb.in is an asymmetry (b - f)/(b + f) = 0.20 / 1.32 = 0.15; the location
+#: dependence is a sine, ``1 + ripple sin(2 pi x / period)``, of amplitude 0.855 / 0.76 - 1 = 0.12
+#: (the backward peak, "as big as 0.855" lb.in at 12.2 in, against the backward average). The
+#: sine and its period, 5 in, are an assumption: Figure 4's profile is not in the text (its points
+#: are one inch apart). With this period the backward maxima, 0.850 lb.in, lie at 1.25, 6.25,
+#: 11.25 and 16.25 in, the paper's one at 12.2 in. The identification log
+#: (:mod:`orchestrator.record`) and the report (:mod:`orchestrator.reproduce`) both use this one.
+FIGURE_4_FRICTION = MappingProxyType(
+    {"friction_asymmetry": 0.15, "friction_ripple": 0.12, "friction_ripple_period": 5.0 * INCH}
+)
 
 
 # --- parameter determination: arithmetic ---------------------------------------------------------

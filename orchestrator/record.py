@@ -27,12 +27,14 @@ with a period of two samples, drove the identified a2 to 0. The track is nearly 
 (a1 / a2 = 4.9 s), so a free-run model driven by that torque drifts. A log at the servo rate, or
 an averaging logger, does not have it (the identifier's tests measure both).
 
-The plant's friction follows the paper's Figure 4 rather than eq. (3): it depends on the direction
-(``friction_asymmetry``: 0.56 lb.in forward, 0.76 backward on average, so (0.76 - 0.56) /
-(0.76 + 0.56) = 0.15) and varies along the track (``friction_ripple``: the paper's peak 0.855 lb.in
-against the 0.76 lb.in backward average is +12 %; the period of the variation, 5 in, is an
-assumption: Figure 4 samples one point per inch). The identifier's model has one Coulomb
-friction, so a log from here carries the kind of model error that a real track's log has.
+The plant's friction follows the paper's Figure 4 rather than eq. (3)
+(:data:`orchestrator.analysis.FIGURE_4_FRICTION`, which the report uses too): it depends on the
+direction (``friction_asymmetry``: 0.56 lb.in forward, 0.76 backward on average, so
+(0.76 - 0.56) / (0.76 + 0.56) = 0.15) and varies along the track (``friction_ripple``: the
+paper's peak 0.855 lb.in against the 0.76 lb.in backward average is +12 %; the period of the
+variation, 5 in, is an assumption: Figure 4 samples one point per inch). The identifier's
+model has one Coulomb friction, so a log from here carries the kind of model error that a real
+track's log has.
 
 In the result rows of the master, row ``j`` (time ``t_j``) holds the servo's sample taken at
 ``t_{j-1}`` (an FMU's outputs after doStep(t, h) are its values at t + h, and the servo's are the
@@ -59,6 +61,7 @@ import numpy as np
 
 from fmus.trajectory_generator import scurve_durations
 
+from .analysis import FIGURE_4_FRICTION
 from .master import simulate
 from .results import write_csv
 from .system import Experiment, ScenarioError, Value, default_system, parse_value
@@ -68,11 +71,6 @@ LB_IN = 0.1129848290276167  # N.m per lb.in (SPEC section 2)
 CONTROLLER_SAMPLE_TIME = 1e-3  # s, the servo's T (SPEC section 2)
 #: the log's column names, as :mod:`orchestrator.identify` reads them by default
 COLUMNS = ("time", "torque", "theta")
-
-#: the plant's friction as in the paper's Figure 4 (see the module docstring)
-FIGURE_4_FRICTION = MappingProxyType(
-    {"friction_asymmetry": 0.15, "friction_ripple": 0.12, "friction_ripple_period": 5.0 * INCH}
-)
 
 
 @dataclass(frozen=True)

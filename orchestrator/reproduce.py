@@ -132,19 +132,14 @@ FIVE_MOTIONS = (
 def friction_profile() -> dict[str, float]:
     """TrackPlant's friction parameters of the virtual track that the breakaway test measures.
 
-    From the paper's own figures: the direction split of 0.56 / 0.76 lb.in is an asymmetry
-    ``(b - f)/(b + f)`` about 0.66; the location dependence is a sine whose maximum backward
-    value is the paper's 0.855 lb.in at 12.2 in (an assumption: Figure 4's profile is not in the
-    text; the period puts the sine's 2.25th maximum at 12.2 in).
+    The static and Coulomb friction are the paper's average of 0.56 lb.in forward and 0.76
+    backward, 0.66 lb.in; the direction and location dependence is
+    :data:`orchestrator.analysis.FIGURE_4_FRICTION` (asymmetry ``(b - f)/(b + f)`` = 0.15, a
+    ripple of 0.12 for the paper's 0.855 lb.in backward peak, an assumed period of 5 in), the
+    same as the identification log's (:mod:`orchestrator.record`).
     """
-    forward, backward = PAPER.friction_forward, PAPER.friction_backward
-    return {
-        "static_friction": (forward + backward) / 2 * LB_IN,
-        "coulomb_friction": (forward + backward) / 2 * LB_IN,
-        "friction_asymmetry": (backward - forward) / (backward + forward),
-        "friction_ripple": PAPER.friction_peak / backward - 1.0,
-        "friction_ripple_period": PAPER.friction_peak_location / 2.25 * INCH,
-    }
+    average = (PAPER.friction_forward + PAPER.friction_backward) / 2 * LB_IN
+    return {"static_friction": average, "coulomb_friction": average, **an.FIGURE_4_FRICTION}
 
 
 @dataclass(frozen=True)
@@ -671,6 +666,11 @@ def _mean(values) -> float | None:
     return None if not values or any(v is None for v in values) else float(np.mean(values))
 
 
+def _lb_in(torque: float | None) -> float | None:
+    """A torque [N.m] in lb.in; None stays None (nothing measured)."""
+    return None if torque is None else torque / LB_IN
+
+
 def fmt(value: float | None, digits: int = 3, missing: str = "n/a") -> str:
     """A number with ``digits`` significant digits (fixed notation where it reads well)."""
     if value is None:
@@ -737,23 +737,25 @@ def parameter_estimates(data: Reproduction) -> dict:
     """The breakaway and constant-speed results reduced as the paper reduced them (lb.in, rad/s)."""
     forward = [p for p in data.breakaway if p.direction > 0 and p.torque is not None]
     backward = [p for p in data.breakaway if p.direction < 0 and p.torque is not None]
-    f_avg = _mean(abs(p.torque) for p in forward) / LB_IN
-    b_avg = _mean(abs(p.torque) for p in backward) / LB_IN
-    all_avg = (f_avg + b_avg) / 2
-    f_enc = _mean(abs(p.encoder_torque) for p in forward if p.encoder_torque is not None) / LB_IN
-    b_enc = _mean(abs(p.encoder_torque) for p in backward if p.encoder_torque is not None) / LB_IN
+    f_avg = _lb_in(_mean(abs(p.torque) for p in forward))
+    b_avg = _lb_in(_mean(abs(p.torque) for p in backward))
+    all_avg = _mean((f_avg, b_avg))
+    f_enc = _lb_in(_mean(abs(p.encoder_torque) for p in forward if p.encoder_torque is not None))
+    b_enc = _lb_in(_mean(abs(p.encoder_torque) for p in backward if p.encoder_torque is not None))
     profile = friction_profile()
     set_f = profile["static_friction"] * (1 - profile["friction_asymmetry"]) / LB_IN
     set_b = profile["static_friction"] * (1 + profile["friction_asymmetry"]) / LB_IN
     model_a2 = data.plant_parameters["plant"]["damping"] / LB_IN
     cs = {r.direction: r for r in data.constant_speed}
-    a2_paperway = {
-        d: an.damping_from_constant_speed(abs(r.mean_torque) / LB_IN, all_avg, r.speed) for d, r in cs.items()
-    }
-    a2_direction = {
-        d: an.damping_from_constant_speed(abs(r.mean_torque) / LB_IN, f_avg if d > 0 else b_avg, r.speed)
-        for d, r in cs.items()
-    }
+
+    def a2(run: an.ConstantSpeedRun, friction: float | None) -> float | None:
+        """The paper's a2 of a run less ``friction`` [lb.in]; None without a friction."""
+        if friction is None:
+            return None
+        return an.damping_from_constant_speed(abs(run.mean_torque) / LB_IN, friction, run.speed)
+
+    a2_paperway = {d: a2(r, all_avg) for d, r in cs.items()}
+    a2_direction = {d: a2(r, f_avg if d > 0 else b_avg) for d, r in cs.items()}
     paper_speed = PAPER.test_speed / PAPER.encoder_resolution
     a2_paper_data = an.damping_from_constant_speed(PAPER.test_torque, PAPER.friction_average, paper_speed)
     a2_paper_peak = an.damping_from_constant_speed(PAPER.test_torque, PAPER.friction_peak, paper_speed)
@@ -1727,13 +1729,18 @@ def _claims_section(data: Reproduction) -> list[Block]:
         f"{verdict(a1, PAPER.a1_direct, 0.02 * PAPER.a1_direct, False)} (Table 1)."
     )
     e = parameter_estimates(data)
-    errors = [100 * (v / e["model_a2"] - 1) for v in e["a2_paperway"].values()]
+    errors = [100 * (v / e["model_a2"] - 1) for v in e["a2_paperway"].values() if v is not None]
+    if len(errors) < len(e["a2_paperway"]):
+        verdict_a2 = "not measurable: a direction of the breakaway test did not break away."
+    elif max(abs(v) for v in errors) > 50:
+        verdict_a2 = "reproduced."
+    else:
+        verdict_a2 = "not reproduced: the bias is small here."
     items.append(
         "a2 from the constant-speed test far from the identified value: on the virtual track, whose true a2 "
         f"is {fmt(e['model_a2'])}, the paper's procedure gives {fmt(e['a2_paperway'][1])} forward and "
         f"{fmt(e['a2_paperway'][-1])} backward ({', '.join(f'{v:+.0f} %' for v in errors)}): the friction's "
-        "bias dominates a2, as the paper says - "
-        + ("reproduced." if max(abs(v) for v in errors) > 50 else "not reproduced: the bias is small here.")
+        "bias dominates a2, as the paper says - " + verdict_a2
     )
     return [
         ("h2", "4. Which claims the model reproduces"),
@@ -2583,8 +2590,9 @@ def _figure_breakaway(plt, data: Reproduction):
         points = [p for p in data.breakaway if p.direction == direction and p.torque is not None]
         x = [p.position / INCH for p in points]
         y = [abs(p.torque) / LB_IN for p in points]
-        axis.plot(x, y, "o-", color=colour, label=f"{label}: breakaway torque (mean {np.mean(y):.3f})")
-        axis.axhline(np.mean(y), color=colour, lw=1, ls=":")
+        if y:
+            axis.plot(x, y, "o-", color=colour, label=f"{label}: breakaway torque (mean {np.mean(y):.3f})")
+            axis.axhline(np.mean(y), color=colour, lw=1, ls=":")
         axis.axhline(paper, color=colour, lw=1, ls="--", label=f"{label}: paper's average {paper:g}")
     axis.set(
         xlabel="track location [in]",

@@ -21,6 +21,8 @@ from orchestrator.cli import main
 from orchestrator.master import Result
 
 T = 1e-3
+INCH = 0.0254
+LB_IN = 0.1129848290276167  # N.m per lb.in (SPEC section 2)
 COUNT = 0.57755e-3 * 0.0254  # m per encoder count (SPEC section 2)
 ON_TARGET = 6817  # counts: the target lies on an encoder count
 TARGET = ON_TARGET * COUNT  # m, about 0.1 m
@@ -117,6 +119,60 @@ def test_smoother_tail_formula():
     np.testing.assert_allclose(tail, 0.309, atol=1e-3)
     with pytest.raises(ValueError, match="is within the tolerance"):
         rp.smoother_tail(2.54, 0.05, 0.01, 508.0)
+
+
+def test_the_figure_4_friction_is_defined_once_from_the_papers_figures():
+    from orchestrator.record import FIGURE_4_FRICTION
+
+    profile = rp.friction_profile()
+    for name, value in FIGURE_4_FRICTION.items():  # the identification log's and the report's
+        np.testing.assert_array_equal(profile[name], value, err_msg=name)
+    # TrackPlant's friction (fmus/track_plant.py): m_f (1 - s asymmetry) (1 + ripple sin(2 pi x / P))
+    # for the direction s; over whole periods the sine averages out
+    m_f = profile["static_friction"] / LB_IN
+    asymmetry, ripple = profile["friction_asymmetry"], profile["friction_ripple"]
+    period = profile["friction_ripple_period"]
+
+    def backward(x):
+        return m_f * (1 + asymmetry) * (1 + ripple * np.sin(2 * np.pi * x / period))
+
+    # paper, 'Parameter determination': 0.56 lb.in forward, 0.76 backward on average, 0.66
+    # overall, to their last digit
+    np.testing.assert_allclose(
+        [m_f * (1 - asymmetry), m_f * (1 + asymmetry), m_f], [0.56, 0.76, 0.66], atol=0.005
+    )
+    # paper: backward "as big as 0.855" lb.in, the largest along the 17.5 in track (at 12.2 in; the
+    # period is an assumption, which puts the maxima elsewhere); the asymmetry and the ripple
+    # rounded to 0.01 move it by up to m_f (1.12 + 1.15) 0.005
+    track = np.linspace(0.0, 17.5 * INCH, 17501)
+    np.testing.assert_allclose(
+        backward(track).max(), 0.855, atol=m_f * 2.27 * 0.005, err_msg="the backward peak"
+    )
+
+
+def test_parameter_estimates_when_a_direction_never_breaks_away():
+    # a breakaway test whose backward ramp ended before the track moved: no backward friction
+    points = [
+        an.BreakawayPoint(0.0, 1, 0.0632, 0.0641, 0.63),
+        an.BreakawayPoint(0.2, 1, 0.0634, None, 0.63),
+        an.BreakawayPoint(0.0, -1, None, None, None),
+        an.BreakawayPoint(0.2, -1, None, None, None),
+    ]
+    runs = [an.ConstantSpeedRun(d, d * 0.0798, 0.002, 7.85, 7.85, None, (10000.0, 12000.0)) for d in (1, -1)]
+    data = rp.Reproduction(
+        rp.QUICK, an.DEFAULT_CHAIN, {"plant": {"damping": an.DEFAULT_CHAIN.damping}}, points, runs
+    )
+    e = rp.parameter_estimates(data)
+    np.testing.assert_allclose([e["f_avg"], e["f_enc"]], [0.0633 / LB_IN, 0.0641 / LB_IN], rtol=1e-12)
+    assert e["b_avg"] is None and e["b_enc"] is None and e["all_avg"] is None, e
+    assert e["a2_paperway"] == {1: None, -1: None} and e["a2_direction"][-1] is None, e
+    np.testing.assert_allclose(
+        e["a2_direction"][1], (0.0798 - 0.0633) / LB_IN / 7.85, rtol=1e-12, err_msg="forward, its own"
+    )
+    rows = {
+        row[0]: row for block in rp._parameters_section(data) if block[0] == "table" for row in block[1].rows
+    }
+    assert rows["static friction backward [lb.in]"][2:4] == ("n/a", "n/a"), rows
 
 
 def test_formatting_helpers():
