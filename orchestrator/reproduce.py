@@ -59,7 +59,6 @@ from .metrics import (
     DEFAULT_SETTLING_BAND,
     DEFAULT_WINDOW,
     MoveMetrics,
-    completion_time,
     residual_vibration,
     settling_time,
 )
@@ -649,12 +648,17 @@ def _command(
 
 
 def command_completion(command: Result, tolerance: float) -> float | None:
-    """Motion time of a recorded command for a completion tolerance [m] (SPEC section 4)."""
+    """Motion time of a recorded command for a completion tolerance [m] (SPEC section 4), from
+    the move start: :func:`orchestrator.sweep.command_completion_time`."""
     move = command.parameters["trajectory"]
-    target = move["start_position"] + move["distance"]
-    done = np.abs(command["trajectory.position"] - target) <= tolerance
-    done &= command.time >= move["move_start"]
-    completion = completion_time(command.time, done)
+    completion = sweep.command_completion_time(
+        command.time,
+        command["trajectory.position"],
+        move["start_position"] + move["distance"],
+        tolerance,
+        move["move_start"],
+        move["sample_time"],
+    )
     return None if completion is None else completion - move["move_start"]
 
 

@@ -111,7 +111,7 @@ from types import MappingProxyType
 import numpy as np
 
 from fmus import MODELS
-from fmus.trajectory_generator import TrajectoryGenerator
+from fmus.trajectory_generator import TrajectoryGenerator, scurve_durations, shaper_impulses
 
 from .build import default_build_dir, ensure_built, module_name
 from .master import resolve_fmus, simulate
@@ -132,7 +132,7 @@ DESIGNS = ("grid", "random", "lhs")
 DEFAULT_POINT_TIMEOUT = 300.0  # s of wall time per point before it is recorded as failed
 AUTO_STOP_MARGIN = 0.05  # s after the residual-vibration window, for stop_time = "auto"
 _TIME_TOLERANCE = 1e-9  # fraction of a sample time within which two instants are equal
-_HORIZON = 120.0  # s: a command that has not completed by then is an error under "auto"
+_HORIZON = 120.0  # s from the start: a command that has not completed by then is an error under "auto"
 
 #: metrics at the primary tolerance (the trajectory's completion_tolerance); the same but
 #: final_error are repeated with the suffix _tolN for each extra tolerance of N counts
@@ -524,6 +524,39 @@ def trajectory_parameters(system: System, instance: str = "trajectory") -> dict 
     return dict(component.parameters)
 
 
+def command_completion_time(
+    time: np.ndarray,
+    position: np.ndarray,
+    target: float,
+    tolerance: float,
+    move_start: float,
+    sample_time: float,
+) -> float | None:
+    """Motion completion of a sampled command (SPEC section 4), absolute [s].
+
+    The first sample, at or after ``move_start``, after which the command stays within
+    ``tolerance`` [m] of ``target`` to the end of the record; None if it does not end within it.
+    The one definition of the sweep's, the optimizer's and the report's completions from a command.
+    """
+    time = np.asarray(time)
+    eligible = time >= move_start - _TIME_TOLERANCE * sample_time
+    within = np.abs(np.asarray(position) - target) <= tolerance
+    return completion_time(time, eligible & within)
+
+
+def _command_settles(slave: TrajectoryGenerator) -> float:
+    """An instant [s] after which the command of ``slave`` moves only towards its target.
+
+    The raw S-curve has ended and every tap of a ZV/ZVD train has passed it: the command is on
+    the target from then on, or (the smoother) its deviation decays by ``e^(-T/tau)`` a sample.
+    """
+    durations = scurve_durations(slave.distance, slave.max_velocity, slave.max_acceleration, slave.max_jerk)
+    delay = 0.0
+    if slave.shaper in ("zv", "zvd"):
+        delay = shaper_impulses(slave.shaper, slave.shaper_frequency, slave.shaper_damping)[1][-1]
+    return slave.move_start + sum(durations) + delay + 2.0 * slave.sample_time
+
+
 def command_completions(
     parameters: Mapping,
     tolerances: Sequence[float | None],
@@ -532,9 +565,11 @@ def command_completions(
 ) -> list[float | None]:
     """Commanded completion times (absolute, s) of the trajectory with ``parameters``.
 
-    The slave class runs in-process, sample by sample. ``None`` in ``tolerances`` means the
-    slave's own ``done`` (its ``completion_tolerance``); a number [m] is a tolerance on the
-    position, with the same rule (the first sample at or after ``move_start`` within it).
+    The slave class runs in-process, sample by sample, from ``start_time`` for at most
+    ``horizon`` seconds. ``None`` in ``tolerances`` means the slave's own ``done`` (its
+    ``completion_tolerance``); a number [m] is a tolerance on the position, with the rule of
+    :func:`command_completion_time`. A completion is known once the command can no longer leave
+    the band (past :func:`_command_settles`); None if that is not so within the horizon.
     """
     slave = TrajectoryGenerator(instance_name="command")
     for name, value in parameters.items():
@@ -544,30 +579,40 @@ def command_completions(
     slave.exit_initialization_mode()
     target = slave.start_position + slave.distance
     T = slave.sample_time
-    found: list[float | None] = [None] * len(tolerances)
+    settled = _command_settles(slave)
+    times, positions, done = [], [], []
     k = 0
-    while True:
+    while k * T <= horizon * (1 + _TIME_TOLERANCE):
         t = start_time + k * T
-        if t >= slave.move_start - _TIME_TOLERANCE * T:
-            deviation = abs(slave.position - target)
-            for i, tolerance in enumerate(tolerances):
-                if found[i] is None and (slave.done if tolerance is None else deviation <= tolerance):
-                    found[i] = t
-        if all(x is not None for x in found) or t > horizon:
-            return found
+        times.append(t)
+        positions.append(slave.position)
+        done.append(slave.done)
+        deviation = abs(slave.position - target)
+        if t >= settled and all(slave.done if tol is None else deviation <= tol for tol in tolerances):
+            break
         slave.do_step(t, T)
         k += 1
+    else:
+        return [None] * len(tolerances)
+    return [
+        completion_time(np.array(times), np.array(done))
+        if tolerance is None
+        else command_completion_time(times, positions, target, tolerance, slave.move_start, T)
+        for tolerance in tolerances
+    ]
 
 
 def _completion_from_command(result, tolerance: float, trajectory: str = "trajectory") -> float | None:
-    """Motion completion for a position tolerance [m], from the recorded command."""
+    """Motion completion for a position tolerance [m], from the recorded command (absolute, s)."""
     move = result.parameters[trajectory]
-    target = move["start_position"] + move["distance"]
-    t = result.time
-    within = np.abs(result[f"{trajectory}.position"] - target) <= tolerance
-    eligible = within & (t >= move["move_start"] - _TIME_TOLERANCE * move["sample_time"])
-    done = np.maximum.accumulate(eligible)
-    return completion_time(t, done)
+    return command_completion_time(
+        result.time,
+        result[f"{trajectory}.position"],
+        move["start_position"] + move["distance"],
+        tolerance,
+        move["move_start"],
+        move["sample_time"],
+    )
 
 
 def point_metrics(result, window: float, extra_tolerances: Sequence[float], unshaped: Sequence) -> dict:
@@ -718,6 +763,11 @@ def _parse(text: str, column: str = ""):
         except ValueError:
             pass
     return text
+
+
+def _by_index(rows: Iterable[Mapping]) -> list[Mapping]:
+    """Rows sorted by their index; rows without one (an empty cell) last, in their order."""
+    return sorted(rows, key=lambda r: (r.get("index") is None, r.get("index") or 0))
 
 
 def read_table(path: str | Path) -> list[dict]:
@@ -897,8 +947,7 @@ def run_points(
         if retry_failed:
             rows = {key: row for key, row in rows.items() if row.get("status") != "error"}
     # rewrite: drops a half-written line and any failed rows to retry, keeps the order
-    ordered = sorted(rows.values(), key=lambda r: (r.get("index") is None, r.get("index")))
-    write_table(table, columns, ordered)
+    write_table(table, columns, _by_index(rows.values()))
     todo = [p.task for p in points if p.point_id not in rows]
     workers = default_workers() if workers is None else workers
     if stall_timeout is None:
@@ -924,8 +973,7 @@ def run_points(
                     bar.update(1)
     finally:
         bar.close()
-    ordered = sorted(rows.values(), key=lambda r: r["index"])
-    write_table(table, columns, ordered)
+    write_table(table, columns, _by_index(rows.values()))
     return {key: rows[key] for key in wanted}
 
 
@@ -1315,6 +1363,7 @@ __all__ = [
     "SweepSpec",
     "add_commands",
     "optimize",
+    "command_completion_time",
     "command_completions",
     "dask_client",
     "design_values",

@@ -557,3 +557,62 @@ def test_the_ranking_measure_can_be_the_plants_continuous_position():
         120.0,
         err_msg="a vibration bound on the plant's position",
     )
+
+
+# --- motion completion from the command (SPEC section 4) -------------------------------------------
+
+
+def test_command_completion_is_the_first_sample_after_which_the_command_stays_within():
+    # A command that enters a 0.1 mm band at 0.3 s, leaves it over [0.4, 0.5) s (0.5 mm over) and is
+    # on the target from 0.5 s: SPEC section 4's completion is 0.5 s, the first entry is not.
+    from orchestrator import reproduce
+    from orchestrator.master import Result
+
+    time = np.arange(1001) * 1e-3
+    target, move_start = 0.1, 0.05
+    position = np.where(time < 0.3, target - 0.01 * (0.3 - time), target)
+    position = np.where((time >= 0.4 - 1e-9) & (time < 0.5 - 1e-9), target + 5e-4, position)
+    rows = np.zeros(len(time), dtype=[("time", float), ("trajectory.position", float)])
+    rows["time"], rows["trajectory.position"] = time, position
+    move = {"start_position": 0.0, "distance": target, "move_start": move_start, "sample_time": 1e-3}
+    command = Result(rows, parameters={"trajectory": move})
+    np.testing.assert_allclose(
+        [sweep._completion_from_command(command, 1e-4), reproduce.command_completion(command, 1e-4)],
+        [0.5, 0.5 - move_start],
+        rtol=1e-12,
+        err_msg="the sweep's (absolute) and the report's (from the move start)",
+    )
+
+
+def test_command_completions_follow_the_start_time():
+    # The paper's move, replayed from the slave class: started at 200 s it completes 200 s later.
+    move = {**default_system().component("trajectory").parameters, "move_start": 0.0}
+    count = 0.57755e-3 * 0.0254  # m per encoder count (SPEC section 2)
+    tolerances = [None, 1 * count, 10 * count]
+    at_zero = sweep.command_completions(move, tolerances)
+    later = sweep.command_completions({**move, "move_start": 200.0}, tolerances, start_time=200.0)
+    assert None not in at_zero and None not in later, (at_zero, later)
+    np.testing.assert_allclose(np.subtract(later, 200.0), at_zero, atol=1e-9, err_msg="shifted by 200 s")
+    # and the horizon counts from the start: a 0.5 s horizon is too short for a 0.88 s move
+    for start in (0.0, 200.0):
+        short = sweep.command_completions({**move, "move_start": start}, tolerances, start, horizon=0.5)
+        np.testing.assert_array_equal(short, [None] * 3, err_msg=f"start {start} s")
+
+
+def test_a_table_row_without_an_index_is_kept_and_sorted_last(tmp_path):
+    # a row of the table with an empty index (a table written by hand, or by another tool)
+    columns = sweep.table_columns(["a"], ())
+    table = tmp_path / "table.csv"
+    rows = [
+        {"index": None, "point_id": "foreign", "a": 2.0, "status": "ok", "error": ""},
+        {"index": 0, "point_id": "p0", "a": 1.0, "status": "ok", "error": ""},
+    ]
+    sweep.write_table(table, columns, rows)
+    point = sweep.Point(
+        0, {"a": 1.0}, {}, {"index": 0, "point_id": "p0", "values": {"a": 1.0}, "timeout": 1.0}
+    )
+    got = sweep.run_points([point], table, columns, workers=0, keep_other=True)
+    np.testing.assert_array_equal(list(got), ["p0"], err_msg="the point's row, from the table")
+    np.testing.assert_array_equal(
+        [r["point_id"] for r in sweep.read_table(table)], ["p0", "foreign"], err_msg="sorted, None last"
+    )
