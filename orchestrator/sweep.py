@@ -20,8 +20,9 @@ missing builds them under a file lock.
 The table (CSV, stdlib ``csv``, floats at full precision: the shortest text that reads back to
 the same double) is appended to, one flushed line per finished point, in the order the points
 finish; when every point is done it is rewritten sorted by the point index. A point is known by
-its ``point_id``, a digest of everything that determines its result: its index in the design,
-the parameter values, the base scenario's text, the experiment, the metric settings and the
+its ``point_id``, a digest of everything that determines its result, and nothing else (not its
+index: two points with the same content are one point, computed once): the parameter values,
+the base scenario's text, the experiment, the metric settings and the
 build identity of every FMU (:func:`orchestrator.build.module_name`: the slave's source, the
 build module, the pythonfmu version). Run again after an interruption, a sweep reads
 the table, keeps the finished points (a half-written last line is dropped) and computes only the
@@ -453,7 +454,6 @@ def make_points(
                 f"sweep point {first_index + i} ({_describe_values(point_values)}): {error}"
             ) from None
         identity_data = {
-            "index": first_index + i,
             "overrides": {k: overrides[k] for k in sorted(overrides)},
             "parameters": {k: spec.parameters[k] for k in sorted(spec.parameters)},
             "scenario": scenario_text,
@@ -926,7 +926,9 @@ def run_points(
 
     table = Path(table)
     columns = list(columns)
-    wanted = {p.point_id: p for p in points}
+    wanted: dict[str, Point] = {}
+    for point in points:  # a point listed twice (the same content) is one point: its first index
+        wanted.setdefault(point.point_id, point)
     rows: dict[str, dict] = {}
     if table.exists():
         header = _read_header(table)
@@ -948,11 +950,11 @@ def run_points(
             rows = {key: row for key, row in rows.items() if row.get("status") != "error"}
     # rewrite: drops a half-written line and any failed rows to retry, keeps the order
     write_table(table, columns, _by_index(rows.values()))
-    todo = [p.task for p in points if p.point_id not in rows]
+    todo = [p.task for p in wanted.values() if p.point_id not in rows]
     workers = default_workers() if workers is None else workers
     if stall_timeout is None:
         stall_timeout = max([float(t["timeout"]) for t in todo], default=0.0) + 120.0
-    bar = tqdm(total=len(points), initial=len(points) - len(todo), desc=label, unit="point", disable=None)
+    bar = tqdm(total=len(wanted), initial=len(wanted) - len(todo), desc=label, unit="point", disable=None)
     try:
         with table.open("a", newline="") as handle:
             writer = csv.writer(handle, lineterminator="\n")
@@ -1116,19 +1118,32 @@ def optimize(
     workers = default_workers() if workers is None else workers
     where = scheduler or (f"{workers} local worker process(es)" if workers else "this process, without Dask")
 
-    def run(candidates, client):
-        new = list(dict.fromkeys(c for c in candidates if c not in evaluated))
-        if not new:
-            return
-        pairs = [(c, v) for c in new for v in variants]
+    def points_of(candidates):
+        """The (candidate, variant) pairs and their points: a point the table holds keeps its
+        index there, the others are numbered on from the table's largest."""
+        pairs = [(c, v) for c in candidates for v in variants]
         values = [
             {**c.values(), "inertia": v.inertia, "damping": v.damping, "friction": v.friction}
             for c, v in pairs
         ]
-        first = sum(len(entries) for entries in evaluated.values())
-        points = make_points(spec, values, build_dir, timeout, first_index=first)
-        known = {str(r["point_id"]) for r in read_table(table)} if Path(table).exists() else set()
-        computed[0] += sum(p.point_id not in known for p in points)
+        known = _readable_table(table, columns)
+        indices = {str(r["point_id"]): r["index"] for r in known if isinstance(r.get("index"), int)}
+        following = itertools.count(1 + max(indices.values(), default=-1))
+        points = []
+        for point in make_points(spec, values, build_dir, timeout):
+            if point.point_id not in indices:
+                indices[point.point_id] = next(following)
+            index = indices[point.point_id]
+            points.append(replace(point, index=index, task={**point.task, "index": index}))
+        return pairs, points, known
+
+    def run(candidates, client):
+        new = list(dict.fromkeys(c for c in candidates if c not in evaluated))
+        if not new:
+            return
+        pairs, points, known = points_of(new)
+        known = {str(r["point_id"]) for r in known}
+        computed[0] += len({p.point_id for p in points} - known)
         rows = run_points(
             points,
             table,
@@ -1184,6 +1199,15 @@ def optimize(
         failures=failures,
         rank_by=rank_by,
     )
+
+
+def _readable_table(table: str | Path, columns: Sequence[str]) -> list[dict]:
+    """The rows of ``table`` if it exists with these columns, else none (run_points refuses a
+    table with other columns)."""
+    table = Path(table)
+    if not table.exists() or _read_header(table) != list(columns):
+        return []
+    return read_table(table)
 
 
 # --- the optimize command --------------------------------------------------------------------------

@@ -616,3 +616,48 @@ def test_a_table_row_without_an_index_is_kept_and_sorted_last(tmp_path):
     np.testing.assert_array_equal(
         [r["point_id"] for r in sweep.read_table(table)], ["p0", "foreign"], err_msg="sorted, None last"
     )
+
+
+# --- the optimizer's table: points known by their content ------------------------------------------
+
+
+def test_a_point_is_known_by_its_content_not_by_its_index(build_dir):
+    spec = sweep.SweepSpec((sweep.Factor("servo.kd", ("servo.kd",), values=(0.96,)),))
+    values = [{"servo.kd": 0.96}, {"servo.kd": 1.92}]
+    first = sweep.make_points(spec, values)
+    later = sweep.make_points(spec, values[::-1], first_index=7)
+    np.testing.assert_array_equal(
+        [p.point_id for p in later],
+        [p.point_id for p in first[::-1]],
+        err_msg="the same points, other indices",
+    )
+    assert first[0].point_id != first[1].point_id
+
+
+def _optimize(table, monkeypatch, candidates, **options):
+    """sweep.optimize on the nominal plant, one tolerance, no refinement, the given grid."""
+    from orchestrator import shaping
+
+    monkeypatch.setattr(shaping, "candidate_grid", lambda mode, quick=False: candidates(mode))
+    return sweep.optimize(table, uncertainty=0.0, tolerances=(), refinements=0, workers=0, **options)
+
+
+def _zv(mode):
+    return Candidate("zv", 0.0, mode.frequency, mode.damping)
+
+
+@pytest.mark.fmu
+def test_runs_with_other_options_reuse_the_table_and_keep_its_index_unique(build_dir, tmp_path, monkeypatch):
+    table = tmp_path / "optimize.csv"
+    first = _optimize(table, monkeypatch, lambda mode: [Candidate("none"), Candidate("smoother", 0.05)])
+    np.testing.assert_array_equal(first.computed, 2, err_msg="a new table: both computed")
+    # another grid and another ranking: the smoother's point is the same point
+    second = _optimize(
+        table, monkeypatch, lambda mode: [Candidate("smoother", 0.05), _zv(mode)], rank_by="plant"
+    )
+    np.testing.assert_array_equal(second.computed, 1, err_msg="only the ZV point is new")
+    rows = sweep.read_table(table)
+    np.testing.assert_array_equal(sorted(r["index"] for r in rows), [0, 1, 2], err_msg="one index a point")
+    np.testing.assert_array_equal(len({r["point_id"] for r in rows}), 3, err_msg="one row a point")
+    third = _optimize(table, monkeypatch, lambda mode: [Candidate("none"), _zv(mode)], rank_by="plant")
+    np.testing.assert_array_equal(third.computed, 0, err_msg="all in the table")
