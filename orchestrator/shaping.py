@@ -392,6 +392,7 @@ class Study:
     where: str = ""
     failures: list[str] = field(default_factory=list)
     rank_by: str = "encoder"
+    reused: int = 0  # candidates found complete in the table, from earlier runs
 
     def optimum(self, suffix: str = "") -> Summary | None:
         return choose(self.summaries[suffix], self.objective, self.bound, rank_by=self.rank_by)
@@ -439,9 +440,9 @@ class Study:
                 if self.rank_by == "encoder"
                 else "ranked by the plant's continuous position, ties broken by the encoder's vibration"
             ),
-            f"evaluated: {n_candidates} candidates, {self.runs} co-simulations ({self.failed} failed; "
-            f"{self.computed} run now, the others read from the table) in {self.elapsed:.0f} s on "
-            f"{self.where}",
+            f"evaluated: {n_candidates} candidates ({self.reused} of them found in the table, from earlier "
+            f"runs), {self.runs} co-simulations ({self.failed} failed; {self.computed} run now, the others "
+            f"read from the table) in {self.elapsed:.0f} s on {self.where}",
         ]
         lines += [f"  failed: {message}" for message in self.failures[:5]]
         for suffix, description in self.tolerances.items():

@@ -105,7 +105,7 @@ import socket
 import sys
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, astuple, dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType
 
@@ -1087,7 +1087,10 @@ def optimize(
     increase with the worst-case vibration at most ``bound`` [m]. The vibration ranks as the
     encoder measures it (SPEC section 5), ties broken by the plant's continuous position, or
     (``rank_by = "plant"``) the other way round. Every co-simulation goes to ``table``
-    (resumable: a second run computes nothing it has).
+    (resumable: a second run computes nothing it has). A candidate that the table already holds
+    on every plant variant of this study (an earlier run's, with another bound or ranking) is
+    evaluated from it, so the answer is the best of everything computed for this study, not only
+    of what this run's search visits.
     """
     from . import shaping
 
@@ -1137,6 +1140,23 @@ def optimize(
             points.append(replace(point, index=index, task={**point.task, "index": index}))
         return pairs, points, known
 
+    def reuse():
+        """Every candidate that the table holds on every plant variant of this study (an earlier
+        run's, with other options): evaluated, so that the answer is the best of all of them."""
+        known = {str(r["point_id"]): r for r in _readable_table(table, columns)}
+        found = {_candidate(r) for r in known.values()} - {None}
+        if not found:
+            return 0
+        pairs, points, _ = points_of(sorted(found, key=astuple))
+        complete = set(found)
+        for (candidate, _), point in zip(pairs, points, strict=True):
+            if point.point_id not in known:
+                complete.discard(candidate)
+        for (candidate, variant), point in zip(pairs, points, strict=True):
+            if candidate in complete:
+                evaluated.setdefault(candidate, []).append((variant, known[point.point_id]))
+        return len(complete)
+
     def run(candidates, client):
         new = list(dict.fromkeys(c for c in candidates if c not in evaluated))
         if not new:
@@ -1160,6 +1180,7 @@ def optimize(
     def flat():
         return [(c, v, r) for c, entries in evaluated.items() for v, r in entries]
 
+    reused = reuse()
     with contextlib.ExitStack() as stack:
         if client is None and (workers or scheduler):
             client = stack.enter_context(dask_client(workers, scheduler))
@@ -1198,6 +1219,7 @@ def optimize(
         where=where,
         failures=failures,
         rank_by=rank_by,
+        reused=reused,
     )
 
 
@@ -1208,6 +1230,18 @@ def _readable_table(table: str | Path, columns: Sequence[str]) -> list[dict]:
     if not table.exists() or _read_header(table) != list(columns):
         return []
     return read_table(table)
+
+
+def _candidate(row: Mapping):
+    """The optimizer's candidate of a table row, or None if the row names none."""
+    from .shaping import Candidate
+
+    names = ("smoother_time_constant", "shaper_frequency", "shaper_damping")
+    if row.get("shaper") not in ("none", "smoother", "zv", "zvd"):
+        return None
+    if not all(isinstance(row.get(n), (int, float)) and not isinstance(row.get(n), bool) for n in names):
+        return None
+    return Candidate(row["shaper"], *(float(row[n]) for n in names))
 
 
 # --- the optimize command --------------------------------------------------------------------------

@@ -661,3 +661,25 @@ def test_runs_with_other_options_reuse_the_table_and_keep_its_index_unique(build
     np.testing.assert_array_equal(len({r["point_id"] for r in rows}), 3, err_msg="one row a point")
     third = _optimize(table, monkeypatch, lambda mode: [Candidate("none"), _zv(mode)], rank_by="plant")
     np.testing.assert_array_equal(third.computed, 0, err_msg="all in the table")
+
+
+@pytest.mark.fmu
+def test_the_answer_is_the_best_candidate_the_table_holds_for_the_study(build_dir, tmp_path, monkeypatch):
+    table = tmp_path / "optimize.csv"
+    first = _optimize(table, monkeypatch, lambda mode: [Candidate("none"), _zv(mode)])
+    zv = next(s for s in first.summaries[""] if s.candidate.shaper == "zv")
+
+    # a later search that does not visit the ZV candidate, bounded on the vibration
+    def smoother_only(mode):
+        return [Candidate("smoother", 0.05)]
+
+    loose = _optimize(table, monkeypatch, smoother_only, objective="time", bound=1.0)
+    tau = next(s for s in loose.summaries[""] if s.candidate.shaper == "smoother")
+    assert zv.worst_vibration < tau.worst_vibration, (zv, tau)
+    assert zv.motion_time_increase < tau.motion_time_increase, (zv, tau)
+    bound = (zv.worst_vibration + tau.worst_vibration) / 2  # ZV within it, tau = 0.05 s not
+    study = _optimize(table, monkeypatch, smoother_only, objective="time", bound=bound)
+    np.testing.assert_array_equal(study.computed, 0, err_msg="nothing new")
+    np.testing.assert_array_equal(
+        study.optimum().candidate, zv.candidate, err_msg="the ZV point of the first run, from the table"
+    )
