@@ -54,10 +54,10 @@ Sweep specification (TOML)::
 
     [sweep]
     design = "grid"            # "grid" (full factorial), "random", or "lhs" (Latin hypercube)
-    points = 64                # random / lhs: how many points
-    seed = 0                   # random / lhs: the same seed gives the same points (resume!)
-    scenario = "base.toml"     # optional base scenario (relative to this file); default: the
-                               # default system of orchestrator.system.default_system()
+    scenario = "../compliant_original.toml"   # optional base scenario (relative to this file);
+                               # default: the default system of orchestrator.system.default_system()
+    # points = 64              # random / lhs only: how many points (a grid refuses it)
+    # seed = 0                 # random / lhs only: the same seed gives the same points (resume!)
 
     [experiment]               # overrides of the base scenario's experiment
     stop_time = "auto"         # or seconds; "auto": the point's commanded completion (at the
@@ -72,9 +72,9 @@ Sweep specification (TOML)::
     "trajectory.shaper" = "zv"
 
     [factors."trajectory.shaper_frequency"]   # a factor: one table column
-    min = 90.0                 # a range (random/lhs: uniform in it; grid: `count` values)
-    max = 140.0
-    count = 11
+    min = 100.0                # a range (random/lhs: uniform in it; grid: `count` values, which
+    max = 130.0                # random and lhs refuse)
+    count = 4
     scale = "linear"           # or "log"
 
     [factors."servo.kd"]
@@ -83,9 +83,10 @@ Sweep specification (TOML)::
     [factors.friction]         # a label for a factor that sets several parameters at once
     set = ["plant.coulomb_friction", "plant.static_friction"]
     relative = true            # the value multiplies each parameter's base value
-    values = [0.8, 1.0, 1.2]
+    values = [0.8, 1.2]
 
-Every point is checked against the FMUs' model descriptions before anything runs (unknown
+This is the example of ``docs/sweeps.md`` (saved as ``scenarios/sweeps/example.toml``). Every
+point is checked against the FMUs' model descriptions before anything runs (unknown
 parameters, wrong types, steps that do not fit a sample time): a bad specification fails at
 once, with the point and parameter named.
 """
@@ -323,6 +324,15 @@ def load_sweep(path: str | Path) -> SweepSpec:
     design = sweep.get("design", "grid")
     if design not in DESIGNS:
         _fail(f"{path}: sweep.design", f"{design!r}; allowed: {', '.join(DESIGNS)}")
+    if design == "grid":
+        for key in ("points", "seed"):
+            if key in sweep:
+                _fail(
+                    f"{path}: sweep.{key}",
+                    "a grid design does not use it (it runs every combination of the factors' levels); "
+                    "allowed in [sweep] for a grid design: design, scenario ('points' and 'seed' are "
+                    "for the random and lhs designs)",
+                )
     points = sweep.get("points")
     if design != "grid" and (isinstance(points, bool) or not isinstance(points, int) or points < 1):
         _fail(
@@ -356,6 +366,13 @@ def load_sweep(path: str | Path) -> SweepSpec:
     for factor in parsed:
         if design == "grid" and factor.values is None and factor.count is None:
             _fail(f"{path}: factors.{factor.name}", "a grid design needs 'count' (or 'values') for a range")
+        if design != "grid" and factor.count is not None:
+            _fail(
+                f"{path}: factors.{factor.name}.count",
+                f"a {design} design does not use it (it draws uniformly in the range); allowed for a "
+                f"range in a {design} design: min, max, scale, set, relative ('count' is for the grid "
+                "design)",
+            )
     experiment = dict(data.get("experiment", {}))
     allowed = {"start_time", "stop_time", "step_size", "output_interval", "algorithm", "order"}
     if set(experiment) - allowed:

@@ -376,6 +376,20 @@ BAD_SPECS = [
         "metrics.window: 0 must be > 0",
     ),
     ("[sweep]\n", 'needs at least one [factors."instance.parameter"] table'),
+    (
+        "[sweep]\ndesign = 'grid'\npoints = 64\n[factors.'servo.kd']\nvalues = [1.0]\n",
+        "sweep.points: a grid design does not use it (it runs every combination of the factors' "
+        "levels); allowed in [sweep] for a grid design: design, scenario",
+    ),
+    (
+        "[sweep]\nseed = 3\n[factors.'servo.kd']\nvalues = [1.0]\n",
+        "sweep.seed: a grid design does not use it",
+    ),
+    (
+        "[sweep]\ndesign = 'random'\npoints = 4\n[factors.'servo.kd']\nmin = 1.0\nmax = 2.0\ncount = 3\n",
+        "factors.servo.kd.count: a random design does not use it (it draws uniformly in the range); "
+        "allowed for a range in a random design: min, max, scale, set, relative",
+    ),
 ]
 
 
@@ -422,6 +436,31 @@ def test_the_example_sweep_loads_and_validates(build_dir):
     )
     points = sweep.make_points(spec)
     np.testing.assert_array_equal(len(points) >= 20, True, err_msg=f"{len(points)} points")
+
+
+def test_the_specification_example_of_the_docs_runs_as_written(build_dir, tmp_path, capsys):
+    # docs/sweeps.md: "runs as written when saved as scenarios/sweeps/example.toml"
+    import re
+    import shutil
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    docs = (root / "docs" / "sweeps.md").read_text()
+    section = docs.split("### The specification")[1]
+    example = re.search(r"```toml\n(.*?)```", section, flags=re.DOTALL).group(1)
+    (tmp_path / "scenarios" / "sweeps").mkdir(parents=True)
+    for scenario in (root / "scenarios").glob("*.toml"):
+        shutil.copy(scenario, tmp_path / "scenarios")
+    path = tmp_path / "scenarios" / "sweeps" / "example.toml"
+    path.write_text(example)
+    out = tmp_path / "example.csv"
+    np.testing.assert_array_equal(
+        main(["sweep", str(path), "--workers", "0", "--out", str(out)]), 0, err_msg="exit code"
+    )
+    printed = capsys.readouterr().out
+    assert "16 points (grid design over trajectory.shaper_frequency, servo.kd, friction), 16 ok" in printed
+    rows = sweep.read_table(out)
+    assert all(r["residual_vibration_end_effector"] is not None for r in rows), "the compliant plant"
 
 
 # --- the commands ----------------------------------------------------------------------------------------
