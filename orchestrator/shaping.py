@@ -56,7 +56,7 @@ __all__ = [
 
 @dataclass(frozen=True)
 class ClosedLoopMode:
-    """The dominant (least damped) complex pole pair of the closed loop.
+    """The dominant (least damped) underdamped pole pair of the closed loop.
 
     ``frequency`` is the undamped natural frequency wn [rad/s] and ``damping`` the damping ratio,
     as python-control's ``damp`` gives them; ``poles`` are all closed-loop poles (z-plane if
@@ -75,7 +75,9 @@ class ClosedLoopMode:
 
 
 def closed_loop_mode(system: System | None = None, sampled: bool = True) -> ClosedLoopMode:
-    """The closed loop's dominant mode (least damped complex pair), from python-control.
+    """The closed loop's dominant mode (least damped underdamped pair), from python-control.
+
+    A ``ValueError`` if the loop has no underdamped pair (:func:`analysis.underdamped_poles`).
 
     For the default system (KP 320, KD 0.96, KI 1.5, galil, T = 1 ms): 116.58 rad/s and
     0.1429 sampled, 114.34 rad/s and 0.1701 continuous (SPEC section 3).
