@@ -46,6 +46,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from types import MappingProxyType
 
 import control
 import numpy as np
@@ -104,6 +105,20 @@ class PaperFigures:
 
 PAPER = PaperFigures()
 TABLE_I = TableI()
+
+
+#: TrackPlant's friction of the paper's Figure 4 (the breakaway torque along the track, both
+#: directions), from the figures the paper prints, to their two digits: the direction split of
+#: 0.56 / 0.76 lb.in is an asymmetry (b - f)/(b + f) = 0.20 / 1.32 = 0.15; the location
+#: dependence is a sine, ``1 + ripple sin(2 pi x / period)``, of amplitude 0.855 / 0.76 - 1 = 0.12
+#: (the backward peak, "as big as 0.855" lb.in at 12.2 in, against the backward average). The
+#: sine and its period, 5 in, are an assumption: Figure 4's profile is not in the text (its points
+#: are one inch apart). With this period the backward maxima, 0.850 lb.in, lie at 1.25, 6.25,
+#: 11.25 and 16.25 in, the paper's one at 12.2 in. The identification log
+#: (:mod:`orchestrator.record`) and the report (:mod:`orchestrator.reproduce`) both use this one.
+FIGURE_4_FRICTION = MappingProxyType(
+    {"friction_asymmetry": 0.15, "friction_ripple": 0.12, "friction_ripple_period": 5.0 * INCH}
+)
 
 
 # --- parameter determination: arithmetic ---------------------------------------------------------
@@ -326,6 +341,23 @@ def loop_transfer_function(gains: Gains, chain: Chain = DEFAULT_CHAIN, sampled: 
     return control.tf(chain.loop_gain * np.polymul(num_g, rest), np.polymul(den_c, den_g), dt)
 
 
+#: relative size of the imaginary part below which a pole pair is a real pole split by rounding
+SPLIT_TOLERANCE = 1e-12
+
+
+def underdamped_poles(poles: np.ndarray, damping_ratios: np.ndarray) -> np.ndarray:
+    """Indices of the underdamped pole pairs: of each pair, the pole with the positive imaginary part.
+
+    A pair is underdamped when its imaginary part is more than rounding (``SPLIT_TOLERANCE`` times
+    ``max(1, |p|)``, in the plane of the poles) and its damping ratio is below 1 (a pair whose
+    ratio rounds to 1 is a real double pole). A sampled pole on the negative real axis, alone,
+    oscillates at the Nyquist frequency but is no pair: it is not counted.
+    """
+    poles = np.asarray(poles, dtype=complex)
+    split = poles.imag > SPLIT_TOLERANCE * np.maximum(1.0, np.abs(poles))
+    return np.flatnonzero(split & (np.asarray(damping_ratios) < 1.0))
+
+
 @dataclass(frozen=True)
 class ClosedLoop:
     """Closed-loop poles of the servo loop and their natural frequencies and damping ratios.
@@ -341,16 +373,22 @@ class ClosedLoop:
     damping_ratios: np.ndarray
 
     @property
+    def underdamped(self) -> np.ndarray:
+        """Indices of the underdamped pole pairs, one pole of each: see :func:`underdamped_poles`."""
+        return underdamped_poles(self.poles, self.damping_ratios)
+
+    @property
     def dominant(self) -> int:
-        """Index of the least damped pole with a positive imaginary part (else the slowest)."""
-        oscillatory = np.flatnonzero(self.poles.imag > 1e-12 * np.maximum(1.0, np.abs(self.poles)))
-        if oscillatory.size:
-            return int(oscillatory[np.argmin(self.damping_ratios[oscillatory])])
+        """Index of the dominant mode: the least damped underdamped pair's pole with the positive
+        imaginary part; the slowest pole if there is no underdamped pair."""
+        underdamped = self.underdamped
+        if underdamped.size:
+            return int(underdamped[np.argmin(self.damping_ratios[underdamped])])
         return int(np.argmin(self.natural_frequencies))
 
     @property
     def damping_ratio(self) -> float:
-        """Damping ratio of the dominant (least damped oscillatory) pole pair."""
+        """Damping ratio of the dominant (least damped underdamped) pole pair."""
         return float(self.damping_ratios[self.dominant])
 
     @property

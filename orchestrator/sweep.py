@@ -20,8 +20,9 @@ missing builds them under a file lock.
 The table (CSV, stdlib ``csv``, floats at full precision: the shortest text that reads back to
 the same double) is appended to, one flushed line per finished point, in the order the points
 finish; when every point is done it is rewritten sorted by the point index. A point is known by
-its ``point_id``, a digest of everything that determines its result: its index in the design,
-the parameter values, the base scenario's text, the experiment, the metric settings and the
+its ``point_id``, a digest of everything that determines its result, and nothing else (not its
+index: two points with the same content are one point, computed once): the parameter values,
+the base scenario's text, the experiment, the metric settings and the
 build identity of every FMU (:func:`orchestrator.build.module_name`: the slave's source, the
 build module, the pythonfmu version). Run again after an interruption, a sweep reads
 the table, keeps the finished points (a half-written last line is dropped) and computes only the
@@ -53,10 +54,10 @@ Sweep specification (TOML)::
 
     [sweep]
     design = "grid"            # "grid" (full factorial), "random", or "lhs" (Latin hypercube)
-    points = 64                # random / lhs: how many points
-    seed = 0                   # random / lhs: the same seed gives the same points (resume!)
-    scenario = "base.toml"     # optional base scenario (relative to this file); default: the
-                               # default system of orchestrator.system.default_system()
+    scenario = "../compliant_original.toml"   # optional base scenario (relative to this file);
+                               # default: the default system of orchestrator.system.default_system()
+    # points = 64              # random / lhs only: how many points (a grid refuses it)
+    # seed = 0                 # random / lhs only: the same seed gives the same points (resume!)
 
     [experiment]               # overrides of the base scenario's experiment
     stop_time = "auto"         # or seconds; "auto": the point's commanded completion (at the
@@ -71,9 +72,9 @@ Sweep specification (TOML)::
     "trajectory.shaper" = "zv"
 
     [factors."trajectory.shaper_frequency"]   # a factor: one table column
-    min = 90.0                 # a range (random/lhs: uniform in it; grid: `count` values)
-    max = 140.0
-    count = 11
+    min = 100.0                # a range (random/lhs: uniform in it; grid: `count` values, which
+    max = 130.0                # random and lhs refuse)
+    count = 4
     scale = "linear"           # or "log"
 
     [factors."servo.kd"]
@@ -82,9 +83,10 @@ Sweep specification (TOML)::
     [factors.friction]         # a label for a factor that sets several parameters at once
     set = ["plant.coulomb_friction", "plant.static_friction"]
     relative = true            # the value multiplies each parameter's base value
-    values = [0.8, 1.0, 1.2]
+    values = [0.8, 1.2]
 
-Every point is checked against the FMUs' model descriptions before anything runs (unknown
+This is the example of ``docs/sweeps.md`` (saved as ``scenarios/sweeps/example.toml``). Every
+point is checked against the FMUs' model descriptions before anything runs (unknown
 parameters, wrong types, steps that do not fit a sample time): a bad specification fails at
 once, with the point and parameter named.
 """
@@ -104,14 +106,14 @@ import socket
 import sys
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, astuple, dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType
 
 import numpy as np
 
 from fmus import MODELS
-from fmus.trajectory_generator import TrajectoryGenerator
+from fmus.trajectory_generator import TrajectoryGenerator, scurve_durations, shaper_impulses
 
 from .build import default_build_dir, ensure_built, module_name
 from .master import resolve_fmus, simulate
@@ -132,7 +134,7 @@ DESIGNS = ("grid", "random", "lhs")
 DEFAULT_POINT_TIMEOUT = 300.0  # s of wall time per point before it is recorded as failed
 AUTO_STOP_MARGIN = 0.05  # s after the residual-vibration window, for stop_time = "auto"
 _TIME_TOLERANCE = 1e-9  # fraction of a sample time within which two instants are equal
-_HORIZON = 120.0  # s: a command that has not completed by then is an error under "auto"
+_HORIZON = 120.0  # s from the start: a command that has not completed by then is an error under "auto"
 
 #: metrics at the primary tolerance (the trajectory's completion_tolerance); the same but
 #: final_error are repeated with the suffix _tolN for each extra tolerance of N counts
@@ -322,6 +324,15 @@ def load_sweep(path: str | Path) -> SweepSpec:
     design = sweep.get("design", "grid")
     if design not in DESIGNS:
         _fail(f"{path}: sweep.design", f"{design!r}; allowed: {', '.join(DESIGNS)}")
+    if design == "grid":
+        for key in ("points", "seed"):
+            if key in sweep:
+                _fail(
+                    f"{path}: sweep.{key}",
+                    "a grid design does not use it (it runs every combination of the factors' levels); "
+                    "allowed in [sweep] for a grid design: design, scenario ('points' and 'seed' are "
+                    "for the random and lhs designs)",
+                )
     points = sweep.get("points")
     if design != "grid" and (isinstance(points, bool) or not isinstance(points, int) or points < 1):
         _fail(
@@ -355,6 +366,13 @@ def load_sweep(path: str | Path) -> SweepSpec:
     for factor in parsed:
         if design == "grid" and factor.values is None and factor.count is None:
             _fail(f"{path}: factors.{factor.name}", "a grid design needs 'count' (or 'values') for a range")
+        if design != "grid" and factor.count is not None:
+            _fail(
+                f"{path}: factors.{factor.name}.count",
+                f"a {design} design does not use it (it draws uniformly in the range); allowed for a "
+                f"range in a {design} design: min, max, scale, set, relative ('count' is for the grid "
+                "design)",
+            )
     experiment = dict(data.get("experiment", {}))
     allowed = {"start_time", "stop_time", "step_size", "output_interval", "algorithm", "order"}
     if set(experiment) - allowed:
@@ -453,7 +471,6 @@ def make_points(
                 f"sweep point {first_index + i} ({_describe_values(point_values)}): {error}"
             ) from None
         identity_data = {
-            "index": first_index + i,
             "overrides": {k: overrides[k] for k in sorted(overrides)},
             "parameters": {k: spec.parameters[k] for k in sorted(spec.parameters)},
             "scenario": scenario_text,
@@ -524,6 +541,39 @@ def trajectory_parameters(system: System, instance: str = "trajectory") -> dict 
     return dict(component.parameters)
 
 
+def command_completion_time(
+    time: np.ndarray,
+    position: np.ndarray,
+    target: float,
+    tolerance: float,
+    move_start: float,
+    sample_time: float,
+) -> float | None:
+    """Motion completion of a sampled command (SPEC section 4), absolute [s].
+
+    The first sample, at or after ``move_start``, after which the command stays within
+    ``tolerance`` [m] of ``target`` to the end of the record; None if it does not end within it.
+    The one definition of the sweep's, the optimizer's and the report's completions from a command.
+    """
+    time = np.asarray(time)
+    eligible = time >= move_start - _TIME_TOLERANCE * sample_time
+    within = np.abs(np.asarray(position) - target) <= tolerance
+    return completion_time(time, eligible & within)
+
+
+def _command_settles(slave: TrajectoryGenerator) -> float:
+    """An instant [s] after which the command of ``slave`` moves only towards its target.
+
+    The raw S-curve has ended and every tap of a ZV/ZVD train has passed it: the command is on
+    the target from then on, or (the smoother) its deviation decays by ``e^(-T/tau)`` a sample.
+    """
+    durations = scurve_durations(slave.distance, slave.max_velocity, slave.max_acceleration, slave.max_jerk)
+    delay = 0.0
+    if slave.shaper in ("zv", "zvd"):
+        delay = shaper_impulses(slave.shaper, slave.shaper_frequency, slave.shaper_damping)[1][-1]
+    return slave.move_start + sum(durations) + delay + 2.0 * slave.sample_time
+
+
 def command_completions(
     parameters: Mapping,
     tolerances: Sequence[float | None],
@@ -532,9 +582,11 @@ def command_completions(
 ) -> list[float | None]:
     """Commanded completion times (absolute, s) of the trajectory with ``parameters``.
 
-    The slave class runs in-process, sample by sample. ``None`` in ``tolerances`` means the
-    slave's own ``done`` (its ``completion_tolerance``); a number [m] is a tolerance on the
-    position, with the same rule (the first sample at or after ``move_start`` within it).
+    The slave class runs in-process, sample by sample, from ``start_time`` for at most
+    ``horizon`` seconds. ``None`` in ``tolerances`` means the slave's own ``done`` (its
+    ``completion_tolerance``); a number [m] is a tolerance on the position, with the rule of
+    :func:`command_completion_time`. A completion is known once the command can no longer leave
+    the band (past :func:`_command_settles`); None if that is not so within the horizon.
     """
     slave = TrajectoryGenerator(instance_name="command")
     for name, value in parameters.items():
@@ -544,30 +596,40 @@ def command_completions(
     slave.exit_initialization_mode()
     target = slave.start_position + slave.distance
     T = slave.sample_time
-    found: list[float | None] = [None] * len(tolerances)
+    settled = _command_settles(slave)
+    times, positions, done = [], [], []
     k = 0
-    while True:
+    while k * T <= horizon * (1 + _TIME_TOLERANCE):
         t = start_time + k * T
-        if t >= slave.move_start - _TIME_TOLERANCE * T:
-            deviation = abs(slave.position - target)
-            for i, tolerance in enumerate(tolerances):
-                if found[i] is None and (slave.done if tolerance is None else deviation <= tolerance):
-                    found[i] = t
-        if all(x is not None for x in found) or t > horizon:
-            return found
+        times.append(t)
+        positions.append(slave.position)
+        done.append(slave.done)
+        deviation = abs(slave.position - target)
+        if t >= settled and all(slave.done if tol is None else deviation <= tol for tol in tolerances):
+            break
         slave.do_step(t, T)
         k += 1
+    else:
+        return [None] * len(tolerances)
+    return [
+        completion_time(np.array(times), np.array(done))
+        if tolerance is None
+        else command_completion_time(times, positions, target, tolerance, slave.move_start, T)
+        for tolerance in tolerances
+    ]
 
 
 def _completion_from_command(result, tolerance: float, trajectory: str = "trajectory") -> float | None:
-    """Motion completion for a position tolerance [m], from the recorded command."""
+    """Motion completion for a position tolerance [m], from the recorded command (absolute, s)."""
     move = result.parameters[trajectory]
-    target = move["start_position"] + move["distance"]
-    t = result.time
-    within = np.abs(result[f"{trajectory}.position"] - target) <= tolerance
-    eligible = within & (t >= move["move_start"] - _TIME_TOLERANCE * move["sample_time"])
-    done = np.maximum.accumulate(eligible)
-    return completion_time(t, done)
+    return command_completion_time(
+        result.time,
+        result[f"{trajectory}.position"],
+        move["start_position"] + move["distance"],
+        tolerance,
+        move["move_start"],
+        move["sample_time"],
+    )
 
 
 def point_metrics(result, window: float, extra_tolerances: Sequence[float], unshaped: Sequence) -> dict:
@@ -718,6 +780,11 @@ def _parse(text: str, column: str = ""):
         except ValueError:
             pass
     return text
+
+
+def _by_index(rows: Iterable[Mapping]) -> list[Mapping]:
+    """Rows sorted by their index; rows without one (an empty cell) last, in their order."""
+    return sorted(rows, key=lambda r: (r.get("index") is None, r.get("index") or 0))
 
 
 def read_table(path: str | Path) -> list[dict]:
@@ -876,7 +943,9 @@ def run_points(
 
     table = Path(table)
     columns = list(columns)
-    wanted = {p.point_id: p for p in points}
+    wanted: dict[str, Point] = {}
+    for point in points:  # a point listed twice (the same content) is one point: its first index
+        wanted.setdefault(point.point_id, point)
     rows: dict[str, dict] = {}
     if table.exists():
         header = _read_header(table)
@@ -897,13 +966,12 @@ def run_points(
         if retry_failed:
             rows = {key: row for key, row in rows.items() if row.get("status") != "error"}
     # rewrite: drops a half-written line and any failed rows to retry, keeps the order
-    ordered = sorted(rows.values(), key=lambda r: (r.get("index") is None, r.get("index")))
-    write_table(table, columns, ordered)
-    todo = [p.task for p in points if p.point_id not in rows]
+    write_table(table, columns, _by_index(rows.values()))
+    todo = [p.task for p in wanted.values() if p.point_id not in rows]
     workers = default_workers() if workers is None else workers
     if stall_timeout is None:
         stall_timeout = max([float(t["timeout"]) for t in todo], default=0.0) + 120.0
-    bar = tqdm(total=len(points), initial=len(points) - len(todo), desc=label, unit="point", disable=None)
+    bar = tqdm(total=len(wanted), initial=len(wanted) - len(todo), desc=label, unit="point", disable=None)
     try:
         with table.open("a", newline="") as handle:
             writer = csv.writer(handle, lineterminator="\n")
@@ -924,8 +992,7 @@ def run_points(
                     bar.update(1)
     finally:
         bar.close()
-    ordered = sorted(rows.values(), key=lambda r: r["index"])
-    write_table(table, columns, ordered)
+    write_table(table, columns, _by_index(rows.values()))
     return {key: rows[key] for key in wanted}
 
 
@@ -1037,7 +1104,10 @@ def optimize(
     increase with the worst-case vibration at most ``bound`` [m]. The vibration ranks as the
     encoder measures it (SPEC section 5), ties broken by the plant's continuous position, or
     (``rank_by = "plant"``) the other way round. Every co-simulation goes to ``table``
-    (resumable: a second run computes nothing it has).
+    (resumable: a second run computes nothing it has). A candidate that the table already holds
+    on every plant variant of this study (an earlier run's, with another bound or ranking) is
+    evaluated from it, so the answer is the best of everything computed for this study, not only
+    of what this run's search visits.
     """
     from . import shaping
 
@@ -1068,19 +1138,49 @@ def optimize(
     workers = default_workers() if workers is None else workers
     where = scheduler or (f"{workers} local worker process(es)" if workers else "this process, without Dask")
 
-    def run(candidates, client):
-        new = list(dict.fromkeys(c for c in candidates if c not in evaluated))
-        if not new:
-            return
-        pairs = [(c, v) for c in new for v in variants]
+    def points_of(candidates):
+        """The (candidate, variant) pairs and their points: a point the table holds keeps its
+        index there, the others are numbered on from the table's largest."""
+        pairs = [(c, v) for c in candidates for v in variants]
         values = [
             {**c.values(), "inertia": v.inertia, "damping": v.damping, "friction": v.friction}
             for c, v in pairs
         ]
-        first = sum(len(entries) for entries in evaluated.values())
-        points = make_points(spec, values, build_dir, timeout, first_index=first)
-        known = {str(r["point_id"]) for r in read_table(table)} if Path(table).exists() else set()
-        computed[0] += sum(p.point_id not in known for p in points)
+        known = _readable_table(table, columns)
+        indices = {str(r["point_id"]): r["index"] for r in known if isinstance(r.get("index"), int)}
+        following = itertools.count(1 + max(indices.values(), default=-1))
+        points = []
+        for point in make_points(spec, values, build_dir, timeout):
+            if point.point_id not in indices:
+                indices[point.point_id] = next(following)
+            index = indices[point.point_id]
+            points.append(replace(point, index=index, task={**point.task, "index": index}))
+        return pairs, points, known
+
+    def reuse():
+        """Every candidate that the table holds on every plant variant of this study (an earlier
+        run's, with other options): evaluated, so that the answer is the best of all of them."""
+        known = {str(r["point_id"]): r for r in _readable_table(table, columns)}
+        found = {_candidate(r) for r in known.values()} - {None}
+        if not found:
+            return 0
+        pairs, points, _ = points_of(sorted(found, key=astuple))
+        complete = set(found)
+        for (candidate, _), point in zip(pairs, points, strict=True):
+            if point.point_id not in known:
+                complete.discard(candidate)
+        for (candidate, variant), point in zip(pairs, points, strict=True):
+            if candidate in complete:
+                evaluated.setdefault(candidate, []).append((variant, known[point.point_id]))
+        return len(complete)
+
+    def run(candidates, client):
+        new = list(dict.fromkeys(c for c in candidates if c not in evaluated))
+        if not new:
+            return
+        pairs, points, known = points_of(new)
+        known = {str(r["point_id"]) for r in known}
+        computed[0] += len({p.point_id for p in points} - known)
         rows = run_points(
             points,
             table,
@@ -1097,6 +1197,7 @@ def optimize(
     def flat():
         return [(c, v, r) for c, entries in evaluated.items() for v, r in entries]
 
+    reused = reuse()
     with contextlib.ExitStack() as stack:
         if client is None and (workers or scheduler):
             client = stack.enter_context(dask_client(workers, scheduler))
@@ -1135,7 +1236,29 @@ def optimize(
         where=where,
         failures=failures,
         rank_by=rank_by,
+        reused=reused,
     )
+
+
+def _readable_table(table: str | Path, columns: Sequence[str]) -> list[dict]:
+    """The rows of ``table`` if it exists with these columns, else none (run_points refuses a
+    table with other columns)."""
+    table = Path(table)
+    if not table.exists() or _read_header(table) != list(columns):
+        return []
+    return read_table(table)
+
+
+def _candidate(row: Mapping):
+    """The optimizer's candidate of a table row, or None if the row names none."""
+    from .shaping import Candidate
+
+    names = ("smoother_time_constant", "shaper_frequency", "shaper_damping")
+    if row.get("shaper") not in ("none", "smoother", "zv", "zvd"):
+        return None
+    if not all(isinstance(row.get(n), (int, float)) and not isinstance(row.get(n), bool) for n in names):
+        return None
+    return Candidate(row["shaper"], *(float(row[n]) for n in names))
 
 
 # --- the optimize command --------------------------------------------------------------------------
@@ -1315,6 +1438,7 @@ __all__ = [
     "SweepSpec",
     "add_commands",
     "optimize",
+    "command_completion_time",
     "command_completions",
     "dask_client",
     "design_values",

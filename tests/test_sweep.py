@@ -376,6 +376,20 @@ BAD_SPECS = [
         "metrics.window: 0 must be > 0",
     ),
     ("[sweep]\n", 'needs at least one [factors."instance.parameter"] table'),
+    (
+        "[sweep]\ndesign = 'grid'\npoints = 64\n[factors.'servo.kd']\nvalues = [1.0]\n",
+        "sweep.points: a grid design does not use it (it runs every combination of the factors' "
+        "levels); allowed in [sweep] for a grid design: design, scenario",
+    ),
+    (
+        "[sweep]\nseed = 3\n[factors.'servo.kd']\nvalues = [1.0]\n",
+        "sweep.seed: a grid design does not use it",
+    ),
+    (
+        "[sweep]\ndesign = 'random'\npoints = 4\n[factors.'servo.kd']\nmin = 1.0\nmax = 2.0\ncount = 3\n",
+        "factors.servo.kd.count: a random design does not use it (it draws uniformly in the range); "
+        "allowed for a range in a random design: min, max, scale, set, relative",
+    ),
 ]
 
 
@@ -422,6 +436,31 @@ def test_the_example_sweep_loads_and_validates(build_dir):
     )
     points = sweep.make_points(spec)
     np.testing.assert_array_equal(len(points) >= 20, True, err_msg=f"{len(points)} points")
+
+
+def test_the_specification_example_of_the_docs_runs_as_written(build_dir, tmp_path, capsys):
+    # docs/sweeps.md: "runs as written when saved as scenarios/sweeps/example.toml"
+    import re
+    import shutil
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    docs = (root / "docs" / "sweeps.md").read_text()
+    section = docs.split("### The specification")[1]
+    example = re.search(r"```toml\n(.*?)```", section, flags=re.DOTALL).group(1)
+    (tmp_path / "scenarios" / "sweeps").mkdir(parents=True)
+    for scenario in (root / "scenarios").glob("*.toml"):
+        shutil.copy(scenario, tmp_path / "scenarios")
+    path = tmp_path / "scenarios" / "sweeps" / "example.toml"
+    path.write_text(example)
+    out = tmp_path / "example.csv"
+    np.testing.assert_array_equal(
+        main(["sweep", str(path), "--workers", "0", "--out", str(out)]), 0, err_msg="exit code"
+    )
+    printed = capsys.readouterr().out
+    assert "16 points (grid design over trajectory.shaper_frequency, servo.kd, friction), 16 ok" in printed
+    rows = sweep.read_table(out)
+    assert all(r["residual_vibration_end_effector"] is not None for r in rows), "the compliant plant"
 
 
 # --- the commands ----------------------------------------------------------------------------------------
@@ -556,4 +595,130 @@ def test_the_ranking_measure_can_be_the_plants_continuous_position():
         shaping.choose([a, b], "time", 2e-5, rank_by="plant").candidate.shaper_frequency,
         120.0,
         err_msg="a vibration bound on the plant's position",
+    )
+
+
+# --- motion completion from the command (SPEC section 4) -------------------------------------------
+
+
+def test_command_completion_is_the_first_sample_after_which_the_command_stays_within():
+    # A command that enters a 0.1 mm band at 0.3 s, leaves it over [0.4, 0.5) s (0.5 mm over) and is
+    # on the target from 0.5 s: SPEC section 4's completion is 0.5 s, the first entry is not.
+    from orchestrator import reproduce
+    from orchestrator.master import Result
+
+    time = np.arange(1001) * 1e-3
+    target, move_start = 0.1, 0.05
+    position = np.where(time < 0.3, target - 0.01 * (0.3 - time), target)
+    position = np.where((time >= 0.4 - 1e-9) & (time < 0.5 - 1e-9), target + 5e-4, position)
+    rows = np.zeros(len(time), dtype=[("time", float), ("trajectory.position", float)])
+    rows["time"], rows["trajectory.position"] = time, position
+    move = {"start_position": 0.0, "distance": target, "move_start": move_start, "sample_time": 1e-3}
+    command = Result(rows, parameters={"trajectory": move})
+    np.testing.assert_allclose(
+        [sweep._completion_from_command(command, 1e-4), reproduce.command_completion(command, 1e-4)],
+        [0.5, 0.5 - move_start],
+        rtol=1e-12,
+        err_msg="the sweep's (absolute) and the report's (from the move start)",
+    )
+
+
+def test_command_completions_follow_the_start_time():
+    # The paper's move, replayed from the slave class: started at 200 s it completes 200 s later.
+    move = {**default_system().component("trajectory").parameters, "move_start": 0.0}
+    count = 0.57755e-3 * 0.0254  # m per encoder count (SPEC section 2)
+    tolerances = [None, 1 * count, 10 * count]
+    at_zero = sweep.command_completions(move, tolerances)
+    later = sweep.command_completions({**move, "move_start": 200.0}, tolerances, start_time=200.0)
+    assert None not in at_zero and None not in later, (at_zero, later)
+    np.testing.assert_allclose(np.subtract(later, 200.0), at_zero, atol=1e-9, err_msg="shifted by 200 s")
+    # and the horizon counts from the start: a 0.5 s horizon is too short for a 0.88 s move
+    for start in (0.0, 200.0):
+        short = sweep.command_completions({**move, "move_start": start}, tolerances, start, horizon=0.5)
+        np.testing.assert_array_equal(short, [None] * 3, err_msg=f"start {start} s")
+
+
+def test_a_table_row_without_an_index_is_kept_and_sorted_last(tmp_path):
+    # a row of the table with an empty index (a table written by hand, or by another tool)
+    columns = sweep.table_columns(["a"], ())
+    table = tmp_path / "table.csv"
+    rows = [
+        {"index": None, "point_id": "foreign", "a": 2.0, "status": "ok", "error": ""},
+        {"index": 0, "point_id": "p0", "a": 1.0, "status": "ok", "error": ""},
+    ]
+    sweep.write_table(table, columns, rows)
+    point = sweep.Point(
+        0, {"a": 1.0}, {}, {"index": 0, "point_id": "p0", "values": {"a": 1.0}, "timeout": 1.0}
+    )
+    got = sweep.run_points([point], table, columns, workers=0, keep_other=True)
+    np.testing.assert_array_equal(list(got), ["p0"], err_msg="the point's row, from the table")
+    np.testing.assert_array_equal(
+        [r["point_id"] for r in sweep.read_table(table)], ["p0", "foreign"], err_msg="sorted, None last"
+    )
+
+
+# --- the optimizer's table: points known by their content ------------------------------------------
+
+
+def test_a_point_is_known_by_its_content_not_by_its_index(build_dir):
+    spec = sweep.SweepSpec((sweep.Factor("servo.kd", ("servo.kd",), values=(0.96,)),))
+    values = [{"servo.kd": 0.96}, {"servo.kd": 1.92}]
+    first = sweep.make_points(spec, values)
+    later = sweep.make_points(spec, values[::-1], first_index=7)
+    np.testing.assert_array_equal(
+        [p.point_id for p in later],
+        [p.point_id for p in first[::-1]],
+        err_msg="the same points, other indices",
+    )
+    assert first[0].point_id != first[1].point_id
+
+
+def _optimize(table, monkeypatch, candidates, **options):
+    """sweep.optimize on the nominal plant, one tolerance, no refinement, the given grid."""
+    from orchestrator import shaping
+
+    monkeypatch.setattr(shaping, "candidate_grid", lambda mode, quick=False: candidates(mode))
+    return sweep.optimize(table, uncertainty=0.0, tolerances=(), refinements=0, workers=0, **options)
+
+
+def _zv(mode):
+    return Candidate("zv", 0.0, mode.frequency, mode.damping)
+
+
+@pytest.mark.fmu
+def test_runs_with_other_options_reuse_the_table_and_keep_its_index_unique(build_dir, tmp_path, monkeypatch):
+    table = tmp_path / "optimize.csv"
+    first = _optimize(table, monkeypatch, lambda mode: [Candidate("none"), Candidate("smoother", 0.05)])
+    np.testing.assert_array_equal(first.computed, 2, err_msg="a new table: both computed")
+    # another grid and another ranking: the smoother's point is the same point
+    second = _optimize(
+        table, monkeypatch, lambda mode: [Candidate("smoother", 0.05), _zv(mode)], rank_by="plant"
+    )
+    np.testing.assert_array_equal(second.computed, 1, err_msg="only the ZV point is new")
+    rows = sweep.read_table(table)
+    np.testing.assert_array_equal(sorted(r["index"] for r in rows), [0, 1, 2], err_msg="one index a point")
+    np.testing.assert_array_equal(len({r["point_id"] for r in rows}), 3, err_msg="one row a point")
+    third = _optimize(table, monkeypatch, lambda mode: [Candidate("none"), _zv(mode)], rank_by="plant")
+    np.testing.assert_array_equal(third.computed, 0, err_msg="all in the table")
+
+
+@pytest.mark.fmu
+def test_the_answer_is_the_best_candidate_the_table_holds_for_the_study(build_dir, tmp_path, monkeypatch):
+    table = tmp_path / "optimize.csv"
+    first = _optimize(table, monkeypatch, lambda mode: [Candidate("none"), _zv(mode)])
+    zv = next(s for s in first.summaries[""] if s.candidate.shaper == "zv")
+
+    # a later search that does not visit the ZV candidate, bounded on the vibration
+    def smoother_only(mode):
+        return [Candidate("smoother", 0.05)]
+
+    loose = _optimize(table, monkeypatch, smoother_only, objective="time", bound=1.0)
+    tau = next(s for s in loose.summaries[""] if s.candidate.shaper == "smoother")
+    assert zv.worst_vibration < tau.worst_vibration, (zv, tau)
+    assert zv.motion_time_increase < tau.motion_time_increase, (zv, tau)
+    bound = (zv.worst_vibration + tau.worst_vibration) / 2  # ZV within it, tau = 0.05 s not
+    study = _optimize(table, monkeypatch, smoother_only, objective="time", bound=bound)
+    np.testing.assert_array_equal(study.computed, 0, err_msg="nothing new")
+    np.testing.assert_array_equal(
+        study.optimum().candidate, zv.candidate, err_msg="the ZV point of the first run, from the table"
     )
