@@ -118,7 +118,7 @@ from fmus.trajectory_generator import TrajectoryGenerator, scurve_durations, sha
 from .build import default_build_dir, ensure_built, module_name
 from .master import resolve_fmus, simulate
 from .metrics import DEFAULT_WINDOW, completion_time, residual_vibration, result_metrics, settling_time
-from .results import MM, atomic_path
+from .results import MM, replacing
 from .system import (
     Experiment,
     ScenarioError,
@@ -806,16 +806,11 @@ def _read_header(path: Path) -> list[str] | None:
 
 def write_table(path: Path, columns: Sequence[str], rows: Iterable[Mapping]) -> Path:
     """Write a whole table atomically."""
-    partial = atomic_path(path)
-    try:
-        with partial.open("w", newline="") as handle:
-            writer = csv.writer(handle, lineterminator="\n")
-            writer.writerow(columns)
-            for row in rows:
-                writer.writerow([_format(row.get(c)) for c in columns])
-        partial.replace(path)
-    finally:
-        partial.unlink(missing_ok=True)
+    with replacing(path) as partial, partial.open("w", newline="") as handle:
+        writer = csv.writer(handle, lineterminator="\n")
+        writer.writerow(columns)
+        for row in rows:
+            writer.writerow([_format(row.get(c)) for c in columns])
     return path
 
 
