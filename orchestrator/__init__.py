@@ -2,30 +2,40 @@
 
 >>> from orchestrator import default_system, Experiment, simulate
 >>> result = simulate(default_system(), Experiment(stop_time=1.5))  # builds the FMUs if needed
+
+The names below are imported when first used (PEP 562), so that ``import orchestrator`` (and the
+command line's ``--help``) does not load numpy and fmpy.
 """
+
+import importlib
 
 __version__ = "0.1.0"
 
-from .master import Result, SimulationError, simulate  # noqa: E402
-from .system import (  # noqa: E402
-    Component,
-    Connection,
-    Experiment,
-    ScenarioError,
-    System,
-    default_system,
-    load_scenario,
-)
+#: public name -> the module that defines it
+_EXPORTS = {
+    "Component": "system",
+    "Connection": "system",
+    "Experiment": "system",
+    "System": "system",
+    "default_system": "system",
+    "load_scenario": "system",
+    "Result": "master",
+    "simulate": "master",
+    "ScenarioError": "errors",
+    "SimulationError": "errors",
+    "RobotrackError": "errors",
+}
 
-__all__ = [
-    "Component",
-    "Connection",
-    "Experiment",
-    "Result",
-    "ScenarioError",
-    "SimulationError",
-    "System",
-    "default_system",
-    "load_scenario",
-    "simulate",
-]
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name):
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_EXPORTS))

@@ -54,7 +54,8 @@ from scipy.optimize import brentq
 
 from fmus.track_plant import DEFAULT_DAMPING, DEFAULT_INERTIA
 
-from .master import Result, parameter_values, resolve_fmus, simulate
+from .catalogue import resolve_fmus
+from .master import Result, parameter_values, simulate
 from .system import Component, Experiment, System, default_system, model_info
 
 LB_IN = 0.1129848290276167  # N.m per lb.in (SPEC section 2)

@@ -41,6 +41,7 @@ from pythonfmu import Fmi2Slave, FmuBuilder
 from fmus import FMU_DIR, MODELS
 
 from . import __version__
+from .errors import BuildError
 from .results import replacing
 
 DEFAULT_BUILD_DIR = Path("build") / "fmus"
@@ -79,10 +80,6 @@ _FIXED_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 # pythonfmu's builder changes process-wide state (sys.path, sys.modules): one build at a time
 _BUILD_LOCK = threading.Lock()
 _GUID_NAMESPACE = uuid.UUID("6f1d3c2a-5b8e-4f0a-9c7d-2e4b6a8c0d1f")  # robotrack's own namespace
-
-
-class BuildError(RuntimeError):
-    """An FMU could not be built from its source."""
 
 
 def slave_class(source: Path) -> type[Fmi2Slave]:

@@ -69,13 +69,12 @@ from fmpy.fmi2 import (
 )
 from fmpy.logging import addLoggerProxy
 
-from .build import ensure_built
+from .catalogue import resolve_fmus
+from .errors import InitializationWarning, SimulationError
 from .system import (
-    BUILTIN_MODELS,
     Component,
     Experiment,
     ModelInfo,
-    ScenarioError,
     StepSizeWarning,
     System,
     gauss_seidel_order,
@@ -113,21 +112,6 @@ class Result:
     @property
     def columns(self) -> tuple[str, ...]:
         return self.rows.dtype.names
-
-
-class SimulationError(RuntimeError):
-    """An FMI call returned a status other than OK (or the master could not go on)."""
-
-    def __init__(self, message: str, component: str, call: str, time: float, status: str, log=()):
-        details = "".join(f"\n  {component} logged: {line}" for line in log)
-        super().__init__(f"{component}: {call} at t = {time!r} s returned {status}: {message}{details}")
-        self.component, self.call, self.time, self.status = component, call, time, status
-        self.log = list(log)
-        self.result: Result | None = None
-
-
-class InitializationWarning(UserWarning):
-    """The initial values could not be exchanged in dependency order (an algebraic loop)."""
 
 
 class _LogRouter:
@@ -292,25 +276,6 @@ class _Instance:
                 self.fmu.fmi2FreeInstance(self.fmu.component)
                 self.instantiated = False
         self.fmu.freeLibrary()
-
-
-def resolve_fmus(system: System, build_dir: Path | None = None) -> dict[str, Path]:
-    """Map each component to its FMU file, building the built-in models where needed."""
-    paths = {}
-    builtin = [c for c in system.components if isinstance(c.fmu, str) and c.fmu in BUILTIN_MODELS]
-    built = ensure_built(build_dir, sorted({c.fmu for c in builtin})) if builtin else {}
-    for component in system.components:
-        if isinstance(component.fmu, str) and component.fmu in BUILTIN_MODELS:
-            paths[component.name] = built[component.fmu]
-        else:
-            path = Path(component.fmu)
-            if path.suffix != ".fmu":
-                raise ScenarioError(
-                    f"component {component.name}: fmu = {str(component.fmu)!r} is neither a built-in model "
-                    f"({', '.join(BUILTIN_MODELS)}) nor a path to an .fmu file"
-                )
-            paths[component.name] = path
-    return paths
 
 
 def simulate(

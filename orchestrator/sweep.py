@@ -116,7 +116,8 @@ from fmus import MODELS
 from fmus.trajectory_generator import TrajectoryGenerator, scurve_durations, shaper_impulses
 
 from .build import default_build_dir, ensure_built, module_name
-from .master import resolve_fmus, simulate
+from .catalogue import resolve_fmus
+from .master import simulate
 from .metrics import DEFAULT_WINDOW, completion_time, residual_vibration, result_metrics, settling_time
 from .results import MM, replacing
 from .system import (

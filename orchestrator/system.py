@@ -39,6 +39,8 @@ from types import MappingProxyType
 
 from fmpy import read_model_description
 
+from .errors import ScenarioError, StepSizeWarning  # noqa: F401 (StepSizeWarning: re-exported)
+
 ALGORITHMS = ("gauss-seidel", "jacobi")
 #: variable types that a connection may carry (the master exchanges these every step)
 CONNECTABLE = ("Real", "Integer", "Boolean")
@@ -46,14 +48,6 @@ INCH = 0.0254  # m
 #: built-in model names that a scenario may use instead of a path
 BUILTIN_MODELS = ("TrackPlant", "ServoChain", "TrajectoryGenerator", "CompliantTrackPlant")
 _RELATIVE_TOLERANCE = 1e-9  # for "is an integer multiple of" checks on times
-
-
-class ScenarioError(ValueError):
-    """A system, experiment or scenario file that cannot run; the message says what and where."""
-
-
-class StepSizeWarning(UserWarning):
-    """The communication step is not a whole fraction of a sampled component's sample time."""
 
 
 Value = float | int | bool | str

@@ -138,7 +138,7 @@ SCENARIOS = __import__("pathlib").Path(__file__).resolve().parent.parent / "scen
 @pytest.mark.parametrize("name", sorted(p.name for p in SCENARIOS.glob("*.toml")))
 def test_shipped_scenarios_load_and_validate(build_dir, name):
     from orchestrator import load_scenario
-    from orchestrator.master import resolve_fmus
+    from orchestrator.catalogue import resolve_fmus
     from orchestrator.system import model_info, validate
 
     system, experiment = load_scenario(SCENARIOS / name)

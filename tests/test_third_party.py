@@ -47,7 +47,7 @@ from fmus import SOURCES
 from orchestrator import Component, Experiment, System, default_system, simulate
 from orchestrator.build import build_fmu, module_name
 from orchestrator.cli import main
-from orchestrator.export import PARAMETER_SET, write_container, write_osp, write_ssp
+from orchestrator.interop.export import PARAMETER_SET, write_container, write_osp, write_ssp
 from orchestrator.system import StepSizeWarning, gauss_seidel_order, model_info
 
 HOSTS = Path(__file__).parent / "hosts"
@@ -321,7 +321,7 @@ def libpython() -> str:
 
 def c_host_config(system, experiment: Experiment, folder: Path) -> Path:
     """The host's configuration: the extracted FMUs, start values, connections, what to record."""
-    from orchestrator.master import resolve_fmus
+    from orchestrator.catalogue import resolve_fmus
 
     paths = resolve_fmus(system)
     models = {name: model_info(path) for name, path in paths.items()}
@@ -503,7 +503,7 @@ def test_crosscheck_layout_validates_and_each_fmu_alone_reproduces_its_reference
 @pytest.fixture(scope="module")
 def fmi3_dir(build_dir, tmp_path_factory) -> Path:
     """The FMI 3.0 FMUs, built here (building imports their Python classes, not their binaries)."""
-    from orchestrator.fmi3 import build_all
+    from orchestrator.interop.fmi3 import build_all
 
     folder = tmp_path_factory.mktemp("fmi3")
     build_all(folder)

@@ -8,7 +8,7 @@ String), with the same name, causality, variability, description and SI unit, wh
 and setter read and write the core's attribute; every FMI call is handed to the core's method
 of the same meaning. Nothing is computed here.
 
-``orchestrator.fmi3`` writes the FMU's script: a subclass of this facade and of
+``orchestrator.interop.fmi3`` writes the FMU's script: a subclass of this facade and of
 ``pythonfmu3.Fmi3Slave`` that names the core class, the model name and the unit definitions.
 
 Runtime: the standard library, pythonfmu3 and pythonfmu (the core's base class), all packed

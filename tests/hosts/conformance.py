@@ -131,7 +131,7 @@ def run_c_host(executable: Path, folder: Path, points: np.ndarray) -> dict:
     from fmpy import extract
 
     from orchestrator import default_system
-    from orchestrator.master import resolve_fmus
+    from orchestrator.catalogue import resolve_fmus
     from orchestrator.system import gauss_seidel_order, model_info
 
     system = default_system()
@@ -189,8 +189,8 @@ IMPORTERS = [
 
 def matrix(stop_time: float, folder: Path) -> list[dict]:
     from orchestrator import Experiment, default_system
-    from orchestrator.export import write_container, write_ssp
-    from orchestrator.fmi3 import build_all
+    from orchestrator.interop.export import write_container, write_ssp
+    from orchestrator.interop.fmi3 import build_all
 
     cells = []
 

@@ -90,7 +90,7 @@ def run_fmpy(case, faulty, ssp):
     import numpy as np
     from fmpy import simulate_fmu
 
-    from orchestrator.master import resolve_fmus
+    from orchestrator.catalogue import resolve_fmus
 
     the_system = system(case, faulty)
     name = "plant" if case in ("nan-input", "bad-parameter") else "faulty"
@@ -161,7 +161,7 @@ def run_libcosim(case, faulty, ssp):
 def run_ecos(case, faulty, ssp):
     from ecospy import EcosLib, EcosSimulation
 
-    from orchestrator.export import PARAMETER_SET
+    from orchestrator.interop.export import PARAMETER_SET
 
     EcosLib.set_log_level("warn")
     simulation = EcosSimulation(ssp_path=ssp, step_size=STEP)
@@ -220,7 +220,7 @@ def describe(case: str, run: dict) -> str:
 def measure(folder: Path) -> list[dict]:
     from orchestrator import Experiment
     from orchestrator.build import build_fmu
-    from orchestrator.export import write_ssp
+    from orchestrator.interop.export import write_ssp
 
     faulty = build_fmu(SLAVE, folder / "faulty")
     cells = []

@@ -13,7 +13,7 @@ TOOL and SOURCE:
 - ``fmpy-container``: ``fmpy.simulate_fmu`` on SOURCE, an FMU written by ``robotrack export
   container``;
 - ``fmpy-fmi3``: ``fmpy.simulate_fmu`` on each FMI 3.0 FMU in SOURCE, a folder written by
-  ``orchestrator.fmi3.build_all``, closed in a loop by :mod:`orchestrator.fmi3`'s master;
+  ``orchestrator.interop.fmi3.build_all``, closed in a loop by :mod:`orchestrator.interop.fmi3`'s master;
 - ``ecos-ssp``: Ecos (``ecospy``, a C++ co-simulation engine) on an .ssp file, initialised with
   the one parameter set name that ``robotrack export ssp`` gives every component;
 - ``fmpy-fmu``: each FMU of the default system alone under ``fmpy.simulate_fmu`` (open loop),
@@ -101,7 +101,7 @@ def libcosim_code(source: str, stop_time: float, step_size: float) -> dict:
     from libcosimpy.CosimSlave import CosimLocalSlave
 
     from orchestrator import default_system, load_scenario
-    from orchestrator.master import resolve_fmus
+    from orchestrator.catalogue import resolve_fmus
     from orchestrator.system import model_info
 
     system = default_system() if source == "default" else load_scenario(source)[0]
@@ -170,7 +170,7 @@ def fmpy_container(source: str, stop_time: float, step_size: float) -> dict:
 
 
 def fmpy_fmi3(source: str, stop_time: float, step_size: float) -> dict:
-    from orchestrator.fmi3 import simulate_fmi3
+    from orchestrator.interop.fmi3 import simulate_fmi3
 
     return simulate_fmi3(Path(source), stop_time, step_size, COLUMNS)
 
@@ -178,7 +178,7 @@ def fmpy_fmi3(source: str, stop_time: float, step_size: float) -> dict:
 def ecos_ssp(source: str, stop_time: float, step_size: float) -> dict:
     from ecospy import EcosLib, EcosSimulation
 
-    from orchestrator.export import PARAMETER_SET
+    from orchestrator.interop.export import PARAMETER_SET
 
     EcosLib.set_log_level("warn")
     simulation = EcosSimulation(ssp_path=source, step_size=step_size)
@@ -203,7 +203,7 @@ def fmpy_fmu(source: str, stop_time: float, step_size: float) -> dict:
     from fmpy import simulate_fmu
 
     from orchestrator import Experiment, default_system, simulate
-    from orchestrator.master import resolve_fmus
+    from orchestrator.catalogue import resolve_fmus
 
     system = default_system() if source == "default" else None
     with warnings.catch_warnings():

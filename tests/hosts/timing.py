@@ -31,7 +31,7 @@ from test_third_party import c_host_config, differences, libpython  # noqa: E402
 
 from orchestrator import Experiment, default_system, simulate  # noqa: E402
 from orchestrator.build import ensure_built  # noqa: E402
-from orchestrator.export import write_container, write_osp, write_ssp  # noqa: E402
+from orchestrator.interop.export import write_container, write_osp, write_ssp  # noqa: E402
 
 T = 1e-3
 
@@ -89,7 +89,7 @@ def main() -> None:
             result = child(tool, source, folder, stop, step)
             rows.append((label, step, result["elapsed"], *differences(result, reference, step)[:2]))
 
-        from orchestrator.fmi3 import build_all
+        from orchestrator.interop.fmi3 import build_all
 
         build_all(folder / "fmi3")
         result = child("fmpy-fmi3", folder / "fmi3", folder, stop, T)

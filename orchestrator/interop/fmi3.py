@@ -38,13 +38,13 @@ import pythonfmu3
 
 from fmus import FMU_DIR, SOURCES
 
-from .build import SUPPORT, UNITS, module_name, slave_class, slave_modules, write_zip
-from .system import Experiment, default_system, gauss_seidel_order
+from ..build import SUPPORT, UNITS, module_name, slave_class, slave_modules, write_zip
+from ..system import Experiment, default_system, gauss_seidel_order
 
 FACADE = FMU_DIR / "fmi3" / "facade.py"
 _TOKEN_NAMESPACE = uuid.UUID("0b7c4f5e-3a91-4d2e-8f60-9e1d2c3b4a59")  # robotrack's FMI 3.0 tokens
 
-_SCRIPT = '''"""{model} as an FMI 3.0 co-simulation FMU: written by orchestrator.fmi3, do not edit.
+_SCRIPT = '''"""{model} as an FMI 3.0 co-simulation FMU: written by orchestrator.interop.fmi3, do not edit.
 
 The FMI 2.0 slave class {model} (fmus/{stem}.py, packed as {core}.py) behind the FMI 3.0
 facade of fmus/fmi3/facade.py (packed as {facade}.py).
@@ -169,7 +169,7 @@ def simulate_fmi3(
     from fmpy import extract, read_model_description
     from fmpy.fmi3 import FMU3Slave
 
-    from .system import model_info
+    from ..system import model_info
 
     system = default_system() if system is None else system
     fmi2 = {c.name: model_info(_fmi2_path(c.fmu)) for c in system.components}
@@ -226,8 +226,8 @@ def simulate_fmi3(
 
 
 def _fmi2_path(fmu) -> Path:
-    from .master import resolve_fmus
-    from .system import Component, System
+    from ..catalogue import resolve_fmus
+    from ..system import Component, System
 
     return resolve_fmus(System((Component("x", fmu),), ()))["x"]
 

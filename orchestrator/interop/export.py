@@ -52,11 +52,12 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .build import write_zip
-from .master import resolve_fmus, simulate
-from .results import replacing, write_text
-from .system import (
+from .. import __version__
+from ..build import write_zip
+from ..catalogue import resolve_fmus
+from ..master import simulate
+from ..results import replacing, write_text
+from ..system import (
     Experiment,
     ModelInfo,
     ScenarioError,
@@ -583,7 +584,7 @@ def _describe_step(path: Path, experiment: Experiment, note: str) -> None:
     print(f"{path}: stop time {experiment.stop_time:g} s, communication step {step:g} s ({note})")
 
 
-def _command_ssp(args) -> int:
+def command_ssp(args) -> int:
     system, experiment = _system(args)
     target = write_ssp(system, experiment, args.output, step_size=args.step_size)
     with zipfile.ZipFile(target) as archive:
@@ -599,7 +600,7 @@ def _command_ssp(args) -> int:
     return 0
 
 
-def _command_osp(args) -> int:
+def command_osp(args) -> int:
     system, experiment = _system(args)
     target = write_osp(system, experiment, args.output, step_size=args.step_size)
     step = float(ET.parse(target).getroot().findtext(f"{{{OSP_NS}}}BaseStepSize"))
@@ -608,7 +609,7 @@ def _command_osp(args) -> int:
     return 0
 
 
-def _command_container(args) -> int:
+def command_container(args) -> int:
     system, experiment = _system(args)
     target = write_container(system, experiment, args.output, step_size=args.step_size)
     step = args.step_size if args.step_size is not None else experiment.step_size
@@ -617,48 +618,8 @@ def _command_container(args) -> int:
     return 0
 
 
-def _command_crosscheck(args) -> int:
+def command_crosscheck(args) -> int:
     folders = write_crosscheck(args.output, stop_time=args.stop_time if args.stop_time is not None else 2.0)
     for folder in folders:
         print(folder)
     return 0
-
-
-def add_commands(subparsers) -> None:
-    """Register ``robotrack export {ssp,osp,container,crosscheck}``."""
-    export = subparsers.add_parser(
-        "export", help="export the system for third-party tools: SSP, OSP, FMU container, FMI cross-check"
-    )
-    formats = export.add_subparsers(dest="format", required=True)
-
-    def system_arguments(parser, step_help):
-        parser.add_argument(
-            "scenario", nargs="?", help="TOML scenario file (default: the built-in robot track)"
-        )
-        parser.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE",
-                            help="override a parameter (SI), e.g. servo.kd=1.92; repeatable")  # fmt: skip
-        parser.add_argument("--step-size", type=float, help=step_help)
-        parser.add_argument("--stop-time", type=float, help="stop time of the DefaultExperiment [s]")
-
-    jacobi_step = "communication step [s] (default: the smallest sample_time / 10, for Jacobi importers)"
-    ssp = formats.add_parser("ssp", help="an SSP 1.0 package (SystemStructure.ssd, FMUs under resources/)")
-    ssp.add_argument("output", metavar="OUT.ssp")
-    system_arguments(ssp, jacobi_step)
-    ssp.set_defaults(handler=_command_ssp)
-
-    osp = formats.add_parser("osp", help="libcosim's OspSystemStructure.xml with the FMUs, in a folder")
-    osp.add_argument("output", metavar="DIR")
-    system_arguments(osp, jacobi_step)
-    osp.set_defaults(handler=_command_osp)
-
-    container = formats.add_parser("container", help="the closed loop as one FMU (FMU container)")
-    container.add_argument("output", metavar="OUT.fmu")
-    system_arguments(container, "internal step [s] (default: the scenario's step, 1 ms)")
-    container.set_defaults(handler=_command_container)
-
-    crosscheck = formats.add_parser(
-        "crosscheck", help="the FMUs in the FMI Cross-Check layout, with references"
-    )
-    crosscheck.add_argument("output", metavar="DIR")
-    crosscheck.add_argument("--stop-time", type=float, help="length of the reference runs [s] (default 2)")
-    crosscheck.set_defaults(handler=_command_crosscheck)

@@ -1,0 +1,54 @@
+"""robotrack's errors and warnings, in one hierarchy, importable without numpy or fmpy.
+
+Every error the project raises on purpose is a :class:`RobotrackError`; the command line maps
+them to exit codes in one place (:func:`exit_code`): 2 for input that cannot run (nothing was
+done), 1 for a failure during the work.
+"""
+
+from __future__ import annotations
+
+
+class RobotrackError(Exception):
+    """Base of every error robotrack raises on purpose; the message says what and where."""
+
+    #: the command line's exit status for this error
+    exit_status = 1
+
+
+class ScenarioError(RobotrackError, ValueError):
+    """A system, experiment or scenario file that cannot run; the message says what and where."""
+
+    exit_status = 2
+
+
+class BuildError(RobotrackError, RuntimeError):
+    """An FMU could not be built from its source."""
+
+    exit_status = 2
+
+
+class SimulationError(RobotrackError, RuntimeError):
+    """An FMI call returned a status other than OK (or the master could not go on).
+
+    ``result`` holds the rows computed before the failure (an ``orchestrator.master.Result``).
+    """
+
+    def __init__(self, message: str, component: str, call: str, time: float, status: str, log=()):
+        details = "".join(f"\n  {component} logged: {line}" for line in log)
+        super().__init__(f"{component}: {call} at t = {time!r} s returned {status}: {message}{details}")
+        self.component, self.call, self.time, self.status = component, call, time, status
+        self.log = list(log)
+        self.result = None
+
+
+class StepSizeWarning(UserWarning):
+    """The communication step is not a whole fraction of a sampled component's sample time."""
+
+
+class InitializationWarning(UserWarning):
+    """The initial values could not be exchanged in dependency order (an algebraic loop)."""
+
+
+def exit_code(error: BaseException) -> int:
+    """The command line's exit status for ``error``: its class's, 1 for anything else."""
+    return getattr(error, "exit_status", 1)

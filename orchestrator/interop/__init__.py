@@ -1,0 +1,42 @@
+"""Interop: the robot track for other co-simulation tools.
+
+- :mod:`.export`: SSP 1.0 packages, libcosim's OSP files, the closed loop as one FMU (FMU
+  container), the FMI Cross-Check layout (``robotrack export ...``);
+- :mod:`.fmi3`: the components as FMI 3.0 FMUs (``robotrack build --fmi-version 3``) and a loop
+  that runs them on fmpy.
+
+docs/third-party.md says, tool by tool, how to import the FMUs and what was measured.
+"""
+
+from ..commands import lazy, system_arguments
+
+
+def add_commands(subparsers) -> None:
+    """Register ``robotrack export {ssp,osp,container,crosscheck}``."""
+    export = subparsers.add_parser(
+        "export", help="export the system for third-party tools: SSP, OSP, FMU container, FMI cross-check"
+    )
+    formats = export.add_subparsers(dest="format", required=True)
+    jacobi_step = "communication step [s] (default: the smallest sample_time / 10, for Jacobi importers)"
+    stop = "stop time of the DefaultExperiment [s]"
+    ssp = formats.add_parser("ssp", help="an SSP 1.0 package (SystemStructure.ssd, FMUs under resources/)")
+    ssp.add_argument("output", metavar="OUT.ssp")
+    system_arguments(ssp, jacobi_step, stop)
+    ssp.set_defaults(handler=lazy(f"{__name__}.export", "command_ssp"))
+
+    osp = formats.add_parser("osp", help="libcosim's OspSystemStructure.xml with the FMUs, in a folder")
+    osp.add_argument("output", metavar="DIR")
+    system_arguments(osp, jacobi_step, stop)
+    osp.set_defaults(handler=lazy(f"{__name__}.export", "command_osp"))
+
+    container = formats.add_parser("container", help="the closed loop as one FMU (FMU container)")
+    container.add_argument("output", metavar="OUT.fmu")
+    system_arguments(container, "internal step [s] (default: the scenario's step, 1 ms)", stop)
+    container.set_defaults(handler=lazy(f"{__name__}.export", "command_container"))
+
+    crosscheck = formats.add_parser(
+        "crosscheck", help="the FMUs in the FMI Cross-Check layout, with references"
+    )
+    crosscheck.add_argument("output", metavar="DIR")
+    crosscheck.add_argument("--stop-time", type=float, help="length of the reference runs [s] (default 2)")
+    crosscheck.set_defaults(handler=lazy(f"{__name__}.export", "command_crosscheck"))
