@@ -44,20 +44,20 @@ from pathlib import Path
 import common
 import numpy as np
 
-from orchestrator import sweep
 from orchestrator.build import ensure_built
 from orchestrator.master import simulate
 from orchestrator.metrics import result_metrics
+from orchestrator.studies import design, runner
 from orchestrator.system import Experiment, default_system
 
 CASES = ("plain loop", "sweep, no Dask", "Dask, 1 worker", "Dask, 2 workers")
 WARM_UP_POINTS = 2  # per cluster: the workers' imports, before the timed points
 
 
-def spec_for(n: int, stop_time: float) -> sweep.SweepSpec:
+def spec_for(n: int, stop_time: float) -> design.SweepSpec:
     taus = tuple(np.linspace(0.0, 0.1, n).tolist())
-    factor = sweep.Factor("trajectory.smoother_time_constant", ("trajectory.smoother_time_constant",), taus)
-    return sweep.SweepSpec((factor,), experiment={"stop_time": stop_time})
+    factor = design.Factor("trajectory.smoother_time_constant", ("trajectory.smoother_time_constant",), taus)
+    return design.SweepSpec((factor,), experiment={"stop_time": stop_time})
 
 
 def plain_loop(taus, stop_time: float, build_dir: Path) -> tuple[float, list]:
@@ -73,7 +73,7 @@ def plain_loop(taus, stop_time: float, build_dir: Path) -> tuple[float, list]:
 def sweep_run(points, columns, folder: Path, workers: int, client=None) -> tuple[float, list]:
     table = Path(tempfile.mkdtemp(dir=folder)) / "table.csv"
     started = time.perf_counter()
-    rows = sweep.run_points(points, table, columns, workers=workers, client=client, label="bench")
+    rows = runner.run_points(points, table, columns, workers=workers, client=client, label="bench")
     elapsed = time.perf_counter() - started
     return elapsed, [rows[p.point_id] for p in points]
 
@@ -82,7 +82,7 @@ def dask_run(points, warm_up, columns, folder: Path, workers: int) -> tuple[floa
     """(points' wall time, rows, cluster start + first points, shutdown)."""
     started = time.perf_counter()
     stack = contextlib.ExitStack()
-    client = stack.enter_context(sweep.dask_client(workers))
+    client = stack.enter_context(runner.dask_client(workers))
     sweep_run(warm_up, columns, folder, workers, client)
     startup = time.perf_counter() - started
     try:
@@ -113,11 +113,11 @@ def main() -> int:
     build_dir = folder / "fmus"
     ensure_built(build_dir, ["TrajectoryGenerator", "ServoChain", "TrackPlant"])
     spec = spec_for(args.points, args.stop_time)
-    points = sweep.make_points(spec, build_dir=build_dir)
-    warm_up = sweep.make_points(
+    points = design.make_points(spec, build_dir=build_dir)
+    warm_up = design.make_points(
         spec_for(WARM_UP_POINTS, args.stop_time), build_dir=build_dir, first_index=10_000
     )
-    columns = sweep.table_columns([f.name for f in spec.factors], ())
+    columns = runner.table_columns([f.name for f in spec.factors], ())
     taus = [p.values["trajectory.smoother_time_constant"] for p in points]
 
     print("bench_sweep: sweep throughput on Dask (LocalCluster of processes) beside a plain loop")
@@ -180,7 +180,7 @@ def main() -> int:
     status = 0
     reference = results["plain loop"]
     print("\ncheck: every case gives the plain loop's metrics, point by point (exact)")
-    metric_columns = [c for c in columns if c in sweep.metric_columns(())]
+    metric_columns = [c for c in columns if c in runner.metric_columns(())]
     for case in CASES[1:]:
         rows = results[case]
         got = [(r["motion_time"], r["residual_vibration"]) for r in rows]

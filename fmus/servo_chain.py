@@ -46,6 +46,31 @@ from fmus.slave_support import LB_IN, MIL, RobotrackSlave, check_choice, check_p
 GAIN_CONVENTIONS = ("galil", "textbook")
 _TIME_TOLERANCE = 1e-9  # fraction of the sample time within which two instants are equal
 
+# The chain of the paper's track (SPEC section 2), the slave's defaults and the analysis' (one place).
+SAMPLE_TIME = 1e-3  # s: not in the paper; the usual default of this class of controller
+DEFAULT_GAINS = {"kp": 320.0, "kd": 0.96, "ki": 1.5}  # paper, "Parameter determination" (original)
+DAC_GAIN = 0.0003  # V/count: 16 bit over +-10 V
+DAC_BITS = 16
+INTEGRATOR_LIMIT = 32767.0  # DAC counts
+AMPLIFIER_GAIN = 10.0 / 7.0  # A/V
+TORQUE_CONSTANT = 16.8 / 16.0 * LB_IN  # N.m/A (paper: 16.8/16 lb.in/A)
+ENCODER_RESOLUTION = 636.62  # count/rad, 1000 lines x4
+TRAVEL_PER_COUNT = 0.57755 * MIL  # m of track per encoder count (paper: 0.57755 mil)
+
+
+def pid_coefficients(gain_convention: str, kp: float, kd: float, ki: float, sample_time: float) -> tuple:
+    """The PID law's coefficients under a gain convention (SPEC section 3): ``(p, d, i)`` in
+
+        u_k = p * e_k + d * (e_k - e_{k-1}) + I_k,    I_k = clamp(I_{k-1} + i * e_k)
+
+    galil: ``(4 KP, 4 KD/T, KI/2)``; textbook: ``(KP, KD/T, KI T)``.
+    """
+    if gain_convention == "galil":
+        return 4.0 * kp, 4.0 * kd / sample_time, 0.5 * ki
+    if gain_convention == "textbook":
+        return kp, kd / sample_time, ki * sample_time
+    raise ValueError(f"gain convention {gain_convention!r}: expected one of {', '.join(GAIN_CONVENTIONS)}")
+
 
 def nearest_integer(x: float) -> int:
     """Nearest integer, halves rounded away from zero (a symmetric quantiser).
@@ -96,11 +121,8 @@ def servo_sample(
     """
     encoder_counts = nearest_integer(theta * encoder_resolution)
     error = position_command / travel_per_count - encoder_counts
-    if gain_convention == "galil":
-        p_gain, d_gain, i_increment = 4.0 * kp, 4.0 * kd / sample_time, 0.5 * ki * error
-    else:
-        p_gain, d_gain, i_increment = kp, kd / sample_time, ki * sample_time * error
-    integral = min(max(integral + i_increment, -integrator_limit), integrator_limit)
+    p_gain, d_gain, i_gain = pid_coefficients(gain_convention, kp, kd, ki, sample_time)
+    integral = min(max(integral + i_gain * error, -integrator_limit), integrator_limit)
     u = p_gain * error + d_gain * (error - previous_error) + integral
     low, high = -(2 ** (dac_bits - 1)), 2 ** (dac_bits - 1) - 1
     dac_counts = nearest_integer(min(max(u, low), high))
@@ -149,18 +171,18 @@ class ServoChain(RobotrackSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.sample_time = 1e-3
-        self.kp = 320.0  # paper, original gains
-        self.kd = 0.96
-        self.ki = 1.5
+        self.sample_time = SAMPLE_TIME
+        self.kp = DEFAULT_GAINS["kp"]  # paper, original gains
+        self.kd = DEFAULT_GAINS["kd"]
+        self.ki = DEFAULT_GAINS["ki"]
         self.gain_convention = "galil"
-        self.integrator_limit = 32767.0
-        self.dac_gain = 0.0003  # V/count
-        self.dac_bits = 16
-        self.amplifier_gain = 10.0 / 7.0  # A/V
-        self.torque_constant = 16.8 / 16.0 * LB_IN  # N.m/A
-        self.encoder_resolution = 636.62  # count/rad
-        self.travel_per_count = 0.57755 * MIL  # m/count
+        self.integrator_limit = INTEGRATOR_LIMIT
+        self.dac_gain = DAC_GAIN
+        self.dac_bits = DAC_BITS
+        self.amplifier_gain = AMPLIFIER_GAIN
+        self.torque_constant = TORQUE_CONSTANT
+        self.encoder_resolution = ENCODER_RESOLUTION
+        self.travel_per_count = TRAVEL_PER_COUNT
         self.position_command = 0.0
         self.theta = 0.0
         self.torque = 0.0

@@ -24,9 +24,9 @@ from .errors import RobotrackError, SimulationError, exit_code
 
 #: the tool packages: each one's ``add_commands(subparsers)`` adds its sub-commands, whose handlers
 #: import the tool when the command runs (``orchestrator.commands.lazy``) and return the exit code
-TOOL_PACKAGES = ("interop",)
+TOOL_PACKAGES = ("paper", "studies", "interop")
 #: tool modules not yet in a package of their own: imported to register their commands
-COMMAND_MODULES = ("reproduce", "identify", "sweep")
+COMMAND_MODULES = ("identify",)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -41,6 +41,12 @@ class SimulationError(RobotrackError, RuntimeError):
         self.result = None
 
 
+class SweepError(RobotrackError, RuntimeError):
+    """A sweep or an optimisation that cannot run or resume; the message says why."""
+
+    exit_status = 2
+
+
 class StepSizeWarning(UserWarning):
     """The communication step is not a whole fraction of a sampled component's sample time."""
 

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+TIME_TOLERANCE = 1e-9  # fraction of a sample time within which two instants are equal
+
 DEFAULT_WINDOW = 1.0  # s, SPEC section 5
 DEFAULT_SETTLING_BAND = 1e-4  # m
 
@@ -109,3 +111,23 @@ def result_metrics(result, trajectory: str = "trajectory", servo: str = "servo",
     return move_metrics(
         result.time, result[f"{trajectory}.done"], measured, target, move["move_start"], **options
     )
+
+
+def command_completion_time(
+    time: np.ndarray,
+    position: np.ndarray,
+    target: float,
+    tolerance: float,
+    move_start: float,
+    sample_time: float,
+) -> float | None:
+    """Motion completion of a sampled command (SPEC section 4), absolute [s].
+
+    The first sample, at or after ``move_start``, after which the command stays within
+    ``tolerance`` [m] of ``target`` to the end of the record; None if it does not end within it.
+    The one definition of the sweep's, the optimizer's and the report's completions from a command.
+    """
+    time = np.asarray(time)
+    eligible = time >= move_start - TIME_TOLERANCE * sample_time
+    within = np.abs(np.asarray(position) - target) <= tolerance
+    return completion_time(time, eligible & within)

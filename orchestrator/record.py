@@ -28,7 +28,7 @@ with a period of two samples, drove the identified a2 to 0. The track is nearly 
 an averaging logger, does not have it (the identifier's tests measure both).
 
 The plant's friction follows the paper's Figure 4 rather than eq. (3)
-(:data:`orchestrator.analysis.FIGURE_4_FRICTION`, which the report uses too): it depends on the
+(:data:`orchestrator.track.FIGURE_4_FRICTION`, which the report uses too): it depends on the
 direction (``friction_asymmetry``: 0.56 lb.in forward, 0.76 backward on average, so
 (0.76 - 0.56) / (0.76 + 0.56) = 0.15) and varies along the track (``friction_ripple``: the
 paper's peak 0.855 lb.in against the 0.76 lb.in backward average is +12 %; the period of the
@@ -61,10 +61,10 @@ import numpy as np
 
 from fmus.trajectory_generator import scurve_durations
 
-from .analysis import FIGURE_4_FRICTION
 from .master import simulate
 from .results import write_csv
 from .system import Experiment, ScenarioError, Value, default_system, parse_value
+from .track import FIGURE_4_FRICTION
 
 INCH = 0.0254  # m
 LB_IN = 0.1129848290276167  # N.m per lb.in (SPEC section 2)

@@ -1,4 +1,4 @@
-"""Parameter determination and root-cause analysis (orchestrator.analysis).
+"""Parameter determination and root-cause analysis (orchestrator.paper.analysis, orchestrator.loop).
 
 Hand derivations used below (SI; SPEC sections 1-3):
 
@@ -29,7 +29,9 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from orchestrator import analysis as an
+from orchestrator import loop as linear
+from orchestrator import track
+from orchestrator.paper import analysis
 from orchestrator.system import Component
 
 LB_IN = 0.1129848290276167
@@ -63,19 +65,19 @@ def sampled_loop_poles(kp, kd, ki, T=T, convention="galil"):
 
 
 def test_loop_constant_and_loop_transfer_function():
-    np.testing.assert_allclose(an.DEFAULT_CHAIN.loop_gain, K, rtol=1e-12)
+    np.testing.assert_allclose(linear.DEFAULT_CHAIN.loop_gain, K, rtol=1e-12)
     np.testing.assert_allclose(K, 0.0323678, rtol=1e-6, err_msg="hand value of the module docstring")
     s = 3.0 + 40.0j
     for convention, c in (
         ("galil", 4 * 320 + 4 * 0.96 * s + (1.5 / 2) / T / s),
         ("textbook", 320 + 0.96 * s + 1.5 / s),
     ):
-        loop = an.loop_transfer_function(replace(an.ORIGINAL, convention=convention))
+        loop = linear.loop_transfer_function(replace(linear.ORIGINAL, convention=convention))
         np.testing.assert_allclose(loop(s), c * K / (s * (A1 * s + A2)), rtol=1e-12, err_msg=convention)
 
 
 def test_sampled_loop_is_the_zoh_plant_and_the_difference_equation():
-    loop = an.loop_transfer_function(an.ORIGINAL, sampled=True)
+    loop = linear.loop_transfer_function(linear.ORIGINAL, sampled=True)
     assert loop.dt == T
     z = 0.9 + 0.2j
     controller = 4 * 320 + 4 * 0.96 / T * (1 - 1 / z) + 0.75 * z / (z - 1)
@@ -87,14 +89,14 @@ def test_sampled_loop_is_the_zoh_plant_and_the_difference_equation():
 
 
 def test_continuous_poles_and_damping_against_the_hand_values():
-    loop = an.closed_loop(an.ORIGINAL)
+    loop = linear.closed_loop(linear.ORIGINAL)
     roots = np.roots([A1, A2 + 4 * K * 0.96, 4 * K * 320, K * 1.5 / (2 * T)])
     np.testing.assert_allclose(np.sort_complex(loop.poles), np.sort_complex(roots), rtol=1e-9)
     np.testing.assert_allclose(loop.natural_frequency, 114.44, rtol=0.02, err_msg="hand wn, no integral")
     np.testing.assert_allclose(loop.damping_ratio, 0.1726, rtol=0.02, err_msg="hand zeta, no integral")
     real = loop.poles[np.abs(loop.poles.imag) < 1e-9].real
     np.testing.assert_allclose(real, [-750 / 1280], rtol=0.01, err_msg="the integral pole")
-    textbook = an.closed_loop(replace(an.ORIGINAL, convention="textbook"))
+    textbook = linear.closed_loop(replace(linear.ORIGINAL, convention="textbook"))
     np.testing.assert_allclose(textbook.natural_frequency, math.sqrt(K * 320 / A1), rtol=0.005)
     np.testing.assert_allclose(
         textbook.damping_ratio, (A2 + K * 0.96) / (2 * math.sqrt(A1 * K * 320)), rtol=0.005
@@ -104,14 +106,14 @@ def test_continuous_poles_and_damping_against_the_hand_values():
 @pytest.mark.parametrize(
     ("gains", "continuous", "sampled"),
     [
-        (an.ORIGINAL, 0.170, 0.143),  # SPEC section 3: about 0.17 and 0.14
-        (an.RETUNED, 0.342, 0.324),  # SPEC section 3: about 0.32-0.34
-        (replace(an.ORIGINAL, convention="textbook"), 0.0876, 0.0734),  # SPEC: 0.09 (0.07 sampled)
+        (linear.ORIGINAL, 0.170, 0.143),  # SPEC section 3: about 0.17 and 0.14
+        (linear.RETUNED, 0.342, 0.324),  # SPEC section 3: about 0.32-0.34
+        (replace(linear.ORIGINAL, convention="textbook"), 0.0876, 0.0734),  # SPEC: 0.09 (0.07 sampled)
     ],
 )
 def test_damping_ratios_continuous_and_sampled(gains, continuous, sampled):
-    np.testing.assert_allclose(an.closed_loop(gains).damping_ratio, continuous, atol=5e-4)
-    loop = an.closed_loop(gains, sampled=True)
+    np.testing.assert_allclose(linear.closed_loop(gains).damping_ratio, continuous, atol=5e-4)
+    loop = linear.closed_loop(gains, sampled=True)
     np.testing.assert_allclose(loop.damping_ratio, sampled, atol=5e-4)
     reference = sampled_loop_poles(gains.kp, gains.kd, gains.ki, convention=gains.convention)
     np.testing.assert_allclose(np.sort_complex(loop.poles), np.sort_complex(reference), rtol=1e-8, atol=1e-10)
@@ -121,10 +123,10 @@ def test_damping_ratios_continuous_and_sampled(gains, continuous, sampled):
 
 
 def test_galil_reproduces_the_papers_damping_ratio_and_textbook_does_not():
-    paper = an.PAPER.damping_ratio  # paper, section 'Root-cause analysis': about 0.16
-    galil = [an.closed_loop(an.ORIGINAL, sampled=s).damping_ratio for s in (False, True)]
+    paper = track.PAPER.damping_ratio  # paper, section 'Root-cause analysis': about 0.16
+    galil = [linear.closed_loop(linear.ORIGINAL, sampled=s).damping_ratio for s in (False, True)]
     textbook = [
-        an.closed_loop(replace(an.ORIGINAL, convention="textbook"), sampled=s).damping_ratio
+        linear.closed_loop(replace(linear.ORIGINAL, convention="textbook"), sampled=s).damping_ratio
         for s in (False, True)
     ]
     assert min(galil) < paper < max(galil), galil
@@ -133,71 +135,73 @@ def test_galil_reproduces_the_papers_damping_ratio_and_textbook_does_not():
 
 def test_root_locus_shape_and_its_point_at_the_current_gains():
     values = np.concatenate([np.geomspace(1.0, 3000.0, 50), [320.0]])
-    locus = an.root_locus("kp", values, an.ORIGINAL)
+    locus = linear.root_locus("kp", values, linear.ORIGINAL)
     assert locus.loci.shape == (51, 3) and locus.gains.shape == (51,)
     np.testing.assert_allclose(
-        np.sort_complex(locus.loci[-1]), np.sort_complex(an.closed_loop(an.ORIGINAL).poles), rtol=1e-9
+        np.sort_complex(locus.loci[-1]), np.sort_complex(linear.closed_loop(linear.ORIGINAL).poles), rtol=1e-9
     )
     # at KP = 0 the poles are the roots of the rest of the polynomial
-    zero = an.root_locus("kp", [0.0], an.ORIGINAL).loci[0]
+    zero = linear.root_locus("kp", [0.0], linear.ORIGINAL).loci[0]
     np.testing.assert_allclose(
         np.sort_complex(zero),
         np.sort_complex(np.roots([A1, A2 + 4 * K * 0.96, 0.0, K * 0.75 / T])),
         rtol=1e-9,
         atol=1e-9,
     )
-    sampled = an.root_locus("kd", [0.96, 1.92], an.ORIGINAL, sampled=True)
+    sampled = linear.root_locus("kd", [0.96, 1.92], linear.ORIGINAL, sampled=True)
     assert sampled.loci.shape == (2, 4)
     np.testing.assert_allclose(
         np.sort_complex(sampled.loci[1]),
-        np.sort_complex(an.closed_loop(an.RETUNED, sampled=True).poles),
+        np.sort_complex(linear.closed_loop(linear.RETUNED, sampled=True).poles),
         rtol=1e-9,
     )
     zetas = sampled.damping_ratios(T)
     np.testing.assert_allclose(
-        np.min(zetas[0]), an.closed_loop(an.ORIGINAL, sampled=True).damping_ratio, rtol=1e-9
+        np.min(zetas[0]), linear.closed_loop(linear.ORIGINAL, sampled=True).damping_ratio, rtol=1e-9
     )
 
 
 def test_root_locus_refuses_other_gains():
     with pytest.raises(ValueError, match="vary = 'ki': expected 'kp' or 'kd'"):
-        an.root_locus("ki", [1.0], an.ORIGINAL)
+        linear.root_locus("ki", [1.0], linear.ORIGINAL)
 
 
 def test_gains_refuse_an_unknown_convention():
     with pytest.raises(ValueError, match="gain convention 'galli': expected 'galil' or 'textbook'"):
-        an.Gains(320, 0.96, 1.5, "galli")
+        linear.Gains(320, 0.96, 1.5, "galli")
 
 
 def test_tuning_limits():
-    kd = an.gain_for_damping(an.CRITICAL_DAMPING, "kd", an.ORIGINAL)
+    kd = linear.gain_for_damping(track.CRITICAL_DAMPING, "kd", linear.ORIGINAL)
     np.testing.assert_allclose(kd, 3.9496, rtol=0.01, err_msg="hand value, module docstring")
     np.testing.assert_allclose(
-        an.closed_loop(replace(an.ORIGINAL, kd=kd)).damping_ratio, an.CRITICAL_DAMPING, rtol=1e-9
+        linear.closed_loop(replace(linear.ORIGINAL, kd=kd)).damping_ratio, track.CRITICAL_DAMPING, rtol=1e-9
     )
     # lowering KP alone never reaches 0.707 with KI = 1.5: the integral pole joins the pair
-    assert an.gain_for_damping(an.CRITICAL_DAMPING, "kp", an.ORIGINAL) is None
-    zetas, growth = an.damping_scan("kp", [320.0, 23.0, 2.0], an.ORIGINAL)
-    assert zetas[1] > zetas[0] and zetas[1] < an.CRITICAL_DAMPING and growth[2] > 0 > growth[0]
-    np.testing.assert_allclose(an.derivative_gain(an.ORIGINAL, T), 4 * 0.96 / T, rtol=1e-15)
+    assert linear.gain_for_damping(track.CRITICAL_DAMPING, "kp", linear.ORIGINAL) is None
+    zetas, growth = linear.damping_scan("kp", [320.0, 23.0, 2.0], linear.ORIGINAL)
+    assert zetas[1] > zetas[0] and zetas[1] < track.CRITICAL_DAMPING and growth[2] > 0 > growth[0]
+    np.testing.assert_allclose(linear.derivative_gain(linear.ORIGINAL, T), 4 * 0.96 / T, rtol=1e-15)
     np.testing.assert_allclose(
-        an.derivative_gain(replace(an.ORIGINAL, convention="textbook"), T), 960.0, rtol=1e-15
+        linear.derivative_gain(replace(linear.ORIGINAL, convention="textbook"), T), 960.0, rtol=1e-15
     )
-    np.testing.assert_allclose(an.quantization_noise(an.ORIGINAL, T), 3840.0 / math.sqrt(6.0), rtol=1e-15)
+    np.testing.assert_allclose(
+        linear.quantization_noise(linear.ORIGINAL, T), 3840.0 / math.sqrt(6.0), rtol=1e-15
+    )
 
 
 def test_sample_time_that_gives_the_papers_damping_ratio():
-    implied = an.sample_time_for_damping(0.16, an.ORIGINAL)
+    implied = linear.sample_time_for_damping(0.16, linear.ORIGINAL)
     assert 1e-4 < implied < 1e-3
-    ki = an.ORIGINAL.ki * implied / T  # the integral held as a continuous gain
-    loop = an.closed_loop(
-        replace(an.ORIGINAL, ki=ki), replace(an.DEFAULT_CHAIN, sample_time=implied), sampled=True
+    ki = linear.ORIGINAL.ki * implied / T  # the integral held as a continuous gain
+    loop = linear.closed_loop(
+        replace(linear.ORIGINAL, ki=ki), replace(linear.DEFAULT_CHAIN, sample_time=implied), sampled=True
     )
     np.testing.assert_allclose(loop.damping_ratio, 0.16, rtol=1e-9)
 
 
 def test_following_error_of_a_step_starts_at_the_step_and_vanishes():
-    error = an.following_error(an.ORIGINAL, np.full(2000, 100.0))
+    error = linear.following_error(linear.ORIGINAL, np.full(2000, 100.0))
     np.testing.assert_allclose(error[0], 100.0, rtol=1e-12, err_msg="y_0 = 0 before the loop acts")
     np.testing.assert_allclose(error[-1], 0.0, atol=0.5, err_msg="integral action: no steady-state error")
 
@@ -206,12 +210,14 @@ def test_inertia_from_table_i():
     # paper, Table I with eq. (4): 0.00187 + 0.0025 (0.4425/1.52)^2 + (68/386.09) 1.263^2 (0.4425/1.52)^2
     ratio = (0.4425 / 1.52) ** 2
     hand = 0.00187 + 0.0025 * ratio + 68 / 386.09 * 1.263**2 * ratio
-    np.testing.assert_allclose(an.inertia_from_table(), hand, rtol=1e-12)
-    np.testing.assert_allclose(an.inertia_from_table(), 0.02589, rtol=2e-4, err_msg="about 0.0259")
-    assert abs(an.inertia_from_table() / 0.0291 - 1) > 0.1, "the paper's 0.0291 does not follow from Table I"
-    gap = an.inertia_gap()
+    np.testing.assert_allclose(analysis.inertia_from_table(), hand, rtol=1e-12)
+    np.testing.assert_allclose(analysis.inertia_from_table(), 0.02589, rtol=2e-4, err_msg="about 0.0259")
+    assert abs(analysis.inertia_from_table() / 0.0291 - 1) > 0.1, (
+        "the paper's 0.0291 does not follow from Table I"
+    )
+    gap = analysis.inertia_gap()
     for field, value in (("weight", gap.weight_needed), ("r2", gap.r2_needed)):
-        closed = an.inertia_from_table(replace(an.TABLE_I, **{field: value}))
+        closed = analysis.inertia_from_table(replace(track.TABLE_I, **{field: value}))
         np.testing.assert_allclose(closed, 0.0291, rtol=1e-12, err_msg=field)
     np.testing.assert_allclose(gap.computed + gap.rotor_inertia_needed, 0.0291, rtol=1e-12)
     np.testing.assert_allclose(gap.pulleys_unreduced, hand + 0.0025 * (1 - ratio), rtol=1e-12)
@@ -219,11 +225,13 @@ def test_inertia_from_table_i():
 
 def test_damping_from_the_papers_constant_speed_numbers():
     # paper: M_m = 0.901 lb.in, m_f = 0.66 lb.in at 5000 counts/s = 7.85398 rad/s
-    a2 = an.damping_from_constant_speed(0.901, 0.66, 5000 / 636.62)
+    a2 = track.damping_from_constant_speed(0.901, 0.66, 5000 / 636.62)
     np.testing.assert_allclose(a2, 0.241 / 7.853979, rtol=1e-6)
-    np.testing.assert_allclose(an.damping_from_constant_speed(0.901, 0.855, 5000 / 636.62), 0.0058, rtol=0.02)
+    np.testing.assert_allclose(
+        track.damping_from_constant_speed(0.901, 0.855, 5000 / 636.62), 0.0058, rtol=0.02
+    )
     with pytest.raises(ValueError, match="speed = 0.0 rad/s must be > 0"):
-        an.damping_from_constant_speed(0.9, 0.66, 0.0)
+        track.damping_from_constant_speed(0.9, 0.66, 0.0)
 
 
 def test_breakaway_test_finds_the_static_friction_within_one_ramp_step(build_dir):
@@ -232,9 +240,9 @@ def test_breakaway_test_finds_the_static_friction_within_one_ramp_step(build_dir
     # the torque held when the track first moves is above the friction by at most 2 counts.
     friction = 0.66 * LB_IN
     plant = Component("plant", "TrackPlant", {"friction_asymmetry": 0.2})
-    points = an.breakaway_test([0.1, 0.3], plant, ramp_rate=0.1)
+    points = analysis.breakaway_test([0.1, 0.3], plant, ramp_rate=0.1)
     assert [p.direction for p in points] == [1, 1, -1, -1]
-    count = an.DEFAULT_CHAIN.torque_per_count
+    count = linear.DEFAULT_CHAIN.torque_per_count
     for point in points:
         expected = friction * (1 - 0.2 * point.direction)
         assert point.torque * point.direction > expected, point
@@ -246,9 +254,9 @@ def test_breakaway_test_finds_the_static_friction_within_one_ramp_step(build_dir
 def test_breakaway_system_refuses_bad_input():
     plant = Component("plant", "TrackPlant", {})
     with pytest.raises(ValueError, match="direction = 0: expected"):
-        an.breakaway_system(0.0, 0, plant, 0.1)
+        analysis.breakaway_system(0.0, 0, plant, 0.1)
     with pytest.raises(ValueError, match="ramp_rate = -1.0 N.m/s must be > 0"):
-        an.breakaway_system(0.0, 1, plant, -1.0)
+        analysis.breakaway_system(0.0, 1, plant, -1.0)
 
 
 def test_constant_speed_test_recovers_the_damping(build_dir):
@@ -258,7 +266,7 @@ def test_constant_speed_test_recovers_the_damping(build_dir):
     # 0.705 lb.in is 16 % of a2 * omega: a2 from this test is only good to about 20 % even on an ideal
     # track, the paper's point that the direct a2 is fragile.
     plant = Component("plant", "TrackPlant", {})
-    runs = an.constant_speed_test({1: 0.01, -1: 0.43}, plant)
+    runs = analysis.constant_speed_test({1: 0.01, -1: 0.43}, plant)
     assert [r.direction for r in runs] == [1, -1]
     for run in runs:
         np.testing.assert_allclose(
@@ -268,6 +276,6 @@ def test_constant_speed_test_recovers_the_damping(build_dir):
         np.testing.assert_allclose(
             abs(run.mean_torque), expected, rtol=0.01, err_msg=f"direction {run.direction}"
         )
-        a2 = an.damping_from_constant_speed(abs(run.mean_torque), 0.66 * LB_IN, run.speed)
+        a2 = track.damping_from_constant_speed(abs(run.mean_torque), 0.66 * LB_IN, run.speed)
         np.testing.assert_allclose(a2, A2, rtol=0.25, err_msg=f"direction {run.direction}")
         assert np.sign(run.mean_torque) == run.direction

@@ -15,10 +15,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator import analysis as an
-from orchestrator import reproduce as rp
+from orchestrator import loop
 from orchestrator.cli import main
 from orchestrator.master import Result
+from orchestrator.metrics import DEFAULT_WINDOW
+from orchestrator.paper import (
+    analysis,
+    experiments,
+    sections_experiments,
+    sections_model,
+    sections_optimizer,
+    text,
+)
+from orchestrator.paper import report as paper_report
 
 T = 1e-3
 INCH = 0.0254
@@ -51,7 +60,7 @@ def synthetic_result(done, counts, end_effector=None, duration=3.0):
     return Result(rows, parameters=parameters)
 
 
-MOTION = rp.Motion(0.0, TARGET)
+MOTION = experiments.Motion(0.0, TARGET)
 
 
 def test_a_pure_sine_after_completion_gives_its_peak_to_peak_and_never_settles():
@@ -65,31 +74,31 @@ def test_a_pure_sine_after_completion_gives_its_peak_to_peak_and_never_settles()
         return TARGET + 5e-4 * np.sin(2 * np.pi * 5 * t)
 
     result = synthetic_result(lambda t: t >= 1.0, ring, swing, duration=2.95)
-    run = rp.measure_move(result, "rigid", "ORG", MOTION)
+    run = experiments.measure_move(result, "rigid", "ORG", MOTION)
     np.testing.assert_allclose(run.metrics.motion_time, 1.0, rtol=1e-12)
     np.testing.assert_allclose(run.vibration, 20 * COUNT, rtol=1e-9)
     assert run.settling is None
-    assert rp.detail_row(run)[5] == "did not settle in the record"
+    assert sections_experiments.detail_row(run)[5] == "did not settle in the record"
     np.testing.assert_allclose(run.peak_following_error, 3 * COUNT, rtol=1e-12)
-    end_effector = rp.measure_move(result, "compliant", "ORG", MOTION, "plant.end_effector_position")
+    end_effector = experiments.measure_move(result, "compliant", "ORG", MOTION, "plant.end_effector_position")
     np.testing.assert_allclose(end_effector.vibration, 1e-3, rtol=1e-9, err_msg="2 x 0.5 mm")
     np.testing.assert_allclose(end_effector.at_completion, 0.0, atol=1e-15, err_msg="sin(2 pi 5 * 1) = 0")
 
 
 def test_a_command_that_never_completes_is_reported_as_such():
     result = synthetic_result(lambda t: np.zeros_like(t, dtype=bool), lambda t: np.full(len(t), ON_TARGET))
-    run = rp.measure_move(result, "rigid", "AC smoother", MOTION)
+    run = experiments.measure_move(result, "rigid", "AC smoother", MOTION)
     assert run.metrics.motion_time is None and run.vibration is None and run.settling is None
     assert run.at_completion is None and run.after_window is None
-    row = rp.detail_row(run)
+    row = sections_experiments.detail_row(run)
     assert row[3] == "never completed" and row[4] == "n/a (never completed)" and row[5] == "n/a"
-    assert rp.repeatability([run], "at completion") is None
+    assert experiments.repeatability([run], "at completion") is None
 
 
 def test_settling_time_of_a_step_into_the_band():
     # 20 counts (0.29 mm) off until t = 1.2 s, then on the target: settles 0.2 s after completion at 1 s
     result = synthetic_result(lambda t: t >= 1.0, lambda t: np.where(t < 1.2, ON_TARGET + 20, ON_TARGET))
-    run = rp.measure_move(result, "rigid", "ORG", MOTION)
+    run = experiments.measure_move(result, "rigid", "ORG", MOTION)
     np.testing.assert_allclose(run.settling, 0.2, rtol=1e-9)
     np.testing.assert_allclose(run.vibration, 20 * COUNT, rtol=1e-9)
     np.testing.assert_allclose(run.at_completion, 20 * COUNT, rtol=1e-9)
@@ -97,34 +106,34 @@ def test_settling_time_of_a_step_into_the_band():
 
 
 def test_repeatability_range_and_three_sigma():
-    stats = rp.Repeatability("rigid", "ORG", "at completion", (0.0, 1e-3, 2e-3))
+    stats = experiments.Repeatability("rigid", "ORG", "at completion", (0.0, 1e-3, 2e-3))
     np.testing.assert_allclose(stats.range, 2e-3, rtol=1e-12)
     np.testing.assert_allclose(stats.three_sigma, 3e-3, rtol=1e-12, err_msg="sample std of (0, 1, 2) is 1")
 
 
 def test_throughput_loss_of_the_papers_figures():
     # paper: 7.1 s/h at 120 wafers/h is 7.1 / 120 = 0.0592 s per wafer, 7.1 / 3600 = 0.197 % of an hour
-    seconds, percent = rp.throughput_loss(7.1 / 120, 120.0)
+    seconds, percent = experiments.throughput_loss(7.1 / 120, 120.0)
     np.testing.assert_allclose((seconds, percent), (7.1, 100 * 7.1 / 3600), rtol=1e-12)
-    np.testing.assert_allclose(rp.throughput_loss(0.1, 120.0, 2)[0], 24.0, rtol=1e-12)
+    np.testing.assert_allclose(experiments.throughput_loss(0.1, 120.0, 2)[0], 24.0, rtol=1e-12)
 
 
 def test_smoother_tail_formula():
     # a = 100 in/s^2, tau = 0.05 s, one count: 0.05 ln(2.54 * 0.0025 / 1.4670e-5) = 0.3035 s, plus the
     # raw S-curve's last jerk segment (6 * 1.4670e-5 / 508)^(1/3) = 0.00557 s
-    tail = rp.smoother_tail(2.54, 0.05, COUNT, 508.0)
+    tail = experiments.smoother_tail(2.54, 0.05, COUNT, 508.0)
     np.testing.assert_allclose(
         tail, 0.05 * math.log(2.54 * 0.0025 / COUNT) + (6 * COUNT / 508) ** (1 / 3), rtol=1e-12
     )
     np.testing.assert_allclose(tail, 0.309, atol=1e-3)
     with pytest.raises(ValueError, match="is within the tolerance"):
-        rp.smoother_tail(2.54, 0.05, 0.01, 508.0)
+        experiments.smoother_tail(2.54, 0.05, 0.01, 508.0)
 
 
 def test_the_figure_4_friction_is_defined_once_from_the_papers_figures():
     from orchestrator.record import FIGURE_4_FRICTION
 
-    profile = rp.friction_profile()
+    profile = experiments.friction_profile()
     for name, value in FIGURE_4_FRICTION.items():  # the identification log's and the report's
         np.testing.assert_array_equal(profile[name], value, err_msg=name)
     # TrackPlant's friction (fmus/track_plant.py): m_f (1 - s asymmetry) (1 + ripple sin(2 pi x / P))
@@ -153,16 +162,22 @@ def test_the_figure_4_friction_is_defined_once_from_the_papers_figures():
 def test_parameter_estimates_when_a_direction_never_breaks_away():
     # a breakaway test whose backward ramp ended before the track moved: no backward friction
     points = [
-        an.BreakawayPoint(0.0, 1, 0.0632, 0.0641, 0.63),
-        an.BreakawayPoint(0.2, 1, 0.0634, None, 0.63),
-        an.BreakawayPoint(0.0, -1, None, None, None),
-        an.BreakawayPoint(0.2, -1, None, None, None),
+        analysis.BreakawayPoint(0.0, 1, 0.0632, 0.0641, 0.63),
+        analysis.BreakawayPoint(0.2, 1, 0.0634, None, 0.63),
+        analysis.BreakawayPoint(0.0, -1, None, None, None),
+        analysis.BreakawayPoint(0.2, -1, None, None, None),
     ]
-    runs = [an.ConstantSpeedRun(d, d * 0.0798, 0.002, 7.85, 7.85, None, (10000.0, 12000.0)) for d in (1, -1)]
-    data = rp.Reproduction(
-        rp.QUICK, an.DEFAULT_CHAIN, {"plant": {"damping": an.DEFAULT_CHAIN.damping}}, points, runs
+    runs = [
+        analysis.ConstantSpeedRun(d, d * 0.0798, 0.002, 7.85, 7.85, None, (10000.0, 12000.0)) for d in (1, -1)
+    ]
+    data = experiments.Reproduction(
+        experiments.QUICK,
+        loop.DEFAULT_CHAIN,
+        {"plant": {"damping": loop.DEFAULT_CHAIN.damping}},
+        points,
+        runs,
     )
-    e = rp.parameter_estimates(data)
+    e = sections_model.parameter_estimates(data)
     np.testing.assert_allclose([e["f_avg"], e["f_enc"]], [0.0633 / LB_IN, 0.0641 / LB_IN], rtol=1e-12)
     assert e["b_avg"] is None and e["b_enc"] is None and e["all_avg"] is None, e
     assert e["a2_paperway"] == {1: None, -1: None} and e["a2_direction"][-1] is None, e
@@ -170,25 +185,28 @@ def test_parameter_estimates_when_a_direction_never_breaks_away():
         e["a2_direction"][1], (0.0798 - 0.0633) / LB_IN / 7.85, rtol=1e-12, err_msg="forward, its own"
     )
     rows = {
-        row[0]: row for block in rp._parameters_section(data) if block[0] == "table" for row in block[1].rows
+        row[0]: row
+        for block in sections_model._parameters_section(data)
+        if block[0] == "table"
+        for row in block[1].rows
     }
     assert rows["static friction backward [lb.in]"][2:4] == ("n/a", "n/a"), rows
 
 
 def test_formatting_helpers():
-    assert rp.fmt(None) == "n/a" and rp.fmt(None, missing="never") == "never"
-    assert rp.fmt(114.338) == "114" and rp.fmt(0.1701) == "0.170" and rp.fmt(0.000791) == "0.000791"
-    assert rp.difference(0.17, 0.16, 2, relative=False) == "+0.010"
-    assert rp.difference(0.5, 1.0) == "-0.500 (-50.0 %)" and rp.difference(None, 1.0) == "n/a"
-    assert rp.improvement(0.5, 1.0) == 50.0 and rp.improvement(None, 1.0) is None
-    assert rp.verdict(20.0, 23.0, 10.0) == "reproduced"
-    assert rp.verdict(90.0, 45.0, 10.0) == "direction reproduced, size not"
-    assert rp.verdict(0.08, 0.16, 0.03, direction=False) == "not reproduced"
-    assert rp.quote(0.79) == "0.79"
+    assert text.fmt(None) == "n/a" and text.fmt(None, missing="never") == "never"
+    assert text.fmt(114.338) == "114" and text.fmt(0.1701) == "0.170" and text.fmt(0.000791) == "0.000791"
+    assert text.difference(0.17, 0.16, 2, relative=False) == "+0.010"
+    assert text.difference(0.5, 1.0) == "-0.500 (-50.0 %)" and text.difference(None, 1.0) == "n/a"
+    assert text.improvement(0.5, 1.0) == 50.0 and text.improvement(None, 1.0) is None
+    assert text.verdict(20.0, 23.0, 10.0) == "reproduced"
+    assert text.verdict(90.0, 45.0, 10.0) == "direction reproduced, size not"
+    assert text.verdict(0.08, 0.16, 0.03, direction=False) == "not reproduced"
+    assert text.quote(0.79) == "0.79"
 
 
 def test_rendering_escapes_and_keeps_every_block():
-    table = rp.Table(
+    table = text.Table(
         "Table 9: x",
         ("quantity", "paper", "this model", "difference", "reason"),
         (("a|b", "1", "<2>", "+1", "**bold** `code`"),),
@@ -200,13 +218,13 @@ def test_rendering_escapes_and_keeps_every_block():
         ("image", ("alt", "figures/x.png")),
         ("table", table),
     ]
-    markdown = rp.render_markdown(blocks)
+    markdown = paper_report.render_markdown(blocks)
     assert "| a\\|b | 1 | <2> | +1 | **bold** `code` |" in markdown and "![alt](figures/x.png)" in markdown
-    page = rp.render_html(blocks)
+    page = paper_report.render_html(blocks)
     assert "<p>a &lt; b</p>" in page and "<td>&lt;2&gt;</td>" in page and "<td>a|b</td>" in page
-    assert "<strong>bold</strong> <code>code</code>" in page and '<img src="figures/x.png" alt="alt">' in page
+    assert "<strong>bold</strong> <code>code</code>" in page and '<img src="figures/x.png" alt="alt"' in page
     with pytest.raises(ValueError, match="unknown block kind 'h9'"):
-        rp.render_markdown([("h9", "x")])
+        paper_report.render_markdown([("h9", "x")])
 
 
 def test_bad_output_folders_are_refused_with_a_clear_message(tmp_path, capsys):
@@ -218,7 +236,7 @@ def test_bad_output_folders_are_refused_with_a_clear_message(tmp_path, capsys):
     assert f"{a_file} is a file, so the folder cannot be created" in capsys.readouterr().err
     assert a_file.read_text() == "not a folder"
     with pytest.raises(ValueError, match="is a file, not a folder"):
-        rp.write_report(None, a_file)
+        paper_report.write_report(None, a_file)
 
 
 # --- the report, made once on the short configuration --------------------------------------------
@@ -229,7 +247,7 @@ def report(build_dir, tmp_path_factory):
     """Run ``robotrack reproduce --out DIR`` on QUICK; return (folder, stdout, the data)."""
     out = tmp_path_factory.mktemp("report") / "reproduce"
     captured = {}
-    original = rp.reproduce
+    original = experiments.reproduce
 
     def recording(config, build_dir=None, progress=None):
         captured["data"] = original(config, build_dir, progress)
@@ -237,8 +255,8 @@ def report(build_dir, tmp_path_factory):
 
     stdout = io.StringIO()
     with pytest.MonkeyPatch.context() as patch, contextlib.redirect_stdout(stdout):
-        patch.setattr(rp, "FULL", rp.QUICK)
-        patch.setattr(rp, "reproduce", recording)
+        patch.setattr(paper_report, "FULL", experiments.QUICK)
+        patch.setattr(paper_report, "reproduce", recording)
         code = main(["reproduce", "--out", str(out)])
     assert code == 0
     return out, stdout.getvalue(), captured["data"]
@@ -310,32 +328,32 @@ def test_the_tables_hold_the_numbers_computed_in_the_run(report):
     out, _, data = report
     tables = parse_tables((out / "report.md").read_text())
     parameters = {row["quantity"]: row for row in table(tables, "Table 1:")}
-    assert parameters["a1 from Table I with eq. (4) [lb.in.s^2]"]["this model"] == rp.fmt(
-        an.inertia_from_table(), 4
+    assert parameters["a1 from Table I with eq. (4) [lb.in.s^2]"]["this model"] == text.fmt(
+        analysis.inertia_from_table(), 4
     )
     assert parameters["a1 from Table I with eq. (4) [lb.in.s^2]"]["paper"] == "0.0291"  # paper, eq. (4)
 
     damping = {row["gains, domain"]: row for row in table(tables, "Table 2:")}
     assert len(damping) == 8
-    expected = an.closed_loop(an.ORIGINAL, data.chain).damping_ratio
-    assert damping["galil, KD 0.96, continuous"]["this model zeta"] == rp.fmt(expected, 3)
+    expected = loop.closed_loop(loop.ORIGINAL, data.chain).damping_ratio
+    assert damping["galil, KD 0.96, continuous"]["this model zeta"] == text.fmt(expected, 3)
     assert damping["galil, KD 0.96, continuous"]["paper zeta"] == "0.16"  # paper, root-cause analysis
 
     vibration = table(tables, "Table 4:")
-    assert len(vibration) == len(data.config.cases) * len(rp.plants(data.config))
+    assert len(vibration) == len(data.config.cases) * len(experiments.plants(data.config))
     rigid_org = [
         r
         for r in vibration
         if r["case"] == "ORG" and r["this model: plant, measured on"].startswith("rigid (")
     ]
     mean = np.mean([r.vibration for r in data.select("rigid", "ORG")])
-    assert rigid_org[0]["this model [mm]"] == rp.fmt(mean * 1e3)
+    assert rigid_org[0]["this model [mm]"] == text.fmt(mean * 1e3)
     assert rigid_org[0]["paper track 1 / 2 [mm]"] == "1.35 / 0.79"  # paper, Table III
 
     times = {row["quantity"]: row for row in table(tables, "Table 5:")}
     org = np.mean([r.metrics.motion_time for r in data.select("rigid", "ORG")])
     smoothed = np.mean([r.metrics.motion_time for r in data.select("rigid", "AC smoother")])
-    assert times["increase of the mean commanded motion time [%]"]["this model"] == rp.fmt(
+    assert times["increase of the mean commanded motion time [%]"]["this model"] == text.fmt(
         100 * (smoothed / org - 1), 3
     )
     assert times["increase of the mean commanded motion time [%]"]["paper"] == "3.45"
@@ -346,18 +364,18 @@ def test_the_command_sweep_agrees_with_the_co_simulated_completion(report):
     first = data.config.motions[0]
     for case in data.config.cases:
         run = next(r for r in data.runs if r.plant == "rigid" and r.case == case.label and r.motion == first)
-        swept = rp.command_completion(data.commands[case.smoother], COUNT)
+        swept = experiments.command_completion(data.commands[case.smoother], COUNT)
         np.testing.assert_allclose(swept, run.metrics.motion_time, rtol=1e-12, err_msg=case.label)
 
 
 def test_the_analysis_tables_follow_the_chain_they_are_given():
     # no figure is typed in: another plant damping gives other damping ratios in Table 2
-    heavier = replace(an.DEFAULT_CHAIN, damping=20 * an.DEFAULT_CHAIN.damping)
-    blocks = rp.analysis_section(heavier)
+    heavier = replace(loop.DEFAULT_CHAIN, damping=20 * loop.DEFAULT_CHAIN.damping)
+    blocks = sections_model.analysis_section(heavier)
     rows = next(b[1] for b in blocks if b[0] == "table" and b[1].title.startswith("Table 2:")).rows
     galil = next(r for r in rows if r[0] == "galil, KD 0.96, continuous")
-    assert galil[2] == rp.fmt(an.closed_loop(an.ORIGINAL, heavier).damping_ratio, 3)
-    assert galil[2] != rp.fmt(an.closed_loop(an.ORIGINAL).damping_ratio, 3)
+    assert galil[2] == text.fmt(loop.closed_loop(loop.ORIGINAL, heavier).damping_ratio, 3)
+    assert galil[2] != text.fmt(loop.closed_loop(loop.ORIGINAL).damping_ratio, 3)
 
 
 def test_html_holds_the_same_tables_and_figures(report):
@@ -385,14 +403,16 @@ def test_simulation_count_matches_the_progress_ticks(report, build_dir):
     _, _, data = report
     ticks = []
     config = replace(
-        rp.QUICK,
-        motions=rp.QUICK.motions[:1],
-        repeat_distances=rp.QUICK.repeat_distances[:1],
+        experiments.QUICK,
+        motions=experiments.QUICK.motions[:1],
+        repeat_distances=experiments.QUICK.repeat_distances[:1],
         compliant=False,
         breakaway_spacing=16 * 0.0254,
     )
-    rp.reproduce(config, Path(build_dir), ticks.append)
-    assert len(ticks) == rp.simulation_count(config) and rp.simulation_count(data.config) > len(ticks)
+    experiments.reproduce(config, Path(build_dir), ticks.append)
+    assert len(ticks) == experiments.simulation_count(config) and experiments.simulation_count(
+        data.config
+    ) > len(ticks)
 
 
 # --- section 5: the optimizer's optimum against tau = 0.05 s ---------------------------------------
@@ -412,7 +432,7 @@ def test_the_optimizer_table_compares_the_optimum_with_tau_0_05(report):
     out, _, data = report
     tables = parse_tables((out / "report.md").read_text())
     rows = table(tables, "Table 8:")
-    assert list(rows[0]) == list(rp.OPTIMIZER_COLUMNS)
+    assert list(rows[0]) == list(sections_optimizer.OPTIMIZER_COLUMNS)
     assert list(rows[0])[1:5] == [
         "paper (tau = 0.05 s)",
         "this model: tau = 0.05 s",
@@ -437,7 +457,7 @@ def test_the_optimizer_table_compares_the_optimum_with_tau_0_05(report):
 
     # tau = 0.05 s is Table III's AC smoother on the first motion, rigid plant: same figures
     first = data.config.motions[0]
-    assert first == rp.FIVE_MOTIONS[0] and data.config.window == rp.DEFAULT_WINDOW
+    assert first == experiments.FIVE_MOTIONS[0] and data.config.window == DEFAULT_WINDOW
     every = [
         r for r in table(tables, "Detail: every move") if r["plant"] == "rigid" and r["motion"] == first.label
     ]
@@ -464,7 +484,7 @@ def test_the_optimizer_table_compares_the_optimum_with_tau_0_05(report):
     )
 
     # the optimum's cells are the study's numbers; worst case >= nominal; difference = optimum - tau
-    assert nominal["this model: optimum"] == rp.fmt(optimum.vibration * 1e3, 3)
+    assert nominal["this model: optimum"] == text.fmt(optimum.vibration * 1e3, 3)
     worst = row_starting(rows, "residual vibration peak-to-peak on the encoder, the nominal plant only")
     for column in ("this model: tau = 0.05 s", "this model: optimum"):
         assert number(worst[column]) >= number(nominal[column])
@@ -489,15 +509,15 @@ def test_the_shaped_commands_complete_when_the_optimizer_says(report):
             r["commanded motion time, trajectory alone [s]"] == r["commanded motion time, co-simulated [s]"]
         )
     for shaper, (summary, command) in data.shaped_commands.items():
-        swept = rp.command_completion(command, COUNT)
+        swept = experiments.command_completion(command, COUNT)
         np.testing.assert_allclose(swept, summary.motion_time, rtol=1e-12, err_msg=shaper)
 
 
 def test_without_the_optimizer_the_section_says_so(report):
     _, _, data = report
     off = replace(data, config=replace(data.config, optimizer="off"), study=None)
-    markdown = rp.render_markdown(rp.report_blocks(off))
+    markdown = paper_report.render_markdown(paper_report.report_blocks(off))
     assert "## 5. The paper's open question" in markdown
     assert "not run in this configuration (optimizer = 'off')" in markdown
     assert "Table 8:" not in markdown and "figures/optimize.png" not in markdown
-    assert rp.simulation_count(off.config) == rp.simulation_count(data.config) - 17 - 3
+    assert experiments.simulation_count(off.config) == experiments.simulation_count(data.config) - 17 - 3

@@ -37,9 +37,9 @@ from fmus.trajectory_generator import (
     shaper_impulses,
 )
 from orchestrator import Experiment, default_system, simulate
-from orchestrator import analysis as an
+from orchestrator import loop as linear
 from orchestrator.metrics import result_metrics
-from orchestrator.shaping import candidate_grid, closed_loop_mode, refine_around, shaper_delay
+from orchestrator.studies.shaping import candidate_grid, closed_loop_mode, refine_around, shaper_delay
 
 RTOL = 1e-12
 INCH = 0.0254
@@ -156,11 +156,11 @@ def test_closed_loop_mode_of_the_default_system():
     np.testing.assert_allclose(nearest, 0.0, atol=1e-12, err_msg="the z-plane pole of the mode")
 
 
-def _loop(poles) -> an.ClosedLoop:
+def _loop(poles) -> linear.ClosedLoop:
     """A continuous closed loop with the given s-plane poles (wn = |s|, zeta = -Re(s)/|s|, as
     python-control's damp gives them)."""
     poles = np.asarray(poles, dtype=complex)
-    return an.ClosedLoop(an.ORIGINAL, False, poles, np.abs(poles), -poles.real / np.abs(poles))
+    return linear.ClosedLoop(linear.ORIGINAL, False, poles, np.abs(poles), -poles.real / np.abs(poles))
 
 
 @pytest.mark.parametrize(
@@ -173,8 +173,8 @@ def _loop(poles) -> an.ClosedLoop:
     ],
 )
 def test_a_loop_without_an_underdamped_pair_has_no_mode_to_shape_for(poles, monkeypatch):
-    monkeypatch.setattr(an, "chain_from_system", lambda system: (an.DEFAULT_CHAIN, an.ORIGINAL))
-    monkeypatch.setattr(an, "closed_loop", lambda gains, chain, sampled: _loop(poles))
+    monkeypatch.setattr(linear, "chain_from_system", lambda system: (linear.DEFAULT_CHAIN, linear.ORIGINAL))
+    monkeypatch.setattr(linear, "closed_loop", lambda gains, chain, sampled: _loop(poles))
     with pytest.raises(ValueError, match="no underdamped pole pair"):
         closed_loop_mode(default_system(), sampled=False)
 
@@ -182,17 +182,17 @@ def test_a_loop_without_an_underdamped_pair_has_no_mode_to_shape_for(poles, monk
 def test_the_dominant_mode_is_the_least_damped_underdamped_pair(monkeypatch):
     # one definition for the analysis (ClosedLoop.dominant) and the shaper design
     poles = [-5 + 5e-14j, -5 - 5e-14j, -20 + 80j, -20 - 80j, -60 + 60j, -60 - 60j, -100]
-    loop = _loop(poles)
-    monkeypatch.setattr(an, "chain_from_system", lambda system: (an.DEFAULT_CHAIN, an.ORIGINAL))
-    monkeypatch.setattr(an, "closed_loop", lambda gains, chain, sampled: loop)
+    closed = _loop(poles)
+    monkeypatch.setattr(linear, "chain_from_system", lambda system: (linear.DEFAULT_CHAIN, linear.ORIGINAL))
+    monkeypatch.setattr(linear, "closed_loop", lambda gains, chain, sampled: closed)
     mode = closed_loop_mode(default_system(), sampled=False)
     np.testing.assert_allclose(
-        [mode.frequency, mode.damping, loop.natural_frequency, loop.damping_ratio],
+        [mode.frequency, mode.damping, closed.natural_frequency, closed.damping_ratio],
         [math.hypot(20, 80), 20 / math.hypot(20, 80)] * 2,
         rtol=1e-12,
         err_msg="the pair -20 +- 80i, in both",
     )
-    np.testing.assert_array_equal(loop.underdamped, [2, 4], err_msg="one pole of each underdamped pair")
+    np.testing.assert_array_equal(closed.underdamped, [2, 4], err_msg="one pole of each underdamped pair")
 
 
 def test_the_candidates_are_underdamped_shapers_when_the_loop_is_well_damped():

@@ -14,12 +14,15 @@ import numpy as np
 import psutil
 import pytest
 
-import orchestrator.sweep as sweep
-from orchestrator import Experiment, ScenarioError, default_system, simulate
+from orchestrator import Experiment, ScenarioError, default_system, errors, simulate
 from orchestrator.build import build_fmu
 from orchestrator.cli import main
 from orchestrator.metrics import move_metrics, residual_vibration, result_metrics
-from orchestrator.shaping import Candidate
+from orchestrator.paper import experiments
+from orchestrator.studies import design as designs
+from orchestrator.studies import optimize as optimizer
+from orchestrator.studies import runner, shaping
+from orchestrator.studies.shaping import Candidate
 
 # A short move (0.31 s) and a short window keep each co-simulation near 0.1 s.
 SHORT = textwrap.dedent(
@@ -98,13 +101,13 @@ def test_local_dask_cluster_gives_the_numbers_of_the_points_run_one_by_one(build
         values = [320.0, -1.0]   # -1 is refused by the servo: a failing point
         """,
     )
-    spec = sweep.load_sweep(path)
+    spec = designs.load_sweep(path)
     before = children()
-    rows = sweep.run_sweep(spec, tmp_path / "table.csv", workers=2, build_dir=build_dir, timeout=60)
+    rows = runner.run_sweep(spec, tmp_path / "table.csv", workers=2, build_dir=build_dir, timeout=60)
     np.testing.assert_array_equal(children(), before, err_msg="no process left behind")
     np.testing.assert_array_equal([r["index"] for r in rows], range(6), err_msg="one row per point, in order")
     np.testing.assert_array_equal([r["status"] for r in rows], ["ok", "error"] * 3, err_msg="status")
-    table = sweep.read_table(tmp_path / "table.csv")
+    table = runner.read_table(tmp_path / "table.csv")
     np.testing.assert_array_equal(
         [r["point_id"] for r in table], [r["point_id"] for r in rows], err_msg="table"
     )
@@ -175,8 +178,8 @@ def test_a_point_that_crashes_its_worker_is_recorded_and_the_sweep_goes_on(build
         '[factors."crash.crash"]\nvalues = [0, 1, 0]\n'
     )
     before = children()
-    rows = sweep.run_sweep(
-        sweep.load_sweep(spec), tmp_path / "table.csv", workers=2, build_dir=build_dir, timeout=30
+    rows = runner.run_sweep(
+        designs.load_sweep(spec), tmp_path / "table.csv", workers=2, build_dir=build_dir, timeout=30
     )
     np.testing.assert_array_equal(children(), before, err_msg="no process left behind")
     np.testing.assert_array_equal([r["status"] for r in rows], ["ok", "error", "ok"], err_msg="status")
@@ -187,7 +190,7 @@ def test_a_point_that_crashes_its_worker_is_recorded_and_the_sweep_goes_on(build
 
 
 class Counting:
-    """Stands in for sweep.evaluate: counts the points run, and can interrupt after some."""
+    """Stands in for runner.evaluate: counts the points run, and can interrupt after some."""
 
     def __init__(self, interrupt_after: int | None = None):
         self.calls = []
@@ -200,7 +203,7 @@ class Counting:
         return EVALUATE(task)
 
 
-EVALUATE = sweep.evaluate
+EVALUATE = runner.evaluate
 VARIABLE = ("wall_time", "worker")  # columns that describe the run, not the point
 
 
@@ -220,66 +223,66 @@ def four_points(tmp_path):
         values = [0.96, 1.92]
         """,
     )
-    return sweep.load_sweep(path)
+    return designs.load_sweep(path)
 
 
 @pytest.mark.fmu
 def test_resume_after_an_interruption_computes_only_the_missing_points(
     build_dir, tmp_path, four_points, monkeypatch
 ):
-    reference = sweep.run_sweep(four_points, tmp_path / "reference.csv", workers=0)
+    reference = runner.run_sweep(four_points, tmp_path / "reference.csv", workers=0)
     table = tmp_path / "table.csv"
     interrupted = Counting(interrupt_after=2)
-    monkeypatch.setattr(sweep, "evaluate", interrupted)
+    monkeypatch.setattr(runner, "evaluate", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        sweep.run_sweep(four_points, table, workers=0)
-    np.testing.assert_array_equal(len(sweep.read_table(table)), 2, err_msg="the finished points are kept")
+        runner.run_sweep(four_points, table, workers=0)
+    np.testing.assert_array_equal(len(runner.read_table(table)), 2, err_msg="the finished points are kept")
     with table.open("a") as handle:  # and a half-written line, as a kill in the middle of a write leaves
         handle.write("2,0123abcd,smoo")
     resumed = Counting()
-    monkeypatch.setattr(sweep, "evaluate", resumed)
-    rows = sweep.run_sweep(four_points, table, workers=0)
+    monkeypatch.setattr(runner, "evaluate", resumed)
+    rows = runner.run_sweep(four_points, table, workers=0)
     np.testing.assert_array_equal(resumed.calls, [2, 3], err_msg="only the missing points run")
     np.testing.assert_array_equal(comparable(rows), comparable(reference), err_msg="the same table")
     np.testing.assert_array_equal(
-        comparable(sweep.read_table(table)), comparable(reference), err_msg="on disk"
+        comparable(runner.read_table(table)), comparable(reference), err_msg="on disk"
     )
     again = Counting()
-    monkeypatch.setattr(sweep, "evaluate", again)
-    sweep.run_sweep(four_points, table, workers=0)
+    monkeypatch.setattr(runner, "evaluate", again)
+    runner.run_sweep(four_points, table, workers=0)
     np.testing.assert_array_equal(again.calls, [], err_msg="a finished sweep computes nothing")
 
 
 @pytest.mark.fmu
 def test_a_failing_point_is_recorded_and_retried_on_request(build_dir, tmp_path, four_points, monkeypatch):
-    spec = sweep.SweepSpec(
-        four_points.factors + (sweep.Factor("servo.ki", ("servo.ki",), values=(1.5, -1.0)),),
+    spec = designs.SweepSpec(
+        four_points.factors + (designs.Factor("servo.ki", ("servo.ki",), values=(1.5, -1.0)),),
         experiment=four_points.experiment,
         parameters=four_points.parameters,
         window=0.3,
     )
     table = tmp_path / "table.csv"
-    rows = sweep.run_sweep(spec, table, workers=0)
+    rows = runner.run_sweep(spec, table, workers=0)
     failed = [r["index"] for r in rows if r["status"] == "error"]
     np.testing.assert_array_equal(failed, [1, 3, 5, 7], err_msg="the ki = -1 points fail, the others run")
     np.testing.assert_array_equal(
         [r["residual_vibration"] is not None for r in rows], [True, False] * 4, err_msg="metrics where ok"
     )
     retried = Counting()
-    monkeypatch.setattr(sweep, "evaluate", retried)
-    sweep.run_sweep(spec, table, workers=0)
+    monkeypatch.setattr(runner, "evaluate", retried)
+    runner.run_sweep(spec, table, workers=0)
     np.testing.assert_array_equal(retried.calls, [], err_msg="failed points are finished points")
-    sweep.run_sweep(spec, table, workers=0, retry_failed=True)
+    runner.run_sweep(spec, table, workers=0, retry_failed=True)
     np.testing.assert_array_equal(retried.calls, failed, err_msg="--retry-failed runs them again")
 
 
 @pytest.mark.fmu
 def test_a_point_over_its_time_limit_is_recorded(build_dir, tmp_path, four_points):
     # The limit is checked every 1000 steps (the master's progress callback): 1200 steps here.
-    spec = sweep.SweepSpec(
+    spec = designs.SweepSpec(
         four_points.factors, experiment={"stop_time": 1.2}, parameters=four_points.parameters
     )
-    rows = sweep.run_sweep(spec, tmp_path / "table.csv", workers=0, timeout=1e-9)
+    rows = runner.run_sweep(spec, tmp_path / "table.csv", workers=0, timeout=1e-9)
     np.testing.assert_array_equal([r["status"] for r in rows], ["error"] * 4, err_msg="status")
     assert rows[0]["error"].startswith(
         "PointTimeout: the point exceeded its time limit of 1e-09 s at step 1000"
@@ -289,38 +292,38 @@ def test_a_point_over_its_time_limit_is_recorded(build_dir, tmp_path, four_point
 @pytest.mark.fmu
 def test_a_table_of_another_sweep_is_refused(build_dir, tmp_path, four_points):
     table = tmp_path / "table.csv"
-    sweep.run_sweep(four_points, table, workers=0)
-    other = sweep.SweepSpec(
+    runner.run_sweep(four_points, table, workers=0)
+    other = designs.SweepSpec(
         four_points.factors[:1],
         experiment=four_points.experiment,
         parameters=four_points.parameters,
         window=0.3,
     )
-    with pytest.raises(sweep.SweepError, match="holds a table with other columns"):
-        sweep.run_sweep(other, table, workers=0)
-    changed = sweep.SweepSpec(
+    with pytest.raises(errors.SweepError, match="holds a table with other columns"):
+        runner.run_sweep(other, table, workers=0)
+    changed = designs.SweepSpec(
         four_points.factors,
         experiment=four_points.experiment,
         parameters={**four_points.parameters, "trajectory.distance": 0.06},
         window=four_points.window,
         extra_tolerances=four_points.extra_tolerances,
     )
-    with pytest.raises(sweep.SweepError, match="4 point\\(s\\) that are not points of this sweep"):
-        sweep.run_sweep(changed, table, workers=0)
+    with pytest.raises(errors.SweepError, match="4 point\\(s\\) that are not points of this sweep"):
+        runner.run_sweep(changed, table, workers=0)
 
 
 # --- the design of experiments -----------------------------------------------------------------------
 
 
 def test_grid_is_the_full_factorial_in_order(tmp_path):
-    spec = sweep.SweepSpec(
+    spec = designs.SweepSpec(
         (
-            sweep.Factor("a", ("servo.kd",), values=(1.0, 2.0)),
-            sweep.Factor("b", ("servo.kp",), low=100.0, high=300.0, count=3),
-            sweep.Factor("c", ("servo.ki",), low=0.1, high=10.0, count=3, scale="log"),
+            designs.Factor("a", ("servo.kd",), values=(1.0, 2.0)),
+            designs.Factor("b", ("servo.kp",), low=100.0, high=300.0, count=3),
+            designs.Factor("c", ("servo.ki",), low=0.1, high=10.0, count=3, scale="log"),
         )
     )
-    values = sweep.design_values(spec)
+    values = designs.design_values(spec)
     np.testing.assert_array_equal(len(values), 18, err_msg="2 x 3 x 3 points")
     np.testing.assert_allclose([v["b"] for v in values[:3]], [100.0] * 3, err_msg="last factor fastest")
     np.testing.assert_allclose(
@@ -332,14 +335,14 @@ def test_grid_is_the_full_factorial_in_order(tmp_path):
 @pytest.mark.parametrize("design", ["random", "lhs"])
 def test_random_and_latin_hypercube_designs_are_reproducible_and_inside_the_ranges(design):
     factors = (
-        sweep.Factor("tau", ("trajectory.smoother_time_constant",), low=0.0, high=0.1),
-        sweep.Factor("wn", ("trajectory.shaper_frequency",), low=50.0, high=200.0, scale="log"),
-        sweep.Factor("shaper", ("trajectory.shaper",), values=("zv", "zvd")),
+        designs.Factor("tau", ("trajectory.smoother_time_constant",), low=0.0, high=0.1),
+        designs.Factor("wn", ("trajectory.shaper_frequency",), low=50.0, high=200.0, scale="log"),
+        designs.Factor("shaper", ("trajectory.shaper",), values=("zv", "zvd")),
     )
-    spec = sweep.SweepSpec(factors, design=design, points=20, seed=7)
-    values = sweep.design_values(spec)
-    np.testing.assert_array_equal(values, sweep.design_values(spec), err_msg="same seed, same points")
-    other = sweep.design_values(sweep.SweepSpec(factors, design=design, points=20, seed=8))
+    spec = designs.SweepSpec(factors, design=design, points=20, seed=7)
+    values = designs.design_values(spec)
+    np.testing.assert_array_equal(values, designs.design_values(spec), err_msg="same seed, same points")
+    other = designs.design_values(designs.SweepSpec(factors, design=design, points=20, seed=8))
     np.testing.assert_array_equal(values == other, False, err_msg="another seed, other points")
     tau = np.array([v["tau"] for v in values])
     wn = np.array([v["wn"] for v in values])
@@ -398,26 +401,26 @@ def test_bad_sweep_specifications_are_refused_with_their_message(tmp_path, text,
     path = tmp_path / "bad.toml"
     path.write_text(text)
     with pytest.raises(ScenarioError) as raised:
-        sweep.load_sweep(path)
+        designs.load_sweep(path)
     assert message in str(raised.value), str(raised.value)
 
 
 def test_every_point_is_validated_before_anything_runs(build_dir, tmp_path):
-    spec = sweep.SweepSpec((sweep.Factor("servo.kq", ("servo.kq",), values=(1.0,)),))
+    spec = designs.SweepSpec((designs.Factor("servo.kq", ("servo.kq",), values=(1.0,)),))
     with pytest.raises(
         ScenarioError, match="sweep point 0 \\(servo.kq = 1.0\\): component servo: parameter kq"
     ):
-        sweep.make_points(spec)
-    spec = sweep.SweepSpec((sweep.Factor("servo.dac_bits", ("servo.dac_bits",), values=(16, 12.5)),))
+        designs.make_points(spec)
+    spec = designs.SweepSpec((designs.Factor("servo.dac_bits", ("servo.dac_bits",), values=(16, 12.5)),))
     with pytest.raises(ScenarioError, match="sweep point 1 .*dac_bits is an Integer, got float"):
-        sweep.make_points(spec)
+        designs.make_points(spec)
 
 
 def test_relative_factor_multiplies_the_base_value(build_dir):
-    factor = sweep.Factor(
+    factor = designs.Factor(
         "friction", ("plant.coulomb_friction", "plant.static_friction"), values=(0.8, 1.2), relative=True
     )
-    points = sweep.make_points(sweep.SweepSpec((factor,)))
+    points = designs.make_points(designs.SweepSpec((factor,)))
     base = 0.66 * 0.1129848290276167  # paper: m_f = 0.66 lb.in (TrackPlant's default)
     np.testing.assert_allclose(
         [p.overrides["plant.static_friction"] for p in points],
@@ -431,10 +434,10 @@ def test_relative_factor_multiplies_the_base_value(build_dir):
 def test_the_example_sweep_loads_and_validates(build_dir):
     from pathlib import Path
 
-    spec = sweep.load_sweep(
+    spec = designs.load_sweep(
         Path(__file__).resolve().parent.parent / "scenarios" / "sweeps" / "sweep_tau.toml"
     )
-    points = sweep.make_points(spec)
+    points = designs.make_points(spec)
     np.testing.assert_array_equal(len(points) >= 20, True, err_msg=f"{len(points)} points")
 
 
@@ -459,7 +462,7 @@ def test_the_specification_example_of_the_docs_runs_as_written(build_dir, tmp_pa
     )
     printed = capsys.readouterr().out
     assert "16 points (grid design over trajectory.shaper_frequency, servo.kd, friction), 16 ok" in printed
-    rows = sweep.read_table(out)
+    rows = runner.read_table(out)
     assert all(r["residual_vibration_end_effector"] is not None for r in rows), "the compliant plant"
 
 
@@ -476,13 +479,12 @@ def test_sweep_command_writes_the_table_and_summarises(build_dir, tmp_path, caps
     printed = capsys.readouterr().out
     assert "2 points (grid design over servo.kd), 2 ok, 0 failed" in printed, printed
     assert f"table: {out}" in printed, printed
-    np.testing.assert_array_equal(len(sweep.read_table(out)), 2, err_msg="rows")
+    np.testing.assert_array_equal(len(runner.read_table(out)), 2, err_msg="rows")
 
 
 @pytest.mark.fmu
 def test_optimize_command_prints_the_trade_off_and_draws_it(build_dir, tmp_path, capsys, monkeypatch):
     # A tiny search (three candidates, the nominal plant, no refinement) through the real pipeline.
-    from orchestrator import shaping
 
     def grid(mode, quick=False):
         return [
@@ -508,14 +510,13 @@ def test_optimize_command_prints_the_trade_off_and_draws_it(build_dir, tmp_path,
         assert expected in printed, (expected, printed)
     assert "optimum: ZV 116.6 rad/s, zeta 0.143" in printed, printed
     np.testing.assert_array_equal(
-        (out.with_suffix(".png").stat().st_size > 10_000, len(sweep.read_table(out.with_suffix(".csv")))),
+        (out.with_suffix(".png").stat().st_size > 10_000, len(runner.read_table(out.with_suffix(".csv")))),
         (True, 3),
         err_msg="figure and table",
     )
 
 
 def test_optimizer_refines_around_the_best_within_the_bound():
-    from orchestrator import shaping
 
     mode = shaping.closed_loop_mode()
     neighbours = shaping.refine_around(Candidate("zv", 0.0, 116.0, 0.14), mode, 1)
@@ -579,7 +580,6 @@ def test_optimizer_refines_around_the_best_within_the_bound():
 
 
 def test_the_ranking_measure_can_be_the_plants_continuous_position():
-    from orchestrator import shaping
 
     a = shaping.Summary(Candidate("zv", 0.0, 110.0, 0.1), 0.9, 0.02, 0.0, 1.5e-5, 3e-5, 0)
     b = shaping.Summary(Candidate("zv", 0.0, 120.0, 0.1), 0.9, 0.02, 0.0, 2.9e-5, 1e-5, 0)
@@ -604,7 +604,6 @@ def test_the_ranking_measure_can_be_the_plants_continuous_position():
 def test_command_completion_is_the_first_sample_after_which_the_command_stays_within():
     # A command that enters a 0.1 mm band at 0.3 s, leaves it over [0.4, 0.5) s (0.5 mm over) and is
     # on the target from 0.5 s: SPEC section 4's completion is 0.5 s, the first entry is not.
-    from orchestrator import reproduce
     from orchestrator.master import Result
 
     time = np.arange(1001) * 1e-3
@@ -616,7 +615,7 @@ def test_command_completion_is_the_first_sample_after_which_the_command_stays_wi
     move = {"start_position": 0.0, "distance": target, "move_start": move_start, "sample_time": 1e-3}
     command = Result(rows, parameters={"trajectory": move})
     np.testing.assert_allclose(
-        [sweep._completion_from_command(command, 1e-4), reproduce.command_completion(command, 1e-4)],
+        [runner._completion_from_command(command, 1e-4), experiments.command_completion(command, 1e-4)],
         [0.5, 0.5 - move_start],
         rtol=1e-12,
         err_msg="the sweep's (absolute) and the report's (from the move start)",
@@ -628,32 +627,32 @@ def test_command_completions_follow_the_start_time():
     move = {**default_system().component("trajectory").parameters, "move_start": 0.0}
     count = 0.57755e-3 * 0.0254  # m per encoder count (SPEC section 2)
     tolerances = [None, 1 * count, 10 * count]
-    at_zero = sweep.command_completions(move, tolerances)
-    later = sweep.command_completions({**move, "move_start": 200.0}, tolerances, start_time=200.0)
+    at_zero = runner.command_completions(move, tolerances)
+    later = runner.command_completions({**move, "move_start": 200.0}, tolerances, start_time=200.0)
     assert None not in at_zero and None not in later, (at_zero, later)
     np.testing.assert_allclose(np.subtract(later, 200.0), at_zero, atol=1e-9, err_msg="shifted by 200 s")
     # and the horizon counts from the start: a 0.5 s horizon is too short for a 0.88 s move
     for start in (0.0, 200.0):
-        short = sweep.command_completions({**move, "move_start": start}, tolerances, start, horizon=0.5)
+        short = runner.command_completions({**move, "move_start": start}, tolerances, start, horizon=0.5)
         np.testing.assert_array_equal(short, [None] * 3, err_msg=f"start {start} s")
 
 
 def test_a_table_row_without_an_index_is_kept_and_sorted_last(tmp_path):
     # a row of the table with an empty index (a table written by hand, or by another tool)
-    columns = sweep.table_columns(["a"], ())
+    columns = runner.table_columns(["a"], ())
     table = tmp_path / "table.csv"
     rows = [
         {"index": None, "point_id": "foreign", "a": 2.0, "status": "ok", "error": ""},
         {"index": 0, "point_id": "p0", "a": 1.0, "status": "ok", "error": ""},
     ]
-    sweep.write_table(table, columns, rows)
-    point = sweep.Point(
+    runner.write_table(table, columns, rows)
+    point = designs.Point(
         0, {"a": 1.0}, {}, {"index": 0, "point_id": "p0", "values": {"a": 1.0}, "timeout": 1.0}
     )
-    got = sweep.run_points([point], table, columns, workers=0, keep_other=True)
+    got = runner.run_points([point], table, columns, workers=0, keep_other=True)
     np.testing.assert_array_equal(list(got), ["p0"], err_msg="the point's row, from the table")
     np.testing.assert_array_equal(
-        [r["point_id"] for r in sweep.read_table(table)], ["p0", "foreign"], err_msg="sorted, None last"
+        [r["point_id"] for r in runner.read_table(table)], ["p0", "foreign"], err_msg="sorted, None last"
     )
 
 
@@ -661,10 +660,10 @@ def test_a_table_row_without_an_index_is_kept_and_sorted_last(tmp_path):
 
 
 def test_a_point_is_known_by_its_content_not_by_its_index(build_dir):
-    spec = sweep.SweepSpec((sweep.Factor("servo.kd", ("servo.kd",), values=(0.96,)),))
+    spec = designs.SweepSpec((designs.Factor("servo.kd", ("servo.kd",), values=(0.96,)),))
     values = [{"servo.kd": 0.96}, {"servo.kd": 1.92}]
-    first = sweep.make_points(spec, values)
-    later = sweep.make_points(spec, values[::-1], first_index=7)
+    first = designs.make_points(spec, values)
+    later = designs.make_points(spec, values[::-1], first_index=7)
     np.testing.assert_array_equal(
         [p.point_id for p in later],
         [p.point_id for p in first[::-1]],
@@ -675,10 +674,9 @@ def test_a_point_is_known_by_its_content_not_by_its_index(build_dir):
 
 def _optimize(table, monkeypatch, candidates, **options):
     """sweep.optimize on the nominal plant, one tolerance, no refinement, the given grid."""
-    from orchestrator import shaping
 
     monkeypatch.setattr(shaping, "candidate_grid", lambda mode, quick=False: candidates(mode))
-    return sweep.optimize(table, uncertainty=0.0, tolerances=(), refinements=0, workers=0, **options)
+    return optimizer.optimize(table, uncertainty=0.0, tolerances=(), refinements=0, workers=0, **options)
 
 
 def _zv(mode):
@@ -695,7 +693,7 @@ def test_runs_with_other_options_reuse_the_table_and_keep_its_index_unique(build
         table, monkeypatch, lambda mode: [Candidate("smoother", 0.05), _zv(mode)], rank_by="plant"
     )
     np.testing.assert_array_equal(second.computed, 1, err_msg="only the ZV point is new")
-    rows = sweep.read_table(table)
+    rows = runner.read_table(table)
     np.testing.assert_array_equal(sorted(r["index"] for r in rows), [0, 1, 2], err_msg="one index a point")
     np.testing.assert_array_equal(len({r["point_id"] for r in rows}), 3, err_msg="one row a point")
     third = _optimize(table, monkeypatch, lambda mode: [Candidate("none"), _zv(mode)], rank_by="plant")

@@ -4,7 +4,7 @@ The impulse trains themselves (ZV, ZVD) and their placement on the sample grid l
 FMU's source, ``fmus/trajectory_generator.py`` (:func:`shaper_impulses`, :func:`sampled_taps`):
 one implementation of each equation, imported here. This module adds what the FMU cannot do
 with the standard library alone: the closed loop's dominant mode, from the loop transfer
-function of :mod:`orchestrator.analysis` (python-control).
+function of :mod:`orchestrator.loop` (python-control).
 
 The closed loop is the linear part of the robot track's servo loop (SPEC sections 1-3): the
 rigid plant of the paper's eq. (6), ``theta/M = 1/(s*(a1*s + a2))``, driven through the DAC,
@@ -22,7 +22,7 @@ counterpart, ``4*KP + 4*KD*s + (KI/2)/(T*s)`` under galil. Coulomb friction and 
 quantisers are left out: they are not linear. python-control's ``damp`` gives each pole's
 natural frequency and damping ratio (for a sampled pole ``z``, those of ``s = ln(z)/T``); the
 dominant mode is the underdamped pair with the smallest damping ratio
-(:func:`orchestrator.analysis.underdamped_poles`, the one definition of both modules).
+(:func:`orchestrator.loop.underdamped_poles`, the one definition of both modules).
 """
 
 from __future__ import annotations
@@ -41,8 +41,10 @@ from fmus.trajectory_generator import (
     shaper_impulses,
 )
 
-from . import analysis
-from .system import System, default_system
+from .. import loop as linear
+from ..system import System, default_system
+from ..track import PAPER
+from . import DEFAULT_EXTRA_TOLERANCES, DEFAULT_MAX_INCREASE, DEFAULT_UNCERTAINTY, RANK_BY  # noqa: F401
 
 __all__ = [
     "SHAPERS",
@@ -77,13 +79,13 @@ class ClosedLoopMode:
 def closed_loop_mode(system: System | None = None, sampled: bool = True) -> ClosedLoopMode:
     """The closed loop's dominant mode (least damped underdamped pair), from python-control.
 
-    A ``ValueError`` if the loop has no underdamped pair (:func:`analysis.underdamped_poles`).
+    A ``ValueError`` if the loop has no underdamped pair (:func:`orchestrator.loop.underdamped_poles`).
 
     For the default system (KP 320, KD 0.96, KI 1.5, galil, T = 1 ms): 116.58 rad/s and
     0.1429 sampled, 114.34 rad/s and 0.1701 continuous (SPEC section 3).
     """
-    chain, gains = analysis.chain_from_system(default_system() if system is None else system)
-    loop = analysis.closed_loop(gains, chain, sampled=sampled)
+    chain, gains = linear.chain_from_system(default_system() if system is None else system)
+    loop = linear.closed_loop(gains, chain, sampled=sampled)
     if not loop.underdamped.size:
         raise ValueError(
             "the closed loop has no underdamped pole pair (damping ratio < 1): no oscillatory mode "
@@ -124,13 +126,7 @@ def shaper_delay(shaper: str, frequency: float = 0.0, damping: float = 0.0) -> f
 
 # --- the optimal shaper: candidates, plant variants, trade-off -------------------------------------
 
-#: the paper's accepted commanded motion time increase for tau = 0.05 s, % ("a typical track motion")
-DEFAULT_MAX_INCREASE = 3.45
-#: relative uncertainty of a1, a2 and the friction torques
-DEFAULT_UNCERTAINTY = 0.2
-#: extra completion tolerances of the trade-off, encoder counts (besides the trajectory's own, 1 count)
-DEFAULT_EXTRA_TOLERANCES = (10.0,)
-PAPER_TAU = 0.05  # s, the paper's smoother time constant
+PAPER_TAU = PAPER.smoother_time_constant  # s
 _GRID_RATIOS = (0.8, 0.85, 0.9, 0.95, 1.0, 1.05, 1.1, 1.15, 1.2)  # of the identified wn
 _GRID_DAMPINGS = (0.0, 0.5, 1.0, 1.5, 2.0)  # of the identified zeta
 _GRID_TAUS = (0.002, 0.005, 0.01, 0.015, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.1)  # s
@@ -315,7 +311,6 @@ def summarize(rows: Sequence[tuple[Candidate, PlantVariant, Mapping]], suffix: s
 
 
 #: the two measures of residual vibration a study can rank by
-RANK_BY = ("encoder", "plant")
 
 
 def feasible(summary: Summary, objective: str, bound: float, rank_by: str = "encoder") -> bool:
@@ -518,7 +513,7 @@ class Study:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        from .results import save_figure
+        from ..results import save_figure
 
         panels = list(self.tolerances.items())
         figure, axes = plt.subplots(

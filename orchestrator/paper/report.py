@@ -1,0 +1,231 @@
+"""The report of ``robotrack reproduce``: its blocks, rendered to Markdown and HTML, and the files.
+
+The report is a list of blocks (:data:`.text.Block`: headings, paragraphs, lists, code, images,
+tables); :func:`render_markdown` writes them as Markdown, and the HTML page is that Markdown
+rendered by markdown-it-py (CommonMark with tables), in a page with a small style sheet. Files
+are written atomically; ``report.html`` is written last.
+"""
+
+from __future__ import annotations
+
+import html
+import os
+import sys
+from collections.abc import Sequence
+from dataclasses import replace
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..results import write_text
+from .experiments import (
+    FULL,
+    Reproduction,
+    compliant_modes,
+    plants,
+    reproduce,
+    simulation_count,
+)
+from .figures import write_figures
+from .sections_experiments import _claims_section, experiments_section
+from .sections_model import _parameters_section, analysis_section
+from .sections_optimizer import OPTIMIZER_TABLE, optimizer_section
+from .text import Block, Table, _mean, fmt
+
+
+def report_blocks(data: Reproduction) -> list[Block]:
+    """The whole report as blocks (rendered to Markdown and HTML alike)."""
+    import control
+    import fmpy
+
+    when = datetime.fromtimestamp(data.started, tz=UTC).strftime("%Y-%m-%d %H:%M UTC")
+    following = {
+        c.label: max((r.peak_following_error for r in data.select("rigid", c.label)), default=None)
+        for c in data.config.cases
+    }
+    blocks: list[Block] = [
+        ("h1", "Industrial robot track: the paper reproduced"),
+        (
+            "p",
+            (
+                "Tao, Zhang, Ma, Yun, 'Industrial robot track modeling and vibration suppression', "
+                f"reproduced on robotrack {__version__}'s FMUs by `robotrack reproduce` on {when}, in "
+                f"{data.elapsed:.1f} s (python-control {control.__version__}, fmpy {fmpy.__version__}, numpy "
+                f"{np.__version__}). Every number in a 'this model' column was computed while this report "
+                "was made; the 'paper' columns quote the paper. Paper units (lb.in, in) where the paper "
+                "uses them, mm for vibrations."
+            ),
+        ),
+    ]
+    blocks += _parameters_section(data)
+    blocks += analysis_section(data.chain, following, data.plant_parameters["servo"]["travel_per_count"])
+    blocks += experiments_section(data)
+    if "compliant" not in {p.key for p in plants(data.config)}:
+        blocks.append(
+            ("p", "The compliant belt/arm plant is not built in: the rigid model's amplitudes stand alone.")
+        )
+    else:
+        modes = compliant_modes(data.compliant_parameters)
+        org = _mean(r.vibration for r in data.select("rigid", data.config.cases[0].label))
+        counts = None if org is None else org / data.plant_parameters["servo"]["travel_per_count"]
+        blocks.append(("h3", "The rigid model's amplitudes and the compliant plant"))
+        blocks.append(
+            (
+                "p",
+                (
+                    "The rigid model cannot give the paper's absolute amplitudes: the paper's laser "
+                    "measured the robot's end-effector, which swings on the arm and belt, while a rigid "
+                    f"track only shows the servo's own ringing at the encoder ({fmt(counts, 3)} counts "
+                    "peak-to-peak on average for ORG). The compliant plant adds an arm mode and a belt mode "
+                    f"with assumed stiffnesses (arm {fmt(modes['arm'][0], 3)} Hz at damping ratio "
+                    f"{fmt(modes['arm'][1], 2)} on a held platform, belt {fmt(modes['belt'][0], 3)} Hz at "
+                    f"{fmt(modes['belt'][1], 2)} with the motor held; not identified, not tuned): its "
+                    "end-effector rows in Table 4 are what such a plant gives, not a reproduction of the "
+                    "paper's track."
+                ),
+            )
+        )
+    blocks += _claims_section(data)
+    blocks += optimizer_section(data)
+    return blocks
+
+
+# --- rendering -----------------------------------------------------------------------------------
+
+
+def _cell(text: str) -> str:
+    return str(text).replace("|", "\\|").replace("\n", " ")
+
+
+def render_markdown(blocks: Sequence[Block]) -> str:
+    """The blocks as Markdown (headings, paragraphs, lists, code, images, pipe tables)."""
+    out = []
+    for kind, payload in blocks:
+        if kind in ("h1", "h2", "h3"):
+            out.append("#" * int(kind[1]) + " " + payload)
+        elif kind == "p":
+            out.append(payload)
+        elif kind == "list":
+            out.append("\n".join(f"- {item}" for item in payload))
+        elif kind == "code":
+            out.append(f"```\n{payload}\n```")
+        elif kind == "image":
+            alt, src = payload
+            out.append(f"![{alt}]({src})")
+        elif kind == "table":
+            table: Table = payload
+            lines = [
+                f"**{table.title}**",
+                "",
+                "| " + " | ".join(_cell(c) for c in table.columns) + " |",
+                "|" + "|".join("---" for _ in table.columns) + "|",
+            ]
+            lines += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in table.rows]
+            out.append("\n".join(lines))
+        else:
+            raise ValueError(f"unknown block kind {kind!r}")
+    return "\n\n".join(out) + "\n"
+
+
+_STYLE = (
+    "body{font-family:sans-serif;max-width:75em;margin:2em auto;padding:0 1em;line-height:1.4}"
+    "table{border-collapse:collapse;margin:0.5em 0 1.5em;font-size:90%}"
+    "th,td{border:1px solid #bbb;padding:0.25em 0.5em;vertical-align:top;text-align:left}"
+    "th{background:#eee}img{max-width:100%}"
+)
+
+
+def render_html(blocks: Sequence[Block], title: str = "robotrack reproduce") -> str:
+    """The same blocks as a standalone HTML page: their Markdown rendered by markdown-it-py.
+
+    CommonMark with tables; raw HTML in the text is escaped, not passed through.
+    """
+    from markdown_it import MarkdownIt
+
+    body = MarkdownIt("commonmark", {"html": False}).enable("table").render(render_markdown(blocks))
+    return (
+        "<!DOCTYPE html>\n"
+        '<html lang="en"><head><meta charset="utf-8">\n'
+        f"<title>{html.escape(title)}</title><style>{_STYLE}</style></head><body>\n"
+        f"{body}</body></html>\n"
+    )
+
+
+def check_output_folder(out: Path) -> str:
+    """'' if ``out`` can take the report, else the message the user sees."""
+    if out.exists() and not out.is_dir():
+        return f"--out {out}: is a file, not a folder; give a folder for report.md, report.html and figures/"
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                return f"--out {out}: {parent} is a file, so the folder cannot be created"
+            if not out.exists() and not os.access(parent, os.W_OK | os.X_OK):
+                return f"--out {out}: cannot create it, {parent} is not writable"
+            break
+    if out.exists() and not os.access(out, os.W_OK | os.X_OK):
+        return f"--out {out}: the folder is not writable"
+    return ""
+
+
+def write_report(data: Reproduction, out: Path) -> dict[str, Path]:
+    """Write the figures, ``report.md`` and (last) ``report.html`` into ``out``; return their paths."""
+    problem = check_output_folder(out)
+    if problem:
+        raise ValueError(problem)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = write_figures(data, out / "figures")
+    blocks = report_blocks(data)
+    paths["report.md"] = write_text(out / "report.md", render_markdown(blocks))
+    paths["report.html"] = write_text(
+        out / "report.html", render_html(blocks, "robotrack reproduce: the paper")
+    )
+    return paths
+
+
+MAIN_TABLES = ("Table 2:", "Table 4:", "Table 5:", OPTIMIZER_TABLE)
+
+
+def main_tables(blocks: Sequence[Block]) -> str:
+    """The damping ratios, Table III side by side, the motion time table and (if the optimizer ran)
+    the optimum against tau = 0.05 s, as Markdown."""
+    chosen = [b for b in blocks if b[0] == "table" and b[1].title.startswith(MAIN_TABLES)]
+    return render_markdown(chosen)
+
+
+def command_reproduce(args) -> int:
+    out = Path(args.out)
+    problem = check_output_folder(out)
+    if problem:
+        print(f"robotrack reproduce: error: {problem}", file=sys.stderr)
+        return 2
+    config = FULL if args.optimizer is None else replace(FULL, optimizer=args.optimizer)
+    from tqdm import tqdm
+
+    bar = tqdm(total=simulation_count(config), desc="reproduce", unit="run", disable=None, file=sys.stderr)
+
+    def tick(label: str):
+        if bar.n >= bar.total:  # the optimizer's refinement rounds are an estimate
+            bar.total = bar.n + 1
+        bar.set_postfix_str(label[:60], refresh=False)
+        bar.update(1)
+
+    try:
+        data = reproduce(config, progress=tick)
+        bar.total = bar.n
+        bar.set_postfix_str("figures and report")
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            print(f"robotrack reproduce: error: --out {out}: {error.strerror}", file=sys.stderr)
+            return 2
+        paths = write_report(data, out)
+    finally:
+        bar.close()
+    print(main_tables(report_blocks(data)))
+    print(
+        f"report: {paths['report.md']} and {paths['report.html']} ({len(paths) - 2} figures in "
+        f"{out / 'figures'}), {data.elapsed:.1f} s of experiments"
+    )
+    return 0

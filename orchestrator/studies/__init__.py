@@ -1,0 +1,143 @@
+"""Studies: parameter sweeps of the co-simulation on Dask, and the search for the optimal shaper.
+
+- :mod:`.design`: the sweep specification (TOML), the design of experiments, the points;
+- :mod:`.runner`: one point (what a Dask worker runs), the resumable table, the execution,
+  ``robotrack sweep``;
+- :mod:`.shaping`: the command shapers on the analysis side (the closed loop's dominant mode,
+  candidates, plant variants, the trade-off and its figure);
+- :mod:`.optimize`: ``robotrack optimize``, the robust search for the shaper.
+
+docs/sweeps.md is the guide. This module holds only what the command line needs to describe the
+commands (their defaults), so that ``robotrack --help`` imports nothing heavy.
+"""
+
+import os
+
+from ..commands import lazy
+from ..track import PAPER
+
+DEFAULT_POINT_TIMEOUT = 300.0  # s of wall time per point before it is recorded as failed
+#: the paper's accepted commanded motion time increase for tau = 0.05 s, % ("a typical track motion")
+DEFAULT_MAX_INCREASE = PAPER.motion_time_increase
+#: relative uncertainty of a1, a2 and the friction torques
+DEFAULT_UNCERTAINTY = 0.2
+#: extra completion tolerances of the trade-off, encoder counts (besides the trajectory's own, 1 count)
+DEFAULT_EXTRA_TOLERANCES = (10.0,)
+#: the residual vibration that ranks the candidates
+RANK_BY = ("encoder", "plant")
+
+
+def default_workers() -> int:
+    """The number of CPUs this process may use."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def add_commands(subparsers) -> None:
+    """Register ``robotrack sweep`` and ``robotrack optimize``."""
+
+    def execution(parser):
+        parser.add_argument(
+            "--scheduler",
+            metavar="ADDRESS",
+            help="a running Dask distributed scheduler, e.g. tcp://10.0.0.1:8786 (default: a "
+            "local cluster of processes)",
+        )
+        parser.add_argument(
+            "--workers",
+            type=int,
+            metavar="N",
+            help=f"local worker processes (default: one per CPU, {default_workers()} here; 0 = "
+            "no Dask, points run one by one in this process)",
+        )
+        parser.add_argument(
+            "--timeout",
+            type=float,
+            default=DEFAULT_POINT_TIMEOUT,
+            metavar="S",
+            help=f"wall-time limit per point, s (default {DEFAULT_POINT_TIMEOUT:g}); a point "
+            "over it is recorded as failed",
+        )
+
+    sweep = subparsers.add_parser(
+        "sweep",
+        help="run a design of experiments over the system's parameters, on Dask",
+        description="Run a grid, random or Latin-hypercube sweep (SPEC.toml, see docs/sweeps.md); one "
+        "co-simulation per point; resumable; a failing point is recorded, not fatal.",
+    )
+    sweep.add_argument("spec", metavar="SPEC.toml", help="the sweep specification")
+    sweep.add_argument(
+        "--out", metavar="RESULTS.csv", help="the table (default results/<SPEC>.csv); resumed if it exists"
+    )
+    sweep.add_argument(
+        "--retry-failed", action="store_true", help="compute the failed points of the table again"
+    )
+    execution(sweep)
+    sweep.set_defaults(handler=lazy(f"{__name__}.runner", "command_sweep"))
+
+    optimize = subparsers.add_parser(
+        "optimize",
+        help="choose the command shaper (smoother, ZV, ZVD) and its parameters, robustly",
+        description="Minimise the residual vibration (worst case over an uncertain plant) subject to a bound "
+        "on the commanded motion time increase (--max-increase, default the paper's "
+        f"{DEFAULT_MAX_INCREASE:g} %%), or the motion time subject to a bound on the vibration "
+        "(--max-vibration). Starts from the closed loop's dominant mode (python-control). Prints the "
+        "trade-off and draws it with the paper's tau = 0.05 s marked.",
+    )
+    optimize.add_argument(
+        "--max-increase",
+        type=float,
+        metavar="PCT",
+        help="bound on the commanded motion time increase, %% of the raw S-curve's "
+        f"(default {DEFAULT_MAX_INCREASE:g}, the paper's figure)",
+    )
+    optimize.add_argument(
+        "--max-vibration",
+        type=float,
+        metavar="MM",
+        help="instead: bound on the worst-case residual vibration, mm; minimise the time",
+    )
+    optimize.add_argument(
+        "--uncertainty",
+        type=float,
+        default=DEFAULT_UNCERTAINTY,
+        metavar="FRACTION",
+        help="relative uncertainty of a1, a2 and the friction torques (default "
+        f"{DEFAULT_UNCERTAINTY:g}: +-20 %%); the nominal plant and the 8 corners",
+    )
+    optimize.add_argument(
+        "--tolerance-counts",
+        type=float,
+        nargs="+",
+        default=list(DEFAULT_EXTRA_TOLERANCES),
+        metavar="N",
+        help="extra completion tolerances, encoder counts, for the trade-off "
+        f"(default {' '.join(f'{x:g}' for x in DEFAULT_EXTRA_TOLERANCES)})",
+    )
+    optimize.add_argument(
+        "--scenario", metavar="SCENARIO.toml", help="base scenario (default: the default system)"
+    )
+    optimize.add_argument(
+        "--rank-by",
+        choices=RANK_BY,
+        default="encoder",
+        help="the residual vibration that ranks: the encoder's (SPEC section 5, quantised to 0.0147 mm; "
+        "default) or the plant's continuous position; the other breaks ties",
+    )
+    optimize.add_argument(
+        "--quick", action="store_true", help="a coarse search (about a minute on two cores)"
+    )
+    optimize.add_argument(
+        "--refinements",
+        type=int,
+        default=None,
+        metavar="N",
+        help="local refinement rounds after the grid (default 2, 1 with --quick)",
+    )
+    optimize.add_argument(
+        "--out",
+        default="results/optimize",
+        metavar="PATH",
+        help="PATH.csv (every co-simulation, resumable) and PATH.png (default results/optimize)",
+    )
+    execution(optimize)
+    optimize.set_defaults(handler=lazy(f"{__name__}.optimize", "command_optimize"))

@@ -1,0 +1,641 @@
+"""Running a sweep on Dask: one point, the table, the execution, ``robotrack sweep``.
+
+``robotrack sweep SPEC.toml`` runs a design of experiments (a full grid, random points or a
+Latin hypercube) over any parameters of the system, one co-simulation per point, and writes
+one table row per point: the point's factor values, its status, and the metrics of SPEC
+section 5. ``robotrack optimize`` uses the same machinery to choose the shaper of the
+trajectory generator (first-order smoother, ZV, ZVD) and its parameters, robustly over an
+uncertain plant (:mod:`orchestrator.studies.shaping` holds the design side: candidates, trade-off,
+figure).
+
+Execution. By default the points run on a Dask ``LocalCluster`` of worker *processes*, one
+thread each: every pythonfmu FMU in a process shares that process's interpreter, so the
+parallelism is across processes. ``--scheduler ADDRESS`` uses a running distributed scheduler
+instead (its workers need robotrack installed, and the build folder and any scenario file at
+the same paths, e.g. on a shared file system). ``--workers 0`` runs the points one after the
+other in this process, without Dask. The FMUs are built (or found current) once, before any
+point is submitted, into one build folder that every worker uses; a worker that finds them
+missing builds them under a file lock.
+
+The table (CSV, stdlib ``csv``, floats at full precision: the shortest text that reads back to
+the same double) is appended to, one flushed line per finished point, in the order the points
+finish; when every point is done it is rewritten sorted by the point index. A point is known by
+its ``point_id``, a digest of everything that determines its result, and nothing else (not its
+index: two points with the same content are one point, computed once): the parameter values,
+the base scenario's text, the experiment, the metric settings and the
+build identity of every FMU (:func:`orchestrator.build.module_name`: the slave's source, the
+build module, the pythonfmu version). Run again after an interruption, a sweep reads
+the table, keeps the finished points (a half-written last line is dropped) and computes only the
+others; a table written by another sweep, or by other FMU sources, is refused rather than
+mixed. A point that fails (a refused parameter, an FMI error, a crashed worker, its time limit)
+is recorded with ``status = error`` and its message, and the sweep goes on; ``--retry-failed``
+computes the failed points again. On a local cluster each worker holds one point at a time, so
+a point that crashes its worker process takes no other point with it; the nanny restarts the
+worker, the point is tried once more and then recorded as failed (``KilledWorker``). A point's
+wall-time limit (``--timeout``) is checked every 1000 steps; if no point at all finishes for
+the largest limit plus 120 s, the sweep stops with an error (the table is kept: resume it).
+
+Metrics of each point (SPEC section 5; SI: s, m), at the trajectory's own
+``completion_tolerance`` (its ``done`` output) and, with the suffix ``_tolN``, at a completion
+tolerance of N encoder counts found from the recorded command (the closed loop does not depend
+on the tolerance, so one co-simulation gives them all):
+
+- ``motion_time``: commanded motion time, from ``move_start`` to completion;
+- ``unshaped_motion_time``: the same for the raw sampled S-curve of that point (``shaper =
+  "none"``, computed in-process from the slave class); ``motion_time_increase`` =
+  ``motion_time / unshaped_motion_time - 1`` (a fraction, 0.0345 = +3.45 %);
+- ``residual_vibration``: peak-to-peak of the measured position (encoder counts x travel per
+  count) over the window from completion; ``residual_vibration_plant``: the same of the plant's
+  continuous ``position`` (not quantised); ``residual_vibration_end_effector``: of the plant's
+  ``end_effector_position`` where it has one (CompliantTrackPlant), else empty;
+- ``settling_time`` (band +-0.1 mm after completion), ``final_error``, ``completion_time``.
+
+The specification and the design: :mod:`orchestrator.studies.design`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import fcntl
+import itertools
+import logging
+import math
+import os
+import socket
+import sys
+import time
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from fmus import MODELS
+from fmus.trajectory_generator import TrajectoryGenerator, scurve_durations, shaper_impulses
+
+from ..build import ensure_built
+from ..errors import SweepError
+from ..master import simulate
+from ..metrics import (
+    command_completion_time,
+    completion_time,
+    residual_vibration,
+    result_metrics,
+    settling_time,
+)
+from ..results import MM, replacing
+from ..system import Experiment, System, default_system, load_scenario
+from . import DEFAULT_POINT_TIMEOUT, default_workers
+from .design import Point, SweepSpec, load_sweep, make_points
+
+AUTO_STOP_MARGIN = 0.05  # s after the residual-vibration window, for stop_time = "auto"
+_TIME_TOLERANCE = 1e-9  # fraction of a sample time within which two instants are equal
+_HORIZON = 120.0  # s from the start: a command that has not completed by then is an error under "auto"
+
+#: metrics at the primary tolerance (the trajectory's completion_tolerance); the same but
+#: final_error are repeated with the suffix _tolN for each extra tolerance of N counts
+METRICS = (
+    "motion_time",
+    "motion_time_increase",
+    "unshaped_motion_time",
+    "residual_vibration",
+    "residual_vibration_plant",
+    "residual_vibration_end_effector",
+    "settling_time",
+    "final_error",
+    "completion_time",
+)
+_PER_TOLERANCE = tuple(m for m in METRICS if m != "final_error")
+_LEADING = ("index", "point_id")
+_STATUS = ("status", "error")
+_TRAILING = ("stop_time", "wall_time", "worker")
+_TEXT_COLUMNS = ("point_id", "status", "error", "worker")  # read back as text, never as numbers
+
+
+class PointTimeout(RuntimeError):
+    """A point exceeded its wall-time limit."""
+
+
+# --- one point (runs in a worker) ----------------------------------------------------------------
+
+_worker_builds: set[tuple[str, ...]] = set()
+
+
+def _ensure_worker_build(build_dir: str, names: list[str]) -> None:
+    """Build the named FMUs into ``build_dir`` if missing or stale, once per process, under a lock
+    (workers on one machine may share the folder)."""
+    if (build_dir, *names) in _worker_builds:
+        return
+    folder = Path(build_dir)
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / ".robotrack-build.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            ensure_built(folder, names)
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+    _worker_builds.add((build_dir, *names))
+
+
+def trajectory_parameters(system: System, instance: str = "trajectory") -> dict | None:
+    """The parameters that ``system`` sets on its trajectory instance, or None if that instance
+    is not the built-in TrajectoryGenerator (whose slave class can then replay the command)."""
+    component = next((c for c in system.components if c.name == instance), None)
+    if component is None or component.fmu != "TrajectoryGenerator":
+        return None
+    return dict(component.parameters)
+
+
+def _command_settles(slave: TrajectoryGenerator) -> float:
+    """An instant [s] after which the command of ``slave`` moves only towards its target.
+
+    The raw S-curve has ended and every tap of a ZV/ZVD train has passed it: the command is on
+    the target from then on, or (the smoother) its deviation decays by ``e^(-T/tau)`` a sample.
+    """
+    durations = scurve_durations(slave.distance, slave.max_velocity, slave.max_acceleration, slave.max_jerk)
+    delay = 0.0
+    if slave.shaper in ("zv", "zvd"):
+        delay = shaper_impulses(slave.shaper, slave.shaper_frequency, slave.shaper_damping)[1][-1]
+    return slave.move_start + sum(durations) + delay + 2.0 * slave.sample_time
+
+
+def command_completions(
+    parameters: Mapping,
+    tolerances: Sequence[float | None],
+    start_time: float = 0.0,
+    horizon: float = _HORIZON,
+) -> list[float | None]:
+    """Commanded completion times (absolute, s) of the trajectory with ``parameters``.
+
+    The slave class runs in-process, sample by sample, from ``start_time`` for at most
+    ``horizon`` seconds. ``None`` in ``tolerances`` means the slave's own ``done`` (its
+    ``completion_tolerance``); a number [m] is a tolerance on the position, with the rule of
+    :func:`command_completion_time`. A completion is known once the command can no longer leave
+    the band (past :func:`_command_settles`); None if that is not so within the horizon.
+    """
+    slave = TrajectoryGenerator(instance_name="command")
+    for name, value in parameters.items():
+        setattr(slave, name, value)
+    slave.setup_experiment(start_time, None, None)
+    slave.enter_initialization_mode()
+    slave.exit_initialization_mode()
+    target = slave.start_position + slave.distance
+    T = slave.sample_time
+    settled = _command_settles(slave)
+    times, positions, done = [], [], []
+    k = 0
+    while k * T <= horizon * (1 + _TIME_TOLERANCE):
+        t = start_time + k * T
+        times.append(t)
+        positions.append(slave.position)
+        done.append(slave.done)
+        deviation = abs(slave.position - target)
+        if t >= settled and all(slave.done if tol is None else deviation <= tol for tol in tolerances):
+            break
+        slave.do_step(t, T)
+        k += 1
+    else:
+        return [None] * len(tolerances)
+    return [
+        completion_time(np.array(times), np.array(done))
+        if tolerance is None
+        else command_completion_time(times, positions, target, tolerance, slave.move_start, T)
+        for tolerance in tolerances
+    ]
+
+
+def _completion_from_command(result, tolerance: float, trajectory: str = "trajectory") -> float | None:
+    """Motion completion for a position tolerance [m], from the recorded command (absolute, s)."""
+    move = result.parameters[trajectory]
+    return command_completion_time(
+        result.time,
+        result[f"{trajectory}.position"],
+        move["start_position"] + move["distance"],
+        tolerance,
+        move["move_start"],
+        move["sample_time"],
+    )
+
+
+def point_metrics(result, window: float, extra_tolerances: Sequence[float], unshaped: Sequence) -> dict:
+    """The metrics of one point's result (see the module docstring); ``unshaped`` holds the raw
+    S-curve's completion times, primary tolerance first, then each extra tolerance."""
+    row = {}
+    primary = result_metrics(result, window=window)
+    move = result.parameters["trajectory"]
+    travel = result.parameters["servo"]["travel_per_count"]
+    measured = result["servo.encoder_counts"] * travel
+    target = move["start_position"] + move["distance"]
+    row["final_error"] = primary.final_error
+    cases = [("", primary.completion_time)]
+    cases += [(f"_tol{n:g}", _completion_from_command(result, n * travel)) for n in extra_tolerances]
+    for (suffix, completion), raw in zip(cases, unshaped, strict=True):
+        values = dict.fromkeys(_PER_TOLERANCE)
+        values["completion_time"] = completion
+        if raw is not None:
+            values["unshaped_motion_time"] = raw - move["move_start"]
+        if completion is not None:
+            values["motion_time"] = completion - move["move_start"]
+            values["residual_vibration"] = residual_vibration(result.time, measured, completion, window)
+            for column, output in (
+                ("residual_vibration_plant", "plant.position"),
+                ("residual_vibration_end_effector", "plant.end_effector_position"),
+            ):
+                if output in result.columns:
+                    values[column] = residual_vibration(result.time, result[output], completion, window)
+            values["settling_time"] = settling_time(result.time, measured, target, completion)
+            if values["unshaped_motion_time"]:
+                values["motion_time_increase"] = values["motion_time"] / values["unshaped_motion_time"] - 1.0
+        row.update({f"{name}{suffix}": value for name, value in values.items()})
+    return row
+
+
+def metric_columns(extra_tolerances: Sequence[float]) -> list[str]:
+    """The metric columns of a table with these extra tolerances."""
+    return list(METRICS) + [f"{m}_tol{n:g}" for n in extra_tolerances for m in _PER_TOLERANCE]
+
+
+def evaluate(task: Mapping) -> dict:
+    """Run one point and return its table row; never raises for a failing point.
+
+    This is what a Dask worker runs. ``task`` is :attr:`Point.task`.
+    """
+    started = time.perf_counter()
+    row = {"index": task["index"], "point_id": task["point_id"], **task["values"]}
+    row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
+    extra = list(task["extra_tolerances"])
+    try:
+        if task["scenario"] is None:
+            system = default_system()
+        else:
+            system, _ = load_scenario(task["scenario"])
+        system = system.with_parameters(task["overrides"])
+        _ensure_worker_build(task["build_dir"], sorted({c.fmu for c in system.components if c.fmu in MODELS}))
+        settings = dict(task["experiment"])
+        if "order" in settings and settings["order"] is not None:
+            settings["order"] = tuple(settings["order"])
+        move = trajectory_parameters(system)
+        unshaped = [None] * (1 + len(extra))
+        if move is not None:
+            travel = float(system.component("servo").parameters.get("travel_per_count", _default_travel()))
+            tolerances = [None] + [n * travel for n in extra]
+            start = float(settings["start_time"])
+            unshaped = command_completions({**move, "shaper": "none"}, tolerances, start)
+            if settings["stop_time"] == "auto":
+                shaped = command_completions(move, tolerances, start)
+                if any(t is None for t in shaped):
+                    raise SweepError(
+                        f"stop_time = 'auto': the command does not complete within {_HORIZON:g} s"
+                    )
+                stop = max(shaped) + task["window"] + AUTO_STOP_MARGIN
+                step = float(settings["step_size"])
+                settings["stop_time"] = start + math.ceil((stop - start) / step - 1e-9) * step
+        elif settings["stop_time"] == "auto":
+            raise SweepError("stop_time = 'auto' needs the built-in TrajectoryGenerator as 'trajectory'")
+        experiment = Experiment(**settings)
+        row["stop_time"] = experiment.stop_time
+        deadline = started + float(task["timeout"])
+
+        def watchdog(done: int, total: int):
+            if time.perf_counter() > deadline:
+                raise PointTimeout(
+                    f"the point exceeded its time limit of {task['timeout']:g} s at step {done} of {total}"
+                )
+
+        result = simulate(system, experiment, build_dir=Path(task["build_dir"]), progress=watchdog)
+        row.update(point_metrics(result, task["window"], extra, unshaped))
+        row.update(status="ok", error="")
+    except Exception as error:  # a failing point is recorded, never fatal
+        row.update(status="error", error=_one_line(error))
+    row["wall_time"] = time.perf_counter() - started
+    return row
+
+
+def _default_travel() -> float:
+    from fmus.servo_chain import ServoChain
+
+    return ServoChain(instance_name="defaults").travel_per_count
+
+
+def _one_line(error: BaseException) -> str:
+    text = f"{type(error).__name__}: {error}"
+    return " | ".join(line.strip() for line in text.splitlines() if line.strip())
+
+
+def failed_row(task: Mapping, error: BaseException | str) -> dict:
+    """The row of a point whose task did not return (a crashed worker, a lost connection)."""
+    message = error if isinstance(error, str) else _one_line(error)
+    return {
+        "index": task["index"],
+        "point_id": task["point_id"],
+        **task["values"],
+        "status": "error",
+        "error": message,
+    }
+
+
+# --- the table ----------------------------------------------------------------------------------------
+
+
+def table_columns(factor_names: Sequence[str], extra_tolerances: Sequence[float]) -> list[str]:
+    """Every column of a sweep table, in order."""
+    return [*_LEADING, *factor_names, *_STATUS, *metric_columns(extra_tolerances), *_TRAILING]
+
+
+def _format(value) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def _parse(text: str, column: str = ""):
+    if column in _TEXT_COLUMNS:
+        return text
+    if text == "":
+        return None
+    if text in ("true", "false"):
+        return text == "true"
+    for convert in (int, float):
+        try:
+            return convert(text)
+        except ValueError:
+            pass
+    return text
+
+
+def _by_index(rows: Iterable[Mapping]) -> list[Mapping]:
+    """Rows sorted by their index; rows without one (an empty cell) last, in their order."""
+    return sorted(rows, key=lambda r: (r.get("index") is None, r.get("index") or 0))
+
+
+def read_table(path: str | Path) -> list[dict]:
+    """The rows of a sweep table, values parsed (numbers, booleans, strings; empty = None).
+
+    A half-written last line (an interrupted write) is left out.
+    """
+    text = Path(path).read_text()
+    if text and not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]
+    reader = csv.DictReader(text.splitlines())
+    return [{key: _parse(value, key) for key, value in row.items()} for row in reader]
+
+
+def read_header(path: Path) -> list[str] | None:
+    with path.open(newline="") as handle:
+        return next(csv.reader(handle), None)
+
+
+def write_table(path: Path, columns: Sequence[str], rows: Iterable[Mapping]) -> Path:
+    """Write a whole table atomically."""
+    with replacing(path) as partial, partial.open("w", newline="") as handle:
+        writer = csv.writer(handle, lineterminator="\n")
+        writer.writerow(columns)
+        for row in rows:
+            writer.writerow([_format(row.get(c)) for c in columns])
+    return path
+
+
+# --- execution -----------------------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def dask_client(workers: int, scheduler: str | None = None, timeout: float = 60.0) -> Iterator:
+    """A Dask client on a ``LocalCluster`` of ``workers`` processes (one thread each), or
+    connected to the distributed scheduler at ``scheduler``. Closed, with its workers, on exit."""
+    import dask
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        with Client(scheduler, timeout=timeout) as client:
+            client.wait_for_workers(1, timeout=timeout)
+            yield client
+        return
+    # One task per worker at a time: a point that crashes its worker takes no neighbour with it;
+    # a point that has crashed two workers is recorded as failed (KilledWorker), not tried again.
+    # The workers' statistical profiler (a stack sample every 10 ms, for the dashboard) is off.
+    settings = {
+        "distributed.scheduler.worker-saturation": 1.0,
+        "distributed.scheduler.allowed-failures": 1,
+        "distributed.worker.profile.enabled": False,
+    }
+    with dask.config.set(settings):
+        with (
+            LocalCluster(
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                # no dashboard; its HTTP server would still try port 8787 and warn if taken
+                scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                silence_logs=logging.ERROR,
+                timeout=timeout,
+            ) as cluster,
+            Client(cluster, timeout=timeout) as client,
+        ):
+            yield client
+
+
+def _run_serial(tasks: Iterable[Mapping]) -> Iterator[dict]:
+    for task in tasks:
+        yield evaluate(task)
+
+
+def _run_dask(tasks: Sequence[Mapping], client, stall_timeout: float) -> Iterator[dict]:
+    """Submit the tasks with a bounded number in flight; yield rows as points finish."""
+    from distributed import wait
+
+    threads = max(1, sum(client.nthreads().values()))
+    queue = iter(tasks)
+    pending = {}
+
+    def submit(task):
+        future = client.submit(evaluate, task, key=f"robotrack-point-{task['point_id']}", pure=False)
+        pending[future] = task
+
+    for task in itertools.islice(queue, 2 * threads):
+        submit(task)
+    while pending:
+        try:
+            finished, _ = wait(list(pending), timeout=stall_timeout, return_when="FIRST_COMPLETED")
+        except TimeoutError:
+            raise SweepError(
+                f"no point finished within {stall_timeout:g} s; the cluster may be stuck. "
+                "The table holds every finished point: run the sweep again to resume."
+            ) from None
+        for future in finished:
+            task = pending.pop(future)
+            try:
+                row = future.result()
+            except Exception as error:  # KilledWorker and the like: the worker, not the point
+                row = failed_row(task, error)
+            future.release()
+            yield row
+            next_task = next(queue, None)
+            if next_task is not None:
+                submit(next_task)
+
+
+def run_points(
+    points: Sequence[Point],
+    table: str | Path,
+    columns: Sequence[str],
+    workers: int | None = None,
+    scheduler: str | None = None,
+    retry_failed: bool = False,
+    keep_other: bool = False,
+    label: str = "sweep",
+    client=None,
+    stall_timeout: float | None = None,
+    progress: Callable[[Mapping], None] | None = None,
+) -> dict[str, dict]:
+    """Run the points that the table does not hold yet; return every point's row by point_id.
+
+    Parameters
+    ----------
+    points
+        From :func:`make_points`.
+    table
+        The CSV table: created, or resumed (its finished points are not computed again).
+    columns
+        The table's columns (:func:`table_columns`); a table with other columns is refused.
+    workers, scheduler
+        A local cluster of ``workers`` processes (default: one per CPU), or the distributed
+        scheduler at ``scheduler``; ``workers = 0`` runs the points in this process without
+        Dask. ``client``: an existing Dask client to use instead.
+    retry_failed
+        Compute the points recorded as failed again.
+    keep_other
+        Keep rows of points that are not in ``points`` (the optimiser's later stages share one
+        table); else such rows mean another sweep wrote the table, and it is refused.
+    stall_timeout
+        With Dask: give up if no point finishes for this long (default: the largest point
+        time limit plus 120 s).
+    progress
+        Called with each row as it is written (a point just computed).
+    """
+    from tqdm import tqdm
+
+    table = Path(table)
+    columns = list(columns)
+    wanted: dict[str, Point] = {}
+    for point in points:  # a point listed twice (the same content) is one point: its first index
+        wanted.setdefault(point.point_id, point)
+    rows: dict[str, dict] = {}
+    if table.exists():
+        header = read_header(table)
+        if header is not None and header != columns:
+            raise SweepError(
+                f"{table} holds a table with other columns (another sweep, or other factors or "
+                "metrics): give another --out or remove it"
+            )
+        for row in read_table(table):
+            rows[str(row["point_id"])] = row
+        foreign = [key for key in rows if key not in wanted]
+        if foreign and not keep_other:
+            raise SweepError(
+                f"{table} holds {len(foreign)} point(s) that are not points of this sweep (the "
+                "specification, the base scenario or the FMU sources changed since it was written): "
+                "give another --out or remove it"
+            )
+        if retry_failed:
+            rows = {key: row for key, row in rows.items() if row.get("status") != "error"}
+    # rewrite: drops a half-written line and any failed rows to retry, keeps the order
+    write_table(table, columns, _by_index(rows.values()))
+    todo = [p.task for p in wanted.values() if p.point_id not in rows]
+    workers = default_workers() if workers is None else workers
+    if stall_timeout is None:
+        stall_timeout = max([float(t["timeout"]) for t in todo], default=0.0) + 120.0
+    bar = tqdm(total=len(wanted), initial=len(wanted) - len(todo), desc=label, unit="point", disable=None)
+    try:
+        with table.open("a", newline="") as handle:
+            writer = csv.writer(handle, lineterminator="\n")
+            with contextlib.ExitStack() as stack:
+                if not todo:
+                    results: Iterator[dict] = iter(())
+                elif client is not None:
+                    results = _run_dask(todo, client, stall_timeout)
+                elif workers == 0 and scheduler is None:
+                    results = _run_serial(todo)
+                else:
+                    dask = stack.enter_context(dask_client(min(workers, len(todo)), scheduler))
+                    results = _run_dask(todo, dask, stall_timeout)
+                for row in results:
+                    writer.writerow([_format(row.get(c)) for c in columns])
+                    handle.flush()
+                    rows[row["point_id"]] = {c: _parse(_format(row.get(c)), c) for c in columns}
+                    bar.update(1)
+                    if progress is not None:
+                        progress(rows[row["point_id"]])
+    finally:
+        bar.close()
+    write_table(table, columns, _by_index(rows.values()))
+    return {key: rows[key] for key in wanted}
+
+
+# --- the sweep command ---------------------------------------------------------------------------------
+
+
+def run_sweep(
+    spec: SweepSpec,
+    table: str | Path,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    retry_failed: bool = False,
+    build_dir: Path | None = None,
+    timeout: float = DEFAULT_POINT_TIMEOUT,
+) -> list[dict]:
+    """Run a whole sweep (resuming ``table``); the rows in the design's order."""
+    points = make_points(spec, build_dir=build_dir, timeout=timeout)
+    columns = table_columns([f.name for f in spec.factors], spec.extra_tolerances)
+    rows = run_points(points, table, columns, workers, scheduler, retry_failed)
+    return [rows[p.point_id] for p in points]
+
+
+def check_execution(args) -> str:
+    """The message for bad --workers or --timeout values, or ''."""
+    if args.workers is not None and args.workers < 0:
+        return f"--workers {args.workers} must be 0 (no Dask) or more"
+    if not (args.timeout > 0 and math.isfinite(args.timeout)):
+        return f"--timeout {args.timeout!r} must be a positive number of seconds"
+    return ""
+
+
+def command_sweep(args) -> int:
+    problem = check_execution(args)
+    if problem:
+        print(f"robotrack: error: {problem}", file=sys.stderr)
+        return 2
+    spec = load_sweep(args.spec)
+    out = Path(args.out) if args.out else Path("results") / f"{Path(args.spec).stem}.csv"
+    started = time.perf_counter()
+    try:
+        rows = run_sweep(spec, out, args.workers, args.scheduler, args.retry_failed, timeout=args.timeout)
+    except SweepError as error:
+        print(f"robotrack: error: {error}", file=sys.stderr)
+        return 2
+    elapsed = time.perf_counter() - started
+    failed = [r for r in rows if r["status"] == "error"]
+    workers = default_workers() if args.workers is None else args.workers
+    where = args.scheduler or (f"{workers} local worker process(es)" if workers else "this process, no Dask")
+    print(
+        f"{len(rows)} points ({spec.design} design over {', '.join(f.name for f in spec.factors)}), "
+        f"{len(rows) - len(failed)} ok, {len(failed)} failed; {elapsed:.1f} s on {where}"
+    )
+    for row in failed[:10]:
+        print(f"  point {row['index']} failed: {row['error']}")
+    if len(failed) > 10:
+        print(f"  ... and {len(failed) - 10} more (see the table's error column)")
+    ok = [r for r in rows if r["status"] == "ok" and r["residual_vibration"] is not None]
+    if ok:
+        best = min(ok, key=lambda r: (r["residual_vibration"], r["motion_time"]))
+        values = ", ".join(f"{f.name} = {best[f.name]!r}" for f in spec.factors)
+        print(
+            f"least residual vibration: {best['residual_vibration'] * MM:.4f} mm at {values} "
+            f"(commanded motion time {best['motion_time']:.3f} s)"
+        )
+    print(f"table: {out}")
+    return 1 if failed and len(failed) == len(rows) else 0
