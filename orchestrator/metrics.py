@@ -99,12 +99,47 @@ def move_metrics(
     )
 
 
-def result_metrics(result, trajectory: str = "trajectory", servo: str = "servo", **options) -> MoveMetrics:
+#: the outputs that tell a move's instances apart in a result: a command with its completion
+#: flag (TrajectoryGenerator's), and the encoder and following error (ServoChain's)
+COMMAND_OUTPUTS = ("position", "done")
+SERVO_OUTPUTS = ("encoder_counts", "error_counts", "torque")
+
+
+def move_instances(result) -> tuple[str, str] | None:
+    """The instances of a result that command the move and measure it: ``(trajectory, servo)``.
+
+    Found by their outputs (:data:`COMMAND_OUTPUTS`, :data:`SERVO_OUTPUTS`), whatever the
+    instances are named; None if the result has no such pair (not a move of the robot track).
+    """
+    outputs: dict[str, set] = {}
+    for column in result.columns[1:]:
+        instance, _, variable = column.partition(".")
+        outputs.setdefault(instance, set()).add(variable)
+
+    def having(names):
+        return [i for i, have in outputs.items() if set(names) <= have]
+
+    commands = [i for i in having(COMMAND_OUTPUTS) if i not in having(SERVO_OUTPUTS)]
+    servos = having(SERVO_OUTPUTS)
+    if not commands or not servos:
+        return None
+    return commands[0], servos[0]
+
+
+def result_metrics(
+    result, trajectory: str | None = None, servo: str | None = None, **options
+) -> MoveMetrics:
     """:func:`move_metrics` of a co-simulation result of the robot track.
 
-    The measured position is ``servo.encoder_counts * travel_per_count``; the target and the
+    The measured position is ``<servo>.encoder_counts * travel_per_count``; the target and the
     move start are the trajectory generator's parameters, as recorded in ``result.parameters``.
+    ``trajectory`` and ``servo`` name the instances; by default :func:`move_instances` finds them.
     """
+    if trajectory is None or servo is None:
+        found = move_instances(result)
+        if found is None:
+            raise ValueError("the result holds no trajectory generator and servo chain outputs")
+        trajectory, servo = trajectory or found[0], servo or found[1]
     move = result.parameters[trajectory]
     measured = result[f"{servo}.encoder_counts"] * result.parameters[servo]["travel_per_count"]
     target = move["start_position"] + move["distance"]

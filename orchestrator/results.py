@@ -83,6 +83,19 @@ def write_csv(path: str | Path, rows: np.ndarray) -> Path:
     return write_text(path, "\n".join(lines) + "\n")
 
 
+def subplots(nrows: int = 1, ncols: int = 1, figsize=None, constrained_layout: bool = True, **options):
+    """A new matplotlib figure and its axes, as ``pyplot.subplots`` gives them, without pyplot.
+
+    Matplotlib's object API: no global figure registry and no backend to choose (saving a PNG
+    uses the Agg renderer), so library code never switches an application's backend and figures
+    can be drawn on several threads at once.
+    """
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=figsize, layout="constrained" if constrained_layout else None)
+    return figure, figure.subplots(nrows, ncols, **options)
+
+
 def save_figure(figure, path: str | Path) -> Path:
     """Save a matplotlib figure atomically (PNG unless the suffix says otherwise)."""
     path = Path(path)
@@ -98,27 +111,25 @@ def plot_moves(cases: Sequence[tuple[str, object, object]], path: str | Path, ti
     :class:`orchestrator.metrics.MoveMetrics`. Panels: commanded vs measured position, following
     error, motor torque, and the residual vibration around the target after motion completion.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    figure, axes = plt.subplots(2, 2, figsize=(12, 8), constrained_layout=True)
+    figure, axes = subplots(2, 2, figsize=(12, 8))
     (ax_position, ax_error), (ax_torque, ax_residual) = axes
+    from .metrics import move_instances
+
     for label, result, metrics in cases:
         t = result.time
-        travel = result.parameters["servo"]["travel_per_count"]
-        move = result.parameters["trajectory"]
+        trajectory, servo = move_instances(result)
+        travel = result.parameters[servo]["travel_per_count"]
+        move = result.parameters[trajectory]
         target = move["start_position"] + move["distance"]
-        measured = result["servo.encoder_counts"] * travel
+        measured = result[f"{servo}.encoder_counts"] * travel
         (line,) = ax_position.plot(
-            t, result["trajectory.position"] * MM, "--", lw=1, label=f"{label}: command"
+            t, result[f"{trajectory}.position"] * MM, "--", lw=1, label=f"{label}: command"
         )
         ax_position.plot(t, measured * MM, color=line.get_color(), lw=1.5, label=f"{label}: measured")
         ax_error.plot(
-            t, result["servo.error_counts"] * travel * MM, color=line.get_color(), lw=1, label=label
+            t, result[f"{servo}.error_counts"] * travel * MM, color=line.get_color(), lw=1, label=label
         )
-        ax_torque.plot(t, result["servo.torque"], color=line.get_color(), lw=1, label=label)
+        ax_torque.plot(t, result[f"{servo}.torque"], color=line.get_color(), lw=1, label=label)
         if metrics.completion_time is not None:
             after = t >= metrics.completion_time
             vibration = (
@@ -150,6 +161,4 @@ def plot_moves(cases: Sequence[tuple[str, object, object]], path: str | Path, ti
         axis.legend(fontsize=8)
     if title:
         figure.suptitle(title)
-    saved = save_figure(figure, path)
-    plt.close(figure)
-    return saved
+    return save_figure(figure, path)

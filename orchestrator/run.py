@@ -15,7 +15,7 @@ from pathlib import Path
 from .build import build_all, default_build_dir
 from .errors import BuildError, SimulationError
 from .master import simulate
-from .metrics import MoveMetrics, residual_vibration, result_metrics
+from .metrics import MoveMetrics, move_instances, residual_vibration, result_metrics
 from .results import MM, plot_moves, write_csv
 from .system import Experiment, default_system, load_scenario, parse_assignments
 
@@ -154,14 +154,7 @@ def command_run(args) -> int:
 
 
 def _is_robot_track(result) -> bool:
-    needed = (
-        "trajectory.done",
-        "servo.encoder_counts",
-        "servo.error_counts",
-        "servo.torque",
-        "trajectory.position",
-    )
-    return all(name in result.columns for name in needed)
+    return move_instances(result) is not None
 
 
 def _run_comparison(system, experiment, args, build_dir) -> int:

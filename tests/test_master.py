@@ -212,3 +212,26 @@ def test_concurrent_runs_on_threads_are_each_exact_and_keep_their_own_messages(b
 def test_the_reference_rounds_halves_away_from_zero_and_only_halves():
     values = (0.49999999999999994, 0.5, 2.5, -2.5, -0.49999999999999994)
     assert [_round(x) for x in values] == [0, 1, 3, -3, 0]
+
+
+def test_metrics_and_plots_find_the_move_by_its_outputs_not_by_its_instance_names(build_dir, tmp_path):
+    from orchestrator.metrics import move_instances, result_metrics
+    from orchestrator.results import plot_moves
+
+    names = {"trajectory": "command", "servo": "controller", "plant": "track"}
+    base = default_system(**SHORT)
+
+    def rename(endpoint):
+        instance, _, variable = endpoint.partition(".")
+        return f"{names[instance]}.{variable}"
+
+    system = System(
+        tuple(replace(c, name=names[c.name]) for c in base.components),
+        tuple(Connection(rename(c.source), rename(c.target)) for c in base.connections),
+    )
+    renamed, default = (simulate(s, Experiment(stop_time=0.3)) for s in (system, base))
+    assert move_instances(renamed) == ("command", "controller")
+    assert result_metrics(renamed) == result_metrics(default)
+    assert (
+        plot_moves([("renamed", renamed, result_metrics(renamed))], tmp_path / "m.png").stat().st_size > 1000
+    )

@@ -19,7 +19,7 @@ from ..loop import (
     root_locus,
     s_plane,
 )
-from ..results import save_figure
+from ..results import save_figure, subplots
 from ..track import (
     CRITICAL_DAMPING,
     INCH,
@@ -35,13 +35,18 @@ from .text import fmt
 # --- figures -------------------------------------------------------------------------------------
 
 
+class _Figures:
+    """What the figure functions ask of pyplot, from matplotlib's object API (:func:`subplots`)."""
+
+    subplots = staticmethod(subplots)
+
+    @staticmethod
+    def close(figure) -> None:
+        """Nothing to do: no figure is registered anywhere."""
+
+
 def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return _Figures
 
 
 COLOURS = {"ORG": "tab:red", "New PID": "tab:blue", "AC smoother": "tab:green"}

@@ -508,15 +508,10 @@ class Study:
     def plot(self, path: str | Path) -> Path:
         """Residual vibration (worst case) against the motion time increase, one panel per
         tolerance; the paper's tau = 0.05 s and the optimum marked."""
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        from ..results import save_figure
+        from ..results import save_figure, subplots
 
         panels = list(self.tolerances.items())
-        figure, axes = plt.subplots(
+        figure, axes = subplots(
             1, len(panels), figsize=(6.5 * len(panels), 5.2), constrained_layout=True, squeeze=False
         )
         colours = {"none": "black", "smoother": "tab:blue", "zv": "tab:orange", "zvd": "tab:green"}
@@ -602,7 +597,6 @@ class Study:
             f"+-{100 * self.uncertainty:g} %"
         )
         saved = save_figure(figure, path)
-        plt.close(figure)
         return saved
 
 
