@@ -90,13 +90,15 @@ import math
 import sys
 import time as clock
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from types import MappingProxyType
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 from scipy.optimize import least_squares
 
+from fmus.servo_chain import GAIN_CONVENTIONS, servo_sample
 from fmus.track_plant import step_rigid_track
 
 from .results import save_figure, write_csv
@@ -115,6 +117,11 @@ QUANTITIES = MappingProxyType(
 )
 SYMBOLS = MappingProxyType({v[3]: k for k, v in QUANTITIES.items()})
 FRICTION_MODELS = ("coulomb", "directional")
+#: "reconstructed": the torque between log samples rebuilt from the servo's law (the default);
+#: "output-error": the logged torque held between samples, as the paper's fit did
+METHODS = ("reconstructed", "output-error")
+#: what the logger takes of the servo's torque: the sample at its instant, or the interval's mean
+LOGGED_TORQUES = ("sample", "mean")
 
 #: the paper's direct measurement (section 3): a1 = 0.0291 lb.in.s^2, a2 = 0.032 forward and
 #: 0.019 backward lb.in.s/rad (started from their mean, 0.0255, for a log of both directions),
@@ -151,12 +158,17 @@ class LogError(ValueError):
 
 @dataclass(frozen=True)
 class Log:
-    """A log: time [s], motor torque [N.m], motor angle [rad] at each sample. ``name`` for messages."""
+    """A log: time [s], motor torque [N.m], motor angle [rad] at each sample. ``name`` for messages.
+
+    ``command``: the commanded motor angle [rad] at each sample (the servo's reference ``r_k``
+    divided by the encoder's counts per radian), or None when the log has none.
+    """
 
     name: str
     time: np.ndarray
     torque: np.ndarray
     theta: np.ndarray
+    command: np.ndarray | None = None
 
     @property
     def speed(self) -> np.ndarray:
@@ -191,12 +203,15 @@ def read_log(
     torque_unit: str = "N.m",
     angle_unit: str = "rad",
     counts_per_rad: float = ENCODER_RESOLUTION,
+    command_column: str = "command",
 ) -> Log:
     """Read a CSV log (a header of column names, then one row per sample) and check it.
 
     ``torque_unit`` is "N.m" or "lb.in"; ``angle_unit`` is "rad" or "count" (encoder counts,
-    ``counts_per_rad`` per radian). Raises :class:`LogError` naming the file, the line, the column
-    and the value for anything that cannot identify the model (see :func:`check_log`).
+    ``counts_per_rad`` per radian), for the angle and the commanded angle alike. The commanded
+    angle (``command_column``) is read when the log has that column and is None otherwise (only
+    the ``reconstructed`` method needs it). Raises :class:`LogError` naming the file, the line, the
+    column and the value for anything that cannot identify the model (see :func:`check_log`).
     """
     path = Path(path)
     if torque_unit not in ("N.m", "lb.in"):
@@ -226,6 +241,9 @@ def read_log(
                 f"{', '.join(repr(h) for h in header)}; name the column with --{role}-column"
             )
         index[role] = header.index(name)
+    if command_column in header:
+        wanted["command"] = command_column
+        index["command"] = header.index(command_column)
     data = {role: np.empty(len(rows) - 1) for role in wanted}
     for line, row in enumerate(rows[1:], start=2):
         for role, column in index.items():
@@ -238,7 +256,8 @@ def read_log(
                 ) from None
     torque_scale = LB_IN if torque_unit == "lb.in" else 1.0
     angle_scale = 1.0 / counts_per_rad if angle_unit == "count" else 1.0
-    log = Log(str(path), data["time"], data["torque"] * torque_scale, data["theta"] * angle_scale)
+    command = data["command"] * angle_scale if "command" in data else None
+    log = Log(str(path), data["time"], data["torque"] * torque_scale, data["theta"] * angle_scale, command)
     return check_log(log, columns=wanted)
 
 
@@ -249,16 +268,18 @@ def check_log(log: Log, columns: Mapping[str, str] | None = None) -> Log:
     that does not increase, a gap (an interval over 1.5 times the median one), no motion. Line
     numbers count the header as line 1, as a text editor shows the file.
     """
-    columns = columns or {"time": "time", "torque": "torque", "theta": "theta"}
-    for role in ("time", "torque", "theta"):
+    columns = columns or {"time": "time", "torque": "torque", "theta": "theta", "command": "command"}
+    for role in ("time", "torque", "theta", "command"):
         values = getattr(log, role)
+        if values is None:
+            continue
         bad = np.flatnonzero(~np.isfinite(values))
         if bad.size:
             k = int(bad[0])
             raise LogError(
                 f"log {log.name}, line {k + 2}, column {columns[role]!r}: {float(values[k])!r} is not a "
                 f"finite number ({bad.size} such value(s)); every sample must have a finite time, torque "
-                "and angle"
+                "and angle (and commanded angle, if logged)"
             )
     n = len(log.time)
     if n < MIN_SAMPLES:
@@ -452,6 +473,369 @@ def cruise_measurements(log: Log) -> list[CruiseMeasurement]:
     return found
 
 
+# --- the logger's decimation: the servo's torque between log samples ---------------------------
+
+
+#: the servo chain's parameters that the reconstruction uses (ServoChain's names, SI)
+SERVO_PARAMETERS = (
+    "kp", "kd", "ki", "gain_convention", "sample_time", "dac_gain", "amplifier_gain", "torque_constant",
+    "encoder_resolution", "dac_bits", "integrator_limit",
+)  # fmt: skip
+CONSISTENCY_TOLERANCE = 0.25  # |residual| of the servo-law check above this: the sample breaks the law
+MAX_INCONSISTENT = 0.05  # more than this fraction of breaking moving samples: the law or the log is wrong
+
+
+@dataclass(frozen=True)
+class ServoLaw:
+    """The servo chain that made the logged torque (SPEC section 3; defaults: the paper's track).
+
+    The names and units are ServoChain's: gains ``kp``, ``kd`` [s], ``ki`` under
+    ``gain_convention`` ("galil" or "textbook"; a Galil KD register value ``KD_reg`` is
+    ``kd = KD_reg * sample_time``), the servo's ``sample_time`` [s], the DAC's volts per count,
+    the amplifier [A/V], the torque constant [N.m/A], the encoder [count/rad], the DAC's bits and
+    the clamp of the integral term [DAC counts].
+    """
+
+    kp: float = 320.0
+    kd: float = 0.96
+    ki: float = 1.5
+    gain_convention: str = "galil"
+    sample_time: float = 1e-3
+    dac_gain: float = 0.0003
+    amplifier_gain: float = 10.0 / 7.0
+    torque_constant: float = 16.8 / 16.0 * LB_IN
+    encoder_resolution: float = ENCODER_RESOLUTION
+    dac_bits: int = 16
+    integrator_limit: float = 32767.0
+
+    @property
+    def torque_per_count(self) -> float:
+        """Motor torque per DAC count [N.m]."""
+        return self.dac_gain * self.amplifier_gain * self.torque_constant
+
+    def check(self) -> ServoLaw:
+        """Refuse a value outside the servo chain's domain (LogError naming it); return self."""
+        if self.gain_convention not in GAIN_CONVENTIONS:
+            raise LogError(
+                f"servo gain_convention = {self.gain_convention!r} is not known; allowed: "
+                f"{', '.join(repr(c) for c in GAIN_CONVENTIONS)}"
+            )
+        for name in SERVO_PARAMETERS:
+            value = getattr(self, name)
+            if name == "gain_convention":
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise LogError(f"servo {name} = {value!r} is not a finite number")
+            positive = name in ("sample_time", "dac_gain", "amplifier_gain", "torque_constant",
+                                "encoder_resolution")  # fmt: skip
+            if positive and value <= 0:
+                raise LogError(f"servo {name} = {value!r} must be > 0")
+            if value < 0:
+                raise LogError(f"servo {name} = {value!r} must be >= 0")
+        if not isinstance(self.dac_bits, int) or not 2 <= self.dac_bits <= 32:
+            raise LogError(f"servo dac_bits = {self.dac_bits!r} must be a whole number from 2 to 32")
+        return self
+
+    def sample(self, error: float, previous_error: float, integral: float) -> tuple[float, float, int]:
+        """One servo sample on a following error [counts]: ``(error, integral, dac_counts)``.
+
+        :func:`fmus.servo_chain.servo_sample`, the project's one implementation of the law, fed
+        the error as a command of ``error`` counts on an encoder at count 0.
+        """
+        _, error, integral, dac = servo_sample(
+            error, 0.0, previous_error, integral, self.sample_time, self.kp, self.kd, self.ki,
+            self.gain_convention, self.integrator_limit, self.dac_bits, 1.0, 1.0,
+        )  # fmt: skip
+        return error, integral, dac
+
+    def gains(self) -> tuple[float, float, float]:
+        """``(P, D, I)``: DAC counts per count of error, of error change, and the integral's step.
+
+        Read off :func:`servo_sample` (so that they are the law as it is implemented): with no
+        clamp and no DAC limit, ``u = P e + D (e - e_prev) + I_prev + I e``.
+        """
+        big = float(2**30)
+        wide = replace(self, integrator_limit=math.inf, dac_bits=60)
+        _, step, steady = wide.sample(big, big, 0.0)
+        _, _, kick = wide.sample(big, 0.0, 0.0)
+        integral = step / big
+        proportional = steady / big - integral
+        return proportional, kick / big - proportional - integral, integral
+
+
+def parse_servo(items: Sequence[str], encoder_resolution: float = ENCODER_RESOLUTION) -> ServoLaw:
+    """``["kd=1.92", "gain_convention=textbook"]`` (the CLI's ``--servo``) over the paper's servo.
+
+    The encoder's counts per radian are the log's (``--counts-per-rad``), not a ``--servo`` item.
+    """
+    values = {"encoder_resolution": encoder_resolution}
+    names = tuple(n for n in SERVO_PARAMETERS if n != "encoder_resolution")
+    for item in items:
+        key, equals, text = item.partition("=")
+        key, text = key.strip(), text.strip()
+        if not equals or key not in names:
+            raise LogError(
+                f"--servo {item!r}: expected NAME=VALUE with NAME one of {', '.join(names)} "
+                "(ServoChain's parameters, SI), e.g. kd=1.92"
+            )
+        if key == "gain_convention":
+            values[key] = text
+            continue
+        try:
+            values[key] = int(text) if key == "dac_bits" else float(text)
+        except ValueError:
+            kind = "a whole number" if key == "dac_bits" else "a number"
+            raise LogError(f"--servo {item!r}: {text!r} is not {kind}") from None
+    return ServoLaw(**values).check()
+
+
+@dataclass(frozen=True)
+class Reconstruction:
+    """The torque over each log interval as the servo put it out, from one logged sample of it.
+
+    ``torque`` [N.m]: at sample ``k``, the mean of the servo's DAC torque over ``[t_k, t_(k+1))``
+    (the last sample keeps its logged value: no interval follows it); ``decimation``: servo
+    samples per log sample; ``steps``: the encoder's one-sample step ``y(t_k) - y(t_k - T)``
+    [counts] recovered at each log instant; ``residual``: the servo-law check at each sample, in
+    units of one count of derivative torque (the noise alone gives a few hundredths);
+    ``inconsistent``: the fraction of the moving samples whose residual exceeds
+    :data:`CONSISTENCY_TOLERANCE`.
+    """
+
+    torque: np.ndarray
+    decimation: int
+    steps: np.ndarray
+    residual: np.ndarray
+    inconsistent: float
+    samples: np.ndarray  # (intervals, decimation): the servo's torque at each of its samples [N.m]
+
+
+def decimation_of(log: Log, servo: ServoLaw) -> int:
+    """Servo samples per log sample; LogError if the log is not on the servo's sample grid."""
+    ratio = log.interval / servo.sample_time
+    n = round(ratio)
+    steps = np.diff(log.time) / servo.sample_time
+    off = np.flatnonzero(np.abs(steps - n) > 1e-6 * max(n, 1))
+    if n < 1 or off.size:
+        k = int(off[0]) if off.size else 0
+        raise LogError(
+            f"log {log.name}, line {k + 3}: the interval {float(np.diff(log.time)[k]):.6g} s is not "
+            f"{max(n, 1)} servo samples of {servo.sample_time:g} s (--servo sample_time); the reconstructed "
+            "method needs a log taken every n servo samples, on the servo's clock; use --method "
+            "output-error for this log"
+        )
+    return n
+
+
+def reconstruct_torque(
+    log: Log, servo: ServoLaw = ServoLaw(), logged_torque: str = "sample"
+) -> Reconstruction:
+    """The torque over each log interval, from the logged sample and the servo's law.
+
+    ``logged_torque``: "sample" (the logger takes the servo's torque at its instant, one servo
+    sample in n: the paper's 250 Hz logger, a controller's data record) or "mean" (it logs the
+    mean over its interval: nothing to reconstruct). A log at the servo rate (n = 1) is returned
+    as it is. For n > 1 the log must have the commanded angle; the method is in the module
+    docstring ("The logger's decimation").
+    """
+    if logged_torque not in LOGGED_TORQUES:
+        raise LogError(f"logged torque {logged_torque!r} is not known; allowed: {', '.join(LOGGED_TORQUES)}")
+    servo.check()
+    n = 1 if logged_torque == "mean" else decimation_of(log, servo)
+    count = len(log.time)
+    if n == 1:
+        return Reconstruction(
+            log.torque.copy(), n, np.zeros(count), np.zeros(count), 0.0, log.torque[:-1, None].copy()
+        )
+    if log.command is None:
+        raise LogError(
+            f"log {log.name} has no commanded angle (column 'command', or --command-column): the "
+            f"reconstructed method needs it to recover the {n - 1} servo sample(s) that the logger skips "
+            "in each interval (a Galil data record logs it as the reference position, _RP); log it, or "
+            "use --method output-error (biased on such a log: docs/identification.md)"
+        )
+    res = servo.encoder_resolution
+    y = log.theta * res
+    off = np.flatnonzero(np.abs(y - np.round(y)) > 1e-6)
+    if off.size:
+        k = int(off[0])
+        raise LogError(
+            f"log {log.name}, line {k + 2}: the angle {float(log.theta[k])!r} rad is {y[k]:.4f} encoder "
+            f"counts at {res:g} count/rad, not a whole count; the reconstructed method needs the encoder's "
+            "counts (--counts-per-rad)"
+        )
+    y = np.round(y)
+    p_gain, d_gain, i_gain = servo.gains()
+    u = log.torque / servo.torque_per_count  # DAC counts
+    r_log = log.command * res
+    grid = np.arange(n * (count - 1) + 1)
+    r = CubicSpline(grid[::n], r_log)(np.arange(-1, n * (count - 1) + 1))  # r[j + 1]: the servo sample j
+    r[1::n] = r_log
+    e = r_log - y
+    # the tracker: I_k = u_k - P e_k - D (e_k - e_(k-1)) is the slowly varying integral term, and
+    # e_(k-1) = e_k - (r_k - r_(k-1)) + dy_k with dy_k the whole counts of the encoder's last step
+    w = u - p_gain * e - d_gain * (r[1::n] - r[0:-1:n])  # = I_k - D dy_k
+    step = np.diff(y, prepend=y[0])
+    speed = np.empty(count)  # counts per servo sample around each log instant
+    speed[1:-1] = (y[2:] - y[:-2]) / (2 * n)
+    speed[0], speed[-1] = step[1] / n, step[-1] / n
+    limit = 2 ** (servo.dac_bits - 1) - 1
+    dy, integral, residual = np.empty(count), np.empty(count), np.zeros(count)
+    dy[0] = round(speed[0])
+    integral[0] = w[0] + d_gain * dy[0]
+    for k in range(1, count):
+        predicted = integral[k - 1] + i_gain * n * 0.5 * (e[k - 1] + e[k])
+        if abs(u[k]) >= limit:  # a clipped DAC breaks the law: keep the integral, take the speed
+            dy[k], integral[k], residual[k] = round(speed[k]), predicted, math.inf
+            continue
+        dy[k] = round((predicted - w[k]) / d_gain)
+        integral[k] = w[k] + d_gain * dy[k]
+        residual[k] = (integral[k] - predicted) / d_gain
+    # between samples that break the law (a servo reset, a clipped DAC, a noise outlier) the whole
+    # counts can be off by a constant: the recovered steps must follow the encoder's speed
+    breaks = np.flatnonzero(np.abs(residual) > CONSISTENCY_TOLERANCE)
+    edges = np.concatenate([[0], breaks, [count]])
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        if b > a:
+            offset = float(np.round(np.median(dy[a:b] - speed[a:b])))
+            dy[a:b] -= offset
+            integral[a:b] -= d_gain * offset
+    before = y - dy  # the count one servo sample before each log instant
+    # the counts in between: the cubic through the four known counts around the interval
+    nodes = np.array([-1.0, 0.0, n - 1.0, float(n)])
+    weights = [
+        [
+            float(np.prod([(i - nodes[m]) / (nodes[j] - nodes[m]) for m in range(4) if m != j]))
+            for j in range(4)
+        ]
+        for i in range(1, n - 1)
+    ]
+    samples = np.empty((count - 1, n))
+    samples[:, 0] = u[:-1]
+    for k in range(count - 1):
+        known = (before[k], y[k], before[k + 1], y[k + 1])
+        counts = [sum(c * v for c, v in zip(row, known, strict=True)) for row in weights] + [before[k + 1]]
+        error, integ = e[k], integral[k]
+        for i, y_i in enumerate(counts, start=1):
+            error, integ, samples[k, i] = servo.sample(r[n * k + i + 1] - y_i, error, integ)
+    samples *= servo.torque_per_count
+    torque = np.append(samples.mean(axis=1), log.torque[-1])
+    moving = np.abs(step) > 0
+    inconsistent = float(np.mean(np.abs(residual[moving]) > CONSISTENCY_TOLERANCE)) if moving.any() else 0.0
+    return Reconstruction(torque, n, dy, residual, inconsistent, samples)
+
+
+# --- the uncertainty: a noise model of the output-error residual -------------------------------
+
+
+def _kernel(log: Log, parameters: Mapping[str, float]) -> tuple[np.ndarray, ...]:
+    """The model's speed response to a torque error over one interval (linearised while moving).
+
+    For interval ``k`` of length ``h``, ``tau = a1 / a2``: ``phi = exp(-h / tau)`` (the speed's
+    decay), ``b = (1 - phi) / a2`` (the speed at its end per N.m over it), ``c1 = tau (1 - phi) / h``
+    (the mean over it of a speed decaying from 1) and ``c0 = (1 - c1) / a2`` (its mean speed per
+    N.m over it, from 0); a2 = 0 is the limit h/a1, 1, h/a1, h/(2 a1). ``moving``: the model moves
+    over the interval (a track at rest absorbs a torque error: the response restarts from 0).
+    """
+    a1, a2 = parameters["inertia"], parameters["damping"]
+    h = np.diff(log.time)
+    x = h * a2 / a1
+    small = x < 1e-4
+    one_minus_phi = -np.expm1(-x)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        c1 = np.where(small, 1.0 - x / 2 + x**2 / 6, one_minus_phi / np.where(small, 1.0, x))
+        b = np.where(small, h / a1 * (1.0 - x / 2 + x**2 / 6), one_minus_phi / np.where(a2 > 0, a2, 1.0))
+        c0 = np.where(small, h / a1 * (0.5 - x / 6 + x**2 / 24), (1.0 - c1) / np.where(a2 > 0, a2, 1.0))
+    phi = 1.0 - one_minus_phi
+    moving = np.diff(simulate_log(log, parameters)) != 0
+    return phi, b, c1, c0, moving
+
+
+def _response_transposed(x: np.ndarray, kernel) -> np.ndarray:
+    """``G' x``, ``G[k, m]`` the model's interval-``k`` speed error per N.m of torque error over ``m``."""
+    phi, b, c1, c0, moving = kernel
+    out, tail = np.zeros(len(x)), 0.0
+    for m in range(len(x) - 1, -1, -1):
+        if not moving[m]:
+            tail = 0.0
+            continue
+        out[m] = c0[m] * x[m] + b[m] * tail
+        tail = c1[m] * x[m] + phi[m] * tail
+    return out
+
+
+def _response_traces(kernel) -> tuple[float, float]:
+    """``trace(G G')`` and (to leading order) ``trace(dG dG')``, ``dG`` the first difference over k."""
+    phi, b, c1, c0, moving = kernel
+    total, tail = 0.0, 0.0
+    for m in range(len(phi) - 1, -1, -1):
+        if not moving[m]:
+            tail = 0.0
+            continue
+        total += c0[m] ** 2 + b[m] ** 2 * tail
+        tail = c1[m] ** 2 + phi[m] ** 2 * tail
+    following = np.append(c1[1:] * moving[1:], 0.0)
+    differenced = float(np.sum(moving * (c0**2 + (b * following - c0) ** 2)))
+    return total, differenced
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """The residual's noise model: torque error ``input_noise`` [N.m] per interval, white, and the
+    angle's quantisation ``angle_noise`` [rad], white (its speed error is the first difference)."""
+
+    input_noise: float
+    angle_noise: float
+    covariance: np.ndarray  # of the free parameters (SI), in the order of ``Fit.free``
+
+
+def noise_model_covariance(
+    logs: Sequence[Log], parameters: Mapping[str, float], jacobian: np.ndarray, residual: np.ndarray
+) -> NoiseModel:
+    """The estimates' covariance under the residual's noise model (the module docstring, "Uncertainty").
+
+    ``jacobian`` (d residual / d parameter, SI) and ``residual`` (model speed - measured speed)
+    at the estimate, the logs' intervals concatenated. The two variances come from the residual
+    itself (two quadratic forms: its sum of squares and that of its first differences, the
+    estimate's projection accounted for); the covariance is the sandwich
+    ``A J' (s_u^2 G G' + s_q^2 V) J A``, ``A = (J' J)^-1``.
+    """
+    n_free = jacobian.shape[1]
+    inverse = np.linalg.pinv(jacobian.T @ jacobian)
+    projected_input = np.zeros((n_free, n_free))  # J' G G' J
+    projected_angle = np.zeros((n_free, n_free))  # J' V J
+    traces = np.zeros((2, 2))  # [sum of squares, of differences] x [input, angle]
+    observed = np.zeros(2)
+    start = 0
+    for log in logs:
+        stop = start + len(log.time) - 1
+        jac, res = jacobian[start:stop], residual[start:stop]
+        kernel = _kernel(log, parameters)
+        response = np.array([_response_transposed(jac[:, i], kernel) for i in range(n_free)])
+        projected_input += response @ response.T
+        h = np.diff(log.time)
+        spread = np.zeros((len(h) + 1, n_free))  # D' J, D the angle-to-speed difference operator
+        spread[1:] += jac / h[:, None]
+        spread[:-1] -= jac / h[:, None]
+        projected_angle += spread.T @ spread
+        input_trace, input_differenced = _response_traces(kernel)
+        traces[0, 0] += input_trace
+        traces[0, 1] += float(np.sum(2.0 / h**2))
+        traces[1, 0] += input_differenced
+        traces[1, 1] += float(np.sum(1 / h[1:] ** 2 + (1 / h[1:] + 1 / h[:-1]) ** 2 + 1 / h[:-1] ** 2))
+        observed += (float(res @ res), float(np.sum(np.diff(res) ** 2)))
+        start = stop
+    traces[0, 0] -= float(np.trace(inverse @ projected_input))
+    traces[0, 1] -= float(np.trace(inverse @ projected_angle))
+    try:
+        variances = np.linalg.solve(traces, observed)
+    except np.linalg.LinAlgError:
+        variances = np.zeros(2)
+    s_u2, s_q2 = (max(float(v), 0.0) for v in variances)
+    covariance = inverse @ (s_u2 * projected_input + s_q2 * projected_angle) @ inverse
+    return NoiseModel(math.sqrt(s_u2), math.sqrt(s_q2), covariance)
+
+
 # --- the estimator ----------------------------------------------------------------------------
 
 
@@ -459,11 +843,15 @@ def cruise_measurements(log: Log) -> list[CruiseMeasurement]:
 class Fit:
     """An identification: parameters (SI), their uncertainties, the EI on each log.
 
-    ``standard_error``: from the Jacobian at the optimum with white residuals (the noise alone);
-    ``jackknife_error``: over the identification logs' moves (``None`` with fewer than 3 moves).
-    ``free`` names the estimated parameters, ``fixed`` those the caller held (for the Coulomb
-    model the asymmetry is held at 0 as well). ``correlation`` is the estimates' correlation
-    matrix, in the order of ``free``.
+    ``method``: "reconstructed" or "output-error" (:data:`METHODS`); ``inputs``: the logs as the
+    model saw them (for "reconstructed", the torque over each interval rebuilt from the servo's
+    law; ``reconstructions`` holds how), each with its own name. ``standard_error``: from the
+    residual's noise model (``noise``; the module docstring, "Uncertainty");
+    ``white_standard_error``: the textbook one, which takes the residual as white (it is not: for
+    comparison only); ``jackknife_error``: over the identification logs' moves (``None`` with
+    fewer than 3 moves). ``free`` names the estimated parameters, ``fixed`` those the caller held
+    (for the Coulomb model the asymmetry is held at 0 as well). ``correlation`` is the estimates'
+    correlation matrix (noise model), in the order of ``free``.
     """
 
     parameters: Mapping[str, float]
@@ -471,14 +859,21 @@ class Fit:
     free: tuple[str, ...]
     fixed: Mapping[str, float]
     standard_error: Mapping[str, float]
+    white_standard_error: Mapping[str, float]
     jackknife_error: Mapping[str, float] | None
     correlation: np.ndarray
+    noise: NoiseModel
     ei: Mapping[str, float]  # log name -> EI (speed) on the identification logs
     ei_angle: Mapping[str, float]
     evaluations: int
-    elapsed: float  # s, the estimate with its uncertainties
+    elapsed: float  # s, the estimate with its uncertainties (and the reconstruction)
     moves: int
     message: str
+    method: str = "reconstructed"
+    logged_torque: str = "sample"
+    servo: ServoLaw = ServoLaw()
+    inputs: tuple[Log, ...] = ()
+    reconstructions: tuple[Reconstruction, ...] | None = None
 
 
 def _parameter_names(friction: str) -> tuple[str, ...]:
@@ -504,12 +899,37 @@ def check_values(values: Mapping[str, float], what: str) -> None:
             raise LogError(f"{what}: {symbol} = {value!r} must be >= 0")
 
 
+def model_input(
+    log: Log, method: str = "reconstructed", servo: ServoLaw = ServoLaw(), logged_torque: str = "sample"
+) -> tuple[Log, Reconstruction | None]:
+    """The log as the model is driven by it: the torque reconstructed over each interval, or as logged."""
+    if method not in METHODS:
+        raise LogError(f"method {method!r} is not known; allowed: {', '.join(METHODS)}")
+    if method == "output-error":
+        return log, None
+    rebuilt = reconstruct_torque(log, servo, logged_torque)
+    if rebuilt.inconsistent > MAX_INCONSISTENT:
+        gains = f"kp {servo.kp:g}, kd {servo.kd:g} s, ki {servo.ki:g} ({servo.gain_convention})"
+        raise LogError(
+            f"log {log.name}: the logged torque does not follow the servo's law at "
+            f"{100 * rebuilt.inconsistent:.1f} % of the moving samples (allowed: up to "
+            f"{100 * MAX_INCONSISTENT:g} %) with {gains}, T = {servo.sample_time:g} s, "
+            f"{servo.torque_per_count:.6g} N.m per DAC count; check --servo (a Galil KD register value "
+            "KD_reg is kd = KD_reg * T) and the torque's unit and calibration, or the torque noise is too "
+            "high to recover the servo's samples; --method output-error does not need the law"
+        )
+    return replace(log, torque=rebuilt.torque), rebuilt
+
+
 def identify(
     logs: Sequence[Log],
     initial: Mapping[str, float] | None = None,
     friction: str = "coulomb",
     fixed: Mapping[str, float] | None = None,
     jackknife: bool = True,
+    method: str = "reconstructed",
+    servo: ServoLaw | None = None,
+    logged_torque: str = "sample",
 ) -> Fit:
     """Estimate a1, a2, m_f (and the friction asymmetry) from one or more logs by output error.
 
@@ -526,11 +946,25 @@ def identify(
         model without friction.
     jackknife
         Also refit with each move left out, for the between-move uncertainty.
+    method
+        "reconstructed" (the default): the model is driven by the torque over each log interval
+        rebuilt from the logged sample and the servo's law (:func:`reconstruct_torque`), which
+        removes the bias of a logger that takes one servo sample in n; "output-error": driven by
+        the logged torque as it is (the paper's way, for comparison).
+    servo
+        The servo chain that made the torque (default: the paper's, :class:`ServoLaw`).
+    logged_torque
+        "sample" (the logger takes the torque at its instant) or "mean" (over its interval).
 
     Returns
     -------
     Fit
     """
+    if method not in METHODS:
+        raise LogError(f"method {method!r} is not known; allowed: {', '.join(METHODS)}")
+    if logged_torque not in LOGGED_TORQUES:
+        raise LogError(f"logged torque {logged_torque!r} is not known; allowed: {', '.join(LOGGED_TORQUES)}")
+    servo = (servo or ServoLaw()).check()
     names = _parameter_names(friction)
     initial = dict(DIRECT_MEASUREMENT, **(initial or {}))
     held = dict(fixed or {})
@@ -544,6 +978,10 @@ def identify(
         raise LogError("every parameter is fixed: nothing to identify")
     if not logs:
         raise LogError("no log to identify from")
+    started = clock.perf_counter()
+    prepared = [model_input(log, method, servo, logged_torque) for log in logs]
+    inputs = tuple(log for log, _ in prepared)
+    reconstructions = tuple(r for _, r in prepared) if method == "reconstructed" else None
     # scaled unknowns x = p / scale, all of order 1 at the start
     scale = np.array([initial[n] if initial[n] > 0 else DIRECT_MEASUREMENT[n] for n in free])
     x0 = np.array([initial[n] for n in free]) / scale
@@ -552,8 +990,8 @@ def identify(
         [_UPPER_ASYMMETRY / s if n == "asymmetry" else np.inf for n, s in zip(free, scale, strict=True)]
     )
     x0 = np.clip(x0, lower, np.where(np.isfinite(upper), upper * 0.999, np.inf))
-    measured = [log.speed for log in logs]
-    moves = [(i, m) for i, log in enumerate(logs) for m in find_moves(log)]
+    measured = [log.speed for log in inputs]
+    moves = [(i, m) for i, log in enumerate(inputs) for m in find_moves(log)]
     evaluations = 0
 
     def parameters_of(x):
@@ -563,24 +1001,24 @@ def identify(
         nonlocal evaluations
         evaluations += 1
         p = parameters_of(x)
-        parts = [model_speed(log, p) - speed for log, speed in zip(logs, measured, strict=True)]
+        parts = [model_speed(log, p) - speed for log, speed in zip(inputs, measured, strict=True)]
         if weights is not None:
             parts = [r * w for r, w in zip(parts, weights, strict=True)]
         return np.concatenate(parts)
 
-    started = clock.perf_counter()
     solution = least_squares(residuals, x0, bounds=(lower, upper), method="trf", x_scale=1.0)
     estimate = parameters_of(solution.x)
     n_residuals, n_free = solution.fun.size, len(free)
     jacobian = solution.jac / scale  # d residual / d parameter (SI)
     variance = float(np.sum(solution.fun**2)) / max(1, n_residuals - n_free)
     try:
-        covariance = np.linalg.inv(jacobian.T @ jacobian) * variance
+        white = np.sqrt(np.abs(np.diag(np.linalg.inv(jacobian.T @ jacobian) * variance)))
     except np.linalg.LinAlgError:
-        covariance = np.full((n_free, n_free), np.nan)
-    sigma = np.sqrt(np.abs(np.diag(covariance)))
+        white = np.full(n_free, np.nan)
+    noise = noise_model_covariance(inputs, estimate, jacobian, solution.fun)
+    sigma = np.sqrt(np.abs(np.diag(noise.covariance)))
     with np.errstate(invalid="ignore", divide="ignore"):
-        correlation = covariance / np.outer(sigma, sigma)
+        correlation = noise.covariance / np.outer(sigma, sigma)
     jack = None
     if jackknife and len(moves) >= 3:
         replicates = []
@@ -600,14 +1038,21 @@ def identify(
         free=free,
         fixed=MappingProxyType(held),
         standard_error=MappingProxyType({name: float(s) for name, s in zip(free, sigma, strict=True)}),
+        white_standard_error=MappingProxyType({name: float(s) for name, s in zip(free, white, strict=True)}),
         jackknife_error=jack,
         correlation=correlation,
-        ei=MappingProxyType({log.name: speed_error_index(log, estimate) for log in logs}),
-        ei_angle=MappingProxyType({log.name: angle_error_index(log, estimate) for log in logs}),
+        noise=noise,
+        ei=MappingProxyType({log.name: speed_error_index(log, estimate) for log in inputs}),
+        ei_angle=MappingProxyType({log.name: angle_error_index(log, estimate) for log in inputs}),
         evaluations=evaluations,
         elapsed=elapsed,
         moves=len(moves),
         message=solution.message,
+        method=method,
+        logged_torque=logged_torque,
+        servo=servo,
+        inputs=inputs,
+        reconstructions=reconstructions,
     )
 
 
@@ -721,6 +1166,7 @@ def report(fit: Fit, logs: Sequence[Log], validations: Sequence[Log], friction: 
             "paper_unit": paper,
             "estimated": name in fit.free,
             "standard_error": fit.standard_error.get(name),
+            "white_standard_error": fit.white_standard_error.get(name),
             "jackknife_error": jack,
             "initial": fit.initial[name],
         }
@@ -745,8 +1191,27 @@ def report(fit: Fit, logs: Sequence[Log], validations: Sequence[Log], friction: 
     if "damping" in fit.free and "friction" in fit.free:
         i, j = fit.free.index("damping"), fit.free.index("friction")
         slope = float(fit.correlation[i, j] * fit.standard_error["damping"] / fit.standard_error["friction"])
+    torque = (
+        "the torque over each interval reconstructed from the logged sample and the servo's law"
+        if fit.method == "reconstructed"
+        else "the logged torque held between samples"
+    )
+    rebuilt = [
+        {"log": log.name, "decimation": r.decimation, "inconsistent": r.inconsistent}
+        for log, r in zip(logs, fit.reconstructions or (), strict=False)
+    ]
+    validation_inputs = [model_input(log, fit.method, fit.servo, fit.logged_torque)[0] for log in validations]
     return {
-        "model": f"eq. (3) with {friction} friction, output error on the motor speed",
+        "model": f"eq. (3) with {friction} friction, output error on the motor speed, driven by {torque}",
+        "method": fit.method,
+        "logged_torque": fit.logged_torque,
+        "servo": {name: getattr(fit.servo, name) for name in SERVO_PARAMETERS},
+        "reconstruction": rebuilt,
+        "noise_model": {
+            "input_noise": fit.noise.input_noise,
+            "angle_noise": fit.noise.angle_noise,
+            "angle_noise_counts": fit.noise.angle_noise * fit.servo.encoder_resolution,
+        },
         "logs": [_describe_log(log) for log in logs],
         "validation_logs": [_describe_log(log) for log in validations],
         "estimate": estimate,
@@ -757,7 +1222,7 @@ def report(fit: Fit, logs: Sequence[Log], validations: Sequence[Log], friction: 
             if i < j
         },
         "ei": dict(fit.ei),
-        "ei_validation": {log.name: speed_error_index(log, fit.parameters) for log in validations},
+        "ei_validation": {log.name: speed_error_index(log, fit.parameters) for log in validation_inputs},
         "ei_angle": dict(fit.ei_angle),
         "paper_ei_range": list(PAPER_EI_RANGE),
         "paper_identified": {QUANTITIES[n][3]: v / LB_IN for n, v in PAPER_IDENTIFIED.items()},
@@ -776,16 +1241,31 @@ def _print_report(data: dict) -> None:
         print(f"  identification log {line}")
     for line in data["validation_logs"]:
         print(f"  validation log {line}")
+    servo = data["servo"]
+    for r in data["reconstruction"]:
+        if r["decimation"] == 1:
+            print(f"  {r['log']}: the torque needs no reconstruction (logged at the servo rate or averaged)")
+            continue
+        print(
+            f"  {r['log']}: the torque reconstructed for the {r['decimation'] - 1} of {r['decimation']} "
+            f"servo samples the logger skips (servo {servo['gain_convention']} kp {servo['kp']:g}, kd "
+            f"{servo['kd']:g} s, ki {servo['ki']:g}, T {servo['sample_time']:g} s); "
+            f"{100 * r['inconsistent']:.2g} % of the moving samples break the servo's law"
+        )
     jack = f"jackknife ({data['moves']} moves)"
-    print(f"\n{'estimate':>18s}{'paper units':>23s}{'std. error':>24s} {jack:>20s}  start")
+    print(
+        f"\n{'estimate':>18s}{'paper units':>23s}{'std. error':>24s} {'white-residual':>15s} {jack:>20s}"
+        "  start"
+    )
     for symbol, e in data["estimate"].items():
         unit, paper = (u if u != "1" else "" for u in (e["unit"], e["paper_unit"]))
         start = e["initial"] / QUANTITIES[e["name"]][2]
         value, standard, jackknife = e["value"], e["standard_error"], e["jackknife_error"]
         if e["estimated"]:
-            errors = f"{_percent(standard, value):>10s} {_percent(jackknife, value):>20s}"
+            white = _percent(e["white_standard_error"], value)
+            errors = f"{_percent(standard, value):>10s} {white:>15s} {_percent(jackknife, value):>20s}"
         else:
-            errors = f"{'(held)':>10s} {'':>20s}"
+            errors = f"{'(held)':>10s} {'':>15s} {'':>20s}"
         print(
             f"  {symbol:4s}{value:>12.5e} {unit:11s}{e['paper_value']:>11.5g} {paper:13s}{errors}"
             f"  {start:.4g}"
@@ -793,6 +1273,12 @@ def _print_report(data: dict) -> None:
     if data["correlation"]:
         pairs = ", ".join(f"{pair} {value:+.2f}" for pair, value in data["correlation"].items())
         print(f"  correlation of the estimates: {pairs}")
+    noise = data["noise_model"]
+    print(
+        f"  std. error from the residual's noise model: torque error {noise['input_noise']:.3g} N.m per "
+        f"interval, angle {noise['angle_noise_counts']:.3g} count; the white-residual one, for comparison, "
+        "understates it"
+    )
     a1, a2 = data["paper_identified"]["a1"], data["paper_identified"]["a2"]
     print(f"  paper (PEM, one 17.5 in backward move): a1 = {a1:g} lb.in.s^2, a2 = {a2:g} lb.in.s/rad")
     low, high = data["paper_ei_range"]
@@ -856,18 +1342,25 @@ def _command_identify(args) -> int:
             "angle_unit": args.angle_unit,
             "counts_per_rad": args.counts_per_rad,
         }
-        logs = [read_log(path, **options) for path in args.logs]
-        validations = [read_log(path, **options) for path in args.validate]
-        fit = identify(logs, initial, friction=args.friction, fixed=fixed, jackknife=not args.no_jackknife)
+        servo = parse_servo(args.servo, encoder_resolution=args.counts_per_rad)
+        logs = [read_log(path, command_column=args.command_column, **options) for path in args.logs]
+        validations = [
+            read_log(path, command_column=args.command_column, **options) for path in args.validate
+        ]
+        method = {"method": args.method, "servo": servo, "logged_torque": args.logged_torque}
+        inputs = [model_input(log, **method)[0] for log in validations]  # refused before any fitting
+        fit = identify(
+            logs, initial, friction=args.friction, fixed=fixed, jackknife=not args.no_jackknife, **method
+        )
     except LogError as error:
         print(f"robotrack identify: error: {error}", file=sys.stderr)
         return 2
     data = report(fit, logs, validations, args.friction)
     if args.plot:
-        roles = [("identification", log) for log in logs] + [("validation", log) for log in validations]
+        roles = [("identification", log) for log in fit.inputs] + [("validation", log) for log in inputs]
         data["plot"] = str(plot_fit(fit, roles, args.plot))
     if args.output_file:
-        data["output_file"] = str(write_model_output(args.output_file, logs[0], fit))
+        data["output_file"] = str(write_model_output(args.output_file, fit.inputs[0], fit))
     if args.json:
         print(json.dumps(data, indent=2))
         return 0
@@ -880,7 +1373,10 @@ def _command_identify(args) -> int:
 
 
 def write_model_output(path: str | Path, log: Log, fit: Fit) -> Path:
-    """The log with the model's angle and the measured and model speed per interval, as CSV."""
+    """The log with the model's angle and the measured and model speed per interval, as CSV.
+
+    ``log`` as the model saw it (``fit.inputs``): its torque column is the model's input.
+    """
     rows = np.zeros(
         len(log.time) - 1,
         dtype=[(n, np.float64) for n in ("time", "torque", "theta", "model_theta", "speed", "model_speed")],
@@ -905,7 +1401,8 @@ def add_commands(subparsers) -> None:
         description=(
             "Output-error fit of the rigid track model a1*theta'' + a2*theta' = M_m - m_f*sign(theta') "
             "(with stiction) to logged motor torque and motor angle, started from the paper's direct "
-            "measurement; prints the estimate, its uncertainty and the error index EI on the motor speed."
+            "measurement, with the torque between log samples rebuilt from the servo's law (--method); "
+            "prints the estimate, its uncertainty and the error index EI on the motor speed."
         ),
     )
     parser.add_argument("logs", nargs="+", metavar="LOG.csv", help="log(s) to identify from, fitted together")
@@ -941,6 +1438,35 @@ def add_commands(subparsers) -> None:
     )
     parser.add_argument(
         "--output-file", metavar="FIT.csv", help="the first log with the model's output beside it"
+    )
+    parser.add_argument(
+        "--method",
+        choices=METHODS,
+        default="reconstructed",
+        help="reconstructed (default): drive the model with the torque over each log interval rebuilt "
+        "from the logged sample and the servo's law (unbiased on a log that takes one servo sample in n; "
+        "needs the commanded angle); output-error: the logged torque held between samples (the paper's)",
+    )
+    parser.add_argument(
+        "--logged-torque",
+        choices=LOGGED_TORQUES,
+        default="sample",
+        help="what the logger takes of the servo's torque: its value at the log instant (default; a "
+        "controller's data record, the paper's 250 Hz log) or the mean over the log interval",
+    )
+    parser.add_argument(
+        "--servo",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="the servo chain that made the torque, ServoChain's parameters in SI (default: the paper's "
+        "galil kp=320, kd=0.96, ki=1.5, sample_time=0.001, 16-bit DAC 0.0003 V, 10/7 A/V, 16.8/16 "
+        "lb.in/A); a Galil KD register value KD_reg is kd=KD_reg*sample_time; repeatable",
+    )
+    parser.add_argument(
+        "--command-column",
+        default="command",
+        help="name of the commanded motor angle column, same unit as the angle (default: command)",
     )
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     parser.add_argument("--no-jackknife", action="store_true", help="skip the leave-one-move-out refits")

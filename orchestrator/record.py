@@ -9,12 +9,25 @@ motion controller's data logger sees at its sample instants ``t_k``:
 
 - the motor angle as the encoder reports it, ``y_k / encoder_resolution`` (quantised to
   1/636.62 rad: the encoder count at ``t_k``);
+- the commanded motor angle, ``r_k / encoder_resolution``, ``r_k`` the servo's reference in
+  encoder counts (real-valued: SPEC section 3); a Galil controller's data record logs it as the
+  reference position (``_RP``), and the identifier's ``reconstructed`` method needs it;
 - the motor torque that the DAC puts out at ``t_k`` and holds over ``[t_k, t_k + T)``, times a
   gain (1 = a calibrated torque measurement), plus white Gaussian noise whose standard deviation
   is a fraction of the RMS torque of the record (a current or torque measurement is never exact);
 - one controller sample in ``log_interval / T`` (the paper's 250 Hz logger on the 1 kHz loop),
   or, with ``average_torque``, the torque averaged over the log interval (a logger that filters
   before it decimates; the angle is still the count at the log instant).
+
+Where the track starts within an encoder count. The closed loop with a quantised encoder is
+sensitive to the sub-count phase of the angle: the encoder's rounding pattern, and with it the
+PID's torque jitter, depends on where within a count the track is, and any difference grows over
+the moves. A real track starts wherever its last move left it, so the start angle is drawn
+uniformly within half a count of zero from the logger's seed (``start_angle=None``, the default;
+the encoder reads 0 there, and the log starts at rest on count 0 either way). A seed is then a
+new realisation of both the torque noise and the quantisation, as repeated runs of a real track
+are; a Monte-Carlo over seeds samples both. :func:`relog` logs the same closed-loop run with
+another logger (rate, averaging, noise), for comparisons on one realisation of the motion.
 
 Why the averaging matters. The derivative term of the PID (4 * KD / T) turns each encoder count
 of change in the following error into about 0.2 N.m of torque for one servo sample, so the DAC
@@ -44,14 +57,15 @@ zero at each move, as it does in every ``simulate()``; the derivative term then 
 error of the last move as a step, a short torque pulse at the start of the move. It is real torque
 that the plant receives and the log records, so the log stays a consistent input-output record.
 
-Units: SI (s, N.m, rad, m, m/s). The CSV has the columns ``time``, ``torque``, ``theta``.
+Units: SI (s, N.m, rad, m, m/s). The CSV has the columns ``time``, ``torque``, ``theta``,
+``command``.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from types import MappingProxyType
 
@@ -67,12 +81,42 @@ INCH = 0.0254  # m
 LB_IN = 0.1129848290276167  # N.m per lb.in (SPEC section 2)
 CONTROLLER_SAMPLE_TIME = 1e-3  # s, the servo's T (SPEC section 2)
 #: the log's column names, as :mod:`orchestrator.identify` reads them by default
-COLUMNS = ("time", "torque", "theta")
+COLUMNS = ("time", "torque", "theta", "command")
 
 #: the plant's friction as in the paper's Figure 4 (see the module docstring)
 FIGURE_4_FRICTION = MappingProxyType(
     {"friction_asymmetry": 0.15, "friction_ripple": 0.12, "friction_ripple_period": 5.0 * INCH}
 )
+
+
+#: tracks for identification studies, eq. (3)'s parameters in the paper's units (a1 lb.in.s^2,
+#: a2 lb.in.s/rad, m_f lb.in): light and heavy damping (the paper's identified a2 is 0.0057) by low
+#: and high friction (its m_f is 0.66); "light damping, high friction" is issue 13's track, where
+#: the paper's 250 Hz logger biased the output-error estimate most
+TRACKS = MappingProxyType(
+    {
+        "light damping, low friction": (0.024, 0.004, 0.3),
+        "light damping, high friction": (0.024, 0.004, 0.8),
+        "heavy damping, low friction": (0.024, 0.03, 0.3),
+        "heavy damping, high friction": (0.024, 0.03, 0.8),
+    }
+)
+
+
+def uniform_plant(inertia: float, damping: float, friction: float) -> dict[str, float]:
+    """TrackPlant parameters (SI) of eq. (3) itself, from a1, a2, m_f in the paper's units.
+
+    Static friction equal to the Coulomb friction, no direction dependence, no ripple: the plant
+    is in the identifier's model set, so what is left of an estimate's error is the logger's.
+    """
+    return {
+        "inertia": inertia * LB_IN,
+        "damping": damping * LB_IN,
+        "coulomb_friction": friction * LB_IN,
+        "static_friction": friction * LB_IN,
+        "friction_asymmetry": 0.0,
+        "friction_ripple": 0.0,
+    }
 
 
 @dataclass(frozen=True)
@@ -118,35 +162,44 @@ class Logger:
 class Recording:
     """A synthetic log and the truth behind it (SI).
 
-    ``time``, ``torque``, ``theta`` are what the logger wrote; ``true_torque`` is the torque it
-    sampled before gain and noise (the DAC torque at the log instant, or its mean over the log
-    interval), ``true_theta`` the plant's angle at the log instants. ``servo_time``,
-    ``servo_torque``, ``servo_theta``: every controller sample (the DAC torque held over
-    ``[t_k, t_k + T)`` and the angle at ``t_k``); ``move_starts`` indexes them where each move's
-    run begins (the first run begins with the lead-in at rest). ``plant`` holds the TrackPlant parameters of
-    the run, ``torque_noise_std`` the noise [N.m].
+    ``time``, ``torque``, ``theta``, ``command`` are what the logger wrote (the commanded motor
+    angle ``r_k / encoder_resolution``); ``true_torque`` is the torque it sampled before gain and
+    noise (the DAC torque at the log instant, or its mean over the log interval), ``true_theta``
+    the plant's angle at the log instants. ``servo_time``, ``servo_torque``, ``servo_theta``,
+    ``servo_counts``, ``servo_command``: every controller sample (the DAC torque held over
+    ``[t_k, t_k + T)``, the plant's angle, the encoder count and the reference ``r_k`` in counts at
+    ``t_k``); ``move_starts`` indexes them where each move's run begins (the first run begins with
+    the lead-in at rest). ``plant`` and ``servo`` hold the TrackPlant and ServoChain parameters of
+    the run, ``start_angle`` the plant's angle at the start [rad], ``torque_noise_std`` the noise
+    [N.m].
     """
 
     time: np.ndarray
     torque: np.ndarray
     theta: np.ndarray
+    command: np.ndarray
     true_torque: np.ndarray
     true_theta: np.ndarray
     plant: Mapping[str, float]
+    servo: Mapping[str, Value]
     moves: tuple[Move, ...]
     logger: Logger
     torque_noise_std: float
     encoder_resolution: float
+    start_angle: float
     servo_time: np.ndarray
     servo_torque: np.ndarray
     servo_theta: np.ndarray
+    servo_counts: np.ndarray
+    servo_command: np.ndarray
     move_starts: tuple[int, ...]  # the servo sample at which each move's run begins
     controller_sample_time: float = CONTROLLER_SAMPLE_TIME
 
     def rows(self) -> np.ndarray:
-        """The log as a structured array with the columns ``time``, ``torque``, ``theta``."""
+        """The log as a structured array with the columns ``time``, ``torque``, ``theta``, ``command``."""
         rows = np.zeros(len(self.time), dtype=[(name, np.float64) for name in COLUMNS])
-        rows["time"], rows["torque"], rows["theta"] = self.time, self.torque, self.theta
+        for name in COLUMNS:
+            rows[name] = getattr(self, name)
         return rows
 
 
@@ -201,6 +254,7 @@ def record(
     max_jerk: float = 20000.0 * INCH,
     lead_in: float = 0.1,
     build_dir: Path | None = None,
+    start_angle: float | None = None,
 ) -> Recording:
     """Run ``moves`` in closed loop on the FMUs and log them as a real logger would.
 
@@ -220,6 +274,9 @@ def record(
         Time at rest logged before the first move [s] (a log should start at rest).
     build_dir
         Where the FMUs are built (see :func:`orchestrator.simulate`).
+    start_angle
+        The motor angle at the start [rad]; None (the default): drawn uniformly within half an
+        encoder count of zero from ``logger.seed`` (see the module docstring).
 
     Returns
     -------
@@ -230,16 +287,26 @@ def record(
     check_moves(moves)
     if not (isinstance(lead_in, (int, float)) and math.isfinite(lead_in) and lead_in >= 0):
         raise ScenarioError(f"record: lead_in = {lead_in!r} s must be a finite number >= 0")
+    if start_angle is not None and not (
+        isinstance(start_angle, (int, float))
+        and not isinstance(start_angle, bool)
+        and math.isfinite(start_angle)
+    ):
+        raise ScenarioError(f"record: start_angle = {start_angle!r} rad must be a finite number or None")
     plant_parameters = dict(FIGURE_4_FRICTION, **(plant or {}))
     base = default_system(max_acceleration=max_acceleration, max_jerk=max_jerk).with_parameters(
         {f"plant.{k}": v for k, v in plant_parameters.items()}
         | {f"servo.{k}": v for k, v in (servo or {}).items()}
     )
     sample_time = base.component("servo").parameters["sample_time"]
-    decimation = check_logger(logger, sample_time)
-    torques, counts, thetas, starts = [], [], [], []
-    start_step, position, theta, omega = 0, 0.0, 0.0, 0.0
-    used_plant, resolution = {}, 636.62
+    check_logger(logger, sample_time)
+    resolution = float(base.component("servo").parameters.get("encoder_resolution", 636.62))
+    if start_angle is None:
+        # its own stream of the seed, so that the torque noise of a seed stays what it was
+        start_angle = float(np.random.default_rng([logger.seed, 1]).uniform(-0.5, 0.5)) / resolution
+    torques, counts, thetas, commands, starts = [], [], [], [], []
+    start_step, position, theta, omega = 0, 0.0, float(start_angle), 0.0
+    used_plant, used_servo = {}, {}
     for i, move in enumerate(moves):
         lead = round(lead_in / sample_time) if i == 0 else 0
         n_steps = lead + max(
@@ -266,6 +333,8 @@ def record(
         torques.append(result["servo.torque"][1:])
         counts.append(result["servo.encoder_counts"][1:])
         thetas.append(result["plant.theta"][:-1])
+        # e_k = r_k - y_k: the reference the servo used, in counts (SPEC section 3)
+        commands.append(result["servo.error_counts"][1:] + result["servo.encoder_counts"][1:])
         start_step += n_steps
         position += move.distance
         theta, omega = float(result["plant.theta"][-1]), float(result["plant.omega"][-1])
@@ -274,32 +343,56 @@ def record(
             for k, v in result.parameters["plant"].items()
             if k not in ("theta_start", "omega_start")
         }
-        resolution = float(result.parameters["servo"]["encoder_resolution"])
-    n = start_step // decimation * decimation  # whole log intervals only
-    servo_time = np.arange(start_step) * sample_time
-    servo_torque = np.concatenate(torques)
-    servo_theta = np.concatenate(thetas)
-    blocks = servo_torque[:n].reshape(-1, decimation)
+        used_servo = dict(result.parameters["servo"])
+    run = Recording(
+        time=np.zeros(0),
+        torque=np.zeros(0),
+        theta=np.zeros(0),
+        command=np.zeros(0),
+        true_torque=np.zeros(0),
+        true_theta=np.zeros(0),
+        plant=MappingProxyType(used_plant),
+        servo=MappingProxyType(used_servo),
+        moves=moves,
+        logger=logger,
+        torque_noise_std=0.0,
+        encoder_resolution=resolution,
+        start_angle=float(start_angle),
+        servo_time=np.arange(start_step) * sample_time,
+        servo_torque=np.concatenate(torques),
+        servo_theta=np.concatenate(thetas),
+        servo_counts=np.concatenate(counts).astype(np.float64),
+        servo_command=np.concatenate(commands),
+        move_starts=tuple(starts),
+        controller_sample_time=sample_time,
+    )
+    return relog(run, logger)
+
+
+def relog(recording: Recording, logger: Logger) -> Recording:
+    """The same closed-loop run as ``recording``, logged by ``logger`` (its rate, averaging, noise).
+
+    The motion (and so the start angle and the quantisation) is the recording's; only what the
+    logger adds changes, the torque noise drawn from ``logger.seed``.
+    """
+    decimation = check_logger(logger, recording.controller_sample_time)
+    n = len(recording.servo_time) // decimation * decimation  # whole log intervals only
+    blocks = recording.servo_torque[:n].reshape(-1, decimation)
     true_torque = blocks.mean(axis=1) if logger.average_torque else blocks[:, 0]
     rng = np.random.default_rng(logger.seed)
     noise_std = logger.torque_noise * float(np.sqrt(np.mean(true_torque**2)))
     torque = logger.torque_gain * true_torque + rng.normal(0.0, noise_std, size=true_torque.shape)
-    return Recording(
-        time=servo_time[:n:decimation],
+    resolution = recording.encoder_resolution
+    return replace(
+        recording,
+        time=recording.servo_time[:n:decimation],
         torque=torque,
-        theta=np.concatenate(counts)[:n:decimation].astype(np.float64) / resolution,
+        theta=recording.servo_counts[:n:decimation] / resolution,
+        command=recording.servo_command[:n:decimation] / resolution,
         true_torque=true_torque,
-        true_theta=servo_theta[:n:decimation],
-        plant=MappingProxyType(used_plant),
-        moves=moves,
+        true_theta=recording.servo_theta[:n:decimation],
         logger=logger,
         torque_noise_std=noise_std,
-        encoder_resolution=resolution,
-        servo_time=servo_time,
-        servo_torque=servo_torque,
-        servo_theta=servo_theta,
-        move_starts=tuple(starts),
-        controller_sample_time=sample_time,
     )
 
 
@@ -373,7 +466,8 @@ def _command_record(args) -> int:
         f"  logger: {1.0 / logger.log_interval:g} Hz (1 in {decimation} servo samples), encoder quantisation "
         f"1/{recording.encoder_resolution:g} rad, torque noise {recording.torque_noise_std:.4g} N.m "
         f"({100 * logger.torque_noise:g} % of the RMS torque {rms:.4g} N.m), "
-        f"torque gain {logger.torque_gain:g}{AVERAGED if logger.average_torque else ''}"
+        f"torque gain {logger.torque_gain:g}{AVERAGED if logger.average_torque else ''}; the track starts "
+        f"{recording.start_angle * recording.encoder_resolution:+.3f} count from encoder count 0"
     )
     print(
         f"  the truth: a1 = {p['inertia']:.5e} kg.m^2 ({p['inertia'] / LB_IN:.4g} lb.in.s^2), "
@@ -383,7 +477,7 @@ def _command_record(args) -> int:
         f"{100 * p['friction_ripple']:g} % over {p['friction_ripple_period'] / INCH:g} in"
     )
     unit = "lb.in" if args.torque_unit == "lb.in" else "N.m"
-    print(f"log: {output} ({len(rows)} samples: time [s], torque [{unit}], theta [rad])")
+    print(f"log: {output} ({len(rows)} samples: time [s], torque [{unit}], theta [rad], command [rad])")
     flag = " --torque-unit lb.in" if args.torque_unit == "lb.in" else ""
     print(f"identify it with: robotrack identify {output}{flag} --plot {output.with_suffix('.png')}")
     return 0
@@ -396,8 +490,8 @@ def add_command(subparsers) -> None:
         help="write a synthetic identification log: S-curve moves on the FMUs in closed loop, at 250 Hz",
         description=(
             "Run a sequence of S-curve moves (both directions) through the FMUs in closed loop and log "
-            "time, motor torque and motor angle as a motion controller's data logger does: encoder "
-            "quantisation, torque noise, friction varying with direction and place (paper, Figure 4)."
+            "time, motor torque, motor angle and commanded angle as a motion controller's data logger does: "
+            "encoder quantisation, torque noise, friction varying with direction and place (paper, Figure 4)."
         ),
     )
     parser.add_argument("--out", default=str(DEFAULT_LOG), help=f"the log, CSV (default: {DEFAULT_LOG})")
@@ -430,7 +524,12 @@ def add_command(subparsers) -> None:
         default=1.0,
         help="logged torque / true torque, a calibration error (default: 1)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the torque noise (default: 0)")
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the torque noise and of where within an encoder count the track starts (default: 0)",
+    )
     parser.add_argument(
         "--average-torque",
         action="store_true",

@@ -40,8 +40,11 @@ from orchestrator.identify import (
     simulate_log,
     speed_error_index,
 )
+from orchestrator.record import TRACKS
 
 PAPER = {"inertia": 0.028 * LB_IN, "damping": 0.0057 * LB_IN, "friction": 0.66 * LB_IN}
+#: the open-loop logs below are made by the model itself, not by a servo: nothing to reconstruct
+OE = {"method": "output-error"}
 #: the paper's identified track, and three others: a heavier payload with more damping, a lighter
 #: and slicker one, and a strongly damped one with little friction (lb.in units)
 SETS = {
@@ -144,7 +147,7 @@ def test_a_log_made_by_the_model_is_recovered_exactly_from_the_direct_measuremen
     asymmetry = 0.15 if friction == "directional" else 0.0
     truth = _si(0.028, 0.0057, 0.66) | ({"asymmetry": asymmetry} if asymmetry else {})
     log = _open_loop_log(truth, asymmetry)
-    fit = identify([log], friction=friction)
+    fit = identify([log], friction=friction, **OE)
     for name, value in truth.items():
         # exact data, exact model: only the optimiser's tolerance is left
         np.testing.assert_allclose(fit.parameters[name], value, rtol=1e-5, err_msg=name)
@@ -155,7 +158,7 @@ def test_a_log_made_by_the_model_is_recovered_exactly_from_the_direct_measuremen
 
 def test_held_parameters_are_held_and_friction_ignored_costs_fit():
     log = _open_loop_log(PAPER)
-    held = identify([log], fixed={"friction": 0.0}, jackknife=False)
+    held = identify([log], fixed={"friction": 0.0}, jackknife=False, **OE)
     assert held.parameters["friction"] == 0.0 and held.free == ("inertia", "damping")
     # without friction the model cannot stop where the track stops: the best fit's error index
     # grows from 0 to (measured) 0.15 on this log
@@ -165,7 +168,7 @@ def test_held_parameters_are_held_and_friction_ignored_costs_fit():
 def test_the_estimate_does_not_depend_on_the_encoder_zero():
     log = _open_loop_log(PAPER)
     shifted = Log("shifted", log.time, log.torque, log.theta + 1000.0)
-    a, b = identify([log], jackknife=False), identify([shifted], jackknife=False)
+    a, b = identify([log], jackknife=False, **OE), identify([shifted], jackknife=False, **OE)
     for name in PAPER:
         np.testing.assert_allclose(a.parameters[name], b.parameters[name], rtol=1e-6, err_msg=name)
     np.testing.assert_allclose(a.ei["open-loop"], b.ei["shifted"], atol=1e-9)
@@ -332,7 +335,7 @@ def test_check_log_accepts_irregular_sampling_below_the_gap_limit():
 )
 def test_refused_start_and_held_values(initial, fixed, message):
     with pytest.raises(LogError) as error:
-        identify([_open_loop_log(PAPER)], initial=initial, fixed=fixed)
+        identify([_open_loop_log(PAPER)], initial=initial, fixed=fixed, **OE)
     assert message in str(error.value)
 
 
@@ -363,7 +366,7 @@ def test_bad_options_are_refused_before_any_work(tmp_path, monkeypatch, capsys, 
     monkeypatch.chdir(tmp_path)
     _write(tmp_path / "log.csv", _good_rows(1000))
     plot = [] if "--plot" in extra else ["--plot", "fit.png"]
-    assert run(["identify", "log.csv", *extra, *plot]) == 2
+    assert run(["identify", "log.csv", "--method", "output-error", *extra, *plot]) == 2
     err = capsys.readouterr().err
     assert err.startswith("robotrack identify: error: ") and message in err, err
     assert not list(tmp_path.glob("fit.*")), "nothing may be written for refused input"
@@ -379,7 +382,7 @@ def test_the_papers_units_on_the_command_line(tmp_path, capsys):
     rows = [[t, m / LB_IN, x] for t, m, x in _good_rows(1600)]
     path = _write(tmp_path / "paper.csv", rows)
     assert run(["identify", str(path), "--torque-unit", "lb.in", "--initial", "a1=0.0291,a2=0.02,m_f=0.6",
-                "--json", "--no-jackknife"]) == 0  # fmt: skip
+                "--json", "--no-jackknife", "--method", "output-error"]) == 0  # fmt: skip
     data = json.loads(capsys.readouterr().out)
     assert data["estimate"]["a1"]["initial"] == pytest.approx(0.0291 * LB_IN, rel=1e-12)
     for symbol, name in (("a1", "inertia"), ("a2", "damping"), ("m_f", "friction")):
@@ -391,46 +394,138 @@ def test_the_papers_units_on_the_command_line(tmp_path, capsys):
 
 
 def _recording(build_dir, a1, a2, mf, uniform=True, **logger):
-    from orchestrator.record import DEFAULT_MOVES, Logger, record
+    from orchestrator.record import DEFAULT_MOVES, Logger, record, uniform_plant
 
-    plant = {"inertia": a1 * LB_IN, "damping": a2 * LB_IN, "coulomb_friction": mf * LB_IN,
-             "static_friction": mf * LB_IN}  # fmt: skip
-    if uniform:
-        plant |= {"friction_asymmetry": 0.0, "friction_ripple": 0.0}
+    plant = uniform_plant(a1, a2, mf)
+    if not uniform:
+        plant = {k: v for k, v in plant.items() if k not in ("friction_asymmetry", "friction_ripple")}
     return record(DEFAULT_MOVES, Logger(**logger), plant=plant, build_dir=build_dir)
 
 
 def _log(recording, name="synthetic", torque=None):
-    return Log(name, recording.time, recording.torque if torque is None else torque, recording.theta)
+    torque = recording.torque if torque is None else torque
+    return Log(name, recording.time, torque, recording.theta, recording.command)
 
 
-LOGGERS = {"1 kHz": {"log_interval": 0.001}, "250 Hz, averaged torque": {"average_torque": True}}
-#: |mean| + 4 x standard deviation over seeds 0-3 of the error [%] of a1, a2, m_f, rounded up
-#: (docs/identification.md, first table); see the module docstring
-TOLERANCE = {
-    ("paper", "1 kHz"): (0.05, 4.0, 0.9),
-    ("heavy", "1 kHz"): (0.05, 2.6, 1.0),
-    ("light", "1 kHz"): (0.09, 8.3, 1.0),
-    ("damped", "1 kHz"): (0.05, 0.5, 2.0),
-    ("paper", "250 Hz, averaged torque"): (0.21, 10.1, 1.7),
-    ("heavy", "250 Hz, averaged torque"): (0.22, 7.4, 1.9),
-    ("light", "250 Hz, averaged torque"): (0.21, 20.3, 2.0),
-    ("damped", "250 Hz, averaged torque"): (0.16, 1.7, 3.3),
-}
+@pytest.fixture(scope="module")
+def issue_track(build_dir):
+    """Issue 13's track (light damping, high friction), the paper's logger: 250 Hz, one sample in four."""
+    return _recording(build_dir, *TRACKS["light damping, high friction"], seed=1)
 
 
-@pytest.mark.parametrize("logger", LOGGERS)
-@pytest.mark.parametrize("name", SETS)
-def test_recovery_within_the_noise(build_dir, logger, name):
-    a1, a2, mf = SETS[name]
-    recording = _recording(build_dir, a1, a2, mf, seed=4, **LOGGERS[logger])
-    fit = identify([_log(recording)], jackknife=False)
-    errors = _relative_errors(fit, _si(a1, a2, mf))
-    for (parameter, error), limit in zip(errors.items(), TOLERANCE[name, logger], strict=True):
-        assert abs(100 * error) < limit, (
-            f"{name}, {logger}: {parameter} off by {100 * error:+.3f} % (limit {limit} %)"
+def test_the_servo_law_as_servo_sample_applies_it():
+    # SPEC section 3, "galil": 4 KP, 4 KD / T, KI / 2 per count; "textbook": KP, KD / T, KI T
+    np.testing.assert_allclose(ident.ServoLaw().gains(), (1280.0, 3840.0, 0.75), rtol=1e-9)
+    np.testing.assert_allclose(
+        ident.ServoLaw(gain_convention="textbook").gains(), (320.0, 960.0, 1.5e-3), rtol=1e-9
+    )
+    # the paper's chain: 0.0003 V x 10/7 A/V x 16.8/16 lb.in/A per DAC count
+    np.testing.assert_allclose(ident.ServoLaw().torque_per_count, 0.0003 * 10 / 7 * 1.05 * LB_IN, rtol=1e-15)
+
+
+def test_with_every_count_known_the_reconstruction_is_the_servos_torque(issue_track):
+    from orchestrator.record import Logger, relog
+
+    # at 500 Hz the logger skips one servo sample in two, and the encoder count of the skipped one
+    # is recovered from the next logged torque: nothing is interpolated but the command
+    log = _log(relog(issue_track, Logger(log_interval=0.002, torque_noise=0.0)))
+    rebuilt = ident.reconstruct_torque(log)
+    servo = issue_track.servo_torque[: 2 * (len(log.time) - 1)].reshape(-1, 2)
+    error = np.abs(rebuilt.samples - servo) / ident.ServoLaw().torque_per_count  # DAC counts
+    assert np.all(error[:, 0] < 1e-9)  # the logged samples are kept
+    # the skipped samples: the servo's DAC count, or one off where the command's spline through the
+    # logged samples (off by 1.6e-4 count RMS; 4 KP + 4 KD / T = 5120 DAC counts per count) rounds
+    # the other way, up to 12 off where the command's jerk switches (0.003 count); the recorder's
+    # PID restart at each move (orchestrator.record) breaks the law at a few samples (measured:
+    # 73 % exact, 97.9 % within one count, 99.9 % within 20, 8 restarts)
+    skipped = error[:, 1]
+    assert np.mean(skipped < 1.5) > 0.97 and np.mean(skipped < 20.5) > 0.998, np.flatnonzero(skipped > 20)
+
+
+def test_on_the_papers_logger_the_reconstruction_removes_the_aliased_jitter(issue_track):
+    log = _log(issue_track)
+    rebuilt = ident.reconstruct_torque(log)
+    assert rebuilt.decimation == 4
+    n = len(log.time)
+    steps = issue_track.servo_counts[4::4][: n - 1] - issue_track.servo_counts[3::4][: n - 1]
+    # the encoder's last step before each log instant, recovered from the logged torque
+    assert np.mean(rebuilt.steps[1:] == steps) > 0.995, np.flatnonzero(rebuilt.steps[1:] != steps)
+    mean = issue_track.servo_torque[: 4 * (n - 1)].reshape(-1, 4).mean(axis=1)
+    raw = np.sqrt(np.mean((log.torque[:-1] - mean) ** 2)) / LB_IN
+    rebuilt_error = np.sqrt(np.mean((rebuilt.torque[:-1] - mean) ** 2)) / LB_IN
+    noise = issue_track.torque_noise_std / LB_IN
+    # measured: the logged sample is 0.8 lb.in RMS off its interval's mean torque (more than the
+    # friction); rebuilt, what is left is the torque noise (0.1 lb.in here) and the two skipped
+    # encoder counts of each interval, P / 4 x 0.3 count each, 0.07 lb.in
+    assert raw > 0.6 and rebuilt_error < 1.5 * math.hypot(noise, 0.08), (raw, rebuilt_error, noise)
+    assert rebuilt.inconsistent < 0.01  # the noise alone: measured 0.1 to 0.3 %
+    print(f"interval torque error: logged sample {raw:.3f} lb.in RMS, reconstructed {rebuilt_error:.3f}")
+
+
+def test_at_the_servo_rate_and_for_an_averaging_logger_nothing_is_reconstructed(issue_track):
+    from orchestrator.record import Logger, relog
+
+    fast = _log(relog(issue_track, Logger(log_interval=1e-3, seed=2)))
+    a = identify([fast], jackknife=False)
+    b = identify([fast], jackknife=False, method="output-error")
+    assert a.reconstructions[0].decimation == 1 and a.parameters == b.parameters
+    averaged = _log(relog(issue_track, Logger(average_torque=True, seed=2)))
+    a = identify([averaged], jackknife=False, logged_torque="mean")
+    b = identify([averaged], jackknife=False, method="output-error")
+    np.testing.assert_array_equal(a.inputs[0].torque, averaged.torque)
+    assert a.parameters == b.parameters
+
+
+@pytest.mark.parametrize("name", TRACKS)
+def test_recovery_on_the_papers_logger_within_its_standard_error(build_dir, name):
+    a1, a2, mf = TRACKS[name]
+    truth = _si(a1, a2, mf)
+    fit = identify([_log(_recording(build_dir, a1, a2, mf, seed=104))], jackknife=False)
+    for parameter, value in truth.items():
+        error, standard = fit.parameters[parameter] - value, fit.standard_error[parameter]
+        # seed 104 is outside the Monte-Carlo (seeds 0-23); a 3-standard-error band fails once in
+        # 370 if the standard error is right (the coverage test below checks that it is)
+        assert abs(error) < 3 * standard, (
+            f"{name}: {parameter} off by {error / standard:+.2f} standard errors"
         )
-    assert fit.ei["synthetic"] < 0.03, fit.ei  # measured 0.007 to 0.025
+    # and the estimate is informative: docs/identification.md has the standard errors of each track
+    relative = {p: fit.standard_error[p] / fit.parameters[p] for p in truth}
+    assert relative["inertia"] < 0.01 and relative["damping"] < 0.2, relative
+
+
+def _standard_scores(build_dir, seeds, method, white=False):
+    a1, a2, mf = TRACKS["light damping, high friction"]
+    truth = _si(a1, a2, mf)
+    scores, errors = [], []
+    for seed in seeds:
+        fit = identify([_log(_recording(build_dir, a1, a2, mf, seed=seed))], jackknife=False, method=method)
+        se = fit.white_standard_error if white else fit.standard_error
+        scores.append([(fit.parameters[p] - truth[p]) / se[p] for p in truth])
+        errors.append([fit.parameters[p] / truth[p] - 1 for p in truth])
+    return np.array(scores), np.array(errors)
+
+
+@pytest.mark.slow
+def test_the_standard_errors_cover_the_truth_over_seeds(build_dir):
+    """24 closed-loop logs of issue 13's track, the paper's logger with 3 % torque noise (about 25 s)."""
+    seeds = range(24)
+    scores, errors = _standard_scores(build_dir, seeds, "reconstructed")
+    outside = int(np.sum(np.abs(scores) > 1.96))
+    rms = np.sqrt(np.mean(scores**2, axis=0))
+    print(f"reconstructed: {outside} of {scores.size} estimates outside 1.96 standard errors; RMS z {rms}")
+    print(f"  mean error [%]: {100 * errors.mean(axis=0)}, spread [%]: {100 * errors.std(axis=0, ddof=1)}")
+    # 95 % confidence: 3.6 of 72 expected outside; 10 or more has a binomial probability of 0.6 %
+    assert outside <= 9, scores
+    # calibrated: the standard score's RMS over the seeds is 1 (within +-3 sampling sigmas: 0.14 each)
+    assert np.all((rms > 0.55) & (rms < 1.45)), rms
+    # issue 13: a1 within 1 %, a2 within 5 % on the mean over the seeds
+    assert abs(errors[:, 0].mean()) < 0.01 and abs(errors[:, 1].mean()) < 0.05, errors.mean(axis=0)
+    # the check can fail: the textbook standard error, which takes the residual as white, is 5 to
+    # 10 times too small here, and the logged-torque fit's errors spread 5 times wider
+    white, _ = _standard_scores(build_dir, seeds[:6], "reconstructed", white=True)
+    assert np.sqrt(np.mean(white**2)) > 3, white
+    _, old = _standard_scores(build_dir, seeds[:6], "output-error")
+    assert old[:, 1].std(ddof=1) > 3 * errors[:6, 1].std(ddof=1), (old, errors[:6])
 
 
 @pytest.fixture(scope="module")
@@ -440,22 +535,11 @@ def paper_logger(build_dir):
 
 
 @pytest.fixture(scope="module")
-def paper_averaged(build_dir):
-    """The same moves, track and seed, logged by a 250 Hz logger that averages the torque."""
-    return _recording(build_dir, *SETS["paper"], seed=1, average_torque=True)
+def paper_averaged(paper_logger):
+    """The same run logged by a 250 Hz logger that averages the torque."""
+    from orchestrator.record import Logger, relog
 
-
-def test_the_papers_logger_aliases_the_torque_a_bias_not_noise(paper_logger, paper_averaged):
-    # the averaging logger comes back within the noise; the instantaneous subsample has a bias
-    # (over four seeds: a1 -0.23 +- 0.07 %, against -0.05 +- 0.04 % averaged)
-    sampled = identify([_log(paper_logger)], jackknife=False)
-    mean = identify([_log(paper_averaged)], jackknife=False)
-    errors, mean_errors = _relative_errors(sampled, PAPER), _relative_errors(mean, PAPER)
-    for parameter, limit in (("inertia", 0.02), ("damping", 0.25), ("friction", 0.08)):
-        assert abs(errors[parameter]) < limit, (parameter, errors)
-    assert abs(errors["inertia"]) > 3 * abs(mean_errors["inertia"]), (errors, mean_errors)
-    # the aliased torque is a model error that the EI sees: measured 0.049 against 0.008
-    assert sampled.ei["synthetic"] > 3 * mean.ei["synthetic"], (sampled.ei, mean.ei)
+    return relog(paper_logger, Logger(seed=1, average_torque=True))
 
 
 def test_the_servo_torque_jitters_by_more_than_the_friction(paper_logger):
@@ -484,8 +568,8 @@ def test_a_torque_gain_error_scales_the_estimate_and_shows_only_in_validation(bu
     gain = 1.1
     calibrated = _log(paper_logger)
     miscalibrated = _log(paper_logger, "gain 1.1", torque=gain * paper_logger.torque)
-    fit = identify([calibrated], jackknife=False)
-    scaled = identify([miscalibrated], jackknife=False)
+    fit = identify([calibrated], jackknife=False, **OE)
+    scaled = identify([miscalibrated], jackknife=False, **OE)
     # eq. (3) is homogeneous in (a1, a2, m_f, M): a gain on the torque scales every estimate by it
     # and leaves the fit as good as it was; no log alone can reveal a torque gain error
     for name in PAPER:

@@ -24,6 +24,7 @@ from orchestrator.record import (
     check_moves,
     parse_move,
     record,
+    relog,
 )
 from orchestrator.system import ScenarioError
 
@@ -106,9 +107,56 @@ def test_the_torque_gain_and_the_seed(build_dir):
     np.testing.assert_allclose(a.torque, 1.1 * a.true_torque, rtol=1e-15)
     b, c = (record(SHORT[:1], Logger(seed=s), build_dir=build_dir) for s in (5, 5))
     np.testing.assert_array_equal(b.torque, c.torque)
+    np.testing.assert_array_equal(b.servo_theta, c.servo_theta)
+    # another seed: other noise, and the track starts elsewhere within the encoder count, so the
+    # quantisation, and with it the servo's torque, is another realisation too
     d = record(SHORT[:1], Logger(seed=6), build_dir=build_dir)
-    assert not np.array_equal(b.torque, d.torque)
-    np.testing.assert_array_equal(b.true_torque, d.true_torque)
+    assert b.start_angle != d.start_angle and not np.array_equal(b.true_torque, d.true_torque)
+    # the same start angle given explicitly: the same motion, only the noise differs
+    e = record(SHORT[:1], Logger(seed=6), build_dir=build_dir, start_angle=b.start_angle)
+    np.testing.assert_array_equal(b.true_torque, e.true_torque)
+    assert not np.array_equal(b.torque, e.torque)
+
+
+def test_the_track_starts_at_rest_within_half_a_count_of_zero(build_dir):
+    starts = [record(SHORT[:1], Logger(seed=s), build_dir=build_dir) for s in range(6)]
+    angles = np.array([r.start_angle for r in starts]) * RESOLUTION
+    assert np.all(np.abs(angles) <= 0.5) and len(set(angles)) == 6, angles
+    for r in starts:
+        assert r.servo_theta[0] == r.start_angle and r.theta[0] == 0.0  # the encoder reads count 0
+    with pytest.raises(ScenarioError, match=r"record: start_angle = nan rad must be a finite number or None"):
+        record(SHORT[:1], Logger(), build_dir=build_dir, start_angle=math.nan)
+
+
+def test_the_command_is_the_servos_reference(logged):
+    # r_k = e_k + y_k in counts (SPEC section 3), logged as the commanded motor angle r_k / 636.62
+    np.testing.assert_array_equal(
+        logged.command, logged.servo_command[: 4 * len(logged.time) : 4] / RESOLUTION
+    )
+    # it starts on 0 and ends each move on its target, in motor radians (m / travel per radian)
+    lead = RESOLUTION * 0.57755e-3 * INCH
+    ends = [*logged.move_starts[1:], len(logged.servo_command)]
+    targets = np.cumsum([m.distance for m in SHORT]) / lead
+    np.testing.assert_allclose(logged.servo_command[np.array(ends) - 1] / RESOLUTION, targets, rtol=1e-9)
+    assert logged.command[0] == 0.0
+    # the servo's following error is small against the command: it tracks it
+    assert np.max(np.abs(logged.servo_command - logged.servo_counts)) < 50
+
+
+def test_relog_logs_the_same_run_with_another_logger(logged):
+    fast = relog(logged, Logger(log_interval=1e-3, torque_noise=0.0))
+    np.testing.assert_array_equal(fast.true_torque, logged.servo_torque)
+    np.testing.assert_array_equal(fast.theta, logged.servo_counts / RESOLUTION)
+    averaged = relog(logged, Logger(average_torque=True, seed=3))
+    n = len(averaged.time)
+    np.testing.assert_allclose(averaged.true_torque, logged.servo_torque[: 4 * n].reshape(n, 4).mean(axis=1))
+    np.testing.assert_array_equal(averaged.theta, logged.theta)
+    # the same seed draws the same normal deviates, scaled to each record's RMS torque
+    np.testing.assert_allclose(
+        (averaged.torque - averaged.true_torque) / averaged.torque_noise_std,
+        (logged.torque - logged.true_torque) / logged.torque_noise_std,
+        rtol=1e-9,
+    )
 
 
 def test_the_default_plant_has_the_papers_figure_4_friction(logged):
@@ -219,8 +267,9 @@ def test_record_command_writes_a_log_that_identify_reads(build_dir, tmp_path, ca
         == 0
     )
     assert "torque [lb.in]" in capsys.readouterr().out
-    assert si.read_text().splitlines()[0] == '"time","torque","theta"'
+    assert si.read_text().splitlines()[0] == '"time","torque","theta","command"'
     a, b = read_log(si), read_log(paper, torque_unit="lb.in")
     np.testing.assert_allclose(b.torque, a.torque, rtol=1e-14)
     np.testing.assert_array_equal(a.theta, b.theta)
+    np.testing.assert_array_equal(a.command, b.command)
     assert not list(tmp_path.glob("*.part"))
