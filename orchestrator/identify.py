@@ -5,9 +5,10 @@ The model is the paper's eq. (3) on the motor angle, with Coulomb friction and s
     a1 * theta'' + a2 * theta' = M_m - m_f * sign(theta')      (at rest: stays while |M_m| <= m_f)
 
 simulated by the project's one implementation of that physics,
-:func:`fmus.track_plant.step_rigid_track`, driven by the logged torque held constant from each
-log sample to the next (the log's torque sample at ``t_k`` over ``[t_k, t_(k+1))``), static
-friction taken equal to the Coulomb friction as the paper does. The simulation starts from the
+:func:`fmus.track_plant.step_rigid_track`, driven by a torque held constant over each log
+interval ``[t_k, t_(k+1))`` (the logged sample, or the servo's torque over the interval rebuilt
+from it: "Estimator" below), static friction taken equal to the Coulomb friction as the paper
+does. The simulation starts from the
 log's first angle, at the speed of its first interval (0 for a log that starts at rest), and runs
 free over the whole log: the model never sees the measured angle again. A log of several moves
 needs no segmenting: the model's stiction brings it to rest between moves as the track comes to
@@ -32,52 +33,82 @@ squared speed errors of the free-run simulation, by :func:`scipy.optimize.least_
 region reflective, bounds a1 > 0, a2 >= 0, m_f >= 0, 0 <= asymmetry < 0.95; a forward-difference
 Jacobian, since the model has no analytic sensitivities at a stick or slip event), started from
 the direct-measurement values as the paper did. Several logs are fitted together, each simulated
-from its own start (MATLAB's multi-experiment data).
+from its own start (MATLAB's multi-experiment data). What drives the model is the method's:
+
+- ``output-error``: the logged torque, held from each sample to the next (the paper's way);
+- ``reconstructed`` (the default): the servo's torque over each log interval, rebuilt from the
+  logged sample and the servo's law (below). At the servo rate, or for a logger that averages the
+  torque over its interval, there is nothing to rebuild and the two methods are one.
+
+The logger's decimation. The paper's logger, like a controller's data record, takes one servo
+sample in n (250 Hz on the 1 kHz loop: n = 4). The servo's torque is
+``u_j = P e_j + D (e_j - e_(j-1)) + I_j`` (SPEC section 3; galil: P = 4 KP, D = 4 KD / T per
+count), and its derivative term moves it by D = 3840 DAC counts (0.195 N.m, more than the
+friction) per encoder count of change in the following error: the logged sample is 0.8 lb.in RMS
+off its interval's mean torque on issue 13's track. That is an error in the input variable, and it
+is tied to the output's own noise (the encoder count the log holds is the one that made the jump),
+which is what output-error fitting cannot absorb: on that track, over 20 starting points within an
+encoder count, the logged-torque estimate of a2 scatters from -42 % to +53 %. The reconstruction
+uses what the log and the servo's law determine:
+
+1. the command ``r`` (the log's ``command``, the servo's reference) between log samples, by a cubic
+   spline through the logged samples (the S-curve is piecewise cubic: 1.6e-4 count RMS off);
+2. the encoder's last step before each log instant, ``dy_k = y_k - y(t_k - T)``: in
+   ``w_k = u_k - P e_k - D (r_k - r(t_k - T)) = I_k - D dy_k`` the integral term ``I_k`` changes by
+   a few DAC counts per interval while ``dy_k`` is whole counts, D apart; so ``dy_k`` is the whole
+   number that keeps ``I_k`` next to its prediction ``I_(k-1) + I * sum(e)`` (a tracker). Torque
+   noise shifts that choice only beyond D / 2 (0.1 N.m; 3 % noise is 0.013 N.m). A sample whose
+   residual exceeds a quarter of D breaks the law (a PID restart, a clipped DAC, an outlier):
+   between such samples the whole counts are re-anchored on the encoder's speed. More than 5 % of
+   the moving samples breaking it means the law is not the one given (``--servo``) or the noise is
+   too high: the log is refused;
+3. the counts at the servo samples in between, which no logged value determines, by the cubic
+   through the four known counts around the interval (``y(t_k - T), y_k, y(t_(k+1) - T), y_(k+1)``);
+4. :func:`fmus.servo_chain.servo_sample` (the project's one implementation of the law, with its
+   rounding, clipping and clamp) over the skipped samples, from the state the logged sample implies.
+
+The model is then driven by each interval's mean of those n torques (sub-stepping the model over
+the n samples changes a1, a2, m_f by less than 0.02 %, measured). What is left is the torque noise
+and the unknown counts of step 3: 0.08 lb.in RMS over an interval, against 0.8 logged.
+
+Uncertainty. The free-run residual is not white: a torque error in one interval stays in the
+model's speed until the model stops (the track is nearly an integrator, a1 / a2 = 6 s), and the
+encoder's quantisation is white in the angle, so its speed error is a first difference. The
+residual's noise model says exactly that: ``r = G u - D q``, ``u`` a white torque error per
+interval (variance s_u^2: the torque noise and what the reconstruction leaves), ``q`` a white angle
+error (s_q^2), ``G`` the model's speed response to a torque over one interval, linearised along
+the fitted run (``_kernel``: exponential with tau = a1 / a2, restarting wherever the model is at
+rest) and ``D`` the first difference over the interval. The two variances come from the residual
+itself, by two quadratic forms (its sum of squares, the fit's projection accounted for, and the sum
+of squares of its first differences, which the quantisation dominates), and the standard errors
+from the sandwich ``A J' (s_u^2 G G' + s_q^2 D D') J A``, ``A = (J' J)^-1``, J the Jacobian. It
+needs no repeated fit (the products with G are one backward recursion each). The textbook standard
+error, which takes the residual as white, is printed beside it for comparison: it is 5 to 10 times
+too small here. A jackknife over the log's moves (refit with each move left out) shows the spread
+between moves that model error makes (the Figure 4 friction, which a2 absorbs).
 
 How it compares with MATLAB's ``pem`` (what the paper used). ``pem`` minimises the one-step-ahead
 prediction errors of the model structure. For a structure without a noise model (an output-error
 model, or a state-space model whose disturbance gain K is held at zero) the predictor is the
 simulation and the criterion is the one here. With a noise model estimated (K free), the
-predictor corrects itself with each measured output: it forgives a slow drift of the model that
-a free-run simulation accumulates (see the logger's bias below), and it weights the data by the
-noise spectrum it estimates. The paper's structure is linear: it formed M = M_m + M_f beforehand
-(m_f fixed, the sign from the measured speed) and fitted a first-order model in A, B. Here the
-friction acts inside the simulation (on the model's own speed, with stiction) and m_f is
-estimated with a1 and a2: MATLAB's ``nlgreyest`` on a grey-box model is the analogue. The
-optimiser is of the same family (Gauss-Newton / Levenberg-Marquardt in ``pem``, a trust-region
-Gauss-Newton here).
+predictor corrects itself with each measured output and weights the data by the noise spectrum
+it estimates; here the noise model is used for the uncertainty only, and the estimate stays the
+output-error one, which is consistent under coloured noise. The paper's structure is linear: it
+formed M = M_m + M_f beforehand (m_f fixed, the sign from the measured speed) and fitted a
+first-order model in A, B. Here the friction acts inside the simulation (on the model's own
+speed, with stiction) and m_f is estimated with a1 and a2: MATLAB's ``nlgreyest`` on a grey-box
+model is the analogue. Neither ``pem`` nor ``nlgreyest`` knows the logger's decimation.
 
-Bias. An output-error (or prediction-error) fit is consistent, unbiased as the log grows, when
-the log comes from the model with output noise independent of the input. For this track, as
-measured on synthetic logs (``orchestrator.record``; docs/identification.md has the tables):
-
-- encoder quantisation is an output error of at most half a count, close to white noise while
-  the track moves; its first difference in the speed is zero-mean: it costs variance, not bias;
-- the data are closed-loop: the torque is the PID's response to the quantised angle, so the input
-  is correlated with the output noise, and a fit without a noise model is then not guaranteed
-  consistent. Measured at the servo rate (1 kHz) without torque noise: a1, a2, m_f within 0.05 %;
-- torque measurement noise is an error in the input (errors-in-variables): neither ``pem`` nor
-  this fit is unbiased under it in principle. Measured with 3 % noise at 1 kHz: the mean over
-  seeds is within the seed-to-seed scatter (a2: -0.4 +- 0.9 %); the inertia integrates white
-  noise into a small speed error, and the stiction resets it at every stop;
-- the paper's 250 Hz logger, taking one servo sample in four, is the largest effect. The PID's
-  derivative term makes the DAC torque jump by ~0.2 N.m per encoder count, more than the
-  friction; one sample in four aliases that jitter into a torque bias, and the track, nearly an
-  integrator (a1 / a2 = 4.9 s), turns a torque bias into a drift of the free-run speed. Measured:
-  up to -1.3 % on a1, +15 % on a2, -5.7 % on m_f, depending on the track and the moves. A logger
-  that averages the torque over its interval, or one at the servo rate, does not have it;
-- the model's own error moves a2 most: the friction of a real track depends on the direction and
-  the place (Figure 4), and a2 * speed and m_f both oppose the motion (their estimates correlate
-  at -0.7 to -0.94, depending on the speeds in the log), so a2 absorbs what one m_f does not
-  describe: +25 % to +50 % with the Figure 4 friction; the directional model brings it back
-  within 6 %.
-
-The paper's "PEM provides unbiased estimation" holds when the model set contains the truth and
-the input is exact, not for these effects. Two uncertainties are reported: the standard error
-from the Jacobian, which takes the residuals as white and so understates the noise's effect
-(the free-run residual is correlated; measured seed-to-seed scatter: 2 to 4 times it for a2 and
-m_f), and a jackknife over the log's moves (refit with each move left out), the spread between
-moves that model error and aliasing make.
+Bias, as measured on synthetic logs (``orchestrator.record``; docs/identification.md has the
+Monte-Carlo table): at 1 kHz, with an averaging logger, and with the reconstruction on the paper's
+logger, the mean over seeds is within the noise's scatter; without it, on the paper's logger, the
+error is the aliased torque's. The closed loop makes the torque depend on the quantised angle,
+which voids output error's consistency in principle; measured at 1 kHz without torque noise it
+leaves a1, a2, m_f within 0.05 %. The model's own error moves a2 most: the friction of a real track
+depends on the direction and the place (Figure 4), and a2 * speed and m_f both oppose the motion,
+so a2 absorbs what one m_f does not describe (+25 % to +50 % with the Figure 4 friction; the
+directional model brings it back). The paper's "PEM provides unbiased estimation" holds when the
+model set contains the truth and the input is exact.
 
 Units: SI inside (s, N.m, rad, kg.m^2, N.m.s/rad); the paper's lb.in units at the edges.
 """
@@ -482,6 +513,7 @@ SERVO_PARAMETERS = (
     "encoder_resolution", "dac_bits", "integrator_limit",
 )  # fmt: skip
 CONSISTENCY_TOLERANCE = 0.25  # |residual| of the servo-law check above this: the sample breaks the law
+TRACKER_MEMORY = 8  # log samples whose integral term predicts the next one
 MAX_INCONSISTENT = 0.05  # more than this fraction of breaking moving samples: the law or the log is wrong
 
 
@@ -683,14 +715,25 @@ def reconstruct_torque(
     dy, integral, residual = np.empty(count), np.empty(count), np.zeros(count)
     dy[0] = round(speed[0])
     integral[0] = w[0] + d_gain * dy[0]
+    # the integral less its increments, constant while the law holds: its mean over the last
+    # TRACKER_MEMORY samples that kept the law predicts the next one (less noisy than one sample)
+    accrued = np.concatenate([[0.0], np.cumsum(i_gain * n * 0.5 * (e[1:] + e[:-1]))])
+    recent = [integral[0]]
+    broken = 0
     for k in range(1, count):
-        predicted = integral[k - 1] + i_gain * n * 0.5 * (e[k - 1] + e[k])
+        predicted = sum(recent) / len(recent) + accrued[k]
         if abs(u[k]) >= limit:  # a clipped DAC breaks the law: keep the integral, take the speed
             dy[k], integral[k], residual[k] = round(speed[k]), predicted, math.inf
             continue
         dy[k] = round((predicted - w[k]) / d_gain)
         integral[k] = w[k] + d_gain * dy[k]
         residual[k] = (integral[k] - predicted) / d_gain
+        broken = broken + 1 if abs(residual[k]) > CONSISTENCY_TOLERANCE else 0
+        if broken == 1:
+            continue  # one sample off the law (an outlier, a PID restart's kick): not remembered
+        if broken > 1:  # the integral has jumped (a PID restart): start again from here
+            recent = []
+        recent = [*recent[-(TRACKER_MEMORY - 1) :], integral[k] - accrued[k]]
     # between samples that break the law (a servo reset, a clipped DAC, a noise outlier) the whole
     # counts can be off by a constant: the recovered steps must follow the encoder's speed
     breaks = np.flatnonzero(np.abs(residual) > CONSISTENCY_TOLERANCE)
@@ -782,7 +825,8 @@ def _response_traces(kernel) -> tuple[float, float]:
 @dataclass(frozen=True)
 class NoiseModel:
     """The residual's noise model: torque error ``input_noise`` [N.m] per interval, white, and the
-    angle's quantisation ``angle_noise`` [rad], white (its speed error is the first difference)."""
+    angle's quantisation ``angle_noise`` [rad], white while the track moves (its speed error is the
+    first difference; where the logged angle stays, it does not change)."""
 
     input_noise: float
     angle_noise: float
@@ -813,16 +857,17 @@ def noise_model_covariance(
         kernel = _kernel(log, parameters)
         response = np.array([_response_transposed(jac[:, i], kernel) for i in range(n_free)])
         projected_input += response @ response.T
-        h = np.diff(log.time)
-        spread = np.zeros((len(h) + 1, n_free))  # D' J, D the angle-to-speed difference operator
-        spread[1:] += jac / h[:, None]
-        spread[:-1] -= jac / h[:, None]
+        # the angle error of a track at rest does not change: no speed error where the angle stays
+        g = (np.diff(log.theta) != 0) / np.diff(log.time)
+        spread = np.zeros((len(g) + 1, n_free))  # D' J, D the angle-to-speed difference operator
+        spread[1:] += jac * g[:, None]
+        spread[:-1] -= jac * g[:, None]
         projected_angle += spread.T @ spread
         input_trace, input_differenced = _response_traces(kernel)
         traces[0, 0] += input_trace
-        traces[0, 1] += float(np.sum(2.0 / h**2))
+        traces[0, 1] += float(np.sum(2.0 * g**2))
         traces[1, 0] += input_differenced
-        traces[1, 1] += float(np.sum(1 / h[1:] ** 2 + (1 / h[1:] + 1 / h[:-1]) ** 2 + 1 / h[:-1] ** 2))
+        traces[1, 1] += float(np.sum(g[1:] ** 2 + (g[1:] + g[:-1]) ** 2 + g[:-1] ** 2))
         observed += (float(res @ res), float(np.sum(np.diff(res) ** 2)))
         start = stop
     traces[0, 0] -= float(np.trace(inverse @ projected_input))

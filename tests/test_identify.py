@@ -19,7 +19,9 @@ instant: there the error is a bias of aliasing (orchestrator.record's docstring)
 
 import json
 import math
+import re
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -372,6 +374,64 @@ def test_bad_options_are_refused_before_any_work(tmp_path, monkeypatch, capsys, 
     assert not list(tmp_path.glob("fit.*")), "nothing may be written for refused input"
 
 
+def test_the_default_method_refuses_a_decimated_log_without_the_command(tmp_path, capsys):
+    path = _write(tmp_path / "log.csv", _good_rows(1000))
+    assert run(["identify", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert (
+        f"log {path} has no commanded angle (column 'command', or --command-column): the reconstructed "
+        in err
+    )
+    assert "use --method output-error (biased on such a log: docs/identification.md)" in err
+
+
+@pytest.mark.parametrize(
+    ("items", "message"),
+    [
+        (["kq=1"], "--servo 'kq=1': expected NAME=VALUE with NAME one of kp, kd, ki, gain_convention, "),
+        (["kd=fast"], "--servo 'kd=fast': 'fast' is not a number"),
+        (["dac_bits=16.5"], "--servo 'dac_bits=16.5': '16.5' is not a whole number"),
+        (["gain_convention=pid"], "servo gain_convention = 'pid' is not known; allowed: 'galil', 'textbook'"),
+        (["sample_time=0"], "servo sample_time = 0.0 must be > 0"),
+        (["kd=-1"], "servo kd = -1.0 must be >= 0"),
+        (["ki=nan"], "servo ki = nan is not a finite number"),
+    ],
+)
+def test_refused_servo_settings(tmp_path, capsys, items, message):
+    path = _write(tmp_path / "log.csv", _good_rows(1000))
+    assert run(["identify", str(path), *(f"--servo={item}" for item in items)]) == 2
+    assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"method": "pem"}, "method 'pem' is not known; allowed: reconstructed, output-error"),
+        ({"logged_torque": "peak"}, "logged torque 'peak' is not known; allowed: sample, mean"),
+    ],
+)
+def test_refused_methods(options, message):
+    with pytest.raises(LogError, match=re.escape(message)):
+        identify([_open_loop_log(PAPER)], **options)
+
+
+def test_the_reconstruction_refuses_a_log_off_the_servo_grid_or_not_in_counts():
+    log = _open_loop_log(PAPER)
+    counts = np.round(log.theta * 636.62) / 636.62
+    with_command = Log("grid", log.time, log.torque, counts, counts)
+    jittered = replace(with_command, time=log.time + 1e-4 * (np.arange(len(log.time)) == 5))
+    with pytest.raises(LogError) as error:
+        ident.reconstruct_torque(jittered)
+    assert "line 7: the interval 0.0041 s is not 4 servo samples of 0.001 s (--servo sample_time)" in str(
+        error.value
+    )
+    with pytest.raises(LogError) as error:
+        ident.reconstruct_torque(replace(with_command, theta=log.theta))
+    assert "rad is " in str(error.value) and "encoder counts at 636.62 count/rad, not a whole count" in str(
+        error.value
+    )
+
+
 def test_a_refused_log_is_a_clear_error_and_exit_code_2(tmp_path, capsys):
     path = _write(tmp_path / "short.csv", _good_rows(30))
     assert run(["identify", str(path)]) == 2
@@ -474,6 +534,61 @@ def test_at_the_servo_rate_and_for_an_averaging_logger_nothing_is_reconstructed(
     b = identify([averaged], jackknife=False, method="output-error")
     np.testing.assert_array_equal(a.inputs[0].torque, averaged.torque)
     assert a.parameters == b.parameters
+
+
+@pytest.mark.parametrize(
+    ("servo", "gain"),
+    [
+        (ident.ServoLaw(kd=1.92), 1.0),  # the retuned gains, where the log was made with the original
+        (ident.ServoLaw(gain_convention="textbook"), 1.0),
+        (ident.ServoLaw(), 1.1),  # a torque logged 10 % high
+    ],
+)
+def test_a_torque_that_does_not_follow_the_given_law_is_refused(issue_track, servo, gain):
+    log = _log(issue_track, torque=gain * issue_track.torque)
+    with pytest.raises(LogError) as error:
+        identify([log], servo=servo)
+    message = str(error.value)
+    # measured: 33 %, 47 % and 8 % of the moving samples, against 0.1 % with the right law
+    assert message.startswith("log synthetic: the logged torque does not follow the servo's law at "), message
+    assert (
+        "(allowed: up to 5 %)" in message and "a Galil KD register value KD_reg is kd = KD_reg * T" in message
+    )
+    assert ident.reconstruct_torque(_log(issue_track)).inconsistent < 0.01
+
+
+def test_the_noise_models_response_is_the_models_own():
+    # G[k, m]: the interval-k speed change per N.m added over interval m, against the simulation
+    log = _open_loop_log(PAPER)
+    kernel = ident._kernel(log, PAPER)
+    base = model_speed(log, PAPER)
+    moving = np.flatnonzero(kernel[4])
+    for m in moving[[5, len(moving) // 2, -30]]:
+        bumped = log.torque.copy()
+        bumped[m] += 1e-6
+        column = (model_speed(replace(log, torque=bumped), PAPER) - base) / 1e-6
+        unit = np.zeros(len(base))
+        unit[m + 3] = 1.0  # G' e_(m+3) is row m + 3 of G
+        row = ident._response_transposed(unit, kernel)
+        np.testing.assert_allclose(row[m], column[m + 3], rtol=1e-5, err_msg=f"G[{m + 3}, {m}]")
+        np.testing.assert_allclose(column[m], kernel[3][m], rtol=1e-5, err_msg=f"G[{m}, {m}]")
+
+
+def test_the_noise_model_recovers_known_noise_levels():
+    # a log made by the model, its torque then disturbed by white noise and its angle quantised:
+    # the two variances of the noise model come back from the residual of the fit
+    truth = PAPER
+    log = _open_loop_log(truth, seed=3)
+    quantum = 1 / 636.62
+    rng = np.random.default_rng(7)
+    noisy = Log("noisy", log.time, log.torque + rng.normal(0.0, 0.01, len(log.time)), log.theta)
+    quantised = replace(noisy, theta=np.round(log.theta / quantum) * quantum)
+    fit = identify([quantised], jackknife=False, **OE)
+    # the model is driven by the noisy torque: the torque error it sees is the added noise
+    np.testing.assert_allclose(fit.noise.input_noise, 0.01, rtol=0.25)
+    np.testing.assert_allclose(fit.noise.angle_noise, quantum / math.sqrt(12), rtol=0.1)
+    white = identify([quantised], jackknife=False, **OE).white_standard_error
+    assert fit.standard_error["damping"] > 2 * white["damping"]
 
 
 @pytest.mark.parametrize("name", TRACKS)
