@@ -52,11 +52,13 @@ encoder count, the logged-torque estimate of a2 scatters from -42 % to +53 %. Th
 uses what the log and the servo's law determine:
 
 1. the command ``r`` (the log's ``command``, the servo's reference) between log samples, by a cubic
-   spline through the logged samples (the S-curve is piecewise cubic: 1.6e-4 count RMS off);
+   spline through the logged samples (the S-curve is piecewise cubic: at 250 Hz, 0.002 count RMS
+   off, 0.03 at most where its jerk switches);
 2. the encoder's last step before each log instant, ``dy_k = y_k - y(t_k - T)``: in
    ``w_k = u_k - P e_k - D (r_k - r(t_k - T)) = I_k - D dy_k`` the integral term ``I_k`` changes by
    a few DAC counts per interval while ``dy_k`` is whole counts, D apart; so ``dy_k`` is the whole
-   number that keeps ``I_k`` next to its prediction ``I_(k-1) + I * sum(e)`` (a tracker). Torque
+   number that keeps ``I_k`` next to its prediction (the mean of its last 8 lawful values, each
+   carried forward by ``I * sum(e)``: a tracker). Torque
    noise shifts that choice only beyond D / 2 (0.1 N.m; 3 % noise is 0.013 N.m). A sample whose
    residual exceeds a quarter of D breaks the law (a PID restart, a clipped DAC, an outlier):
    between such samples the whole counts are re-anchored on the encoder's speed. More than 5 % of
@@ -68,8 +70,9 @@ uses what the log and the servo's law determine:
    rounding, clipping and clamp) over the skipped samples, from the state the logged sample implies.
 
 The model is then driven by each interval's mean of those n torques (sub-stepping the model over
-the n samples changes a1, a2, m_f by less than 0.02 %, measured). What is left is the torque noise
-and the unknown counts of step 3: 0.08 lb.in RMS over an interval, against 0.8 logged.
+the n samples changes a1 and m_f by less than 0.05 %, a2 by about 0.2 %, measured). What is left
+is the torque noise and the unknown counts of step 3: 0.15 lb.in RMS over an interval with 3 %
+torque noise on issue 13's track, against 0.8 logged.
 
 Uncertainty. The free-run residual is not white: a torque error in one interval stays in the
 model's speed until the model stops (the track is nearly an integrator, a1 / a2 = 6 s), and the
@@ -1107,7 +1110,8 @@ def identify(
 def plot_fit(fit: Fit, logs: Sequence[tuple[str, Log]], path: str | Path) -> Path:
     """Model speed against measured speed, the error and the torque, one row per log; saved atomically.
 
-    ``logs`` holds ``(role, log)``, the role ("identification" or "validation") for the titles.
+    ``logs`` holds ``(role, log)``, the role ("identification" or "validation") for the titles, each
+    log as the model saw it (``fit.inputs``, :func:`model_input`).
     """
     import matplotlib
 
@@ -1123,6 +1127,11 @@ def plot_fit(fit: Fit, logs: Sequence[tuple[str, Log]], path: str | Path) -> Pat
         gridspec_kw={"width_ratios": (2.2, 1.4, 1.4)},
     )
     p = fit.parameters
+    source = (
+        "Model input: the servo's torque, interval means"
+        if fit.method == "reconstructed"
+        else "Logged motor torque (model input)"
+    )
     for (role, log), (ax_speed, ax_error, ax_torque) in zip(logs, axes, strict=True):
         mid = 0.5 * (log.time[1:] + log.time[:-1])
         model = model_speed(log, p)
@@ -1134,15 +1143,16 @@ def plot_fit(fit: Fit, logs: Sequence[tuple[str, Log]], path: str | Path) -> Pat
         ax_error.plot(mid, model - log.speed, color="tab:red", lw=0.8)
         ax_error.set(xlabel="time [s]", ylabel="model - measured [rad/s]", title="Speed error")
         ax_torque.plot(log.time, log.torque, color="tab:blue", lw=0.6)
-        ax_torque.set(
-            xlabel="time [s]", ylabel="motor torque [N.m]", title="Logged motor torque (model input)"
-        )
+        ax_torque.set(xlabel="time [s]", ylabel="motor torque [N.m]", title=source)
         for axis in (ax_speed, ax_error, ax_torque):
             axis.grid(True, alpha=0.3)
         ax_speed.legend(fontsize=8, loc="upper right")
     summary = ", ".join(_in_paper_units(n, p[n]) for n in p if n in fit.free or n in fit.fixed)
     low, high = PAPER_EI_RANGE
-    figure.suptitle(f"Output-error fit of eq. (3): {summary}   (paper, Table II: EI {low} to {high})")
+    figure.suptitle(
+        f"Output-error fit of eq. (3), --method {fit.method}: {summary}   "
+        f"(paper, Table II: EI {low} to {high})"
+    )
     saved = save_figure(figure, path)
     plt.close(figure)
     return saved

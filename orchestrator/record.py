@@ -32,13 +32,12 @@ another logger (rate, averaging, noise), for comparisons on one realisation of t
 Why the averaging matters. The derivative term of the PID (4 * KD / T) turns each encoder count
 of change in the following error into about 0.2 N.m of torque for one servo sample, so the DAC
 torque jitters by more than the whole friction torque (0.17 N.m RMS from sample to sample while
-moving, against 0.075 N.m of friction). Its pattern follows the encoder counts per servo sample,
-which repeats with the speed, so one sample in four sees a biased share of it: measured, the
-logged torque's mean over the paper's 5000 count/s stretch is off by 0.02 to 0.03 lb.in (3 to 4 %
-of the friction), and moves at 7.5 counts per servo sample (4.3 in/s), whose jitter alternates
-with a period of two samples, drove the identified a2 to 0. The track is nearly an integrator
-(a1 / a2 = 4.9 s), so a free-run model driven by that torque drifts. A log at the servo rate, or
-an averaging logger, does not have it (the identifier's tests measure both).
+moving, against 0.075 N.m of friction), and one sample in four is 0.8 lb.in RMS off the mean
+torque of its interval. The track is nearly an integrator (a1 / a2 = 5 s), so a free-run model
+driven by the sampled torque drifts on that error, and the error is made of the same encoder
+counts as the logged angle. A log at the servo rate, or an averaging logger, does not have it;
+the identifier's default method rebuilds the skipped samples from the servo's law and the logged
+command (:func:`orchestrator.identify.reconstruct_torque`).
 
 The plant's friction follows the paper's Figure 4 rather than eq. (3): it depends on the direction
 (``friction_asymmetry``: 0.56 lb.in forward, 0.76 backward on average, so (0.76 - 0.56) /

@@ -2,19 +2,17 @@
 
 Two tiers. In-process: the error index on hand-computed cases, the model against
 ``step_rigid_track`` sample for sample, exact recovery from logs that the model itself made, the
-refused logs and options. Through the FMUs (``build_dir``): recovery from synthetic closed-loop
-logs of ``orchestrator.record`` with realistic noise, several parameter sets, and what friction
-ignored or a torque gain error does to the EI.
+noise model's response and variances against known ones, the refused logs and options. Through
+the FMUs (``build_dir``): the reconstruction of the servo's torque between log samples against
+the servo's own samples, recovery from synthetic closed-loop logs of ``orchestrator.record`` with
+realistic noise on four tracks, the coverage of the standard errors over seeds, and what friction
+ignored, a torque gain error or wrong servo gains do.
 
-Tolerances of the recovery tests, from the noise level. The noise is the encoder quantisation
-(1/636.62 rad) and a torque noise of 3 % of the RMS torque. A Monte-Carlo over seeds 0 to 3
-(docs/identification.md, "How well it recovers known parameters") gives, for each parameter set
-and logger, the mean error m and the seed-to-seed standard deviation s that this noise makes;
-the tolerance is |m| + 4 s, rounded up, and the test runs seed 4, outside the Monte-Carlo. On a
-1 kHz log and on a 250 Hz log that averages the torque over its interval the mean is within about
-1.5 s of zero: the error is the noise's. The paper's 250 Hz logger takes the torque at the log
-instant: there the error is a bias of aliasing (orchestrator.record's docstring), up to 1.3 %
-(a1), 15 % (a2) and 5.7 % (m_f), stated as such.
+Tolerances of the recovery tests come from the reported standard error, which the coverage test
+(marked slow, about 30 s) checks over 24 seeds: a single log must be within 3 standard errors of
+the truth (a calibrated standard error fails that once in 370), and over the seeds the standard
+scores must have an RMS near 1 with no more estimates outside 1.96 standard errors than a binomial
+count allows. docs/identification.md has the Monte-Carlo table these numbers come from.
 """
 
 import json
