@@ -627,8 +627,12 @@ def test_the_standard_errors_cover_the_truth_over_seeds(build_dir):
     rms = np.sqrt(np.mean(scores**2, axis=0))
     print(f"reconstructed: {outside} of {scores.size} estimates outside 1.96 standard errors; RMS z {rms}")
     print(f"  mean error [%]: {100 * errors.mean(axis=0)}, spread [%]: {100 * errors.std(axis=0, ddof=1)}")
-    # 95 % confidence: 3.6 of 72 expected outside; 10 or more has a binomial probability of 0.6 %
+    # 95 % confidence: 3.6 of 72 expected outside; 10 or more has a binomial probability of 0.3 %.
+    # Measured: 9 (a1 4, a2 3, m_f 2 of 24): a1's mean error, -0.11 %, is one of its standard
+    # errors, a remainder of the two encoder counts per interval that no logged value determines
+    # (docs/identification.md): a1's band covers about 83 %, not 95 %
     assert outside <= 9, scores
+    assert abs(errors[:, 0].mean()) < 0.002, errors[:, 0]
     # calibrated: the standard score's RMS over the seeds is 1 (within +-3 sampling sigmas: 0.14 each)
     assert np.all((rms > 0.55) & (rms < 1.45)), rms
     # issue 13: a1 within 1 %, a2 within 5 % on the mean over the seeds
