@@ -1,16 +1,16 @@
 """Monte-Carlo of the identifier: bias, spread and honest uncertainty over seeds (docs/identification.md).
 
-For each track of :data:`orchestrator.record.TRACKS` (light and heavy damping by low and high
-friction, eq. (3)'s own friction so that the model set contains the truth) and each seed, one
-closed-loop run of the default moves on the FMUs (``orchestrator.record.record``: the seed draws
-the torque noise, 3 % of the RMS torque, and where within an encoder count the track starts) is
+For each track of :data:`orchestrator.identification.record.TRACKS` (light and heavy damping by
+low and high friction, eq. (3)'s own friction so that the model set contains the truth) and each seed, one
+closed-loop run of the default moves on the FMUs (``orchestrator.identification.record.record``:
+the seed draws the torque noise, 3 % of the RMS torque, and where within an encoder count the track starts) is
 logged three ways (``relog``):
 
 - **1 kHz**: every servo sample;
 - **250 Hz one-in-four**: the paper's logger, the servo's torque at the log instant;
 - **250 Hz averaged**: the torque averaged over each 4 ms interval.
 
-and identified with the Coulomb model by both methods of ``orchestrator.identify``:
+and identified with the Coulomb model by both methods of ``orchestrator.identification``:
 
 - **output-error** (the old estimator): the logged torque held between samples, with the
   white-residual standard error that the tool reported before;
@@ -47,8 +47,17 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from orchestrator.identify import LB_IN, Log, identify  # noqa: E402
-from orchestrator.record import DEFAULT_MOVES, TRACKS, Logger, record, relog, uniform_plant  # noqa: E402
+from orchestrator.identification.estimate import identify  # noqa: E402
+from orchestrator.identification.logs import Log  # noqa: E402
+from orchestrator.identification.record import (  # noqa: E402
+    DEFAULT_MOVES,
+    TRACKS,
+    Logger,
+    record,
+    relog,
+    uniform_plant,
+)
+from orchestrator.track import LB_IN  # noqa: E402
 
 PARAMETERS = ("inertia", "damping", "friction")
 LOGGERS = ("1 kHz", "250 Hz one-in-four", "250 Hz averaged")

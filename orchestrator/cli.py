@@ -24,9 +24,7 @@ from .errors import RobotrackError, SimulationError, exit_code
 
 #: the tool packages: each one's ``add_commands(subparsers)`` adds its sub-commands, whose handlers
 #: import the tool when the command runs (``orchestrator.commands.lazy``) and return the exit code
-TOOL_PACKAGES = ("paper", "studies", "interop")
-#: tool modules not yet in a package of their own: imported to register their commands
-COMMAND_MODULES = ("identify",)
+TOOL_PACKAGES = ("paper", "studies", "identification", "interop")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -57,14 +55,6 @@ def build_parser() -> argparse.ArgumentParser:
     run.set_defaults(handler=lazy(f"{__package__}.run", "command_run"))
     for name in TOOL_PACKAGES:
         importlib.import_module(f"{__package__}.{name}").add_commands(commands)
-    for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(f"{__package__}.{name}")
-        except ModuleNotFoundError as error:
-            if error.name != f"{__package__}.{name}":
-                raise
-            continue  # that tool is not part of this checkout
-        module.add_commands(commands)
     return parser
 
 

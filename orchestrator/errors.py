@@ -41,6 +41,12 @@ class SimulationError(RobotrackError, RuntimeError):
         self.result = None
 
 
+class LogError(RobotrackError, ValueError):
+    """A log that cannot identify the model, or a bad option; the message names what and where."""
+
+    exit_status = 2
+
+
 class SweepError(RobotrackError, RuntimeError):
     """A sweep or an optimisation that cannot run or resume; the message says why."""
 

@@ -126,9 +126,7 @@ def move_instances(result) -> tuple[str, str] | None:
     return commands[0], servos[0]
 
 
-def result_metrics(
-    result, trajectory: str | None = None, servo: str | None = None, **options
-) -> MoveMetrics:
+def result_metrics(result, trajectory: str | None = None, servo: str | None = None, **options) -> MoveMetrics:
     """:func:`move_metrics` of a co-simulation result of the robot track.
 
     The measured position is ``<servo>.encoder_counts * travel_per_count``; the target and the

@@ -55,6 +55,7 @@ class PaperFigures:
     encoder_resolution: float = 636.62  # count/rad, "1000 lines x4"
     dac_gain: float = 0.0003  # V/count, 16 bit over +-10 V
     damping_ratio: float = 0.16  # "The damping ratio is about 0.16", original gains
+    error_index_range: tuple = (0.047, 0.196)  # Table II, EI of four validation cases
     smoother_time_constant: float = 0.05  # s, "Currently it is set to 0.05 s"
     motion_time_increase: float = (
         3.45  # %, "a 3.45 percent increment in the commanded motion completion time"

@@ -1,11 +1,12 @@
-"""System identification (orchestrator.identify): EI, the estimator, the log checks, the command.
+"""System identification (orchestrator.identification): EI, the estimator, the log checks, the command.
 
 Two tiers. In-process: the error index on hand-computed cases, the model against
 ``step_rigid_track`` sample for sample, exact recovery from logs that the model itself made, the
 noise model's response and variances against known ones, the refused logs and options. Through
 the FMUs (``build_dir``): the reconstruction of the servo's torque between log samples against
-the servo's own samples, recovery from synthetic closed-loop logs of ``orchestrator.record`` with
-realistic noise on four tracks, the coverage of the standard errors over seeds, and what friction
+the servo's own samples, recovery from synthetic closed-loop logs of
+``orchestrator.identification.record`` with realistic noise on four tracks, the coverage of the
+standard errors over seeds, and what friction
 ignored, a torque gain error or wrong servo gains do.
 
 Tolerances of the recovery tests come from the reported standard error, which the coverage test
@@ -25,22 +26,19 @@ import numpy as np
 import pytest
 
 from fmus.track_plant import step_rigid_track
-from orchestrator import identify as ident
-from orchestrator.identify import (
-    DIRECT_MEASUREMENT,
-    LB_IN,
-    Log,
-    LogError,
-    check_log,
+from orchestrator.errors import LogError
+from orchestrator.identification import logs, model, reconstruct, uncertainty
+from orchestrator.identification.estimate import identify
+from orchestrator.identification.logs import DIRECT_MEASUREMENT, Log, check_log, read_log
+from orchestrator.identification.model import (
     direct_damping,
     error_index,
-    identify,
     model_speed,
-    read_log,
     simulate_log,
     speed_error_index,
 )
-from orchestrator.record import TRACKS
+from orchestrator.identification.record import TRACKS
+from orchestrator.track import LB_IN
 
 PAPER = {"inertia": 0.028 * LB_IN, "damping": 0.0057 * LB_IN, "friction": 0.66 * LB_IN}
 #: the open-loop logs below are made by the model itself, not by a servo: nothing to reconstruct
@@ -173,7 +171,7 @@ def test_the_estimate_does_not_depend_on_the_encoder_zero():
         np.testing.assert_allclose(a.parameters[name], b.parameters[name], rtol=1e-6, err_msg=name)
     np.testing.assert_allclose(a.ei["open-loop"], b.ei["shifted"], atol=1e-9)
     # the angle's EI is another matter: it depends on where zero is
-    assert ident.angle_error_index(shifted, PAPER) < 1e-12
+    assert model.angle_error_index(shifted, PAPER) < 1e-12
 
 
 # --- the paper's direct measurement -----------------------------------------------------------
@@ -419,12 +417,12 @@ def test_the_reconstruction_refuses_a_log_off_the_servo_grid_or_not_in_counts():
     with_command = Log("grid", log.time, log.torque, counts, counts)
     jittered = replace(with_command, time=log.time + 1e-4 * (np.arange(len(log.time)) == 5))
     with pytest.raises(LogError) as error:
-        ident.reconstruct_torque(jittered)
+        reconstruct.reconstruct_torque(jittered)
     assert "line 7: the interval 0.0041 s is not 4 servo samples of 0.001 s (--servo sample_time)" in str(
         error.value
     )
     with pytest.raises(LogError) as error:
-        ident.reconstruct_torque(replace(with_command, theta=log.theta))
+        reconstruct.reconstruct_torque(replace(with_command, theta=log.theta))
     assert "rad is " in str(error.value) and "encoder counts at 636.62 count/rad, not a whole count" in str(
         error.value
     )
@@ -452,7 +450,7 @@ def test_the_papers_units_on_the_command_line(tmp_path, capsys):
 
 
 def _recording(build_dir, a1, a2, mf, uniform=True, **logger):
-    from orchestrator.record import DEFAULT_MOVES, Logger, record, uniform_plant
+    from orchestrator.identification.record import DEFAULT_MOVES, Logger, record, uniform_plant
 
     plant = uniform_plant(a1, a2, mf)
     if not uniform:
@@ -473,28 +471,30 @@ def issue_track(build_dir):
 
 def test_the_servo_law_as_servo_sample_applies_it():
     # SPEC section 3, "galil": 4 KP, 4 KD / T, KI / 2 per count; "textbook": KP, KD / T, KI T
-    np.testing.assert_allclose(ident.ServoLaw().gains(), (1280.0, 3840.0, 0.75), rtol=1e-9)
+    np.testing.assert_allclose(reconstruct.ServoLaw().gains(), (1280.0, 3840.0, 0.75), rtol=1e-9)
     np.testing.assert_allclose(
-        ident.ServoLaw(gain_convention="textbook").gains(), (320.0, 960.0, 1.5e-3), rtol=1e-9
+        reconstruct.ServoLaw(gain_convention="textbook").gains(), (320.0, 960.0, 1.5e-3), rtol=1e-9
     )
     # the paper's chain: 0.0003 V x 10/7 A/V x 16.8/16 lb.in/A per DAC count
-    np.testing.assert_allclose(ident.ServoLaw().torque_per_count, 0.0003 * 10 / 7 * 1.05 * LB_IN, rtol=1e-15)
+    np.testing.assert_allclose(
+        reconstruct.ServoLaw().torque_per_count, 0.0003 * 10 / 7 * 1.05 * LB_IN, rtol=1e-15
+    )
 
 
 def test_with_every_count_known_the_reconstruction_is_the_servos_torque(issue_track):
-    from orchestrator.record import Logger, relog
+    from orchestrator.identification.record import Logger, relog
 
     # at 500 Hz the logger skips one servo sample in two, and the encoder count of the skipped one
     # is recovered from the next logged torque: nothing is interpolated but the command
     log = _log(relog(issue_track, Logger(log_interval=0.002, torque_noise=0.0)))
-    rebuilt = ident.reconstruct_torque(log)
+    rebuilt = reconstruct.reconstruct_torque(log)
     servo = issue_track.servo_torque[: 2 * (len(log.time) - 1)].reshape(-1, 2)
-    error = np.abs(rebuilt.samples - servo) / ident.ServoLaw().torque_per_count  # DAC counts
+    error = np.abs(rebuilt.samples - servo) / reconstruct.ServoLaw().torque_per_count  # DAC counts
     assert np.all(error[:, 0] < 1e-9)  # the logged samples are kept
     # the skipped samples: the servo's DAC count, or one off where the command's spline through the
     # logged samples (off by 1.6e-4 count RMS; 4 KP + 4 KD / T = 5120 DAC counts per count) rounds
     # the other way, up to 12 off where the command's jerk switches (0.003 count); the recorder's
-    # PID restart at each move (orchestrator.record) breaks the law at a few samples (measured:
+    # PID restart at each move (orchestrator.identification.record) breaks the law at a few samples (measured:
     # 73 % exact, 97.9 % within one count, 99.9 % within 20, 8 restarts)
     skipped = error[:, 1]
     assert np.mean(skipped < 1.5) > 0.97 and np.mean(skipped < 20.5) > 0.998, np.flatnonzero(skipped > 20)
@@ -502,7 +502,7 @@ def test_with_every_count_known_the_reconstruction_is_the_servos_torque(issue_tr
 
 def test_on_the_papers_logger_the_reconstruction_removes_the_aliased_jitter(issue_track):
     log = _log(issue_track)
-    rebuilt = ident.reconstruct_torque(log)
+    rebuilt = reconstruct.reconstruct_torque(log)
     assert rebuilt.decimation == 4
     n = len(log.time)
     steps = issue_track.servo_counts[4::4][: n - 1] - issue_track.servo_counts[3::4][: n - 1]
@@ -521,7 +521,7 @@ def test_on_the_papers_logger_the_reconstruction_removes_the_aliased_jitter(issu
 
 
 def test_at_the_servo_rate_and_for_an_averaging_logger_nothing_is_reconstructed(issue_track):
-    from orchestrator.record import Logger, relog
+    from orchestrator.identification.record import Logger, relog
 
     fast = _log(relog(issue_track, Logger(log_interval=1e-3, seed=2)))
     a = identify([fast], jackknife=False)
@@ -537,9 +537,9 @@ def test_at_the_servo_rate_and_for_an_averaging_logger_nothing_is_reconstructed(
 @pytest.mark.parametrize(
     ("servo", "gain"),
     [
-        (ident.ServoLaw(kd=1.92), 1.0),  # the retuned gains, where the log was made with the original
-        (ident.ServoLaw(gain_convention="textbook"), 1.0),
-        (ident.ServoLaw(), 1.1),  # a torque logged 10 % high
+        (reconstruct.ServoLaw(kd=1.92), 1.0),  # the retuned gains, where the log was made with the original
+        (reconstruct.ServoLaw(gain_convention="textbook"), 1.0),
+        (reconstruct.ServoLaw(), 1.1),  # a torque logged 10 % high
     ],
 )
 def test_a_torque_that_does_not_follow_the_given_law_is_refused(issue_track, servo, gain):
@@ -552,13 +552,13 @@ def test_a_torque_that_does_not_follow_the_given_law_is_refused(issue_track, ser
     assert (
         "(allowed: up to 5 %)" in message and "a Galil KD register value KD_reg is kd = KD_reg * T" in message
     )
-    assert ident.reconstruct_torque(_log(issue_track)).inconsistent < 0.01
+    assert reconstruct.reconstruct_torque(_log(issue_track)).inconsistent < 0.01
 
 
 def test_the_noise_models_response_is_the_models_own():
     # G[k, m]: the interval-k speed change per N.m added over interval m, against the simulation
     log = _open_loop_log(PAPER)
-    kernel = ident._kernel(log, PAPER)
+    kernel = uncertainty._kernel(log, PAPER)
     base = model_speed(log, PAPER)
     moving = np.flatnonzero(kernel[4])
     for m in moving[[5, len(moving) // 2, -30]]:
@@ -567,7 +567,7 @@ def test_the_noise_models_response_is_the_models_own():
         column = (model_speed(replace(log, torque=bumped), PAPER) - base) / 1e-6
         unit = np.zeros(len(base))
         unit[m + 3] = 1.0  # G' e_(m+3) is row m + 3 of G
-        row = ident._response_transposed(unit, kernel)
+        row = uncertainty._response_transposed(unit, kernel)
         np.testing.assert_allclose(row[m], column[m + 3], rtol=1e-5, err_msg=f"G[{m + 3}, {m}]")
         np.testing.assert_allclose(column[m], kernel[3][m], rtol=1e-5, err_msg=f"G[{m}, {m}]")
 
@@ -654,7 +654,7 @@ def paper_logger(build_dir):
 @pytest.fixture(scope="module")
 def paper_averaged(paper_logger):
     """The same run logged by a 250 Hz logger that averages the torque."""
-    from orchestrator.record import Logger, relog
+    from orchestrator.identification.record import Logger, relog
 
     return relog(paper_logger, Logger(seed=1, average_torque=True))
 
@@ -702,7 +702,7 @@ def test_a_torque_gain_error_scales_the_estimate_and_shows_only_in_validation(bu
 
 
 def test_figure_4_friction_with_the_directional_model(build_dir):
-    from orchestrator.record import FIGURE_4_FRICTION
+    from orchestrator.track import FIGURE_4_FRICTION
 
     recording = _recording(build_dir, *SETS["paper"], uniform=False, seed=1)
     log = _log(recording)
@@ -716,7 +716,7 @@ def test_figure_4_friction_with_the_directional_model(build_dir):
     assert abs(errors["inertia"]) < 0.02 and abs(errors["damping"]) < 0.3, errors
     # one Coulomb friction for both directions is a model error: the EI is (measured) 3x larger
     assert coulomb.ei["synthetic"] > 2 * directional.ei["synthetic"], (coulomb.ei, directional.ei)
-    low, high = ident.PAPER_EI_RANGE  # paper, Table II: 0.047 to 0.196; measured 0.10 here
+    low, high = logs.PAPER_EI_RANGE  # paper, Table II: 0.047 to 0.196; measured 0.10 here
     assert low < coulomb.ei["synthetic"] < high
     # the jackknife over the 8 moves says how much a2 moves between moves; it exceeds the white-
     # residual standard error, which ignores that the residual of a free-run model is correlated
@@ -728,7 +728,7 @@ def test_direct_measurement_on_a_synthetic_log_depends_on_the_friction_value(pap
     # (measured +6 % on the averaged log; the servo's ringing is not quite gone); at the paper's
     # 0.855 lb.in it is lower by 0.195 lb.in / 7.854 rad/s = 0.0248 lb.in.s/rad, four times a2
     def slow(recording):
-        found = ident.cruise_measurements(_log(recording))
+        found = model.cruise_measurements(_log(recording))
         return {c.direction: c for c in found if abs(abs(c.mean_speed) - 7.854) < 0.1}
 
     averaged = slow(paper_averaged)

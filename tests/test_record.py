@@ -1,4 +1,4 @@
-"""The synthetic logger (orchestrator.record): what it logs, against the FMUs' own signals.
+"""The synthetic logger (orchestrator.identification.record): what it logs, against the FMUs' own signals.
 
 The log must be what a controller's data logger sees: the encoder count and the DAC torque of the
 servo's sample at each log instant, one sample in four at 250 Hz, with the torque noise and gain
@@ -12,21 +12,21 @@ import re
 import numpy as np
 import pytest
 
-from orchestrator.identify import LB_IN, Log, read_log, simulate_log
-from orchestrator.record import (
+from orchestrator.identification.logs import Log, read_log
+from orchestrator.identification.model import simulate_log
+from orchestrator.identification.record import (
     DEFAULT_MOVES,
-    FIGURE_4_FRICTION,
-    INCH,
     SLOW_SPEED,
     Logger,
-    Move,
     check_logger,
     check_moves,
     parse_move,
     record,
     relog,
 )
+from orchestrator.moves import Move
 from orchestrator.system import ScenarioError
+from orchestrator.track import FIGURE_4_FRICTION, INCH, LB_IN
 
 TORQUE_PER_COUNT = 0.0003 * (10 / 7) * (16.8 / 16 * LB_IN)  # N.m per DAC count (SPEC section 3)
 RESOLUTION = 636.62  # count/rad
@@ -213,7 +213,7 @@ def test_refused_logger_settings(logger, message):
 
 
 def test_parse_move():
-    assert parse_move("0.3:0.5") == Move(0.3, 0.5)
+    assert parse_move("0.3:0.5") == Move(0.3, 0.5, 0.5)
     assert parse_move("-0.1:0.25:1.0") == Move(-0.1, 0.25, 1.0)
     for text, message in (
         ("0.3", "expected DISTANCE:MAX_VELOCITY[:DWELL]"),

@@ -19,6 +19,7 @@ from orchestrator import loop
 from orchestrator.cli import main
 from orchestrator.master import Result
 from orchestrator.metrics import DEFAULT_WINDOW
+from orchestrator.moves import Move
 from orchestrator.paper import (
     analysis,
     experiments,
@@ -60,7 +61,7 @@ def synthetic_result(done, counts, end_effector=None, duration=3.0):
     return Result(rows, parameters=parameters)
 
 
-MOTION = experiments.Motion(0.0, TARGET)
+MOTION = Move(TARGET, start=0.0)
 
 
 def test_a_pure_sine_after_completion_gives_its_peak_to_peak_and_never_settles():
@@ -131,7 +132,7 @@ def test_smoother_tail_formula():
 
 
 def test_the_figure_4_friction_is_defined_once_from_the_papers_figures():
-    from orchestrator.record import FIGURE_4_FRICTION
+    from orchestrator.track import FIGURE_4_FRICTION
 
     profile = experiments.friction_profile()
     for name, value in FIGURE_4_FRICTION.items():  # the identification log's and the report's

@@ -38,6 +38,7 @@ from ..metrics import (
     settling_time,
 )
 from ..metrics import move_metrics as _move_metrics
+from ..moves import Move
 from ..studies import shaping
 from ..studies.optimize import optimize
 from ..system import BUILTIN_MODELS, Component, Experiment, System, default_system
@@ -85,27 +86,14 @@ class Case:
 CASES = (Case("ORG", 0.96, 0.0), Case("New PID", 1.92, 0.0), Case("AC smoother", 0.96, 0.05))
 
 
-@dataclass(frozen=True)
-class Motion:
-    """A point-to-point move: start position and signed distance [m]."""
-
-    start: float
-    distance: float
-
-    @property
-    def label(self) -> str:
-        end = self.start + self.distance
-        return f"{self.start / INCH:g} -> {end / INCH:g} in ({self.distance / INCH:+g} in)"
-
-
 #: five motions on the 17.5 in track: end to end both ways (the paper's identification move),
 #: and three shorter ones, two of which do not reach the velocity limit
 FIVE_MOTIONS = (
-    Motion(0.0, 17.5 * INCH),
-    Motion(17.5 * INCH, -17.5 * INCH),
-    Motion(2.5 * INCH, 12.0 * INCH),
-    Motion(15.0 * INCH, -8.0 * INCH),
-    Motion(4.0 * INCH, 6.0 * INCH),
+    Move(17.5 * INCH, start=0.0),
+    Move(-17.5 * INCH, start=17.5 * INCH),
+    Move(12.0 * INCH, start=2.5 * INCH),
+    Move(-8.0 * INCH, start=15.0 * INCH),
+    Move(6.0 * INCH, start=4.0 * INCH),
 )
 
 
@@ -126,7 +114,7 @@ def friction_profile() -> dict[str, float]:
 class Configuration:
     """What ``robotrack reproduce`` runs. :data:`FULL` is the command's, :data:`QUICK` the tests'."""
 
-    motions: tuple[Motion, ...] = FIVE_MOTIONS
+    motions: tuple[Move, ...] = FIVE_MOTIONS
     cases: tuple[Case, ...] = CASES
     track_length: float = 17.5 * INCH  # m
     breakaway_spacing: float = 1.0 * INCH  # m, "one point per inch"
@@ -162,7 +150,7 @@ FULL = Configuration()
 QUICK = Configuration(
     # the first motion and the window are FULL's (the paper's 17.5 in move, 1 s): section 5's
     # optimizer runs on that move, and its tau = 0.05 s figures are Table III's first move's
-    motions=(FIVE_MOTIONS[0], Motion(6.0 * INCH, -3.0 * INCH)),
+    motions=(FIVE_MOTIONS[0], Move(-3.0 * INCH, start=6.0 * INCH)),
     breakaway_spacing=8.0 * INCH,
     track_length=16.0 * INCH,
     repeat_target=8.0 * INCH,
@@ -223,7 +211,7 @@ class MoveRun:
 
     plant: str
     case: str
-    motion: Motion
+    motion: Move
     metrics: MoveMetrics  # on the encoder (the servo's measured position)
     vibration: float | None  # residual vibration on the plant's measured column
     settling: float | None  # settling time on the measured column, None = never
@@ -236,7 +224,7 @@ def measure_move(
     result: Result,
     plant: str,
     case: str,
-    motion: Motion,
+    motion: Move,
     measured: str = "encoder",
     window: float = 1.0,
     settling_band: float = DEFAULT_SETTLING_BAND,
@@ -282,7 +270,7 @@ def _value_at(time: np.ndarray, signal: np.ndarray, instant: float) -> float | N
     return None if index >= len(time) else float(signal[index])
 
 
-def move_system(plant: Plant, case: Case, motion: Motion, lead: float) -> System:
+def move_system(plant: Plant, case: Case, motion: Move, lead: float) -> System:
     """The default system on one motion, case and plant (the plant starts where the move starts)."""
     system = default_system(
         start_position=motion.start, distance=motion.distance, smoother_time_constant=case.smoother
@@ -291,7 +279,7 @@ def move_system(plant: Plant, case: Case, motion: Motion, lead: float) -> System
     return system.with_component(replace(plant.component, parameters=parameters))
 
 
-def move_stop_time(motion: Motion, case: Case, config: Configuration, sample_time: float = 1e-3) -> float:
+def move_stop_time(motion: Move, case: Case, config: Configuration, sample_time: float = 1e-3) -> float:
     """Stop time: the S-curve, ten smoother time constants, and ``record_after`` (whole samples)."""
     move = default_system().component("trajectory").parameters
     tj, ta, tv = scurve_durations(
@@ -490,7 +478,7 @@ def reproduce(
             continue
         for case in config.cases:
             for distance in config.repeat_distances:
-                motion = Motion(config.repeat_target - distance, distance)
+                motion = Move(distance, start=config.repeat_target - distance)
                 result = _simulate_move(plant, case, motion, lead, config, build_dir)
                 measured = "plant.position" if plant.measured == "encoder" else plant.measured
                 data.repeat_runs.append(
@@ -550,7 +538,7 @@ def run_optimizer(data: Reproduction, build_dir: Path, tick: Progress) -> None:
         tick(f"command of {motion.label}, {best.candidate.label() if best else f'no {shaper} candidate'}")
 
 
-def _move_parameters(motion: Motion, lead: float) -> dict:
+def _move_parameters(motion: Move, lead: float) -> dict:
     """The parameters that put the default system on ``motion`` (none if it is its own move)."""
     move = default_system().component("trajectory").parameters
     if motion.start == move.get("start_position", 0.0) and motion.distance == move["distance"]:
@@ -577,7 +565,7 @@ def _simulate_move(plant, case, motion, lead, config, build_dir) -> Result:
 
 
 def _command(
-    motion: Motion, tau: float, config: Configuration, build_dir, candidate: shaping.Candidate | None = None
+    motion: Move, tau: float, config: Configuration, build_dir, candidate: shaping.Candidate | None = None
 ) -> Result:
     """The trajectory generator alone on ``motion`` (completion tolerance 0: the raw record), with
     the smoother at ``tau`` or, if given, the shaper of an optimizer's ``candidate``."""
@@ -599,7 +587,7 @@ def _command(
 
 
 def command_completion(command: Result, tolerance: float) -> float | None:
-    """Motion time of a recorded command for a completion tolerance [m] (SPEC section 4), from
+    """Move time of a recorded command for a completion tolerance [m] (SPEC section 4), from
     the move start: :func:`orchestrator.command_completion_time`."""
     move = command.parameters["trajectory"]
     completion = command_completion_time(

@@ -362,7 +362,7 @@ def _tail_section(data: Reproduction, smoother: Case) -> list[Block]:
                 "its 'typical motion' much longer, or both. Nothing here is tuned to match."
             ),
         ),
-        ("image", ("Motion time increase vs completion tolerance", "figures/motion_time.png")),
+        ("image", ("Move time increase vs completion tolerance", "figures/motion_time.png")),
         (
             "image",
             (

@@ -23,6 +23,7 @@ from ..loop import (
     quantization_noise,
     sample_time_for_damping,
 )
+from ..moves import Move
 from ..system import default_system
 from ..track import (
     CRITICAL_DAMPING,
@@ -38,7 +39,7 @@ from .analysis import (
     ConstantSpeedRun,
     inertia_gap,
 )
-from .experiments import COUNT, DAMPING_TOLERANCE, FIVE_MOTIONS, MM, Motion, Reproduction, friction_profile
+from .experiments import COUNT, DAMPING_TOLERANCE, FIVE_MOTIONS, MM, Reproduction, friction_profile
 from .text import Block, Table, _lb_in, _mean, difference, fmt, quote
 
 
@@ -428,7 +429,7 @@ def tuning_limits(chain: Chain) -> dict:
     }
 
 
-def _scurve_counts(motion: Motion, sample_time: float, travel: float, n: int) -> np.ndarray:
+def _scurve_counts(motion: Move, sample_time: float, travel: float, n: int) -> np.ndarray:
     """The sampled S-curve of ``motion`` in encoder counts (the default limits), n samples."""
     move = default_system().component("trajectory").parameters
     durations = scurve_durations(

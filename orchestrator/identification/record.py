@@ -72,16 +72,16 @@ from types import MappingProxyType
 
 import numpy as np
 
+from fmus.servo_chain import SAMPLE_TIME, TRAVEL_PER_COUNT
 from fmus.trajectory_generator import scurve_durations
 
-from .master import simulate
-from .results import write_csv
-from .system import Experiment, ScenarioError, Value, default_system, parse_value
-from .track import FIGURE_4_FRICTION
+from ..master import simulate
+from ..moves import Move
+from ..results import write_csv
+from ..system import Experiment, ScenarioError, Value, default_system, parse_value
+from ..track import FIGURE_4_FRICTION, INCH, LB_IN, PAPER
 
-INCH = 0.0254  # m
-LB_IN = 0.1129848290276167  # N.m per lb.in (SPEC section 2)
-CONTROLLER_SAMPLE_TIME = 1e-3  # s, the servo's T (SPEC section 2)
+CONTROLLER_SAMPLE_TIME = SAMPLE_TIME  # s, the servo's T (SPEC section 2)
 #: the log's column names, as :mod:`orchestrator.identify` reads them by default
 COLUMNS = ("time", "torque", "theta", "command")
 
@@ -116,29 +116,21 @@ def uniform_plant(inertia: float, damping: float, friction: float) -> dict[str, 
     }
 
 
-@dataclass(frozen=True)
-class Move:
-    """One S-curve move: signed ``distance`` [m] at ``max_velocity`` [m/s], then ``dwell`` [s] at rest."""
-
-    distance: float
-    max_velocity: float
-    dwell: float = 0.5
-
-
+DWELL = 0.5  # s at rest after each move of a log (the default of --move)
 #: the paper's slow constant-speed move for the direct measurement of a2 (section 3, Figure 5):
 #: 5000 count/s, i.e. 5000 / 636.62 rad/s times the track travel per radian
-SLOW_SPEED = 5000.0 * 0.57755e-3 * INCH  # m/s (2.89 in/s)
+SLOW_SPEED = PAPER.test_speed * TRAVEL_PER_COUNT  # m/s (2.89 in/s)
 #: forward and backward, end to end (17.5 in) and short, at 10 to 30 in/s, and the paper's slow
 #: move both ways, all within 0..17.5 in of the track
 DEFAULT_MOVES = (
-    Move(17.5 * INCH, 30.0 * INCH),
-    Move(-17.5 * INCH, 30.0 * INCH),
-    Move(6.0 * INCH, 10.0 * INCH),
-    Move(8.0 * INCH, 20.0 * INCH),
-    Move(-4.0 * INCH, 15.0 * INCH),
-    Move(-10.0 * INCH, 25.0 * INCH),
-    Move(8.0 * INCH, SLOW_SPEED),
-    Move(-8.0 * INCH, SLOW_SPEED),
+    Move(17.5 * INCH, 30.0 * INCH, DWELL),
+    Move(-17.5 * INCH, 30.0 * INCH, DWELL),
+    Move(6.0 * INCH, 10.0 * INCH, DWELL),
+    Move(8.0 * INCH, 20.0 * INCH, DWELL),
+    Move(-4.0 * INCH, 15.0 * INCH, DWELL),
+    Move(-10.0 * INCH, 25.0 * INCH, DWELL),
+    Move(8.0 * INCH, SLOW_SPEED, DWELL),
+    Move(-8.0 * INCH, SLOW_SPEED, DWELL),
 )
 
 
@@ -209,7 +201,7 @@ def check_moves(moves: Sequence[Move]) -> None:
             value = getattr(move, name)
             if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
                 raise ScenarioError(f"record: move {i} {name} = {value!r} is not a finite number")
-        if move.max_velocity <= 0:
+        if move.max_velocity is None or not move.max_velocity > 0:
             raise ScenarioError(f"record: move {i} max_velocity = {move.max_velocity!r} must be > 0.0")
         if move.dwell < 0:
             raise ScenarioError(f"record: move {i} dwell = {move.dwell!r} must be >= 0.0")
@@ -400,7 +392,6 @@ def write_log(path: str | Path, recording: Recording) -> Path:
 
 # --- the command line -------------------------------------------------------------------------
 
-DEFAULT_LOG = Path("results") / "log.csv"
 AVERAGED = ", the torque averaged over each log interval"
 
 
@@ -415,7 +406,7 @@ def parse_move(text: str) -> Move:
         values = [float(p) for p in parts]
     except ValueError:
         raise ScenarioError(f"--move {text!r}: the fields must be numbers (m, m/s, s)") from None
-    return Move(*values)
+    return Move(*values) if len(values) == 3 else Move(*values, DWELL)
 
 
 def _parse_sets(items: Sequence[str]) -> tuple[dict, dict]:
@@ -432,7 +423,7 @@ def _parse_sets(items: Sequence[str]) -> tuple[dict, dict]:
     return plant, servo
 
 
-def _command_record(args) -> int:
+def command_record(args) -> int:
     moves = tuple(parse_move(m) for m in args.move) if args.move else DEFAULT_MOVES
     check_moves(moves)
     if not (math.isfinite(args.log_rate) and args.log_rate > 0):
@@ -478,61 +469,3 @@ def _command_record(args) -> int:
     flag = " --torque-unit lb.in" if args.torque_unit == "lb.in" else ""
     print(f"identify it with: robotrack identify {output}{flag} --plot {output.with_suffix('.png')}")
     return 0
-
-
-def add_command(subparsers) -> None:
-    """Register ``robotrack record`` (called by :func:`orchestrator.identify.add_commands`)."""
-    parser = subparsers.add_parser(
-        "record",
-        help="write a synthetic identification log: S-curve moves on the FMUs in closed loop, at 250 Hz",
-        description=(
-            "Run a sequence of S-curve moves (both directions) through the FMUs in closed loop and log "
-            "time, motor torque, motor angle and commanded angle as a motion controller's data logger does: "
-            "encoder quantisation, torque noise, friction varying with direction and place (paper, Figure 4)."
-        ),
-    )
-    parser.add_argument("--out", default=str(DEFAULT_LOG), help=f"the log, CSV (default: {DEFAULT_LOG})")
-    parser.add_argument(
-        "--move",
-        action="append",
-        metavar="DISTANCE:MAX_VELOCITY[:DWELL]",
-        help="a move in m, m/s, s (dwell 0.5 s); repeatable; write a backward one as --move=-0.3:0.5; "
-        "default: eight moves of 4 to 17.5 in at 2.9 (the paper's 5000 count/s) to 30 in/s, both directions",
-    )
-    parser.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="plant.PARAM=VALUE",
-        help="a TrackPlant or ServoChain parameter (SI), e.g. plant.damping=1e-3; repeatable",
-    )
-    parser.add_argument(
-        "--log-rate", type=float, default=250.0, help="logger rate [Hz] (default: 250, the paper's)"
-    )
-    parser.add_argument(
-        "--torque-noise",
-        type=float,
-        default=0.03,
-        help="torque noise, a fraction of the RMS torque (default: 0.03)",
-    )
-    parser.add_argument(
-        "--torque-gain",
-        type=float,
-        default=1.0,
-        help="logged torque / true torque, a calibration error (default: 1)",
-    )
-    parser.add_argument(
-        "--seed",
-        type=int,
-        default=0,
-        help="seed of the torque noise and of where within an encoder count the track starts (default: 0)",
-    )
-    parser.add_argument(
-        "--average-torque",
-        action="store_true",
-        help="log the torque averaged over each log interval (default: the torque at the log instant)",
-    )
-    parser.add_argument(
-        "--torque-unit", choices=("N.m", "lb.in"), default="N.m", help="unit of the torque column"
-    )
-    parser.set_defaults(handler=_command_record)
