@@ -70,7 +70,7 @@ from fmpy.fmi2 import (
 from fmpy.logging import addLoggerProxy
 
 from .catalogue import resolve_fmus
-from .errors import InitializationWarning, SimulationError
+from .errors import InitializationWarning, ScenarioError, SimulationError
 from .system import (
     Component,
     Experiment,
@@ -317,6 +317,12 @@ def simulate(
     experiment = Experiment() if experiment is None else experiment
     paths = resolve_fmus(system, build_dir)
     models = {name: model_info(path) for name, path in paths.items()}
+    for name, info in models.items():
+        if info.fmi_version != "2.0":
+            raise ScenarioError(
+                f"component {name}: {info.path.name} is an FMI {info.fmi_version} FMU; this master runs "
+                "FMI 2.0 co-simulation FMUs (FMI 3.0: orchestrator.interop.fmi3.simulate_fmi3)"
+            )
     multiples = validate(system, experiment, models)
     for message in step_warnings(system, experiment, models, multiples):
         warnings.warn(message, StepSizeWarning, stacklevel=2)

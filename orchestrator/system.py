@@ -42,6 +42,8 @@ from fmpy import read_model_description
 from .errors import ScenarioError, StepSizeWarning  # noqa: F401 (StepSizeWarning: re-exported)
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
+#: FMI 3.0 variable types as the FMI 2.0 ones they correspond to (the ones robotrack's FMUs use)
+FMI3_TYPES = {"Float64": "Real", "Int32": "Integer", "Boolean": "Boolean", "String": "String"}
 #: variable types that a connection may carry (the master exchanges these every step)
 CONNECTABLE = ("Real", "Integer", "Boolean")
 INCH = 0.0254  # m
@@ -187,13 +189,25 @@ def parse_value(text: str) -> Value:
     return text
 
 
-def parse_assignments(items: list[str]) -> dict[str, Value]:
-    """``["servo.kd=1.92", ...]`` (the CLI's ``--set``) as ``{"servo.kd": 1.92, ...}``."""
+def parse_assignments(
+    items: list[str], instances: tuple[str, ...] | None = None, example: str = "servo.kd=1.92"
+) -> dict[str, Value]:
+    """``["servo.kd=1.92", ...]`` (a ``--set`` option) as ``{"servo.kd": 1.92, ...}``.
+
+    ``instances``: the instance names allowed (default: any); the one parser of every command's
+    ``--set``.
+    """
+    expected = (
+        "INSTANCE.PARAM=VALUE"
+        if instances is None
+        else " or ".join(f"{instance}.PARAM=VALUE" for instance in instances)
+    )
     values = {}
     for item in items:
         key, equals, text = item.partition("=")
-        if not equals or "." not in key:
-            raise ScenarioError(f"--set {item!r}: expected INSTANCE.PARAM=VALUE, e.g. servo.kd=1.92")
+        instance, dot, name = key.strip().partition(".")
+        if not equals or not dot or not instance or not name or (instances and instance not in instances):
+            raise ScenarioError(f"--set {item!r}: expected {expected}, e.g. {example}")
         values[key.strip()] = parse_value(text.strip())
     return values
 
@@ -284,6 +298,7 @@ class ModelInfo:
     output_dependencies: Mapping[str, tuple[str, ...] | None]  # None: depends on all inputs
     #: InitialUnknowns: output -> the variables its initial value depends on (None: all knowns)
     initial_dependencies: Mapping[str, tuple[str, ...] | None] = field(default_factory=dict)
+    fmi_version: str = "2.0"
 
     def inputs(self) -> list[str]:
         return [p.name for p in self.ports.values() if p.causality == "input"]
@@ -309,12 +324,15 @@ def _model_info(path: Path, mtime_ns: int) -> ModelInfo:
         description = read_model_description(str(path), validate=False)
     except Exception as error:  # fmpy raises several kinds for a broken file
         raise ScenarioError(f"{path} is not a readable FMU: {error}") from None
-    if description.fmiVersion != "2.0" or description.coSimulation is None:
-        raise ScenarioError(f"{path} is not an FMI 2.0 co-simulation FMU")
+    if description.fmiVersion not in ("2.0", "3.0") or description.coSimulation is None:
+        raise ScenarioError(f"{path} is not an FMI 2.0 or 3.0 co-simulation FMU")
     ports = {}
     for v in description.modelVariables:
+        if v.causality == "independent":
+            continue  # FMI 3.0's time variable
         unit = v.unit if v.unit is not None else (v.declaredType.unit if v.declaredType else None)
-        ports[v.name] = Port(v.name, v.valueReference, v.type, v.causality, v.variability, unit, v.start)
+        kind = FMI3_TYPES.get(v.type, v.type)
+        ports[v.name] = Port(v.name, v.valueReference, kind, v.causality, v.variability, unit, v.start)
 
     def dependencies(unknowns):
         return {
@@ -338,6 +356,7 @@ def _model_info(path: Path, mtime_ns: int) -> ModelInfo:
         ports,
         dependencies(description.outputs),
         initial,
+        description.fmiVersion,
     )
 
 

@@ -44,7 +44,7 @@ from fmpy.util import read_csv, read_ref_opt_file
 from pyssp_standard.standard import ModelicaStandard
 
 from fmus import SOURCES
-from orchestrator import Component, Experiment, System, default_system, simulate
+from orchestrator import Component, Experiment, ScenarioError, System, default_system, simulate
 from orchestrator.build import build_fmu, module_name
 from orchestrator.cli import main
 from orchestrator.interop.export import PARAMETER_SET, write_container, write_osp, write_ssp
@@ -550,3 +550,9 @@ def test_no_fmu_imports_the_project_package_at_run_time(fmi3_dir, fmu_paths):
             for name in ours:
                 code = archive.read(name).decode()
                 assert "from fmus" not in code and "import fmus" not in code, f"{path.name}: {name}"
+
+
+def test_our_master_says_it_runs_fmi2_when_given_an_fmi3_fmu(fmi3_dir):
+    system = default_system().with_component(Component("plant", fmi3_dir / "TrackPlant.fmu"))
+    with pytest.raises(ScenarioError, match="TrackPlant.fmu is an FMI 3.0 FMU; this master runs FMI 2.0"):
+        simulate(system, Experiment(stop_time=0.01))

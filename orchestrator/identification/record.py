@@ -78,7 +78,7 @@ from fmus.trajectory_generator import scurve_durations
 from ..master import simulate
 from ..moves import Move
 from ..results import write_csv
-from ..system import Experiment, ScenarioError, Value, default_system, parse_value
+from ..system import Experiment, ScenarioError, Value, default_system, parse_assignments
 from ..track import FIGURE_4_FRICTION, INCH, LB_IN, PAPER
 
 CONTROLLER_SAMPLE_TIME = SAMPLE_TIME  # s, the servo's T (SPEC section 2)
@@ -410,16 +410,10 @@ def parse_move(text: str) -> Move:
 
 
 def _parse_sets(items: Sequence[str]) -> tuple[dict, dict]:
-
-    plant, servo = {}, {}
-    for item in items:
-        key, equals, text = item.partition("=")
-        instance, dot, name = key.strip().partition(".")
-        if not equals or not dot or instance not in ("plant", "servo") or not name:
-            raise ScenarioError(
-                f"--set {item!r}: expected plant.PARAM=VALUE or servo.PARAM=VALUE, e.g. plant.damping=1e-3"
-            )
-        (plant if instance == "plant" else servo)[name] = parse_value(text.strip())
+    """``--set`` of the plant's and the servo's parameters: (plant, servo) parameter dicts."""
+    values = parse_assignments(list(items), instances=("plant", "servo"), example="plant.damping=1e-3")
+    plant = {k.partition(".")[2]: v for k, v in values.items() if k.startswith("plant.")}
+    servo = {k.partition(".")[2]: v for k, v in values.items() if k.startswith("servo.")}
     return plant, servo
 
 

@@ -172,8 +172,9 @@ def simulate_fmi3(
     from ..system import model_info
 
     system = default_system() if system is None else system
-    fmi2 = {c.name: model_info(_fmi2_path(c.fmu)) for c in system.components}
-    order = gauss_seidel_order(system, fmi2)
+    order = gauss_seidel_order(
+        system, {c.name: model_info(Path(folder) / f"{c.fmu}.fmu") for c in system.components}
+    )
     experiment = Experiment(stop_time=stop_time, step_size=step_size)
     instances, variables = {}, {}
     try:
@@ -223,13 +224,6 @@ def simulate_fmi3(
     finally:
         for fmu in instances.values():
             fmu.freeInstance()
-
-
-def _fmi2_path(fmu) -> Path:
-    from ..catalogue import resolve_fmus
-    from ..system import Component, System
-
-    return resolve_fmus(System((Component("x", fmu),), ()))["x"]
 
 
 def _get(fmu, variable):
