@@ -39,6 +39,8 @@ from types import MappingProxyType
 
 from fmpy import read_model_description
 
+from fmus.servo_chain import DEFAULT_GAINS, SAMPLE_TIME
+
 from .errors import ScenarioError, StepSizeWarning  # noqa: F401 (StepSizeWarning: re-exported)
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
@@ -170,7 +172,7 @@ def default_system(**trajectory: Value) -> System:
     return System(
         components=(
             Component("trajectory", "TrajectoryGenerator", move),
-            Component("servo", "ServoChain", {"kp": 320.0, "kd": 0.96, "ki": 1.5, "sample_time": 1e-3}),
+            Component("servo", "ServoChain", {**DEFAULT_GAINS, "sample_time": SAMPLE_TIME}),
             Component("plant", "TrackPlant", {}),
         ),
         connections=DEFAULT_CONNECTIONS,

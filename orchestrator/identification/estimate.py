@@ -129,7 +129,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ..errors import LogError
-from ..results import save_figure
+from ..results import save_figure, subplots
 from .logs import (
     _LOWER,
     _UPPER_ASYMMETRY,
@@ -377,12 +377,8 @@ def plot_fit(fit: Fit, logs: Sequence[tuple[str, Log]], path: str | Path) -> Pat
     ``logs`` holds ``(role, log)``, the role ("identification" or "validation") for the titles, each
     log as the model saw it (``fit.inputs``, :func:`model_input`).
     """
-    import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    figure, axes = plt.subplots(
+    figure, axes = subplots(
         len(logs),
         3,
         figsize=(15, 3.2 * len(logs)),
@@ -418,5 +414,4 @@ def plot_fit(fit: Fit, logs: Sequence[tuple[str, Log]], path: str | Path) -> Pat
         f"(paper, Table II: EI {low} to {high})"
     )
     saved = save_figure(figure, path)
-    plt.close(figure)
     return saved

@@ -11,10 +11,20 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from fmus.servo_chain import ENCODER_RESOLUTION, GAIN_CONVENTIONS, servo_sample
+from fmus.servo_chain import (
+    AMPLIFIER_GAIN,
+    DAC_BITS,
+    DAC_GAIN,
+    DEFAULT_GAINS,
+    ENCODER_RESOLUTION,
+    GAIN_CONVENTIONS,
+    INTEGRATOR_LIMIT,
+    SAMPLE_TIME,
+    TORQUE_CONSTANT,
+    servo_sample,
+)
 
 from ..errors import LogError
-from ..track import LB_IN
 from .logs import LOGGED_TORQUES, Log
 
 # --- the logger's decimation: the servo's torque between log samples ---------------------------
@@ -41,17 +51,17 @@ class ServoLaw:
     the clamp of the integral term [DAC counts].
     """
 
-    kp: float = 320.0
-    kd: float = 0.96
-    ki: float = 1.5
+    kp: float = DEFAULT_GAINS["kp"]
+    kd: float = DEFAULT_GAINS["kd"]
+    ki: float = DEFAULT_GAINS["ki"]
     gain_convention: str = "galil"
-    sample_time: float = 1e-3
-    dac_gain: float = 0.0003
-    amplifier_gain: float = 10.0 / 7.0
-    torque_constant: float = 16.8 / 16.0 * LB_IN
+    sample_time: float = SAMPLE_TIME
+    dac_gain: float = DAC_GAIN
+    amplifier_gain: float = AMPLIFIER_GAIN
+    torque_constant: float = TORQUE_CONSTANT
     encoder_resolution: float = ENCODER_RESOLUTION
-    dac_bits: int = 16
-    integrator_limit: float = 32767.0
+    dac_bits: int = DAC_BITS
+    integrator_limit: float = INTEGRATOR_LIMIT
 
     @property
     def torque_per_count(self) -> float:

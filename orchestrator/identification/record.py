@@ -72,7 +72,7 @@ from types import MappingProxyType
 
 import numpy as np
 
-from fmus.servo_chain import SAMPLE_TIME, TRAVEL_PER_COUNT
+from fmus.servo_chain import ENCODER_RESOLUTION, SAMPLE_TIME, TRAVEL_PER_COUNT
 from fmus.trajectory_generator import scurve_durations
 
 from ..master import simulate
@@ -289,7 +289,7 @@ def record(
     )
     sample_time = base.component("servo").parameters["sample_time"]
     check_logger(logger, sample_time)
-    resolution = float(base.component("servo").parameters.get("encoder_resolution", 636.62))
+    resolution = float(base.component("servo").parameters.get("encoder_resolution", ENCODER_RESOLUTION))
     if start_angle is None:
         # its own stream of the seed, so that the torque noise of a seed stays what it was
         start_angle = float(np.random.default_rng([logger.seed, 1]).uniform(-0.5, 0.5)) / resolution
