@@ -24,7 +24,7 @@ from .errors import RobotrackError, SimulationError, exit_code
 
 #: the tool packages: each one's ``add_commands(subparsers)`` adds its sub-commands, whose handlers
 #: import the tool when the command runs (``orchestrator.commands.lazy``) and return the exit code
-TOOL_PACKAGES = ("paper", "studies", "identification", "interop")
+TOOL_PACKAGES = ("paper", "studies", "identification", "interop", "tune")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -66,9 +66,8 @@ def write_text(path: str | Path, text: str) -> Path:
     return Path(path)
 
 
-def write_csv(path: str | Path, rows: np.ndarray) -> Path:
-    """Write a structured array as CSV (fmpy's format), atomically."""
-    path = Path(path)
+def csv_text(rows: np.ndarray) -> str:
+    """A structured array as CSV text (fmpy's format)."""
     columns = []
     for name in rows.dtype.names:
         values = rows[name]
@@ -80,7 +79,12 @@ def write_csv(path: str | Path, rows: np.ndarray) -> Path:
             columns.append([str(v) for v in values.tolist()])
     lines = [",".join(f'"{name}"' for name in rows.dtype.names)]
     lines.extend(",".join(row) for row in zip(*columns, strict=True))
-    return write_text(path, "\n".join(lines) + "\n")
+    return "\n".join(lines) + "\n"
+
+
+def write_csv(path: str | Path, rows: np.ndarray) -> Path:
+    """Write a structured array as CSV (fmpy's format), atomically."""
+    return write_text(path, csv_text(rows))
 
 
 def subplots(nrows: int = 1, ncols: int = 1, figsize=None, constrained_layout: bool = True, **options):

@@ -18,7 +18,7 @@ from collections import defaultdict
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-TOOLS = ("paper", "studies", "identification", "interop")
+TOOLS = ("paper", "studies", "identification", "interop", "tune")
 COMMAND_LINE = ("orchestrator.cli", "orchestrator.run")
 #: the modules of a tool that other tools may use (its API): the optimizer and the shapers' types
 PUBLIC = {"orchestrator.studies", "orchestrator.studies.optimize", "orchestrator.studies.shaping"}

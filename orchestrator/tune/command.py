@@ -1,0 +1,94 @@
+"""``robotrack tune``: serve the tuning page (:mod:`.app`) until Ctrl-C."""
+
+from __future__ import annotations
+
+import ipaddress
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from ..errors import ScenarioError
+from ..system import load_scenario
+from .model import PLANTS, Settings
+
+_SERVO = ("kp", "kd", "ki", "gain_convention")
+_TRAJECTORY = (
+    "shaper", "smoother_time_constant", "shaper_frequency", "shaper_damping",
+    "distance", "max_velocity", "max_acceleration", "max_jerk",
+)  # fmt: skip
+
+
+def settings_from_scenario(path: str | Path) -> Settings:
+    """The page's starting settings from a scenario file (what it sets; the rest stays the paper's)."""
+    system, experiment = load_scenario(path)
+    settings = Settings(step_size=experiment.step_size, algorithm=experiment.algorithm)
+    names = system.names()
+    for needed in ("trajectory", "servo", "plant"):
+        if needed not in names:
+            raise ScenarioError(f"{path}: the tuning page needs the default system's {needed!r} instance")
+    plant = system.component("plant").fmu
+    kinds = {model: key for key, model in PLANTS.items()}
+    if plant not in kinds:
+        raise ScenarioError(
+            f"{path}: components.plant fmu = {str(plant)!r}; the tuning page runs the built-in "
+            f"{' or '.join(PLANTS.values())}"
+        )
+    values = {"plant": kinds[plant]}
+    for instance, keys in (("servo", _SERVO), ("trajectory", _TRAJECTORY)):
+        parameters = system.component(instance).parameters
+        values.update({key: parameters[key] for key in keys if key in parameters})
+    if values.get("shaper") is None and "smoother_time_constant" in values:
+        values["shaper"] = "smoother" if values["smoother_time_constant"] > 0 else "none"
+    return replace(settings, **values)
+
+
+def check_address(host: str, port: int) -> str | None:
+    """Why ``host:port`` cannot be served, or None."""
+    if not 0 < port < 65536:
+        return f"--port {port}: a TCP port is 1 to 65535"
+    if host != "localhost":
+        try:
+            ipaddress.ip_address(host)
+        except ValueError:
+            return f"--host {host!r}: an IP address (127.0.0.1; 0.0.0.0 for every interface) or localhost"
+    return None
+
+
+def command_tune(args) -> int:
+    problem = check_address(args.host, args.port)
+    if problem:
+        print(f"robotrack tune: error: {problem}", file=sys.stderr)
+        return 2
+    initial = settings_from_scenario(args.scenario) if args.scenario else Settings()
+    local = args.host in ("127.0.0.1", "localhost", "::1")
+    if not local:
+        print(
+            f"robotrack tune: warning: listening on {args.host}: the page has no authentication; anyone who "
+            "can reach this address can run simulations on this machine",
+            file=sys.stderr,
+        )
+    import panel as pn
+
+    from .app import create_page
+
+    origins = [f"{args.host}:{args.port}"] + (
+        [f"localhost:{args.port}", f"127.0.0.1:{args.port}"] if local else []
+    )
+    if not local:
+        origins = ["*"]
+    url = f"http://{'127.0.0.1' if args.host == '0.0.0.0' else args.host}:{args.port}/"
+    print(f"robotrack tune: serving {url} (Ctrl-C to stop)", flush=True)
+    try:
+        pn.serve(
+            {"/": lambda: create_page(initial)},
+            port=args.port,
+            address=args.host,
+            websocket_origin=origins,
+            show=not args.no_browser,
+            title="robotrack tune",
+            verbose=False,
+        )
+    except KeyboardInterrupt:
+        pass
+    print("robotrack tune: stopped", flush=True)
+    return 0
