@@ -29,12 +29,19 @@ were freed (measured: a segmentation fault in Ecos at the next step). :meth:`fai
 holds two more references to each, in a module-level list: a failed instance is never freed
 (a bounded leak, one slave per failure), and nothing of it is used after being freed.
 
+Getting and setting, directly. pythonfmu's C++ calls ``get_real(vrs)`` (and the other types)
+with a list of value references and expects a list back; pythonfmu's own implementation goes
+through a getter closure and a type check per value. :meth:`RobotrackSlave.register_variable`
+keeps, per type, the attribute name of each plain variable, so that a get is one attribute
+read per value and a set one attribute write; a value reference of the wrong type, or a variable
+with a getter of its own, goes the pythonfmu way (its ``TypeError`` included).
+
 Runtime: the standard library and pythonfmu.
 """
 
 import math
 
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 
 LB_IN = 0.1129848290276167  # N.m per lb.in (SPEC section 2)
@@ -84,10 +91,22 @@ class RobotrackSlave(Fmi2Slave):
     internal_state = ()
 
     def __init__(self, **kwargs):
+        # per type: value reference -> attribute, for the plain variables (see the module docstring)
+        self._getters = {Real: {}, Integer: {}, Boolean: {}}
+        self._setters = {Real: {}, Integer: {}, Boolean: {}}
         super().__init__(**kwargs)
         self._initializing = False
         self._failure = ""
         self._real_outputs = []
+
+    def register_variable(self, var, nested: bool = True):
+        plain = var.getter is None and var.setter is None and not (nested and "." in var.name)
+        super().register_variable(var, nested)
+        kind = type(var)
+        if plain and kind in self._getters:
+            self._getters[kind][var.value_reference] = var.name
+            if var.setter is not None:  # pythonfmu gives none to a constant or a missing attribute
+                self._setters[kind][var.value_reference] = var.name
 
     # --- registration --------------------------------------------------------------------------
 
@@ -169,17 +188,63 @@ class RobotrackSlave(Fmi2Slave):
         if self._initializing and not self._failure and not any(self.problems()):
             self.start()
 
+    # Plain loops, no comprehensions: the cheapest form in the Python versions we run in (3.11).
     def get_real(self, vrs):
-        self._initial()
-        return super().get_real(vrs)
+        if self._initializing:
+            self._initial()
+        names, values = self._getters[Real], []
+        try:
+            for vr in vrs:
+                values.append(float(getattr(self, names[vr])))
+        except KeyError:
+            return Fmi2Slave.get_real(self, vrs)
+        return values
 
     def get_integer(self, vrs):
-        self._initial()
-        return super().get_integer(vrs)
+        if self._initializing:
+            self._initial()
+        names, values = self._getters[Integer], []
+        try:
+            for vr in vrs:
+                values.append(int(getattr(self, names[vr])))
+        except KeyError:
+            return Fmi2Slave.get_integer(self, vrs)
+        return values
 
     def get_boolean(self, vrs):
-        self._initial()
-        return super().get_boolean(vrs)
+        if self._initializing:
+            self._initial()
+        names, values = self._getters[Boolean], []
+        try:
+            for vr in vrs:
+                values.append(bool(getattr(self, names[vr])))
+        except KeyError:
+            return Fmi2Slave.get_boolean(self, vrs)
+        return values
+
+    def set_real(self, vrs, values):
+        names = self._setters[Real]
+        for vr in vrs:
+            if vr not in names:
+                return Fmi2Slave.set_real(self, vrs, values)  # pythonfmu's way, and its TypeError
+        for vr, value in zip(vrs, values, strict=False):  # as pythonfmu: extra values ignored
+            setattr(self, names[vr], value)
+
+    def set_integer(self, vrs, values):
+        names = self._setters[Integer]
+        for vr in vrs:
+            if vr not in names:
+                return Fmi2Slave.set_integer(self, vrs, values)
+        for vr, value in zip(vrs, values, strict=False):  # as pythonfmu: extra values ignored
+            setattr(self, names[vr], value)
+
+    def set_boolean(self, vrs, values):
+        names = self._setters[Boolean]
+        for vr in vrs:
+            if vr not in names:
+                return Fmi2Slave.set_boolean(self, vrs, values)
+        for vr, value in zip(vrs, values, strict=False):  # as pythonfmu: extra values ignored
+            setattr(self, names[vr], value)
 
     def _get_fmu_state(self):
         # pythonfmu saves the registered variables only: add the internal state (lists copied).
