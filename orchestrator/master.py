@@ -21,23 +21,42 @@ step (SPEC section 6). When ``h`` is not ``sample_time / n`` the run goes on, wi
 A component with a step multiple ``m`` steps every ``m`` macro steps with a step of ``m*h``
 (multi-rate); its last step is cut to end on the stop time. Results are recorded every
 ``output_every`` macro steps, at ``time = start + k*h`` exactly, as a structured array with
-``time`` first and one ``instance.variable`` column per output.
+``time`` first and one ``instance.variable`` column per recorded variable: every output by
+default, or the variables named in ``output``. They are kept in memory (:class:`Result`), or
+written to a CSV file as they are computed (``csv=``: for long runs; the file is renamed into
+place when the run ends).
 
-Initialization: every instance is instantiated, enters initialization mode and gets its
-parameters; then the initial values are exchanged in dependency order (:func:`_initialize`),
+Two ways to run. :func:`simulate` runs once: it extracts the FMUs, loads and instantiates them,
+runs, and frees everything. A :class:`Simulator` does the extracting, loading and instantiating
+once (for a pythonfmu FMU instantiating executes its slave module anew: most of a short run's
+cost); each :meth:`Simulator.run` resets the instances (``fmi2Reset``), which for a pythonfmu
+FMU creates a new slave object from the loaded class, and runs again, with the parameters given.
+An instance left after ``fmi2Fatal`` is never called again: the next run instantiates a new one.
+
+What a macro step does (docs/performance.md): it reads only the outputs that feed a connection
+(one ``fmi2Get<Type>`` per instance and type; a lone connected output that drives a lone input
+is read straight into that input's buffer) and, at the output interval only, everything recorded
+or connected, into one buffer that is copied into the rows at once. The FMI functions of the
+step are called through ctypes with no per-call conversion (their arguments are ctypes objects
+built once per run); a pythonfmu FMU, which runs Python, is called without releasing the GIL
+that it would take back at once.
+
+Initialization: every instance is instantiated (or reset), enters initialization mode and gets
+its parameters; then the initial values are exchanged in dependency order (:func:`_initialize`),
 every instance leaves initialization mode (in the stepping order) and its outputs are read for
 the first row.
 
-Concurrency: several :func:`simulate` calls may run at once on threads of one process: the log
-messages of each instance reach its own run (:class:`_LogRouter`), and the FMUs' libraries are
-loaded one at a time (fmpy changes the process's working directory while it loads one). A
-concurrent ``fmpy.simulate_fmu`` in the same process replaces fmpy's one logger proxy; each
-:func:`simulate` reinstalls it when it starts.
+Concurrency: several runs may go on at once on threads of one process, each with its own
+:func:`simulate` or :class:`Simulator` (one simulator runs one run at a time): the log messages
+of each instance reach its own run (:class:`_LogRouter`), and the FMUs' libraries are loaded one
+at a time (fmpy changes the process's working directory while it loads one). A concurrent
+``fmpy.simulate_fmu`` in the same process replaces fmpy's one logger proxy; each run reinstalls
+it when it starts.
 
-Every FMI call goes through :meth:`_Instance.call`: a status other than OK becomes a
-:class:`SimulationError` naming the component, the call, the time and the FMU's last log
-messages. A failure mid-run keeps the rows computed so far (``error.result``). FMUs are freed
-in every case.
+Every FMI call is checked: a status other than OK becomes a :class:`SimulationError` naming the
+component, the call, the time and the FMU's last log messages. A failure mid-run keeps the rows
+computed so far (``error.result``). FMUs are freed in every case (by :func:`simulate`, or by
+:meth:`Simulator.close`).
 """
 
 from __future__ import annotations
@@ -48,13 +67,12 @@ import tempfile
 import threading
 import warnings
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from fmpy import calloc, extract, free
-from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
     FMU2Slave,
     fmi2Boolean,
@@ -70,11 +88,14 @@ from fmpy.fmi2 import (
 from fmpy.logging import addLoggerProxy
 
 from .build import ensure_built
+from .results import atomic_path
 from .system import (
     BUILTIN_MODELS,
+    CONNECTABLE,
     Component,
     Experiment,
     ModelInfo,
+    Port,
     ScenarioError,
     StepSizeWarning,
     System,
@@ -87,14 +108,19 @@ from .system import (
 _STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 _CTYPES = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}
 _NUMPY = {"Real": np.float64, "Integer": np.int32, "Boolean": np.bool_}
+_STAGED = {"Real": np.float64, "Integer": np.int32, "Boolean": np.int32}  # as FMI 2.0 passes them
 _TYPES = ("Real", "Integer", "Boolean")
+#: rows held in memory at a time by a run streamed to a CSV file
+CSV_CHUNK_ROWS = 4096
 
 
 @dataclass
 class Result:
     """A co-simulation result: ``rows`` is a structured array, ``time`` first.
 
-    ``result["plant.theta"]`` is a column; ``units`` maps columns to their units.
+    ``result["plant.theta"]`` is a column; ``units`` maps columns to their units. A run
+    streamed to a CSV file (``csv=``) keeps no rows: ``rows`` is empty (its columns are those of
+    the file), ``csv`` is the file and ``csv_rows`` the number of rows written to it.
     """
 
     rows: np.ndarray
@@ -102,6 +128,8 @@ class Result:
     order: tuple[str, ...] = ()
     algorithm: str = ""
     parameters: Mapping[str, Mapping[str, object]] = field(default_factory=dict)  # every parameter used
+    csv: Path | None = None
+    csv_rows: int = 0
 
     def __getitem__(self, column: str) -> np.ndarray:
         return self.rows[column]
@@ -191,13 +219,17 @@ _ABANDONED: list = []
 
 
 class _Instance:
-    """One FMU instance: its FMI calls, its input and output buffers."""
+    """One FMU instance: its library, its FMI calls, its state between runs.
 
-    def __init__(self, component: Component, info: ModelInfo, unzip_dir: str, multiple: int, step: float):
+    ``call`` is the checked way to call any FMI function. The macro step's calls are planned
+    per run (:meth:`plan`) as ``(function, arguments)`` pairs on the library's untyped
+    functions, with every argument a ctypes object of the FMI type, built once.
+    """
+
+    def __init__(self, component: Component, info: ModelInfo, unzip_dir: str):
         self.name = component.name
         self.info = info
-        self.multiple = multiple
-        self.step = multiple * step  # its communication step
+        self.multiple, self.step = 1, 0.0  # step multiple and communication step of the run
         self.callbacks, self.log, self.log_key = _ROUTER.callbacks()
         with _LOAD_LOCK:  # fmpy changes the process's working directory while it loads a library
             self.fmu = FMU2Slave(
@@ -206,21 +238,15 @@ class _Instance:
                 modelIdentifier=info.model_identifier,
                 instanceName=component.name,
             )
-        self.functions = {}  # FMI function name -> ctypes function, resolved on first use
-        self.instantiated = False
-        self.initialized = False
-        self.failed = False
-        self.fatal = False
-        # outputs: one buffer per type, refreshed after every step
-        self.outputs = {
-            t: [p for p in info.ports.values() if p.causality == "output" and p.type == t] for t in _TYPES
-        }
-        self.out_vr = {
-            t: (fmi2ValueReference * len(ps))(*(p.value_reference for p in ps))
-            for t, ps in self.outputs.items()
-        }
-        self.out_values = {t: (_CTYPES[t] * len(ps))() for t, ps in self.outputs.items()}
-        self.inputs = {}  # type -> (vr array, value array, [(source values, index)])
+        # The same library again (no second load), its functions without argument types. A
+        # pythonfmu FMU (resources/slavemodule.txt) runs Python: it is called holding the GIL.
+        python = (Path(unzip_dir) / "resources" / "slavemodule.txt").is_file()
+        library = ctypes.PyDLL if python else ctypes.CDLL
+        self.raw = library(self.fmu.dll._name, handle=self.fmu.dll._handle)
+        self.functions = {}  # FMI function name -> fmpy's typed ctypes function, resolved on first use
+        self.instantiated = self.initialized = self.failed = self.fatal = False
+        self.used = False  # run since it was instantiated or reset: reset before the next run
+        self.pre = self.stepping = self.plain = self.full = ()
 
     def call(self, name: str, time: float, *args):
         """Call ``fmi2<name>`` of this instance; any status but OK raises SimulationError.
@@ -233,20 +259,36 @@ class _Instance:
             function = self.functions[name] = getattr(self.fmu.dll, "fmi2" + name)
         status = function(self.fmu.component, *args)
         if status != 0:
-            self.failed = True
-            self.fatal = status >= 4
-            label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
-            message = "the FMU did not return OK"
-            raise SimulationError(message, self.name, "fmi2" + name, time, label, self.log)
+            raise self.failure(status, "fmi2" + name, time)
 
-    def instantiate(self, start_time: float, stop_time: float):
-        try:
-            self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
-        except Exception as error:  # fmpy raises a plain Exception for a NULL instance
-            raise SimulationError(
-                str(error), self.name, "fmi2Instantiate", start_time, "NULL", self.log
-            ) from None
-        self.instantiated = True
+    def failure(self, status: int, call: str, time: float) -> SimulationError:
+        """Mark the instance failed (fatal for fmi2Fatal) and return the error to raise."""
+        self.failed = True
+        self.fatal = self.fatal or status >= 4
+        label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+        return SimulationError("the FMU did not return OK", self.name, call, time, label, self.log)
+
+    def start(self, start_time: float, stop_time: float) -> None:
+        """Instantiate the instance, or reset it if it has run, and set up the experiment."""
+        self.log.clear()
+        if self.instantiated and self.used:
+            try:
+                self.call("Reset", start_time)
+            except SimulationError:
+                if self.fatal:
+                    raise
+                self.fmu.fmi2FreeInstance(self.fmu.component)  # cannot reset: a new instance
+                self.instantiated = False
+        if not self.instantiated:
+            try:
+                self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
+            except Exception as error:  # fmpy raises a plain Exception for a NULL instance
+                raise SimulationError(
+                    str(error), self.name, "fmi2Instantiate", start_time, "NULL", self.log
+                ) from None
+            self.instantiated = True
+        self.used = True
+        self.initialized = self.failed = False
         self.call("SetupExperiment", start_time, 0, 0.0, start_time, 1, stop_time)
 
     def set_parameters(self, parameters: Mapping, time: float):
@@ -258,16 +300,55 @@ class _Instance:
             else:
                 self.call("Set" + port.type, time, vr, 1, (_CTYPES[port.type] * 1)(value))
 
-    def read_outputs(self, time: float):
-        for t in _TYPES:
-            if self.outputs[t]:
-                self.call("Get" + t, time, self.out_vr[t], len(self.outputs[t]), self.out_values[t])
+    def plan(self, layout: _Layout, now: ctypes.c_double) -> None:
+        """The calls of a macro step, for this run: ``pre`` (copy and set the inputs),
+        ``stepping`` (doStep), ``plain`` (get the connected outputs), ``full`` (get everything
+        connected or recorded, and pass it on to the inputs read straight into)."""
+        component = ctypes.c_void_p(self.fmu.component)
+        self.size = ctypes.c_double(self.step)
+        raw = self.raw
+        self.pre = []
+        for inputs in layout.inputs.get(self.name, ()):
+            self.pre.extend((_copy, (inputs.values, i, source, j)) for i, source, j in inputs.copies)
+            setter = getattr(raw, "fmi2Set" + inputs.type)
+            self.pre.append((setter, (component, inputs.vrs, ctypes.c_size_t(inputs.n), inputs.values)))
+        self.stepping = [(raw.fmi2DoStep, (component, now, self.size, ctypes.c_int(fmi2True)))]
+        self.plain, self.full = [], []
+        for reads in layout.reads.get(self.name, ()):
+            getter = getattr(raw, "fmi2Get" + reads.type)
+            if reads.n_connected:
+                if reads.direct is None:
+                    destination = reads.stage
+                else:
+                    target, index = reads.direct
+                    destination = ctypes.byref(target, index * ctypes.sizeof(target._type_))
+                self.plain.append(
+                    (getter, (component, reads.vrs, ctypes.c_size_t(reads.n_connected), destination))
+                )
+            self.full.append((getter, (component, reads.vrs, ctypes.c_size_t(reads.n_all), reads.stage)))
+            if reads.direct is not None:
+                self.full.append((_copy, (*reads.direct, reads.stage, 0)))
+
+    def execute(self, calls, time: float) -> None:
+        """Run planned calls outside the macro step loop (initialization), checking each."""
+        for function, arguments in calls:
+            if status := function(*arguments):
+                raise self.failure(status, function.__name__, time)
 
     def write_inputs(self, time: float):
-        for t, (vr, values, sources) in self.inputs.items():
-            for i, (buffer, j) in enumerate(sources):
-                values[i] = buffer[j]
-            self.call("Set" + t, time, vr, len(sources), values)
+        self.execute(self.pre, time)
+
+    def read_outputs(self, time: float):
+        self.execute(self.full, time)
+
+    def finish(self) -> None:
+        """End a run: terminate, unless it failed (then FMI 2.0 allows only a reset or a free)."""
+        if self.initialized and not self.failed:
+            try:
+                self.call("Terminate", 0.0)
+            except SimulationError:
+                pass  # the run has already succeeded or failed; it is marked failed, a reset follows
+        self.initialized = False
 
     def free(self):
         """Terminate and free the instance, and unload its library.
@@ -284,14 +365,153 @@ class _Instance:
         _ROUTER.release(self.log_key)
         if self.instantiated:
             try:
-                if self.initialized and not self.failed:
-                    self.fmu.fmi2Terminate(self.fmu.component)
-            except FMICallException:
-                pass  # the run has already succeeded or failed; freeing must go on
+                self.finish()
             finally:
                 self.fmu.fmi2FreeInstance(self.fmu.component)
                 self.instantiated = False
         self.fmu.freeLibrary()
+
+
+def _copy(target, i, source, j):
+    """One value from an output buffer to an input buffer (an entry of a planned macro step)."""
+    target[i] = source[j]
+
+
+@dataclass
+class _Reads:
+    """The outputs of one type that one instance gives: the connected ones first, then the rest
+    of the recorded ones, read into ``stage`` (a slice of the simulator's one stage buffer)."""
+
+    type: str
+    ports: list[Port]
+    vrs: ctypes.Array
+    n_connected: int
+    stage: ctypes.Array
+    offset: int  # in bytes, in the stage buffer
+    direct: tuple[ctypes.Array, int] | None = None  # the one input its lone connected output drives
+
+    @property
+    def n_all(self) -> int:
+        return len(self.ports)
+
+
+@dataclass
+class _Inputs:
+    """The connected inputs of one type of one instance: value references and values to set,
+    and the copies that fill the values from the sources' stages (none for a direct read)."""
+
+    type: str
+    vrs: ctypes.Array
+    values: ctypes.Array
+    copies: list[tuple[int, ctypes.Array, int]]
+
+    @property
+    def n(self) -> int:
+        return len(self.vrs)
+
+
+@dataclass
+class _Layout:
+    """Where every exchanged and recorded value lives, for the life of a simulator."""
+
+    reads: dict[str, list[_Reads]]
+    inputs: dict[str, list[_Inputs]]
+    stage: ctypes.Array  # bytes: the Reals, then the Integers, then the Booleans
+    record: np.dtype  # a stage buffer as a row: field "c<k>" is recorded column k
+
+
+def _layout(system: System, models: Mapping[str, ModelInfo], recorded: Sequence[tuple[str, Port]]) -> _Layout:
+    """Lay out the buffers of the connections and of the recorded variables."""
+    connected: dict[tuple[str, str], list[Port]] = {}
+    drives: dict[tuple[str, str], list[tuple[str, Port]]] = {}
+    for connection in system.connections:
+        source, _, output = connection.source.partition(".")
+        target, _, variable = connection.target.partition(".")
+        port = models[source].ports[output]
+        ports = connected.setdefault((source, port.type), [])
+        if port not in ports:
+            ports.append(port)
+        drives.setdefault((source, output), []).append((target, models[target].ports[variable]))
+    wanted: dict[tuple[str, str], list[Port]] = {}
+    for name, port in recorded:
+        wanted.setdefault((name, port.type), []).append(port)
+
+    reads: dict[str, list[_Reads]] = {}
+    offset = 0
+    for t in _TYPES:  # the Reals first: every 8-byte value is aligned
+        for name in system.names():
+            ports = list(connected.get((name, t), []))
+            ports += [p for p in wanted.get((name, t), []) if p not in ports]
+            if ports:
+                vrs = (fmi2ValueReference * len(ports))(*(p.value_reference for p in ports))
+                n_connected = len(connected.get((name, t), []))
+                reads.setdefault(name, []).append(_Reads(t, ports, vrs, n_connected, None, offset))
+                offset += len(ports) * ctypes.sizeof(_CTYPES[t])
+    size = max(8, -(-offset // 8) * 8)
+    stage = (ctypes.c_char * size)()
+    for entries in reads.values():
+        for entry in entries:
+            entry.stage = (_CTYPES[entry.type] * entry.n_all).from_buffer(stage, entry.offset)
+
+    inputs: dict[str, list[_Inputs]] = {}
+    by_target: dict[tuple[str, str], list] = {}
+    for connection in system.connections:
+        source, _, output = connection.source.partition(".")
+        target, _, variable = connection.target.partition(".")
+        port = models[target].ports[variable]
+        by_target.setdefault((target, port.type), []).append((port, source, models[source].ports[output]))
+    source_reads = {(name, entry.type): entry for name, entries in reads.items() for entry in entries}
+    for (target, t), entries in by_target.items():
+        vrs = (fmi2ValueReference * len(entries))(*(port.value_reference for port, _, _ in entries))
+        values = (_CTYPES[t] * len(entries))()
+        copies = []
+        for i, (_, source, output) in enumerate(entries):
+            entry = source_reads[source, output.type]
+            if entry.n_connected == 1 and len(drives[source, output.name]) == 1 and output.type == t:
+                entry.direct = (values, i)  # read straight into this input's value
+            else:
+                copies.append((i, entry.stage, entry.ports.index(output)))
+        inputs.setdefault(target, []).append(_Inputs(t, vrs, values, copies))
+
+    locations = {(name, port.name): (entry, entry.ports.index(port)) for name, entries in reads.items()
+                 for entry in entries for port in entry.ports}  # fmt: skip
+    fields = {"names": [], "formats": [], "offsets": [], "itemsize": size}
+    for k, (name, port) in enumerate(recorded):
+        entry, index = locations[name, port.name]
+        fields["names"].append(f"c{k}")
+        fields["formats"].append(_STAGED[port.type])
+        fields["offsets"].append(entry.offset + index * ctypes.sizeof(_CTYPES[port.type]))
+    return _Layout(reads, inputs, stage, np.dtype(fields))
+
+
+def _recorded(system: System, models: Mapping[str, ModelInfo], output: Sequence[str] | None):
+    """The recorded variables as ``(instance, port)``: every output by default, or ``output``."""
+    if output is None:
+        outputs = {
+            name: [p for p in models[name].ports.values() if p.causality == "output"] for name in models
+        }
+        return [(name, p) for name in system.names() for t in _TYPES for p in outputs[name] if p.type == t]
+    if isinstance(output, str):
+        raise ScenarioError(f"output = {output!r}: give a list of 'instance.variable' names")
+    recorded = []
+    for name in output:
+        instance, dot, variable = str(name).partition(".")
+        if instance not in models or not dot:
+            known = system.names()
+            raise ScenarioError(f"output {name!r}: expected 'instance.variable' with instance one of {known}")
+        port = models[instance].ports.get(variable)
+        if port is None:
+            model = models[instance].model_identifier
+            raise ScenarioError(f"output {name!r}: {model} ({instance}) has no variable {variable!r}")
+        if port.type not in CONNECTABLE:
+            kinds = ", ".join(CONNECTABLE)
+            raise ScenarioError(
+                f"output {name!r}: a {port.type} variable; the master records {kinds} variables"
+            )
+        if (instance, port) in recorded:
+            raise ScenarioError(f"output {name!r} is listed twice")
+        recorded.append((instance, port))
+    return recorded
 
 
 def resolve_fmus(system: System, build_dir: Path | None = None) -> dict[str, Path]:
@@ -313,13 +533,399 @@ def resolve_fmus(system: System, build_dir: Path | None = None) -> dict[str, Pat
     return paths
 
 
+class Simulator:
+    """A system's FMUs, loaded once, for many runs.
+
+    Parameters
+    ----------
+    system, experiment
+        What to run and how (validated at once; a run may take other parameters and another
+        experiment).
+    build_dir
+        Where built-in models are built (default ``build/fmus``, or ``$ROBOTRACK_BUILD_DIR``).
+    output
+        The recorded variables, ``"instance.variable"`` names in column order (fmpy's
+        ``output``); default: every output of every instance.
+
+    The constructor extracts the FMUs and loads their libraries; the first :meth:`run`
+    instantiates them, each later one resets them (``fmi2Reset``) and runs with the same
+    bits as fresh instances. :meth:`close` (or the ``with`` block) frees everything. One
+    simulator runs one run at a time: give each thread its own.
+
+    Examples
+    --------
+    >>> from orchestrator import Experiment, Simulator, default_system
+    >>> with Simulator(default_system(), Experiment(stop_time=1.5), output=["plant.position"]) as sim:
+    ...     finals = [sim.run({"servo.kd": kd})["plant.position"][-1] for kd in (0.96, 1.92)]
+    >>> [f"{x / 0.0254:.2f} in" for x in finals]
+    ['17.50 in', '17.50 in']
+    """
+
+    def __init__(
+        self,
+        system: System,
+        experiment: Experiment | None = None,
+        *,
+        build_dir: Path | None = None,
+        output: Sequence[str] | None = None,
+    ):
+        self.system = system
+        self.experiment = Experiment() if experiment is None else experiment
+        self._paths = resolve_fmus(system, build_dir)
+        self._models = {name: model_info(path) for name, path in self._paths.items()}
+        validate(system, self.experiment, self._models)
+        self._recorded = _recorded(system, self._models, output)
+        self._layout = _layout(system, self._models, self._recorded)
+        self._dtype = np.dtype(
+            [("time", np.float64)]
+            + [(f"{name}.{port.name}", _NUMPY[port.type]) for name, port in self._recorded]
+        )
+        self._units = {"time": "s"} | {f"{name}.{port.name}": port.unit for name, port in self._recorded}
+        self._lock = threading.Lock()
+        self._extracted: dict[Path, str] = {}
+        self._instances: dict[str, _Instance] = {}
+        self._closed = False
+        self._calls = (0, 0)  # FMI calls of a macro step in the last run: without and with recording
+        _ROUTER.register()
+        try:
+            for component in system.components:
+                path = self._paths[component.name]
+                if path not in self._extracted:
+                    self._extracted[path] = extract(
+                        str(path), unzipdir=tempfile.mkdtemp(prefix="robotrack_fmu_")
+                    )
+                self._instances[component.name] = self._load(component)
+        except BaseException:
+            self.close()
+            raise
+
+    def _load(self, component: Component) -> _Instance:
+        folder = self._extracted[self._paths[component.name]]
+        return _Instance(component, self._models[component.name], folder)
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """The columns of every result: ``time``, then the recorded variables."""
+        return self._dtype.names
+
+    def __enter__(self) -> Simulator:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Free the instances and their libraries, and delete the extracted FMUs."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            try:
+                for instance in self._instances.values():
+                    instance.free()
+            finally:
+                for folder in self._extracted.values():
+                    shutil.rmtree(folder, ignore_errors=True)
+
+    def run(
+        self,
+        parameters: Mapping[str, object] | None = None,
+        *,
+        experiment: Experiment | None = None,
+        progress: Callable[[int, int], None] | None = None,
+        csv: str | Path | None = None,
+    ) -> Result:
+        """Run once.
+
+        Parameters
+        ----------
+        parameters
+            ``{"instance.parameter": value}`` over the system's own (as
+            :meth:`System.with_parameters`); they hold for this run only.
+        experiment
+            This run's experiment (default: the simulator's).
+        progress
+            Called as ``progress(done_steps, total_steps)`` every 1000 macro steps.
+        csv
+            Write the rows to this CSV file as they are computed (``results.write_csv``'s
+            format), holding at most :data:`CSV_CHUNK_ROWS` in memory: for long runs. The file
+            appears when the run ends, under a temporary name until then. Default: the rows
+            stay in memory (``result.rows``).
+
+        Returns
+        -------
+        Result
+            The recorded rows (in ``rows``, or in the file ``csv``).
+
+        Raises
+        ------
+        ScenarioError
+            The parameters or the experiment are invalid (nothing has run).
+        SimulationError
+            An FMI call failed; ``error.result`` holds the rows recorded until then (with
+            ``csv``: written to the file, unless there are none).
+        """
+        return self._run(parameters, experiment, progress, csv, stacklevel=3)
+
+    def _run(self, parameters, experiment, progress, csv, stacklevel: int) -> Result:
+        if not self._lock.acquire(blocking=False):
+            raise RuntimeError(
+                "this Simulator is running already: one run at a time, one simulator per thread"
+            )
+        try:
+            if self._closed:
+                raise RuntimeError("this Simulator is closed")
+            experiment = self.experiment if experiment is None else experiment
+            system = self.system.with_parameters(parameters) if parameters else self.system
+            multiples = validate(system, experiment, self._models)
+            for message in step_warnings(system, experiment, self._models, multiples):
+                warnings.warn(message, StepSizeWarning, stacklevel=stacklevel)
+            if experiment.algorithm == "gauss-seidel":
+                order = (
+                    list(experiment.order) if experiment.order else gauss_seidel_order(system, self._models)
+                )
+            else:
+                order = system.names()
+            used = parameter_values(system, self._models)
+            rows = _Rows(self, experiment, order, used, csv)
+            try:
+                self._simulate(system, experiment, order, multiples, progress, rows)
+            except SimulationError as error:
+                error.result = rows.result(keep=True)
+                raise
+            except BaseException:
+                rows.result(keep=False)
+                raise
+            return rows.result(keep=True)
+        finally:
+            self._lock.release()
+
+    def _simulate(self, system, experiment, order, multiples, progress, rows) -> None:
+        start, h = float(experiment.start_time), float(experiment.step_size)
+        n, every = experiment.n_steps, experiment.output_every
+        instances = self._instances
+        _ROUTER.register()
+        try:
+            for component in system.components:
+                if instances[component.name].fatal:  # never called again: a new instance
+                    instances[component.name].free()
+                    instances[component.name] = self._load(component)
+            now = ctypes.c_double(start)
+            for component in system.components:
+                instance = instances[component.name]
+                instance.multiple = multiples[component.name]
+                instance.step = instance.multiple * h
+                instance.start(start, float(experiment.stop_time))
+                instance.call("EnterInitializationMode", start)
+                instance.set_parameters(component.parameters, start)
+                instance.plan(self._layout, now)
+            _initialize(system, instances, start)
+            for name in order:
+                instances[name].call("ExitInitializationMode", start)
+                instances[name].initialized = True
+            for name in system.names():
+                instances[name].read_outputs(start)
+            rows.record()
+
+            sequence = [instances[name] for name in order]
+            owner = {}  # the arguments of each planned call -> its instance
+            for instance in sequence:
+                for _, arguments in (*instance.pre, *instance.stepping, *instance.plain, *instance.full):
+                    owner[id(arguments)] = instance
+            plan = _planner(sequence, experiment.algorithm == "jacobi")
+            everyone = tuple(range(len(sequence)))
+            uniform = all(instance.multiple == 1 for instance in sequence)
+            plain, recording = plan(everyone, False), plan(everyone, True)
+            self._calls = tuple(sum(f is not _copy for f, _ in calls) for calls in (plain, recording))
+
+            def due(k: int, record: bool):  # multi-rate: who steps at macro step k, and how far
+                chosen = tuple(i for i, instance in enumerate(sequence) if k % instance.multiple == 0)
+                for i in chosen:
+                    instance = sequence[i]
+                    if instance.multiple > 1:  # a slow component's last step ends on the stop time
+                        fits = k + instance.multiple <= n
+                        instance.size.value = instance.step if fits else (n - k) * h
+                return plan(chosen, record)
+
+            def failed(status, function, arguments, k):
+                instance = owner[id(arguments)]
+                t = start + k * h
+                if function.__name__.startswith("fmi2Get"):
+                    t = t + instance.size.value
+                return instance.failure(status, function.__name__, t)
+
+            # The loop: segments of plain macro steps, each closed by a recorded one.
+            k = 0
+            while k < n:
+                end = min(n, (k // every + 1) * every)
+                if progress is not None:
+                    end = min(end, (k // 1000 + 1) * 1000)
+                recorded = end % every == 0
+                last = end - 1 if recorded else end
+                if uniform:
+                    for step in range(k, last):
+                        now.value = start + step * h
+                        for function, arguments in plain:
+                            if status := function(*arguments):
+                                raise failed(status, function, arguments, step)
+                else:
+                    for step in range(k, last):
+                        now.value = start + step * h
+                        for function, arguments in due(step, False):
+                            if status := function(*arguments):
+                                raise failed(status, function, arguments, step)
+                if recorded:
+                    k = end - 1
+                    now.value = start + k * h
+                    for function, arguments in recording if uniform else due(k, True):
+                        if status := function(*arguments):
+                            raise failed(status, function, arguments, k)
+                    rows.record()
+                if progress is not None and end % 1000 == 0:
+                    progress(end, n)
+                k = end
+        finally:
+            for instance in instances.values():
+                instance.finish()
+
+
+def _planner(sequence: Sequence[_Instance], jacobi: bool):
+    """``plan(due, record)``: the calls of a macro step in which the instances ``due`` (indices
+    into ``sequence``) step, recording or not; cached."""
+    cache = {}
+
+    def plan(due: tuple[int, ...], record: bool) -> list:
+        calls = cache.get((due, record))
+        if calls is None:
+            chosen = [sequence[i] for i in due]
+            others = [instance for instance in sequence if instance not in chosen]
+            calls = []
+            if jacobi:  # inputs from the outputs at t, then every step, then the outputs
+                for instance in chosen:
+                    calls += instance.pre
+                for instance in chosen:
+                    calls += instance.stepping
+                for instance in chosen + (others if record else []):
+                    calls += instance.full if record else instance.plain
+            else:  # each takes the newest outputs, steps, and passes its own on
+                for instance in chosen:
+                    calls += [
+                        *instance.pre,
+                        *instance.stepping,
+                        *(instance.full if record else instance.plain),
+                    ]
+                for instance in others if record else []:
+                    calls += instance.full  # held outputs, for the row
+            cache[due, record] = calls
+        return calls
+
+    return plan
+
+
+class _Rows:
+    """The rows of one run: a block of stage-buffer copies, in memory or flushed to a CSV file."""
+
+    def __init__(self, simulator: Simulator, experiment: Experiment, order, parameters, csv):
+        self.simulator = simulator
+        self.start, self.h, self.every = (
+            float(experiment.start_time),
+            float(experiment.step_size),
+            experiment.output_every,
+        )
+        self.order, self.algorithm, self.parameters = tuple(order), experiment.algorithm, parameters
+        total = experiment.n_steps // self.every + 1
+        self.writer = None if csv is None else _CsvWriter(Path(csv), simulator.columns)
+        self.block = np.zeros(
+            total if self.writer is None else min(total, CSV_CHUNK_ROWS), simulator._layout.record
+        )
+        self.count = self.flushed = 0
+        self.stage = ctypes.addressof(simulator._layout.stage)
+        self.size = self.block.dtype.itemsize
+        self.base = self.block.ctypes.data
+
+    def record(self) -> None:
+        """Copy the stage buffer (the values just read) into the next row."""
+        ctypes.memmove(self.base + self.count * self.size, self.stage, self.size)
+        self.count += 1
+        if self.writer is not None and self.count == len(self.block):
+            self.writer.write(self.rows())
+            self.flushed += self.count
+            self.count = 0
+
+    def rows(self) -> np.ndarray:
+        """The rows in the block as the result's structured array."""
+        count, first = self.count, self.flushed
+        rows = np.zeros(count, self.simulator._dtype)
+        rows["time"] = self.start + (np.arange(first, first + count) * self.every) * self.h
+        if first == 0 and count:
+            rows["time"][0] = self.start
+        for k, (name, port) in enumerate(self.simulator._recorded):
+            values = self.block[f"c{k}"][:count]
+            rows[f"{name}.{port.name}"] = values != 0 if port.type == "Boolean" else values
+        return rows
+
+    def result(self, keep: bool) -> Result:
+        """The run's Result; a CSV file is completed (``keep``, and rows were recorded) or removed."""
+        if self.writer is None:
+            rows, path, written = self.rows(), None, 0
+        else:
+            self.writer.write(self.rows())
+            written = self.flushed + self.count
+            path = self.writer.close(keep and written > 0)
+            rows = np.zeros(0, self.simulator._dtype)
+        return Result(rows, self.simulator._units, self.order, self.algorithm, self.parameters, path, written)
+
+
+class _CsvWriter:
+    """Rows appended to a temporary sibling of ``path`` as they come, renamed onto it at the end:
+    the layout of :func:`orchestrator.results.write_csv`, byte for byte."""
+
+    def __init__(self, path: Path, columns: Sequence[str]):
+        self.path = path
+        self.partial = atomic_path(path)
+        self.file = open(self.partial, "w", encoding="utf-8")  # noqa: SIM115 - closed by close()
+        self.file.write(",".join(f'"{name}"' for name in columns) + "\n")
+
+    def write(self, rows: np.ndarray) -> None:
+        if len(rows):
+            self.file.write("\n".join(_csv_lines(rows)) + "\n")
+
+    def close(self, keep: bool) -> Path | None:
+        self.file.close()
+        if keep:
+            self.partial.replace(self.path)
+            return self.path
+        self.partial.unlink(missing_ok=True)
+        return None
+
+
+def _csv_lines(rows: np.ndarray):
+    """CSV lines of a structured array: floats shortest-exact (``repr``), Booleans 0/1."""
+    columns = []
+    for name in rows.dtype.names:
+        values = rows[name]
+        if values.dtype == np.bool_:
+            columns.append(np.where(values, "1", "0").tolist())
+        elif np.issubdtype(values.dtype, np.floating):
+            columns.append(list(map(repr, values.tolist())))
+        else:
+            columns.append(list(map(str, values.tolist())))
+    return map(",".join, zip(*columns, strict=True))
+
+
 def simulate(
     system: System,
     experiment: Experiment | None = None,
     build_dir: Path | None = None,
     progress: Callable[[int, int], None] | None = None,
+    *,
+    output: Sequence[str] | None = None,
+    csv: str | Path | None = None,
 ) -> Result:
-    """Co-simulate ``system`` over ``experiment``.
+    """Co-simulate ``system`` over ``experiment``, once.
+
+    For many runs of one system, a :class:`Simulator` pays the fixed cost of a run (extracting,
+    loading and instantiating the FMUs) once.
 
     Parameters
     ----------
@@ -329,6 +935,10 @@ def simulate(
         Where built-in models are built (default ``build/fmus``, or ``$ROBOTRACK_BUILD_DIR``).
     progress
         Called as ``progress(done_steps, total_steps)`` every 1000 macro steps.
+    output
+        The recorded variables (``"instance.variable"``, in column order); default every output.
+    csv
+        Stream the rows to this CSV file instead of keeping them (see :meth:`Simulator.run`).
 
     Returns
     -------
@@ -349,91 +959,11 @@ def simulate(
     >>> f"{result['plant.position'][-1] / 0.0254:.2f} in"
     '17.50 in'
     """
-    experiment = Experiment() if experiment is None else experiment
-    paths = resolve_fmus(system, build_dir)
-    models = {name: model_info(path) for name, path in paths.items()}
-    multiples = validate(system, experiment, models)
-    for message in step_warnings(system, experiment, models, multiples):
-        warnings.warn(message, StepSizeWarning, stacklevel=2)
-    parameters = parameter_values(system, models)
-    if experiment.algorithm == "gauss-seidel":
-        order = list(experiment.order) if experiment.order else gauss_seidel_order(system, models)
-    else:
-        order = system.names()
-
-    start, h = float(experiment.start_time), float(experiment.step_size)
-    n_steps, every = experiment.n_steps, experiment.output_every
-    extracted = {}
-    instances: dict[str, _Instance] = {}
-    columns = []
-    rows = np.zeros(0)
-    n_rows = 0
-    _ROUTER.register()
+    simulator = Simulator(system, experiment, build_dir=build_dir, output=output)
     try:
-        for component in system.components:
-            path = paths[component.name]
-            if path not in extracted:
-                extracted[path] = extract(str(path), unzipdir=tempfile.mkdtemp(prefix="robotrack_fmu_"))
-            instances[component.name] = _Instance(
-                component, models[component.name], extracted[path], multiples[component.name], h
-            )
-        _connect(system, instances)
-        for component in system.components:
-            instance = instances[component.name]
-            instance.instantiate(start, float(experiment.stop_time))
-            instance.call("EnterInitializationMode", start)
-            instance.set_parameters(component.parameters, start)
-        _initialize(system, instances, start)
-        for name in order:
-            instances[name].call("ExitInitializationMode", start)
-            instances[name].initialized = True
-        for instance in instances.values():
-            instance.read_outputs(start)
-
-        columns = [(name, t, i, port) for name in system.names()
-                   for t in _TYPES for i, port in enumerate(instances[name].outputs[t])]  # fmt: skip
-        dtype = [("time", np.float64)] + [(f"{name}.{port.name}", _NUMPY[t]) for name, t, _, port in columns]
-        rows = np.zeros(n_steps // every + 1, dtype=dtype)
-        buffers = [(instances[name].out_values[t], i) for name, t, i, _ in columns]
-
-        def record(time):
-            nonlocal n_rows
-            rows[n_rows] = (time, *(buffer[i] for buffer, i in buffers))
-            n_rows += 1
-
-        record(start)
-        sequence = [instances[name] for name in order]
-        jacobi = experiment.algorithm == "jacobi"
-        for step in range(n_steps):
-            t = start + step * h
-            due = [instance for instance in sequence if step % instance.multiple == 0]
-            if jacobi:
-                for instance in due:
-                    instance.write_inputs(t)
-            for instance in due:
-                # a slow component's last step ends on the stop time, not beyond it
-                size = instance.step if step + instance.multiple <= n_steps else (n_steps - step) * h
-                if not jacobi:
-                    instance.write_inputs(t)
-                instance.call("DoStep", t, t, size, fmi2True)
-                if not jacobi:
-                    instance.read_outputs(t + size)
-            if jacobi:
-                for instance in due:
-                    instance.read_outputs(t + instance.step)
-            if (step + 1) % every == 0:
-                record(start + (step + 1) * h)
-            if progress is not None and (step + 1) % 1000 == 0:
-                progress(step + 1, n_steps)
-    except SimulationError as error:
-        error.result = _result(rows[:n_rows], columns, order, experiment, parameters)
-        raise
+        return simulator._run(None, None, progress, csv, stacklevel=3)
     finally:
-        for instance in instances.values():
-            instance.free()
-        for folder in extracted.values():
-            shutil.rmtree(folder, ignore_errors=True)
-    return _result(rows, columns, order, experiment, parameters)
+        simulator.close()
 
 
 def _initialize(system: System, instances: Mapping[str, _Instance], start: float) -> None:
@@ -474,11 +1004,6 @@ def _initialize(system: System, instances: Mapping[str, _Instance], start: float
             read.add(stuck)
 
 
-def _result(rows, columns, order, experiment, parameters) -> Result:
-    units = {"time": "s"} | {f"{name}.{port.name}": port.unit for name, _, _, port in columns}
-    return Result(rows, units, tuple(order), experiment.algorithm, parameters)
-
-
 def parameter_values(system: System, models: Mapping[str, ModelInfo]) -> dict[str, dict[str, object]]:
     """Each component's parameters as run: the scenario's values over the FMU's start values."""
     parse = {"Real": float, "Integer": int, "Boolean": lambda s: s in ("true", "1"), "String": str}
@@ -492,23 +1017,3 @@ def parameter_values(system: System, models: Mapping[str, ModelInfo]) -> dict[st
         }
         values[component.name] = start | dict(component.parameters)
     return values
-
-
-def _connect(system: System, instances: Mapping[str, _Instance]) -> None:
-    """Give each instance its input buffers, filled from its sources' output buffers."""
-    grouped: dict[str, dict[str, list]] = {}
-    for connection in system.connections:
-        source_name, _, source_var = connection.source.partition(".")
-        target_name, _, target_var = connection.target.partition(".")
-        source, target = instances[source_name], instances[target_name]
-        source_port = source.info.ports[source_var]
-        target_port = target.info.ports[target_var]
-        index = source.outputs[source_port.type].index(source_port)
-        grouped.setdefault(target_name, {}).setdefault(target_port.type, []).append(
-            (target_port.value_reference, source.out_values[source_port.type], index)
-        )
-    for name, by_type in grouped.items():
-        for t, entries in by_type.items():
-            vr = (fmi2ValueReference * len(entries))(*(e[0] for e in entries))
-            values = (_CTYPES[t] * len(entries))()
-            instances[name].inputs[t] = (vr, values, [(e[1], e[2]) for e in entries])
