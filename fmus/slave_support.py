@@ -188,7 +188,7 @@ class RobotrackSlave(Fmi2Slave):
         if self._initializing and not self._failure and not any(self.problems()):
             self.start()
 
-    # Plain loops, no comprehensions: the cheapest form in the Python versions we run in (3.11).
+    # Plain loops, no comprehensions and no zip(strict=...): the cheapest form in CPython 3.11.
     def get_real(self, vrs):
         if self._initializing:
             self._initial()
@@ -227,24 +227,30 @@ class RobotrackSlave(Fmi2Slave):
         for vr in vrs:
             if vr not in names:
                 return Fmi2Slave.set_real(self, vrs, values)  # pythonfmu's way, and its TypeError
-        for vr, value in zip(vrs, values, strict=False):  # as pythonfmu: extra values ignored
-            setattr(self, names[vr], value)
+        i = 0
+        for vr in vrs:  # pythonfmu's C++ passes as many values as value references
+            setattr(self, names[vr], values[i])
+            i += 1
 
     def set_integer(self, vrs, values):
         names = self._setters[Integer]
         for vr in vrs:
             if vr not in names:
                 return Fmi2Slave.set_integer(self, vrs, values)
-        for vr, value in zip(vrs, values, strict=False):  # as pythonfmu: extra values ignored
-            setattr(self, names[vr], value)
+        i = 0
+        for vr in vrs:  # pythonfmu's C++ passes as many values as value references
+            setattr(self, names[vr], values[i])
+            i += 1
 
     def set_boolean(self, vrs, values):
         names = self._setters[Boolean]
         for vr in vrs:
             if vr not in names:
                 return Fmi2Slave.set_boolean(self, vrs, values)
-        for vr, value in zip(vrs, values, strict=False):  # as pythonfmu: extra values ignored
-            setattr(self, names[vr], value)
+        i = 0
+        for vr in vrs:  # pythonfmu's C++ passes as many values as value references
+            setattr(self, names[vr], values[i])
+            i += 1
 
     def _get_fmu_state(self):
         # pythonfmu saves the registered variables only: add the internal state (lists copied).

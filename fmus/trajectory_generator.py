@@ -392,7 +392,12 @@ class TrajectoryGenerator(RobotrackSlave):
                 self.position = self.start_position + p  # exactly the sampled S-curve
             else:
                 decay = math.exp(-self.sample_time / tau)
-                self._filtered = [decay * self._filtered[i] + (1.0 - decay) * raw[i] for i in range(3)]
+                f, gain = self._filtered, 1.0 - decay  # y_k = a*y_{k-1} + (1 - a)*u_k, written out
+                self._filtered = [
+                    decay * f[0] + gain * raw[0],
+                    decay * f[1] + gain * raw[1],
+                    decay * f[2] + gain * raw[2],
+                ]
                 self.position = self.start_position + (self.distance + self._filtered[0])
         self.velocity, self.acceleration = self._filtered[1], self._filtered[2]
         if not self.done and t >= self.move_start - _TIME_TOLERANCE * self.sample_time:
