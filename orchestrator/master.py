@@ -112,6 +112,8 @@ _STAGED = {"Real": np.float64, "Integer": np.int32, "Boolean": np.int32}  # as F
 _TYPES = ("Real", "Integer", "Boolean")
 #: rows held in memory at a time by a run streamed to a CSV file
 CSV_CHUNK_ROWS = 4096
+#: C's memmove without ctypes.memmove's argument conversions (a third of its cost per call)
+_MEMMOVE = ctypes.PYFUNCTYPE(None)(ctypes.cast(ctypes.memmove, ctypes.c_void_p).value)
 
 
 @dataclass
@@ -754,6 +756,16 @@ class Simulator:
                     t = t + instance.size.value
                 return instance.failure(status, function.__name__, t)
 
+            if uniform and every == 1:  # every macro step recorded: one loop, nothing to decide
+                for step in range(n):
+                    now.value = start + step * h
+                    for function, arguments in recording:
+                        if status := function(*arguments):
+                            raise failed(status, function, arguments, step)
+                    rows.record()
+                    if progress is not None and (step + 1) % 1000 == 0:
+                        progress(step + 1, n)
+                return
             # The loop: segments of plain macro steps, each closed by a recorded one.
             k = 0
             while k < n:
@@ -839,18 +851,20 @@ class _Rows:
             total if self.writer is None else min(total, CSV_CHUNK_ROWS), simulator._layout.record
         )
         self.count = self.flushed = 0
-        self.stage = ctypes.addressof(simulator._layout.stage)
-        self.size = self.block.dtype.itemsize
-        self.base = self.block.ctypes.data
+        self.stage = ctypes.c_void_p(ctypes.addressof(simulator._layout.stage))
+        self.size = ctypes.c_size_t(self.block.dtype.itemsize)
+        self.row = ctypes.c_void_p(self.block.ctypes.data)  # where the next row goes
 
     def record(self) -> None:
         """Copy the stage buffer (the values just read) into the next row."""
-        ctypes.memmove(self.base + self.count * self.size, self.stage, self.size)
+        _MEMMOVE(self.row, self.stage, self.size)
+        self.row.value += self.size.value
         self.count += 1
-        if self.writer is not None and self.count == len(self.block):
+        if self.count == len(self.block) and self.writer is not None:
             self.writer.write(self.rows())
             self.flushed += self.count
             self.count = 0
+            self.row.value = self.block.ctypes.data
 
     def rows(self) -> np.ndarray:
         """The rows in the block as the result's structured array."""
