@@ -1,33 +1,46 @@
-"""Cost of one master step of ``orchestrator.master.simulate``, beside its two baselines.
+"""What a co-simulation costs with robotrack's master, beside a C++ engine, libcosim and the floors.
 
-In one run, at h = 1 ms over ``--stop-time`` of simulated time:
+In one run, pinned to one CPU (``--cpu``; child processes inherit it), at h = 1 ms:
 
-- **robot track**: ``simulate(default_system(), ...)``, the three FMUs, Gauss-Seidel with the
-  results recorded every step and every 10 steps, and Jacobi recording every step;
-- **trivial ring**: the bare FMI call floor, three ``TrivialSlave`` FMUs
-  (``benchmarks/trivial_slave.py``) connected ``a.y -> b.u -> ... -> a.u`` and run by the same
-  ``simulate`` with the same settings: three doSteps and their inputs and outputs per master step,
-  no physics;
-- **direct physics**: the same sampled-data loop with the slaves' physics functions called in
-  plain Python, no FMI (``common.closed_loop``: ``servo_sample`` and the torque, then
-  ``step_rigid_track``, then ``scurve_state`` and the smoother recursion). It is checked to give
-  the master's ``plant.theta`` (rtol 1e-12).
+1. **Cost of a master step**, rounds interleaved after one warm-up round:
 
-A master step's cost excludes the fixed cost of a ``simulate`` call (the build check, FMU
-extraction, instantiation, initialisation, freeing): each repeat times a run of N steps and a
-run of N0 = 10 steps, and the cost per step is ``(W(N) - median W(N0)) / (N - N0)``. The FMI
-calls per master step are counted in separate, untimed runs. The real-time factor is simulated
-time over wall time: ``h / (cost per step)`` for the loop, ``stop_time / W(N)`` for a whole
-``simulate`` call. Figures are medians over ``--repeat`` repeats, with the range; the cases
-run interleaved, one round after another, after one warm-up round. The ratios are given of
-the medians and of the minima.
+   - **robot track**: the default system (three FMUs) with a reused
+     :class:`orchestrator.Simulator`, Gauss-Seidel recording every output every step and every
+     100 steps, and Jacobi every step. A step's cost excludes the fixed cost of a run: each
+     round times a run of N steps and one of N0 = 10, and the cost per step is
+     ``(W(N) - median W(N0)) / (N - N0)``;
+   - **trivial ring**: three ``TrivialSlave`` FMUs (``benchmarks/trivial_slave.py``, which copy
+     their input to their output) in a ring, run the same way: the floor of three pythonfmu
+     doSteps with their inputs and outputs, no physics;
+   - **Ecos** and **libcosim**: the C++ engine Ecos (``ecospy``) and libcosim (``libcosimpy``)
+     stepping the same three FMUs from the SSP that ``robotrack export ssp`` writes, each in a
+     child process per round (``benchmarks/child.py``), initialisation excluded, nothing
+     recorded; skipped with a note where they are not installed. Ecos needs the tbb wheel's
+     ``libtbb.so.12``: the children get ``<sys.prefix>/lib`` on ``LD_LIBRARY_PATH``;
+   - **direct physics**: the slaves' physics functions in a plain Python loop, no FMI
+     (``common.closed_loop``), checked to give the master's ``plant.theta``.
 
-Run: ``python benchmarks/bench_master.py [--repeat N] [--stop-time S]``.
+2. **Fixed cost of a run**, from the same rounds: one-shot ``simulate()`` (extract, load,
+   instantiate, initialise, free), a ``Simulator``'s first run (its construction included) and
+   a repeated ``Simulator.run`` (reset, initialise); and a whole 2 s run of each.
+3. **Memory**: the growth of the resident set over ``--runs`` runs of 10 ms with one
+   ``Simulator``, and over ``--runs-oneshot`` one-shot ``simulate()`` calls, each in a child.
+4. **A long run**: ``--long-run`` seconds (default one hour: 3.6 M steps), every output
+   recorded every step, streamed to a CSV file in a temporary folder, in a child: wall time,
+   peak resident set, file size. ``--long-run 0`` skips it.
+
+Figures are medians over ``--repeat`` rounds with the range (min-max); ratios are of the
+medians, and of the minima (which other load on a shared machine moves less). On the commit
+before the Simulator existed, the script measures ``simulate()`` for every case (printed as such).
+
+Run: ``python benchmarks/bench_master.py [--repeat N] [--stop-time S] [--cpu K] [--long-run S]``.
 """
 
 from __future__ import annotations
 
+import json
 import os
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -35,14 +48,23 @@ from time import perf_counter
 
 import common
 
-from orchestrator import master
-from orchestrator.master import simulate
-from orchestrator.system import Component, Connection, Experiment, System, default_system
+from orchestrator import Experiment, default_system, simulate
+from orchestrator.export import write_ssp
+from orchestrator.system import Component, Connection, System
 
-SHORT_STEPS = 10  # N0: the short run that carries the fixed cost of a simulate() call
-ALGORITHM_LABEL = {"gauss-seidel": "Gauss-Seidel", "jacobi": "Jacobi"}
-#: (algorithm, record every n steps) for both the robot track and the trivial ring
-SETTINGS = (("gauss-seidel", 1), ("gauss-seidel", 10), ("jacobi", 1))
+try:
+    from orchestrator import Simulator
+except ImportError:  # the commit before it: every case through simulate()
+    Simulator = None
+
+HERE = Path(__file__).resolve().parent
+SHORT_STEPS = 10  # N0: the short run that carries the fixed cost of a run
+#: (label, algorithm, record every n steps)
+SETTINGS = (
+    ("Gauss-Seidel, output every step", "gauss-seidel", 1),
+    ("Gauss-Seidel, output every 100 steps", "gauss-seidel", 100),
+    ("Jacobi, output every step", "jacobi", 1),
+)
 
 
 def trivial_ring(fmu: Path) -> System:
@@ -57,7 +79,7 @@ def trivial_ring(fmu: Path) -> System:
     )
 
 
-def experiment(n_steps: int, algorithm: str, every: int) -> Experiment:
+def experiment(n_steps: int, algorithm: str = "gauss-seidel", every: int = 1) -> Experiment:
     h = common.STEP
     return Experiment(
         stop_time=n_steps * h,
@@ -67,131 +89,231 @@ def experiment(n_steps: int, algorithm: str, every: int) -> Experiment:
     )
 
 
-def count_calls(system: System, settings: Experiment, build_dir: Path) -> int:
-    """Run ``simulate`` once with every FMI call of the master counted (not timed)."""
-    original = master._Instance.call
-    count = 0
+class Runner:
+    """Runs one system with one setting: a reused Simulator, or simulate() when there is none."""
 
-    def counting(self, name, time, *args):
-        nonlocal count
-        count += 1
-        return original(self, name, time, *args)
+    def __init__(self, system: System, algorithm: str, every: int, build_dir: Path):
+        self.system, self.algorithm, self.every, self.build_dir = system, algorithm, every, build_dir
+        self.simulator = None if Simulator is None else Simulator(system, build_dir=build_dir)
 
-    master._Instance.call = counting
-    try:
-        simulate(system, settings, build_dir=build_dir)
-    finally:
-        master._Instance.call = original
-    return count
+    def __call__(self, n_steps: int):
+        settings = experiment(n_steps, self.algorithm, self.every)
+        if self.simulator is None:
+            return simulate(self.system, settings, build_dir=self.build_dir)
+        return self.simulator.run(experiment=settings)
 
 
-def label(kind: str, algorithm: str, every: int) -> str:
-    recorded = "every step" if every == 1 else f"every {every} steps"
-    return f"{kind}, {ALGORITHM_LABEL[algorithm]}, output {recorded}"
+def child(*args: str) -> dict:
+    """Run ``benchmarks/child.py`` with ``args``; its one JSON line."""
+    lib = str(Path(sys.prefix) / "lib")  # Ecos: the tbb wheel's libtbb.so.12
+    env = dict(
+        os.environ, LD_LIBRARY_PATH=os.pathsep.join(filter(None, [lib, os.environ.get("LD_LIBRARY_PATH")]))
+    )
+    done = subprocess.run(
+        [sys.executable, str(HERE / "child.py"), *args], capture_output=True, text=True, env=env, timeout=7200
+    )
+    lines = [line for line in done.stdout.splitlines() if line.startswith("{")]
+    if not lines:
+        return {"error": f"no result (exit {done.returncode}): {done.stderr.strip()[-300:]}"}
+    return json.loads(lines[-1])
+
+
+def pin(cpu: int | None) -> str:
+    """Pin this process (and so its children) to one CPU; say which."""
+    if not hasattr(os, "sched_setaffinity"):
+        return "not pinned (no sched_setaffinity on this platform)"
+    usable = sorted(os.sched_getaffinity(0))
+    cpu = usable[-1] if cpu is None else cpu
+    os.sched_setaffinity(0, {cpu})
+    return f"pinned to CPU {cpu} (of {usable}), children too"
 
 
 def main() -> int:
     parser = common.argument_parser(__doc__.splitlines()[0], repeat=15, stop_time=2.0)
+    parser.add_argument(
+        "--cpu", type=int, default=None, help="the CPU to pin to (default: the last usable one)"
+    )
+    parser.add_argument("--runs", type=int, default=1000, help="Simulator runs for the memory growth (1000)")
+    parser.add_argument(
+        "--runs-oneshot", type=int, default=200, help="simulate() calls for its memory growth (200)"
+    )
+    parser.add_argument(
+        "--long-run", type=float, default=3600.0, help="the long run's simulated time [s], 0: none"
+    )
     args = parser.parse_args()
     n = common.steps_of(parser, args, minimum=10 * SHORT_STEPS)
     h = common.STEP
-    print("bench_master: cost of one master step of orchestrator.master.simulate")
+    pinned = pin(args.cpu)
+    print("bench_master: one co-simulation step and run with robotrack's master, beside Ecos and libcosim")
     print("\n".join(common.environment()))
+    print(f"affinity:  {pinned}")
+    mode = "simulate() (no Simulator in this commit)" if Simulator is None else "a reused Simulator"
+    print(f"master:    the robot track and the trivial ring through {mode}")
 
     parameters = common.slave_parameters(default_system())
     with tempfile.TemporaryDirectory(prefix="robotrack_bench_") as tmp:
-        build_dir = Path(tmp) / "fmus"
+        tmp = Path(tmp)
+        build_dir = tmp / "fmus"
+        os.environ["ROBOTRACK_BUILD_DIR"] = str(build_dir)  # the children build nothing: they find them
         paths = common.build(build_dir)
-        print(f"FMUs:      built into {build_dir} with orchestrator.build")
+        ssp = write_ssp(default_system(), experiment(n), tmp / "track.ssp", step_size=h, build_dir=build_dir)
+        print(
+            f"FMUs:      built into {build_dir} with orchestrator.build; SSP {ssp.name} for Ecos and libcosim"
+        )
         systems = {"robot track": default_system(), "trivial ring": trivial_ring(paths[common.TRIVIAL_MODEL])}
-        cases = [(kind, algorithm, every) for kind in systems for algorithm, every in SETTINGS]
-
-        calls = {}
-        for case in cases:
-            kind, algorithm, every = case
-            long, short = (
-                count_calls(systems[kind], experiment(steps, algorithm, every), build_dir)
-                for steps in (n, SHORT_STEPS)
-            )
-            calls[case] = (long - short) / (n - SHORT_STEPS)
+        cases = [(kind, label) for kind in systems for label, _, _ in SETTINGS]
+        runners = {(kind, label): Runner(systems[kind], algorithm, every, build_dir)
+                   for kind in systems for label, algorithm, every in SETTINGS}  # fmt: skip
+        robot = default_system()
 
         def one_round() -> dict:
             sample = {}
             for case in cases:
-                kind, algorithm, every = case
                 walls = []
                 for steps in (SHORT_STEPS, n):
                     start = perf_counter()
-                    result = simulate(systems[kind], experiment(steps, algorithm, every), build_dir=build_dir)
+                    result = runners[case](steps)
                     walls.append(perf_counter() - start)
                 sample[case] = tuple(walls)
-                if case == ("robot track", "gauss-seidel", 1):
+                if case == ("robot track", SETTINGS[0][0]):
                     sample["result"] = result
+            for steps in (SHORT_STEPS, n):  # one-shot simulate(): extract, load, instantiate, free
+                start = perf_counter()
+                simulate(robot, experiment(steps), build_dir=build_dir)
+                sample["simulate", steps] = perf_counter() - start
+            if Simulator is not None:  # a Simulator's first run, its construction included
+                start = perf_counter()
+                with Simulator(robot, experiment(SHORT_STEPS), build_dir=build_dir) as first:
+                    first.run()
+                sample["first"] = perf_counter() - start
             start = perf_counter()
             common.closed_loop(parameters, n)
             sample["direct"] = perf_counter() - start
+            for tool in ("ecos", "libcosim"):
+                sample[tool] = child(tool, str(ssp), str(n))
             return sample
 
-        one_round()  # warm-up: first loads of the FMUs' libraries and slave modules, caches
+        one_round()  # warm-up: first loads of the libraries and slave modules, caches
         samples = [one_round() for _ in range(args.repeat)]
 
-    # The fixed cost is a constant: take it from the median short run, so that each long run
-    # gives one sample of the cost per step and its spread is the long runs' own.
-    short = {case: common.Stat.of([s[case][0] for s in samples]) for case in cases}
-    per_step = {
-        case: common.Stat.of([(s[case][1] - short[case].median) / (n - SHORT_STEPS) for s in samples])
-        for case in cases
-    }
-    whole = {case: common.Stat.of([s[case][1] for s in samples]) for case in cases}
-    fixed = {case: short[case].median - SHORT_STEPS * per_step[case].median for case in cases}
-    direct = common.Stat.of([s["direct"] / n for s in samples])
-    recorded = common.closed_loop(parameters, n, record=True)
-    difference, verdict = common.agreement(samples[-1]["result"]["plant.theta"][1:], recorded["theta"])
+        short = {case: common.Stat.of([s[case][0] for s in samples]) for case in cases}
+        per_step = {
+            case: common.Stat.of([(s[case][1] - short[case].median) / (n - SHORT_STEPS) for s in samples])
+            for case in cases
+        }
+        whole = {case: common.Stat.of([s[case][1] for s in samples]) for case in cases}
+        direct = common.Stat.of([s["direct"] / n for s in samples])
+        tools = {}
+        for tool in ("ecos", "libcosim"):
+            errors = [s[tool]["error"] for s in samples if "error" in s[tool]]
+            tools[tool] = errors[0] if errors else common.Stat.of([s[tool]["per_step"] for s in samples])
+        recorded = common.closed_loop(parameters, n, record=True)
+        difference, verdict = common.agreement(samples[-1]["result"]["plant.theta"][1:], recorded["theta"])
 
-    print(
-        f"run:       {n} master steps of h = {h * 1e3:g} ms ({n * h:g} s simulated) against "
-        f"{SHORT_STEPS} steps, {args.repeat} timed repeats after one warm-up round"
-    )
-    print()
-    print("cost per master step: median (min-max) over the repeats; real-time factor = simulated / wall time")
-    print(
-        f"{'case':<52}{'FMI calls':>10}  {'µs per step':<24}{'µs per call':>12}"
-        f"{'RT factor, loop':>17}{'RT factor, run':>16}"
-    )
-    for case in cases:
-        cost = per_step[case]
         print(
-            f"{label(*case):<52}{calls[case]:>10g}  {cost.us():<24}{cost.median / calls[case] * 1e6:>12.2f}"
-            f"{h / cost.median:>17.1f}{n * h / whole[case].median:>16.1f}"
+            f"run:       {n} master steps of h = {h * 1e3:g} ms ({n * h:g} s simulated) against "
+            f"{SHORT_STEPS}, {args.repeat} rounds after one warm-up round"
         )
-    print(
-        f"{'direct physics, Python loop, no FMI':<52}{0:>10}  {direct.us():<24}{'-':>12}"
-        f"{h / direct.median:>17.1f}{h / direct.median:>16.1f}"
-    )
-    print(
-        "  RT factor, loop: h / (µs per step); RT factor, run: stop time / wall time of a whole simulate()\n"
-        "  call, its fixed cost included (the direct loop has none)"
-    )
-    print()
-    print("ratios (robot-track master step over the baseline with the same settings),")
-    print("of the medians and, less sensitive to other load on the machine, of the minima")
-    print(f"{'settings':<40}{'master / direct physics':>26}{'master / trivial floor':>26}")
-    for algorithm, every in SETTINGS:
-        robot = per_step["robot track", algorithm, every]
-        floor = per_step["trivial ring", algorithm, every]
-        settings = label("", algorithm, every).removeprefix(", ")
+        print()
+        print("1. cost per master step: median (min-max) over the rounds, µs; RT factor = h / cost")
+        print(f"{'case':<58}{'µs per step':<26}{'RT factor':>10}")
+        rows = [(f"{kind}, {label}", per_step[kind, label]) for kind, label in cases]
+        names = {"ecos": "Ecos (C++ engine, ecospy), nothing recorded", "libcosim": "libcosim (libcosimpy)"}
+        for tool, label in names.items():
+            rows.append((label, tools[tool]))
+        rows.append(("direct physics, Python loop, no FMI", direct))
+        for label, stat in rows:
+            if isinstance(stat, str):
+                print(f"{label:<58}not measured: {stat}")
+            else:
+                print(f"{label:<58}{stat.us():<26}{h / stat.median:>10.1f}")
+        print()
+        print("   ratios of the robot-track master step (median; of the minima in brackets)")
+
+        def ratio(a: common.Stat, b, invert=False) -> str:
+            if isinstance(b, str):
+                return "n/a"
+            x, y = (b, a) if invert else (a, b)
+            return f"{x.median / y.median:6.2f} (min {x.low / y.low:5.2f})"
+
         print(
-            f"{settings:<40}{robot.median / direct.median:>14.1f} (min {robot.low / direct.low:4.1f})"
-            f"{robot.median / floor.median:>15.2f} (min {robot.low / floor.low:4.2f})"
+            f"   {'settings':<40}{'master/Ecos':>20}{'libcosim/master':>22}"
+            f"{'master/direct':>20}{'master/trivial':>20}"
         )
-    print()
-    print("fixed cost of one simulate() call (build check, extract, instantiate, initialise, free):")
-    for case in cases:
-        print(f"  {label(*case):<52}{fixed[case] * 1e3:>8.1f} ms")
-    print(
-        f"check: direct loop vs master (Gauss-Seidel) plant.theta over {n} steps: "
-        f"max |difference| = {difference:.3g} rad, {verdict}"
-    )
+        for label, _, _ in SETTINGS:
+            robot_step = per_step["robot track", label]
+            print(
+                f"   {label:<40}{ratio(robot_step, tools['ecos']):>20}"
+                f"{ratio(robot_step, tools['libcosim'], invert=True):>22}{ratio(robot_step, direct):>20}"
+                f"{ratio(robot_step, per_step['trivial ring', label]):>20}"
+            )
+
+        print()
+        print(
+            "2. fixed cost of a run (wall time of a 10-step run minus 10 steps) and a whole run, robot track"
+        )
+        gs = per_step["robot track", SETTINGS[0][0]].median
+        oneshot_short = common.Stat.of([s["simulate", SHORT_STEPS] for s in samples])
+        oneshot_whole = common.Stat.of([s["simulate", n] for s in samples])
+        print(
+            f"   {'one-shot simulate(), fixed cost':<43}"
+            f"{(oneshot_short.median - SHORT_STEPS * gs) * 1e3:8.2f} ms"
+        )
+        if Simulator is not None:
+            first = common.Stat.of([s["first"] for s in samples])
+            print(
+                f"   {'Simulator, first run (construction + run)':<43}"
+                f"{(first.median - SHORT_STEPS * gs) * 1e3:8.2f} ms"
+            )
+        repeated = short["robot track", SETTINGS[0][0]]
+        label = "Simulator.run, repeated" if Simulator is not None else "simulate() again"
+        print(f"   {label + ', fixed cost':<43}{(repeated.median - SHORT_STEPS * gs) * 1e3:8.2f} ms")
+        print(f"   a whole {n * h:g} s run, one-shot simulate()      {oneshot_whole.median * 1e3:8.1f} ms "
+              f"(min {oneshot_whole.low * 1e3:.1f})")  # fmt: skip
+        again = whole["robot track", SETTINGS[0][0]]
+        print(
+            f"   a whole {n * h:g} s run, {label:<27}{again.median * 1e3:8.1f} ms (min {again.low * 1e3:.1f})"
+        )
+        print("   (output every step; the 100-step setting's whole run: "
+              f"{whole['robot track', SETTINGS[1][0]].median * 1e3:.1f} ms)")  # fmt: skip
+
+        print()
+        print("3. memory: growth of the resident set over many 10 ms runs in one process (a child each)")
+        for kind, runs in (("simulator", args.runs), ("simulate", args.runs_oneshot)):
+            if kind == "simulator" and Simulator is None:
+                print("   reused Simulator: none in this commit")
+                continue
+            got = child("memory", kind, str(runs))
+            label = "reused Simulator.run" if kind == "simulator" else "one-shot simulate()"
+            if "error" in got:
+                print(f"   {label}: not measured: {got['error']}")
+            else:
+                print(
+                    f"   {label:<24}{runs:>6} runs: {got['growth'] / 1e6:7.2f} MB, "
+                    f"{got['growth'] / runs / 1e3:7.2f} kB per run ({got['per_run'] * 1e3:.2f} ms per run)"
+                )
+
+        if args.long_run > 0:
+            print()
+            steps = round(args.long_run / h)
+            print(
+                f"4. a long run: {args.long_run:g} s simulated ({steps} steps), "
+                "every output every step, to CSV"
+            )
+            got = child("long", repr(args.long_run), str(tmp / "long.csv"))
+            if "error" in got:
+                print(f"   not measured: {got['error']}")
+            else:
+                print(
+                    f"   {got['how']}: wall {got['wall']:.1f} s "
+                    f"({got['wall'] / steps * 1e6:.2f} µs per step, CSV included), "
+                    f"peak RSS {got['peak_rss'] / 1e6:.0f} MB, CSV {got['csv_bytes'] / 1e6:.0f} MB"
+                )
+        print()
+        print(
+            f"check: direct loop vs master (Gauss-Seidel) plant.theta over {n} steps: "
+            f"max |difference| = {difference:.3g} rad, {verdict}"
+        )
     return 0 if verdict.startswith("agrees") else 1
 
 

@@ -5,6 +5,10 @@ The same N points (the paper's 17.5 in move, the smoother's tau from 0 to 0.1 s,
 
 - **plain loop**: ``simulate`` + ``result_metrics`` for each point, one after the other, in this
   process: the floor, with no sweep machinery at all;
+- **one Simulator**: the same with one ``orchestrator.Simulator`` reused for every point
+  (``run({"trajectory.smoother_time_constant": tau})``): what a sweep worker that keeps its
+  FMUs loaded would pay per point, and the projected wall time of a 10,000-point sweep on two
+  such workers (one per core, no Dask overhead counted);
 - **sweep, no Dask**: ``orchestrator.sweep.run_points`` with ``workers = 0``: the same points
   through the sweep's own machinery (validation, the in-process replay of the command for the
   unshaped motion time, the metrics at two tolerances, the table written line by line), in this
@@ -46,11 +50,11 @@ import numpy as np
 
 from orchestrator import sweep
 from orchestrator.build import ensure_built
-from orchestrator.master import simulate
+from orchestrator.master import Simulator, simulate
 from orchestrator.metrics import result_metrics
 from orchestrator.system import Experiment, default_system
 
-CASES = ("plain loop", "sweep, no Dask", "Dask, 1 worker", "Dask, 2 workers")
+CASES = ("plain loop", "one Simulator", "sweep, no Dask", "Dask, 1 worker", "Dask, 2 workers")
 WARM_UP_POINTS = 2  # per cluster: the workers' imports, before the timed points
 
 
@@ -67,6 +71,16 @@ def plain_loop(taus, stop_time: float, build_dir: Path) -> tuple[float, list]:
         system = default_system(smoother_time_constant=tau)
         m = result_metrics(simulate(system, Experiment(stop_time=stop_time), build_dir=build_dir))
         metrics.append((m.motion_time, m.residual_vibration))
+    return time.perf_counter() - started, metrics
+
+
+def simulator_loop(taus, stop_time: float, build_dir: Path) -> tuple[float, list]:
+    started = time.perf_counter()
+    metrics = []
+    with Simulator(default_system(), Experiment(stop_time=stop_time), build_dir=build_dir) as simulator:
+        for tau in taus:
+            m = result_metrics(simulator.run({"trajectory.smoother_time_constant": tau}))
+            metrics.append((m.motion_time, m.residual_vibration))
     return time.perf_counter() - started, metrics
 
 
@@ -141,6 +155,9 @@ def main() -> int:
         elapsed, results["plain loop"] = plain_loop(taus, args.stop_time, build_dir)
         if timed:
             times["plain loop"].append(elapsed)
+        elapsed, results["one Simulator"] = simulator_loop(taus, args.stop_time, build_dir)
+        if timed:
+            times["one Simulator"].append(elapsed)
         elapsed, results["sweep, no Dask"] = sweep_run(points, columns, folder, 0)
         if timed:
             times["sweep, no Dask"].append(elapsed)
@@ -167,6 +184,8 @@ def main() -> int:
         rate = [n / t for t in times[case]]
         print(f"{case:18s} {stat(rate):>22s} {stat(per_point(case)):>24s} "
               f"{stat(per_point(case, 'plain loop')):>24s}")  # fmt: skip
+    ten_thousand = [t / n * 10_000 / 2 for t in times["one Simulator"]]
+    print(f"\n10,000 points on two processes with one Simulator each (projected): {stat(ten_thousand)} s")
     dask_itself = stat(per_point("Dask, 1 worker", "sweep, no Dask"))
     print(f"\nDask itself, ms per point (1 worker against the sweep without Dask): {dask_itself}")
     speedup = [one / two for one, two in zip(times["Dask, 1 worker"], times["Dask, 2 workers"], strict=True)]
@@ -181,7 +200,10 @@ def main() -> int:
     reference = results["plain loop"]
     print("\ncheck: every case gives the plain loop's metrics, point by point (exact)")
     metric_columns = [c for c in columns if c in sweep.metric_columns(())]
-    for case in CASES[1:]:
+    same = results["one Simulator"] == reference
+    status |= not same
+    print(f"  {'one Simulator':18s} {'agrees' if same else 'DIFFERS'}")
+    for case in CASES[2:]:
         rows = results[case]
         got = [(r["motion_time"], r["residual_vibration"]) for r in rows]
         same = got == reference and [[r[c] for c in metric_columns] for r in rows] == [
