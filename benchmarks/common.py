@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+import orchestrator
 from fmus.servo_chain import ServoChain, servo_sample
 from fmus.track_plant import TrackPlant, step_rigid_track
 from fmus.trajectory_generator import TrajectoryGenerator, scurve_durations, scurve_state
@@ -42,6 +43,8 @@ from orchestrator import __version__ as robotrack_version
 from orchestrator.build import build_fmu, ensure_built
 from orchestrator.system import System
 
+#: the orchestrator package measured (the installed one, or another tree on PYTHONPATH)
+PACKAGE = Path(orchestrator.__file__).resolve().parent
 #: communication step of every benchmark [s]: the servo's and the trajectory's sample time
 STEP = 1e-3
 #: the robot track's FMUs, in the master's Gauss-Seidel order
@@ -110,7 +113,7 @@ def environment() -> list[str]:
     try:
         commit = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"],
-            cwd=Path(__file__).parent,
+            cwd=PACKAGE,
             capture_output=True,
             text=True,
             check=True,
@@ -125,7 +128,7 @@ def environment() -> list[str]:
         f"python:    {platform.python_implementation()} {sys.version.split()[0]} ({sys.executable})",
         f"platform:  {platform.platform()}",
         f"cpu:       {cpu}, {os.cpu_count()} logical CPUs ({usable} usable), load average {load}",
-        f"libraries: {versions}, robotrack {robotrack_version} (git {commit})",
+        f"libraries: {versions}, robotrack {robotrack_version} (git {commit}, {PACKAGE})",
         "clock:     time.perf_counter, resolution "
         f"{time.get_clock_info('perf_counter').resolution:g} s; garbage collector on",
     ]

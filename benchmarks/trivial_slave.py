@@ -7,7 +7,10 @@ One Real input ``u`` and one Real output ``y``; each step copies the input to th
 ``y`` changes only in ``doStep`` (setting ``u`` does not change ``y`` at the same instant), so
 the output has no direct dependency on the input and three of these connected in a ring are not
 an algebraic loop. The benchmarks time it beside the robot track's FMUs: whatever it costs per
-step is what an FMI call through fmpy and pythonfmu costs before any physics.
+step is what an FMI call through fmpy and pythonfmu costs before any physics. Its get and set
+read and write the one attribute directly, as the robot track's slaves do
+(``fmus.slave_support``), so that the floor is pythonfmu's own cost, not its Python-side
+variable lookup.
 
 Units: dimensionless ("1"). Runtime: standard library only, like the slaves of ``fmus/``.
 """
@@ -40,3 +43,12 @@ class TrivialSlave(Fmi2Slave):
     def do_step(self, current_time, step_size):
         self.y = self.u
         return True
+
+    def get_real(self, vrs):
+        return [self.u if vr == 0 else self.y for vr in vrs]
+
+    def set_real(self, vrs, values):
+        for vr, value in zip(vrs, values, strict=True):
+            if vr != 0:
+                raise TypeError(f"Variable with valueReference={vr} is not an input")
+            self.u = value
