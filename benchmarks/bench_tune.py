@@ -85,13 +85,15 @@ def main() -> None:
         server.wait(timeout=30)
     ms = [1e3 * x for x in latencies]
     print(
-        f"bench_tune: {args.changes} changes of the smoother's time constant on the paper's move (rigid plant)"
+        f"bench_tune: {args.changes} changes of the smoother's time constant "
+        "on the paper's move (rigid plant)"
     )
     print(f"  change -> new metric on the page: median {statistics.median(ms):.0f} ms "
           f"(min {min(ms):.0f}, max {max(ms):.0f})")  # fmt: skip
     if server_times:
         print(
-            f"  of which the run itself (the page's status line): median {statistics.median(server_times):.0f} ms"
+            "  of which the run itself (the page's status line): "
+            f"median {statistics.median(server_times):.0f} ms"
         )
 
 

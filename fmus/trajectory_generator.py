@@ -88,7 +88,7 @@ from fmus.slave_support import INCH, MIL, RobotrackSlave, check_choice, check_pa
 ENCODER_COUNT = 0.57755 * MIL  # track travel per encoder count [m] (SPEC section 2)
 _TIME_TOLERANCE = 1e-9  # fraction of the sample time within which two instants are equal
 SHAPERS = ("smoother", "zv", "zvd", "none")
-#: the default closed loop's sampled dominant mode (orchestrator.shaping.closed_loop_mode)
+#: the default closed loop's sampled dominant mode (orchestrator.studies.shaping.closed_loop_mode)
 DEFAULT_SHAPER_FREQUENCY = 116.58  # rad/s
 DEFAULT_SHAPER_DAMPING = 0.1429
 _PARAMETERS = (
@@ -392,7 +392,12 @@ class TrajectoryGenerator(RobotrackSlave):
                 self.position = self.start_position + p  # exactly the sampled S-curve
             else:
                 decay = math.exp(-self.sample_time / tau)
-                self._filtered = [decay * self._filtered[i] + (1.0 - decay) * raw[i] for i in range(3)]
+                f, gain = self._filtered, 1.0 - decay  # y_k = a*y_{k-1} + (1 - a)*u_k, written out
+                self._filtered = [
+                    decay * f[0] + gain * raw[0],
+                    decay * f[1] + gain * raw[1],
+                    decay * f[2] + gain * raw[2],
+                ]
                 self.position = self.start_position + (self.distance + self._filtered[0])
         self.velocity, self.acceleration = self._filtered[1], self._filtered[2]
         if not self.done and t >= self.move_start - _TIME_TOLERANCE * self.sample_time:

@@ -5,6 +5,8 @@
 
 The names below are imported when first used (PEP 562), so that ``import orchestrator`` (and the
 command line's ``--help``) does not load numpy and fmpy.
+
+Many runs of one system: a ``Simulator`` loads the FMUs once (see ``orchestrator.master``).
 """
 
 import importlib
@@ -20,6 +22,7 @@ _EXPORTS = {
     "default_system": "system",
     "load_scenario": "system",
     "Result": "master",
+    "Simulator": "master",
     "simulate": "master",
     "ScenarioError": "errors",
     "SimulationError": "errors",

@@ -66,20 +66,52 @@ def write_text(path: str | Path, text: str) -> Path:
     return Path(path)
 
 
-def csv_text(rows: np.ndarray) -> str:
-    """A structured array as CSV text (fmpy's format)."""
+def csv_header(columns: Sequence[str]) -> str:
+    """The header line: the quoted column names."""
+    return ",".join(f'"{name}"' for name in columns)
+
+
+def csv_lines(rows: np.ndarray):
+    """The CSV lines of a structured array's rows: floats shortest-exact (``repr``), Booleans 0/1."""
     columns = []
     for name in rows.dtype.names:
         values = rows[name]
         if values.dtype == np.bool_:
             columns.append(np.where(values, "1", "0").tolist())
         elif np.issubdtype(values.dtype, np.floating):
-            columns.append([repr(v) for v in values.tolist()])
+            columns.append(list(map(repr, values.tolist())))
         else:
-            columns.append([str(v) for v in values.tolist()])
-    lines = [",".join(f'"{name}"' for name in rows.dtype.names)]
-    lines.extend(",".join(row) for row in zip(*columns, strict=True))
-    return "\n".join(lines) + "\n"
+            columns.append(list(map(str, values.tolist())))
+    return map(",".join, zip(*columns, strict=True))
+
+
+def csv_text(rows: np.ndarray) -> str:
+    """A structured array as CSV text (fmpy's format)."""
+    return "\n".join([csv_header(rows.dtype.names), *csv_lines(rows)]) + "\n"
+
+
+class CsvStream:
+    """A CSV file written as the rows come (:func:`csv_text`'s layout, byte for byte), to a
+    temporary sibling of ``path`` that is renamed onto it by ``close(keep=True)``."""
+
+    def __init__(self, path: Path, columns: Sequence[str]):
+        self.path = path
+        self.partial = atomic_path(path)
+        self.file = open(self.partial, "w", encoding="utf-8")  # noqa: SIM115 - closed by close()
+        self.file.write(csv_header(columns) + "\n")
+
+    def write(self, rows: np.ndarray) -> None:
+        if len(rows):
+            self.file.write("\n".join(csv_lines(rows)) + "\n")
+
+    def close(self, keep: bool) -> Path | None:
+        """Close the file; rename it into place (``keep``) or delete it."""
+        self.file.close()
+        if keep:
+            self.partial.replace(self.path)
+            return self.path
+        self.partial.unlink(missing_ok=True)
+        return None
 
 
 def write_csv(path: str | Path, rows: np.ndarray) -> Path:

@@ -610,3 +610,18 @@ def gauss_seidel_order(system: System, models: Mapping[str, ModelInfo]) -> list[
         order.append(ready[0])
         remaining.remove(ready[0])
     return order
+
+
+def parameter_values(system: System, models: Mapping[str, ModelInfo]) -> dict[str, dict[str, object]]:
+    """Each component's parameters as run: the scenario's values over the FMU's start values."""
+    parse = {"Real": float, "Integer": int, "Boolean": lambda s: s in ("true", "1"), "String": str}
+    values = {}
+    for component in system.components:
+        ports = models[component.name].ports.values()
+        start = {
+            p.name: parse[p.type](p.start)
+            for p in ports
+            if p.causality == "parameter" and p.start is not None
+        }
+        values[component.name] = start | dict(component.parameters)
+    return values

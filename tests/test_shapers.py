@@ -1,5 +1,5 @@
 """The input shapers of the TrajectoryGenerator (ZV, ZVD), in-process and as a built FMU, and the
-closed-loop mode they are designed for (orchestrator.shaping).
+closed-loop mode they are designed for (orchestrator.studies.shaping).
 
 References, each independent of the slave's formulas:
 

@@ -1,4 +1,4 @@
-"""Sweeps (orchestrator.sweep): the design of experiments, the table, resume, failures, Dask.
+"""Sweeps (orchestrator.studies): the design of experiments, the table, resume, failures, Dask.
 
 The reference for every number in a sweep table is the same point run one by one with
 ``simulate`` and ``result_metrics`` (and, for the extra completion tolerance, a completion

@@ -24,7 +24,7 @@ import pytest
 
 from orchestrator.cli import main
 from orchestrator.tune.command import check_address, settings_from_scenario
-from orchestrator.tune.model import Settings, evaluate, scenario_toml
+from orchestrator.tune.model import Evaluator, Settings, evaluate, scenario_toml
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 #: the flags this machine's closed network needs (no background connections, no GPU, no sandbox as root)
@@ -43,6 +43,29 @@ def test_the_settings_become_a_scenario_that_robotrack_run_accepts(build_dir, tm
     assert main(["run", str(path), "--output-file", str(tmp_path / "run.csv")]) == 0
     printed = float(VIBRATION.search(capsys.readouterr().out).group(1))
     assert printed == round(evaluate(settings).metrics.residual_vibration * 1e3, 4)
+
+
+def test_the_pages_loaded_fmus_give_what_a_fresh_run_gives(build_dir):
+    """The page's Evaluator keeps the FMUs loaded between runs: every change of settings (gains,
+    shaper, move, plant, step) gives the rows of a run on freshly instantiated FMUs, bit for bit."""
+    sequence = [
+        Settings(),
+        Settings(shaper="smoother", smoother_time_constant=0.02, kd=1.2),
+        Settings(plant="compliant", shaper="zv"),
+        Settings(ki=0.0, distance=0.2, step_size=5e-4, algorithm="jacobi"),
+        Settings(),
+    ]
+    evaluator = Evaluator()
+    try:
+        for settings in sequence:
+            kept, fresh = evaluator.evaluate(settings), evaluate(settings)
+            assert kept.result.rows.tobytes() == fresh.result.rows.tobytes(), settings
+            assert kept.result.columns == fresh.result.columns
+            assert kept.vibration == fresh.vibration
+    finally:
+        evaluator.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        evaluator.evaluate(Settings())
 
 
 @pytest.mark.parametrize(

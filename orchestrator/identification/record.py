@@ -37,7 +37,7 @@ torque of its interval. The track is nearly an integrator (a1 / a2 = 5 s), so a 
 driven by the sampled torque drifts on that error, and the error is made of the same encoder
 counts as the logged angle. A log at the servo rate, or an averaging logger, does not have it;
 the identifier's default method rebuilds the skipped samples from the servo's law and the logged
-command (:func:`orchestrator.identify.reconstruct_torque`).
+command (:func:`orchestrator.identification.reconstruct.reconstruct_torque`).
 
 The plant's friction follows the paper's Figure 4 rather than eq. (3)
 (:data:`orchestrator.track.FIGURE_4_FRICTION`, which the report uses too): it depends on the
@@ -82,7 +82,7 @@ from ..system import Experiment, ScenarioError, Value, default_system, parse_ass
 from ..track import FIGURE_4_FRICTION, INCH, LB_IN, PAPER
 
 CONTROLLER_SAMPLE_TIME = SAMPLE_TIME  # s, the servo's T (SPEC section 2)
-#: the log's column names, as :mod:`orchestrator.identify` reads them by default
+#: the log's column names, as :mod:`orchestrator.identification` reads them by default
 COLUMNS = ("time", "torque", "theta", "command")
 
 

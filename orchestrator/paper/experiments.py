@@ -102,7 +102,7 @@ def friction_profile() -> dict[str, float]:
 
     The static and Coulomb friction are the paper's average of 0.56 lb.in forward and 0.76
     backward, 0.66 lb.in; the direction and location dependence is
-    :data:`orchestrator.analysis.FIGURE_4_FRICTION` (asymmetry ``(b - f)/(b + f)`` = 0.15, a
+    :data:`orchestrator.track.FIGURE_4_FRICTION` (asymmetry ``(b - f)/(b + f)`` = 0.15, a
     ripple of 0.12 for the paper's 0.855 lb.in backward peak, an assumed period of 5 in), the
     same as the identification log's (:mod:`orchestrator.record`).
     """

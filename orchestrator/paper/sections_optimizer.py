@@ -300,7 +300,9 @@ def optimizer_section(data: Reproduction) -> list[Block]:
     blocks.append(
         (
             "p",
-            intro + f"Here it ran through its Python API (`orchestrator.sweep.optimize`) on {motion.label}, "
+            intro
+            + "Here it ran through its Python API (`orchestrator.studies.optimize.optimize`) "
+            + f"on {motion.label}, "
             f"original gains, at each candidate: {_search_text(config, study)}. Closed loop's mode (python-"
             f"control): {study.mode.frequency:.2f} rad/s, zeta {study.mode.damping:.4f} sampled. Its table "
             "went to a temporary folder: every number below was computed for this report.",

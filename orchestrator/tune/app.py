@@ -26,7 +26,7 @@ from ..errors import RobotrackError, SimulationError
 from ..results import csv_text
 from ..system import ALGORITHMS
 from ..track import INCH
-from .model import PLANTS, Evaluation, Settings, evaluate, scenario_toml
+from .model import PLANTS, Evaluation, Evaluator, Settings, scenario_toml
 
 MM = 1e3
 #: the paper's values, marked beside the controls
@@ -70,6 +70,7 @@ class Page:
         self._worker = concurrent.futures.ThreadPoolExecutor(
             max_workers=1, thread_name_prefix="robotrack-tune"
         )
+        self._evaluator = Evaluator()  # the FMUs stay loaded between the runs of this tab
         self._build_widgets()
         self._build_plots()
         self.layout = self._layout()
@@ -232,8 +233,8 @@ class Page:
         settings = self.read_settings()
         try:
             if self.baseline is None or self._differs_in_base(settings):
-                self.baseline = evaluate(settings.baseline())
-            evaluation = evaluate(settings)
+                self.baseline = self._evaluator.evaluate(settings.baseline())
+            evaluation = self._evaluator.evaluate(settings)
             error = None
         except SimulationError as refusal:  # the FMU said why: its logged errors, else the status
             said = [line.removeprefix("[Error] ") for line in refusal.log if line.startswith("[Error]")]
@@ -355,7 +356,15 @@ class Page:
         return io.BytesIO(text.encode())
 
     def close(self):
+        """The tab is gone: drop its queued runs, and free its FMUs once the current one ends
+        (on a thread of its own: the server's event loop does not wait for a run)."""
         self._worker.shutdown(wait=False, cancel_futures=True)
+
+        def finish():
+            self._worker.shutdown(wait=True)
+            self._evaluator.close()
+
+        threading.Thread(target=finish, name="robotrack-tune-close", daemon=True).start()
 
 
 def _inches(value: float) -> float:
@@ -373,5 +382,7 @@ def create_page(initial: Settings | None = None):
     """One session's page (Panel calls this for every browser tab)."""
     page = Page(initial or Settings())
     pn.state.on_session_destroyed(lambda context: page.close())
-    page.changed()
+    # the first run once the tab is connected: a result that comes back before the session is
+    # live would be handed to a document that never runs its next-tick callbacks
+    pn.state.onload(page.changed)
     return page.layout

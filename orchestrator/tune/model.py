@@ -1,7 +1,8 @@
 """What the tuning page computes, without the page: settings -> a system, a run, its metrics, its poles.
 
 :class:`Settings` holds everything a user can change on the page, in SI; :func:`evaluate` turns
-them into the co-simulation of the real FMUs (:func:`orchestrator.simulate`), the paper's metrics
+them into the co-simulation of the real FMUs (:func:`orchestrator.simulate`; the page keeps the
+FMUs loaded in an :class:`Evaluator`, one :class:`orchestrator.Simulator` per plant), the paper's metrics
 (:mod:`orchestrator.metrics`) and the closed loop's poles and damping ratio
 (:mod:`orchestrator.loop`, python-control). :func:`scenario_toml` writes the settings as a
 scenario that ``robotrack run`` accepts, so that a page result can be reproduced on the command
@@ -11,6 +12,7 @@ line. Nothing here knows about Panel or Bokeh.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import asdict, dataclass, fields, replace
 
@@ -21,7 +23,7 @@ from fmus.trajectory_generator import DEFAULT_SHAPER_DAMPING, DEFAULT_SHAPER_FRE
 
 from ..errors import RobotrackError
 from ..loop import chain_from_system, closed_loop
-from ..master import Result, simulate
+from ..master import Result, Simulator, simulate
 from ..metrics import MoveMetrics, residual_vibration, result_metrics
 from ..system import ALGORITHMS, Component, Experiment, System, default_system
 from ..track import INCH, PAPER
@@ -167,13 +169,57 @@ def poles_of(settings: Settings) -> Poles:
 
 
 def evaluate(settings: Settings) -> Evaluation:
-    """Run ``settings`` on the FMUs; raises a :class:`orchestrator.errors.RobotrackError` whose
-    message says what the system validation or the FMU refused."""
+    """Run ``settings`` on the FMUs, once; raises a :class:`orchestrator.errors.RobotrackError`
+    whose message says what the system validation or the FMU refused."""
+    _check(settings)
+    started = time.perf_counter()
+    return _evaluation(settings, simulate(system_of(settings), experiment_of(settings)), started)
+
+
+class Evaluator:
+    """:func:`evaluate` for many settings: the FMUs stay loaded between runs (one
+    :class:`orchestrator.Simulator` per plant, each run with the settings' parameters and
+    record), the same results as :func:`evaluate`. One run at a time; :meth:`close` frees them.
+    """
+
+    def __init__(self):
+        self._simulators: dict[str, Simulator] = {}
+        self._lock = threading.Lock()
+        self._closed = False
+
+    def evaluate(self, settings: Settings) -> Evaluation:
+        _check(settings)
+        started = time.perf_counter()
+        system, experiment = system_of(settings), experiment_of(settings)
+        with self._lock:
+            if self._closed:
+                raise RuntimeError("this Evaluator is closed")
+            simulator = self._simulators.get(settings.plant)
+            if simulator is None:
+                simulator = self._simulators[settings.plant] = Simulator(system, experiment)
+            parameters = {
+                f"{name}.{key}": value
+                for name in ("trajectory", "servo")
+                for key, value in system.component(name).parameters.items()
+            }
+            result = simulator.run(parameters, experiment=experiment)
+        return _evaluation(settings, result, started)
+
+    def close(self) -> None:
+        with self._lock:
+            self._closed = True
+            simulators, self._simulators = list(self._simulators.values()), {}
+        for simulator in simulators:
+            simulator.close()
+
+
+def _check(settings: Settings) -> None:
     problems = settings.problems()
     if problems:
         raise SettingsError("; ".join(problems))
-    started = time.perf_counter()
-    result = simulate(system_of(settings), experiment_of(settings))
+
+
+def _evaluation(settings: Settings, result: Result, started: float) -> Evaluation:
     metrics = result_metrics(result)
     effector = None
     if "plant.end_effector_position" in result.columns and metrics.completion_time is not None:
