@@ -17,10 +17,24 @@ that the slave class declares (``units``, ``output_dependencies``, ``initial_dep
   another vendor's, apart in one interpreter and defeats pythonfmu's stale-module trap; the GUID
   is derived from the content; the zip entries are sorted and carry a fixed timestamp.
   Rebuilding unchanged sources gives byte-identical FMUs.
+
+Where the built-in models live (:func:`ensure_built`, what ``robotrack run`` and every tool use):
+a build folder per user, not per working folder: ``$ROBOTRACK_BUILD_DIR`` if set, else
+:func:`user_cache_dir` / ``fmus`` (on Linux ``$XDG_CACHE_HOME/robotrack/fmus``, by default
+``~/.cache/robotrack/fmus``). The folder is a store keyed by the build identity: each model's FMU
+is ``<folder>/<module name>/<Model>.fmu``, the module name being the digest-named slave module
+above. A changed source is a new name, so it is built once, beside the old one; a file once
+written there never changes. So two checkouts or versions of robotrack can share the folder,
+and a process never loads an FMU that another one replaced after it checked it. Two processes
+that build the same model at once take turns on a lock file: the second finds the first's FMU
+and builds nothing (each write is a complete file renamed into place in any case). Versions of a
+model not used for :data:`PRUNE_AFTER_DAYS` days are removed when a new version is built.
+``robotrack build --out DIR`` writes plain ``DIR/<Model>.fmu`` files, to hand to other tools.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib.util
 import inspect
@@ -29,10 +43,11 @@ import os
 import sys
 import tempfile
 import threading
+import time
 import uuid
 import xml.etree.ElementTree as ET
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 
 import pythonfmu
@@ -44,7 +59,10 @@ from . import __version__
 from .errors import BuildError
 from .results import replacing
 
-DEFAULT_BUILD_DIR = Path("build") / "fmus"
+#: the environment variable that names the build folder (the user cache by default)
+BUILD_DIR_VARIABLE = "ROBOTRACK_BUILD_DIR"
+#: a model's versions in the build folder unused for this long are removed when another is built
+PRUNE_AFTER_DAYS = 30
 #: the module every slave shares (fmus/slave_support.py), packed beside it under a digest name
 SUPPORT = FMU_DIR / "slave_support.py"
 _SUPPORT_IMPORT = b"from fmus.slave_support import "
@@ -133,9 +151,28 @@ def slave_modules(source: Path) -> dict[str, bytes]:
     return modules
 
 
+def user_cache_dir() -> Path:
+    """robotrack's folder in the platform's per-user cache.
+
+    Linux and other Unix: ``$XDG_CACHE_HOME/robotrack``, by default ``~/.cache/robotrack`` (the XDG
+    base directory specification); macOS: ``~/Library/Caches/robotrack``; Windows:
+    ``%LOCALAPPDATA%\\robotrack\\Cache``.
+    """
+    if sys.platform == "win32":
+        base = os.environ.get("LOCALAPPDATA") or str(Path.home() / "AppData" / "Local")
+        return Path(base) / "robotrack" / "Cache"
+    if sys.platform == "darwin":
+        return Path.home() / "Library" / "Caches" / "robotrack"
+    base = os.environ.get("XDG_CACHE_HOME", "")
+    # the specification: a relative path is invalid and is ignored
+    return (Path(base) if os.path.isabs(base) else Path.home() / ".cache") / "robotrack"
+
+
 def default_build_dir() -> Path:
-    """``$ROBOTRACK_BUILD_DIR``, else ``build/fmus`` in the working directory."""
-    return Path(os.environ.get("ROBOTRACK_BUILD_DIR", str(DEFAULT_BUILD_DIR)))
+    """``$ROBOTRACK_BUILD_DIR``, else :func:`user_cache_dir` / ``fmus``: the same folder from any
+    working directory."""
+    configured = os.environ.get(BUILD_DIR_VARIABLE, "")
+    return Path(configured).expanduser() if configured else user_cache_dir() / "fmus"
 
 
 def is_current(fmu: Path, source: Path) -> bool:
@@ -147,19 +184,84 @@ def is_current(fmu: Path, source: Path) -> bool:
         return False
 
 
-def ensure_built(out_dir: Path | None = None, names: list[str] | None = None) -> dict[str, Path]:
-    """Build the named models (default: all) where missing or stale; return name -> FMU path."""
+def stored_fmu(out_dir: Path, name: str) -> Path:
+    """Where :func:`ensure_built` keeps model ``name`` in the build folder ``out_dir``:
+    ``<out_dir>/<module name>/<name>.fmu``."""
+    if name not in MODELS:
+        raise BuildError(f"unknown model {name!r}; known: {', '.join(MODELS)}")
+    return Path(out_dir) / module_name(MODELS[name]) / f"{name}.fmu"
+
+
+@contextlib.contextmanager
+def _exclusive(lock_file: Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``lock_file`` (created if missing) across processes; where the
+    platform has no ``fcntl`` (Windows), no lock: the writes are atomic renames of identical
+    bytes, so concurrent builds only repeat work."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows
+        yield
+        return
+    lock_file.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock_file, "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def ensure_built(
+    out_dir: Path | None = None,
+    names: list[str] | None = None,
+    on_build: Callable[[str, Path], None] | None = None,
+) -> dict[str, Path]:
+    """The named models (default: all) in the build folder, built where missing; name -> FMU path.
+
+    Parameters
+    ----------
+    out_dir
+        The build folder (default :func:`default_build_dir`); each model is kept at
+        :func:`stored_fmu`, so a model is rebuilt only when its sources (or this build, or
+        pythonfmu) change.
+    names
+        Model names, keys of ``fmus.MODELS``.
+    on_build
+        Called with the name and path of each model this call built (not of those it found).
+    """
     out_dir = default_build_dir() if out_dir is None else Path(out_dir)
     paths = {}
     for name in MODELS if names is None else names:
-        if name not in MODELS:
-            raise BuildError(f"unknown model {name!r}; known: {', '.join(MODELS)}")
-        target = out_dir / f"{name}.fmu"
-        paths[name] = target if is_current(target, MODELS[name]) else build_fmu(MODELS[name], out_dir)
+        target = stored_fmu(out_dir, name)
+        if not is_current(target, MODELS[name]):
+            with _exclusive(out_dir / f".{target.parent.name}.lock"):
+                if not is_current(target, MODELS[name]):  # another process may have built it meanwhile
+                    build_fmu(MODELS[name], target.parent)
+                    _prune(out_dir, target.parent)
+                    if on_build is not None:
+                        on_build(name, target)
+        with contextlib.suppress(OSError):  # a read-only shared folder: used, but not marked
+            os.utime(target.parent)
+        paths[name] = target
     return paths
 
 
-def build_fmu(source: Path, out_dir: Path = DEFAULT_BUILD_DIR) -> Path:
+def _prune(out_dir: Path, keep: Path) -> None:
+    """Remove the other versions of ``keep``'s model (the folders of the same slave module stem)
+    that no build or run has used for :data:`PRUNE_AFTER_DAYS` days."""
+    stem = keep.name.rpartition("_")[0] + "_"
+    limit = time.time() - PRUNE_AFTER_DAYS * 86400.0
+    for folder in out_dir.glob(f"{stem}*"):
+        if folder == keep or not folder.is_dir() or folder.name.rpartition("_")[0] + "_" != stem:
+            continue
+        with contextlib.suppress(OSError):
+            if folder.stat().st_mtime < limit:
+                for entry in folder.iterdir():
+                    entry.unlink()
+                folder.rmdir()
+
+
+def build_fmu(source: Path, out_dir: Path) -> Path:
     """Build one FMU from a slave source file and complete its model description.
 
     Parameters
@@ -202,9 +304,9 @@ def build_fmu(source: Path, out_dir: Path = DEFAULT_BUILD_DIR) -> Path:
     return target
 
 
-def build_all(out_dir: Path | None = None) -> dict[str, Path]:
-    """Build every model (the robot track's three FMUs and the extra plants); name -> FMU path."""
-    out_dir = default_build_dir() if out_dir is None else Path(out_dir)
+def build_all(out_dir: Path) -> dict[str, Path]:
+    """Build every model (the robot track's three FMUs and the extra plants) as plain
+    ``out_dir/<Model>.fmu`` files (``robotrack build --out``); name -> FMU path."""
     return {identifier: build_fmu(source, out_dir) for identifier, source in MODELS.items()}
 
 

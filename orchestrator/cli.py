@@ -1,13 +1,19 @@
 """The ``robotrack`` command line.
 
+    robotrack [--build-dir DIR] COMMAND ...
     robotrack build [--out DIR]
     robotrack run [SCENARIO.toml] [--set INSTANCE.PARAM=VALUE ...] [--stop-time S] [--step-size S]
-                  [--algorithm gauss-seidel|jacobi] [--output-file FILE.csv] [--plot FILE.png]
+                  [--algorithm gauss-seidel|jacobi] [--out-dir DIR] [--output-file FILE.csv]
+                  [--plot FILE.png] [--build-dir DIR]
 
 ``robotrack run`` with no scenario and no ``--set`` runs the default comparison: the paper's
 17.5 in move with the original PID and no smoother, with KD doubled, and with the
-acceleration smoother (tau = 0.05 s). Values are SI at every port; the summary shows the
-paper's units (mm, in) beside them.
+acceleration smoother (tau = 0.05 s), on the rigid track and on the compliant plant. Values are
+SI at every port; the summary shows the paper's units (mm, in) beside them.
+
+The built-in FMUs are kept in one build folder per user (:func:`orchestrator.build.default_build_dir`:
+``$ROBOTRACK_BUILD_DIR``, else the user cache, ``~/.cache/robotrack/fmus`` on Linux); ``--build-dir``
+(before any command, or after ``run``) names another one for this command.
 """
 
 from __future__ import annotations
@@ -17,10 +23,14 @@ import importlib
 import os
 import sys
 import warnings
+from pathlib import Path
 
 from . import __version__
 from .commands import lazy
-from .errors import RobotrackError, SimulationError, exit_code
+from .errors import BuildError, RobotrackError, SimulationError, exit_code
+
+#: orchestrator.build.BUILD_DIR_VARIABLE (not imported: robotrack --help imports nothing heavy)
+BUILD_DIR_VARIABLE = "ROBOTRACK_BUILD_DIR"
 
 #: the tool packages: each one's ``add_commands(subparsers)`` adds its sub-commands, whose handlers
 #: import the tool when the command runs (``orchestrator.commands.lazy``) and return the exit code
@@ -30,16 +40,28 @@ TOOL_PACKAGES = ("paper", "studies", "identification", "interop")
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="robotrack", description="Robot track FMI co-simulation.")
     parser.add_argument("--version", action="version", version=f"robotrack {__version__}")
+    build_dir_help = (
+        f"the folder of the built FMUs for this command (default: ${BUILD_DIR_VARIABLE}, else the user "
+        "cache: ~/.cache/robotrack/fmus on Linux, $XDG_CACHE_HOME/robotrack/fmus if set)"
+    )
+    parser.add_argument("--build-dir", metavar="DIR", help=build_dir_help)
     commands = parser.add_subparsers(dest="command", required=True)
 
-    build = commands.add_parser("build", help="build the FMUs (default folder build/fmus)")
-    build.add_argument("--out", help="destination folder (default: $ROBOTRACK_BUILD_DIR or build/fmus)")
+    build = commands.add_parser(
+        "build", help="build the FMUs into the build folder, or as plain files into --out DIR"
+    )
+    build.add_argument(
+        "--out",
+        metavar="DIR",
+        help="write DIR/<Model>.fmu, to hand to other tools (default: make the build folder current, "
+        "see robotrack --help)",
+    )
     build.add_argument(
         "--fmi-version",
         choices=["2", "3"],
         default="2",
         help="2: the FMI 2.0 FMUs (default); 3: the three components as FMI 3.0 FMUs with pythonfmu3, "
-        "from the same physics (default folder build/fmus3)",
+        "from the same physics (default folder: the build folder's name + 3, e.g. ~/.cache/robotrack/fmus3)",
     )
     build.set_defaults(handler=lazy(f"{__package__}.run", "command_build"))
 
@@ -50,8 +72,23 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--stop-time", type=float, help="stop time [s]")
     run.add_argument("--step-size", type=float, help="communication step [s]")
     run.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], help="coupling scheme")
-    run.add_argument("--output-file", help="CSV file (default results/run.csv, or results/comparison_*.csv)")
-    run.add_argument("--plot", help="PNG file with the move's plots")
+    run.add_argument(
+        "--out-dir",
+        metavar="DIR",
+        help="folder of the results (default: results, in the working folder): run.csv, or the "
+        "comparison's comparison_<plant>_<case>.csv and comparison.png; the command lists every file it "
+        "writes and says which it replaced",
+    )
+    run.add_argument(
+        "--output-file",
+        metavar="FILE.csv",
+        help="the CSV file instead (the comparison: the stem of its CSV files: x.csv gives "
+        "x_rigid_original.csv, ...)",
+    )
+    run.add_argument(
+        "--plot", metavar="FILE.png", help="PNG file with the move's plots (the comparison: its figure)"
+    )
+    run.add_argument("--build-dir", metavar="DIR", default=argparse.SUPPRESS, help=build_dir_help)
     run.set_defaults(handler=lazy(f"{__package__}.run", "command_run"))
     for name in TOOL_PACKAGES:
         importlib.import_module(f"{__package__}.{name}").add_commands(commands)
@@ -62,9 +99,25 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
     print(f"robotrack: warning: {message}", file=sys.stderr)
 
 
+def _build_dir(args) -> str | None:
+    """The absolute ``--build-dir`` of the command line, or None; refused if it is a file."""
+    if getattr(args, "build_dir", None) is None:
+        return None
+    folder = Path(args.build_dir).expanduser().absolute()
+    if folder.exists() and not folder.is_dir():
+        raise BuildError(
+            f"--build-dir {args.build_dir!r} is a file; it must be a folder (created if missing)"
+        )
+    return str(folder)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    previous = os.environ.get(BUILD_DIR_VARIABLE)
     try:
+        build_dir = _build_dir(args)
+        if build_dir is not None:  # for every tool, and the processes it starts (Dask workers)
+            os.environ[BUILD_DIR_VARIABLE] = build_dir
         with warnings.catch_warnings():
             # what a run's settings do (a step that is not sample_time / n, ...): one line each
             warnings.simplefilter("default", UserWarning)
@@ -76,6 +129,11 @@ def main(argv: list[str] | None = None) -> int:
     except RobotrackError as error:
         print(f"robotrack: error: {error}", file=sys.stderr)
         return exit_code(error)
+    finally:
+        if previous is None:
+            os.environ.pop(BUILD_DIR_VARIABLE, None)
+        else:
+            os.environ[BUILD_DIR_VARIABLE] = previous
 
 
 def console() -> None:

@@ -1,4 +1,4 @@
-"""Shared fixtures: the FMUs are built once per test session into a temporary folder.
+"""Shared fixtures: the FMUs are built once per test session into a temporary build folder.
 
 The test process loads pythonfmu FMUs, whose binary can crash during interpreter finalisation
 after every test has run (SPEC section 6). A crash there would turn a green run red, so the
@@ -11,29 +11,31 @@ from pathlib import Path
 
 import pytest
 
-from fmus import MODELS
-from orchestrator.build import build_fmu
+from orchestrator.build import ensure_built
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="session", autouse=True)
 def build_dir(tmp_path_factory) -> Path:
-    """A folder holding freshly built FMUs of every model; also $ROBOTRACK_BUILD_DIR for the tests."""
+    """A build folder holding freshly built FMUs of every model, $ROBOTRACK_BUILD_DIR for the
+    whole session (and the processes the tests start), so that no test builds into the user's
+    cache; $XDG_CACHE_HOME points into the session's temporary folder too."""
     folder = tmp_path_factory.mktemp("fmus")
-    for source in MODELS.values():
-        if source.exists():
-            build_fmu(source, folder)
-    previous = os.environ.get("ROBOTRACK_BUILD_DIR")
+    saved = {name: os.environ.get(name) for name in ("ROBOTRACK_BUILD_DIR", "XDG_CACHE_HOME")}
     os.environ["ROBOTRACK_BUILD_DIR"] = str(folder)
+    os.environ["XDG_CACHE_HOME"] = str(tmp_path_factory.mktemp("cache"))
+    ensure_built(folder)
     yield folder
-    if previous is None:
-        os.environ.pop("ROBOTRACK_BUILD_DIR", None)
-    else:
-        os.environ["ROBOTRACK_BUILD_DIR"] = previous
+    for name, value in saved.items():
+        if value is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = value
 
 
 @pytest.fixture(scope="session")
 def fmu_paths(build_dir) -> dict[str, Path]:
-    return {path.stem: path for path in build_dir.glob("*.fmu")}
+    """Model name -> its FMU in the session's build folder."""
+    return ensure_built(build_dir)
 
 
 _EXIT_STATUS = {}
