@@ -1,4 +1,4 @@
-"""Results on disk: CSV in fmpy's conventions, and the plots.
+"""Results on disk: CSV in fmpy's conventions, figures saved atomically, the files a command wrote.
 
 CSV: a header of quoted column names (``"time","plant.theta",...``), one row per recorded
 instant, every value at full precision (the shortest representation that reads back to the
@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import os
 import tempfile
-from collections.abc import Sequence
 from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -104,61 +104,31 @@ def save_figure(figure, path: str | Path) -> Path:
     return path
 
 
-def plot_moves(cases: Sequence[tuple[str, object, object]], path: str | Path, title: str = "") -> Path:
-    """Plot one or more moves of the robot track side by side and save the figure.
+@dataclass
+class OutputFiles:
+    """The files a command writes, each noted before it is written: new, or replacing a file that
+    was there (which a user may have wanted to keep), for the summary the command prints."""
 
-    ``cases`` holds ``(label, result, metrics)``: a :class:`orchestrator.master.Result` and its
-    :class:`orchestrator.metrics.MoveMetrics`. Panels: commanded vs measured position, following
-    error, motor torque, and the residual vibration around the target after motion completion.
-    """
-    figure, axes = subplots(2, 2, figsize=(12, 8))
-    (ax_position, ax_error), (ax_torque, ax_residual) = axes
-    from .metrics import move_instances
+    entries: list[tuple[Path, bool]] = field(default_factory=list)
 
-    for label, result, metrics in cases:
-        t = result.time
-        trajectory, servo = move_instances(result)
-        travel = result.parameters[servo]["travel_per_count"]
-        move = result.parameters[trajectory]
-        target = move["start_position"] + move["distance"]
-        measured = result[f"{servo}.encoder_counts"] * travel
-        (line,) = ax_position.plot(
-            t, result[f"{trajectory}.position"] * MM, "--", lw=1, label=f"{label}: command"
+    def add(self, path: str | Path) -> Path:
+        """Note ``path`` (call it before writing the file) and return it."""
+        path = Path(path)
+        self.entries.append((path, path.exists()))
+        return path
+
+    def summary(self) -> list[str]:
+        """One line per file, then a count: ``new`` or ``replaced``."""
+        replaced = sum(1 for _, was in self.entries if was)
+        lines = [f"  {path}  ({'replaced' if was else 'new'})" for path, was in self.entries]
+        count = (
+            f"{len(self.entries)} file(s) written: {len(self.entries) - replaced} new, {replaced} replaced"
         )
-        ax_position.plot(t, measured * MM, color=line.get_color(), lw=1.5, label=f"{label}: measured")
-        ax_error.plot(
-            t, result[f"{servo}.error_counts"] * travel * MM, color=line.get_color(), lw=1, label=label
-        )
-        ax_torque.plot(t, result[f"{servo}.torque"], color=line.get_color(), lw=1, label=label)
-        if metrics.completion_time is not None:
-            after = t >= metrics.completion_time
-            vibration = (
-                "n/a" if metrics.residual_vibration is None else f"{metrics.residual_vibration * MM:.3f} mm"
-            )
-            ax_residual.plot(
-                t[after] - metrics.completion_time,
-                (measured[after] - target) * MM,
-                color=line.get_color(),
-                lw=1.2,
-                label=f"{label}: {vibration} p-p",
-            )
-            for axis in (ax_position, ax_error, ax_torque):
-                axis.axvline(metrics.completion_time, color=line.get_color(), lw=0.6, ls=":")
-    ax_position.set(xlabel="time [s]", ylabel="track position [mm]", title="Commanded vs measured position")
-    ax_error.set(
-        xlabel="time [s]", ylabel="following error [mm]", title="Following error (command - encoder)"
-    )
-    ax_torque.set(xlabel="time [s]", ylabel="motor torque [N.m]", title="Motor torque (servo output)")
-    window = cases[0][2].window
-    ax_residual.set(
-        xlabel="time after motion completion [s]",
-        ylabel="measured - target [mm]",
-        title=f"Residual vibration ({window:g} s window from motion completion)",
-        xlim=(0, window),
-    )
-    for axis in axes.flat:
-        axis.grid(True, alpha=0.3)
-        axis.legend(fontsize=8)
-    if title:
-        figure.suptitle(title)
-    return save_figure(figure, path)
+        return [count + (" (the previous results are gone)" if replaced else ""), *lines]
+
+
+def plot_moves(cases, path: str | Path, title: str = "") -> Path:
+    """:func:`orchestrator.plots.plot_moves` (the figures of a move live there)."""
+    from .plots import plot_moves as plot
+
+    return plot(cases, path, title)

@@ -2,8 +2,11 @@
 
 ``robotrack run`` with no scenario and no ``--set`` runs the default comparison: the paper's
 17.5 in move with the original PID and no smoother, with KD doubled, and with the
-acceleration smoother (tau = 0.05 s). Values are SI at every port; the summary shows the
-paper's units (mm, in) beside them. The parser is :mod:`orchestrator.cli`.
+acceleration smoother (tau = 0.05 s), each on the rigid track (TrackPlant, the paper's model,
+measured by its encoder) and on the compliant plant (CompliantTrackPlant, whose end-effector is
+what the paper measured with its laser). Values are SI at every port; the summary shows the
+paper's units (mm, in) beside them, and what each residual vibration is made of
+(:mod:`orchestrator.vibration`). The parser is :mod:`orchestrator.cli`.
 """
 
 from __future__ import annotations
@@ -12,19 +15,30 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from .build import build_all, default_build_dir
-from .errors import BuildError, SimulationError
+from .build import build_all, default_build_dir, ensure_built
+from .catalogue import is_builtin
+from .errors import BuildError, ScenarioError, SimulationError
 from .master import simulate
-from .metrics import MoveMetrics, move_instances, residual_vibration, result_metrics
-from .results import MM, plot_moves, write_csv
-from .system import Experiment, default_system, load_scenario, parse_assignments
+from .metrics import MoveMetrics, move_instances, result_metrics
+from .plots import plot_comparison, plot_moves
+from .results import MM, OutputFiles, write_csv
+from .system import Component, Experiment, default_system, load_scenario, parse_assignments
+from .track import TABLE_III
+from .vibration import ENCODER, END_EFFECTOR, decompose, measured_signals
 
 DEFAULT_OUTPUT = Path("results")
-#: the default comparison (paper, Table III): label, servo gains, smoother time constant
+MIL = 25.4e-6  # m
+#: the default comparison (paper, Table III): label, file name, servo gains, smoother time
+#: constant, and the paper's name of the case in Table III
 COMPARISON = (
-    ("original", {"kd": 0.96}, 0.0),
-    ("new PID (KD x2)", {"kd": 1.92}, 0.0),
-    ("smoother 0.05 s", {"kd": 0.96}, 0.05),
+    ("original", "original", {"kd": 0.96}, 0.0, "ORG"),
+    ("new PID (KD x2)", "new_pid", {"kd": 1.92}, 0.0, "New PID"),
+    ("smoother 0.05 s", "smoother", {"kd": 0.96}, 0.05, "AC smoother"),
+)
+#: the plants of the default comparison: label, file name, model
+PLANTS = (
+    ("rigid track (TrackPlant, the paper's model)", "rigid", "TrackPlant"),
+    ("compliant plant (CompliantTrackPlant: belt and arm)", "compliant", "CompliantTrackPlant"),
 )
 COMPARISON_STOP_TIME = 2.5  # s: the move (~0.9-1.2 s) and the 1 s residual-vibration window
 
@@ -48,64 +62,124 @@ def _run_one(system, experiment, label, build_dir):
         bar.close()
 
 
-def _describe(metrics: MoveMetrics) -> list[str]:
-    def seconds(x):
-        return "not reached" if x is None else f"{x:.3f} s"
+def _seconds(x: float | None) -> str:
+    return "not reached" if x is None else f"{x:.3f} s"
 
-    vibration = (
-        "n/a (record ends inside the window)"
-        if metrics.residual_vibration is None
-        else f"{metrics.residual_vibration * MM:.4f} mm ({metrics.residual_vibration / 25.4e-6:.2f} mil)"
-    )
+
+def _vibration(value: float | None) -> str:
+    if value is None:
+        return "n/a (record ends inside the window)"
+    return f"{value * MM:.4f} mm ({value / MIL:.2f} mil)"
+
+
+def _describe(metrics: MoveMetrics) -> list[str]:
     settle = (
-        "did not settle in the record" if metrics.settling_time is None else seconds(metrics.settling_time)
+        "did not settle in the record" if metrics.settling_time is None else _seconds(metrics.settling_time)
     )
     return [
-        f"commanded motion time   {seconds(metrics.motion_time)}",
-        f"residual vibration      {vibration}, peak-to-peak over {metrics.window:g} s from completion",
+        f"commanded motion time   {_seconds(metrics.motion_time)}",
+        f"residual vibration      {_vibration(metrics.residual_vibration)}, peak-to-peak over "
+        f"{metrics.window:g} s from completion",
         f"settling time           {settle} (band +-{metrics.settling_band * MM:g} mm, after completion)",
         f"final error             {metrics.final_error * MM:+.4f} mm",
     ]
 
 
+def _parts(result, metrics: MoveMetrics, signal: str):
+    """:func:`orchestrator.vibration.decompose` of one measured position of a move, or None."""
+    if metrics.completion_time is None:
+        return None
+    trajectory, _ = move_instances(result)
+    move = result.parameters[trajectory]
+    position, resolution = measured_signals(result)[signal]
+    target = move["start_position"] + move["distance"]
+    return decompose(result.time, position, target, metrics.completion_time, metrics.window, resolution)
+
+
+def _made_of(parts) -> list[str]:
+    """What a residual vibration is made of, two lines (``parts``: a ResidualVibration)."""
+    if parts is None:
+        return []
+    return [
+        f"band {parts.maximum * MM:+.4f} mm (at {parts.maximum_time:.3f} s) to {parts.minimum * MM:+.4f} mm "
+        f"(at {parts.minimum_time:.3f} s) about the target, final value {parts.final * MM:+.4f} mm",
+        f"approach {parts.approach * MM:.4f} mm (the band before the final value is first reached), about "
+        f"the final value {parts.oscillation * MM:.4f} mm: {parts.oscillation_text()}",
+    ]
+
+
+def _change(value: float | None, reference: float | None, completed: tuple[bool, bool]) -> str:
+    """``value`` against ``reference`` in %; a missing one says why."""
+    for which, done, whose in ((value, completed[0], ""), (reference, completed[1], "the original's ")):
+        if which is None:
+            return (
+                f"n/a ({whose}motion not completed)"
+                if not done
+                else f"n/a ({whose}record ends inside the window)"
+            )
+    if reference == 0:
+        return "n/a (the original's is 0)"
+    return f"{100.0 * (value / reference - 1):+.1f} %"
+
+
 def _against(metrics: MoveMetrics, baseline: MoveMetrics) -> str:
     """A case's residual vibration and commanded motion time against the original's, in %; each
     missing one says why."""
+    completed = (metrics.completion_time is not None, baseline.completion_time is not None)
 
     def change(name: str) -> str:
-        value, reference = getattr(metrics, name), getattr(baseline, name)
-        for case, which in ((metrics, value), (baseline, reference)):
-            if which is None:
-                whose = "" if case is metrics else "the original's "
-                if case.completion_time is None:
-                    return f"n/a ({whose}motion not completed)"
-                return f"n/a ({whose}record ends inside the window)"
-        if reference == 0:
-            return "n/a (the original's is 0)"
-        return f"{100.0 * (value / reference - 1):+.1f} %"
+        return _change(getattr(metrics, name), getattr(baseline, name), completed)
 
     return f"residual vibration {change('residual_vibration')}, commanded motion time {change('motion_time')}"
 
 
+def _ensure_fmus(systems, build_dir: Path) -> None:
+    """Build the built-in models of the systems where needed, and say what was done."""
+    names = sorted({c.fmu for system in systems for c in system.components if is_builtin(c.fmu)})
+    if not names:
+        return
+    built: list[str] = []
+    ensure_built(build_dir, names, on_build=lambda name, path: built.append(name))
+    if built:
+        print(f"FMUs: built {', '.join(built)} in {build_dir} (their sources changed, or first use)")
+    else:
+        print(f"FMUs: {', '.join(names)} up to date in {build_dir}")
+
+
 def command_build(args) -> int:
-    out = Path(args.out) if args.out else default_build_dir()
-    if out.exists() and not out.is_dir():
-        raise BuildError(f"--out {str(out)!r} is a file; it must be a folder (created if missing)")
+    if args.out:
+        out = Path(args.out)
+        if out.exists() and not out.is_dir():
+            raise BuildError(f"--out {str(out)!r} is a file; it must be a folder (created if missing)")
     if args.fmi_version == "3":
         from .interop.fmi3 import build_all as build_all_fmi3  # needs pythonfmu3, only for this
 
-        out = out if args.out else out.with_name(out.name + "3")
+        out = Path(args.out) if args.out else default_build_dir().with_name(default_build_dir().name + "3")
         paths = build_all_fmi3(out)
-    else:
+    elif args.out:
         paths = build_all(out)
+    else:
+        built: list[str] = []
+        paths = ensure_built(default_build_dir(), on_build=lambda name, path: built.append(name))
+        print(
+            f"built: {', '.join(built) or 'none (all up to date)'}; the build folder: {default_build_dir()}"
+        )
     for name, path in paths.items():
         print(f"{name:22s} {path}")
     return 0
 
 
+def _output_dir(args) -> Path:
+    out = Path(args.out_dir) if args.out_dir else DEFAULT_OUTPUT
+    if out.exists() and not out.is_dir():
+        raise ScenarioError(f"--out-dir {str(out)!r} is a file; it must be a folder (created if missing)")
+    return out
+
+
 def command_run(args) -> int:
     build_dir = default_build_dir()
     comparison = args.scenario is None and not args.set
+    out_dir = _output_dir(args)
     if args.scenario:
         system, experiment = load_scenario(args.scenario)
     else:
@@ -118,74 +192,129 @@ def command_run(args) -> int:
     }
     experiment = replace(experiment, **{k: v for k, v in overrides.items() if v is not None})
     if comparison:
-        return _run_comparison(system, experiment, args, build_dir)
+        return _run_comparison(system, experiment, args, build_dir, out_dir)
     system = system.with_parameters(parse_assignments(args.set))
-    output = Path(args.output_file) if args.output_file else DEFAULT_OUTPUT / "run.csv"
+    files = OutputFiles()
+    output = Path(args.output_file) if args.output_file else out_dir / "run.csv"
     label = Path(args.scenario).stem if args.scenario else "default system"
+    _ensure_fmus([system], build_dir)
     try:
         result = _run_one(system, experiment, label, build_dir)
     except SimulationError as error:
         if error.result is not None and len(error.result.rows):
+            replaced = " (replaced the previous file)" if output.exists() else ""
             write_csv(output, error.result.rows)
             print(
-                f"kept the {len(error.result.rows)} rows computed before the failure in {output}",
+                f"kept the {len(error.result.rows)} rows computed before the failure in {output}{replaced}",
                 file=sys.stderr,
             )
         raise
-    write_csv(output, result.rows)
+    write_csv(files.add(output), result.rows)
     print(f"{label}: {experiment.n_steps} steps of {experiment.step_size:g} s ({experiment.algorithm}, "
           f"order {' -> '.join(result.order)})")  # fmt: skip
     if _is_robot_track(result):
         metrics = result_metrics(result)
         for line in _describe(metrics):
             print("  " + line)
-        end_effector = "plant.end_effector_position"
-        if end_effector in result.columns and metrics.completion_time is not None:
-            vibration = residual_vibration(result.time, result[end_effector], metrics.completion_time)
-            if vibration is not None:
-                print(f"  end-effector vibration  {vibration * MM:.4f} mm peak-to-peak (the plant's "
-                      f"{end_effector.split('.')[1]}, what the paper measured)")  # fmt: skip
+        for text in _made_of(_parts(result, metrics, ENCODER)):
+            print("    " + text)
+        if END_EFFECTOR in measured_signals(result):
+            parts = _parts(result, metrics, END_EFFECTOR)
+            vibration = None if parts is None else parts.peak_to_peak
+            print(f"  end-effector vibration  {_vibration(vibration)} peak-to-peak (the plant's "
+                  "end_effector_position, what the paper measured)")  # fmt: skip
+            for text in _made_of(parts):
+                print("    " + text)
         if args.plot:
-            print(f"plot: {plot_moves([(label, result, metrics)], args.plot, title=label)}")
+            plot_moves([(label, result, metrics)], files.add(args.plot), title=label)
     elif args.plot:
         print("--plot: the system has no trajectory/servo instances to plot as a move", file=sys.stderr)
-    print(f"results: {output}")
+    _print_files(files)
     return 0
+
+
+def _print_files(files: OutputFiles) -> None:
+    lines = files.summary()
+    print(f"results: {lines[0]}")
+    for line in lines[1:]:
+        print(line)
 
 
 def _is_robot_track(result) -> bool:
     return move_instances(result) is not None
 
 
-def _run_comparison(system, experiment, args, build_dir) -> int:
-    output = Path(args.output_file) if args.output_file else DEFAULT_OUTPUT / "comparison.csv"
+def _case_heading(label: str, gains: dict, tau: float) -> str:
+    smoother = "no smoother" if tau == 0 else f"acceleration smoother tau {tau:g} s"
+    return f"{label}: KD {gains['kd']:g} s, {smoother}"
+
+
+def _run_comparison(system, experiment, args, build_dir, out_dir) -> int:
+    files = OutputFiles()
+    output = Path(args.output_file) if args.output_file else out_dir / "comparison.csv"
     plot = Path(args.plot) if args.plot else output.with_suffix(".png")
     move = system.component("trajectory").parameters
+    servo = system.component("servo").parameters
     print(
         f"robot track, {move['distance'] / 0.0254:g} in move (max {move['max_velocity'] / 0.0254:g} in/s, "
         f"{move['max_acceleration'] / 0.0254:g} in/s^2, {move['max_jerk'] / 0.0254:g} in/s^3), servo at "
-        f"{system.component('servo').parameters['sample_time'] * 1e3:g} ms, KP 320 KI 1.5 (galil convention)"
+        f"{servo['sample_time'] * 1e3:g} ms, KP {servo['kp']:g}, KI {servo['ki']:g} (galil convention); "
+        f"each case on two plants"
     )
-    cases = []
-    for label, gains, tau in COMPARISON:
-        case = system.with_parameters(
-            {**{f"servo.{k}": v for k, v in gains.items()}, "trajectory.smoother_time_constant": tau}
-        )
-        result = _run_one(case, experiment, label, build_dir)
-        metrics = result_metrics(result)
-        slug = label.split()[0].lower()
-        csv = write_csv(output.with_name(f"{output.stem}_{slug}{output.suffix or '.csv'}"), result.rows)
-        print(f"\n{label} (KD {gains['kd']:g}, tau {tau:g} s): {csv}")
-        for line in _describe(metrics):
-            print("  " + line)
-        cases.append((label, result, metrics))
-    baseline = cases[0][2]
-    print("\nagainst the original:")
-    for label, _, metrics in cases[1:]:
-        print(f"  {label:18s} {_against(metrics, baseline)}")
-    print(f"\nplot: {plot_moves(cases, plot, title='Robot track: original vs retuned PID vs smoother')}")
+    plants = {key: system.with_component(Component("plant", model)) for _, key, model in PLANTS}
+    _ensure_fmus(plants.values(), build_dir)
+    runs: dict[str, list] = {key: [] for _, key, _ in PLANTS}
+    for label, slug, gains, tau, paper in COMPARISON:
+        print(f"\n{_case_heading(label, gains, tau)}")
+        parameters = {**{f"servo.{k}": v for k, v in gains.items()}, "trajectory.smoother_time_constant": tau}
+        for plant_label, key, _ in PLANTS:
+            result = _run_one(
+                plants[key].with_parameters(parameters), experiment, f"{label}, {key}", build_dir
+            )
+            metrics = result_metrics(result)
+            write_csv(files.add(output.with_name(f"{output.stem}_{key}_{slug}{output.suffix or '.csv'}")),
+                      result.rows)  # fmt: skip
+            runs[key].append((label, result, metrics))
+            if key == "rigid":
+                print(f"  commanded motion time   {_seconds(metrics.motion_time)}")
+            for signal in measured_signals(result):
+                parts = _parts(result, metrics, signal)
+                vibration = None if parts is None else parts.peak_to_peak
+                paper_note = ""
+                if signal == END_EFFECTOR:
+                    paper_note = f" (paper, Table III, track 1, laser: {TABLE_III[paper][0][0]:g} mm)"
+                where = plant_label.split(" (")[0]
+                print(f"  {where}, {signal}: {_vibration(vibration)} peak-to-peak{paper_note}")
+                for text in _made_of(parts):
+                    print("      " + text)
     print(
-        "note: a rigid track model; the paper measured the end-effector (Table III: 1.35 / 1.02 / 0.71 mm on"
-        " track 1), which includes the arm and belt modes this plant does not have."
+        f"\nagainst the original: the residual vibration (peak-to-peak over {runs['rigid'][0][2].window:g} s "
+        "from completion) and the commanded motion time:"
+    )
+    for i, (label, _, _, _, paper) in enumerate(COMPARISON[1:], start=1):
+        rigid, compliant = runs["rigid"][i][2], runs["compliant"][i]
+        ee = [_parts(r, m, END_EFFECTOR) for _, r, m in (compliant, runs["compliant"][0])]
+        ee_change = _change(
+            *(None if p is None else p.peak_to_peak for p in ee),
+            (compliant[2].completion_time is not None, runs["compliant"][0][2].completion_time is not None),
+        )
+        print(
+            f"  {label:18s} {_against(rigid, runs['rigid'][0][2])}; compliant plant's end-effector "
+            f"{ee_change} (paper, Table III, track 1: -{TABLE_III[paper][1][0]:g} %)"
+        )
+    plot_comparison(
+        runs["rigid"],
+        runs["compliant"],
+        files.add(plot),
+        paper=[TABLE_III[case[4]][0][0] / MM for case in COMPARISON],
+        title=f"The paper's {move['distance'] / 0.0254:g} in move: residual vibration of the rigid track's "
+        "encoder and of the compliant plant's end-effector",
+    )
+    print()
+    _print_files(files)
+    print(
+        "note: the rigid track (the paper's model) has no arm or belt mode; the paper measured the "
+        "end-effector. The compliant plant's modes (10 Hz arm, 50 Hz belt) are assumptions, not identified "
+        "values, and none was tuned to the paper's amplitudes (README, 'The compliant-belt plant')."
     )
     return 0

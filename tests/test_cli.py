@@ -12,21 +12,70 @@ from orchestrator.cli import main
 from orchestrator.system import parse_value
 
 
-def test_default_comparison_prints_the_three_cases_and_writes_csv_and_plot(
+def test_default_comparison_prints_the_three_cases_on_both_plants_and_writes_csv_and_plot(
     build_dir, tmp_path, monkeypatch, capsys
 ):
     monkeypatch.chdir(tmp_path)
     assert main(["run"]) == 0
     out = capsys.readouterr().out
-    for label in ("original (KD 0.96, tau 0 s)", "new PID (KD x2) (KD 1.92, tau 0 s)", "smoother 0.05 s"):
-        assert label in out
-    assert out.count("  commanded motion time   ") == 3 and out.count("  residual vibration      ") == 3
-    for case in ("original", "new", "smoother"):
-        rows = read_csv(tmp_path / "results" / f"comparison_{case}.csv")
+    for heading in (
+        "original: KD 0.96 s, no smoother",
+        "new PID (KD x2): KD 1.92 s, no smoother",
+        "smoother 0.05 s: KD 0.96 s, acceleration smoother tau 0.05 s",
+    ):
+        assert f"\n{heading}\n" in out, heading
+    assert out.count("  commanded motion time   ") == 3
+    for measured in (
+        "rigid track, encoder: ",
+        "compliant plant, encoder: ",
+        "compliant plant, end-effector: ",
+    ):
+        assert out.count(f"\n  {measured}") == 3, measured
+    # every residual vibration is taken apart: its band, then the approach and the rest
+    assert out.count("      band ") == 9 and out.count("      approach ") == 9
+    # the paper's Table III, track 1, beside the end-effector (paper's figures, from orchestrator.track)
+    for paper in ("laser: 1.35 mm)", "laser: 1.02 mm)", "laser: 0.71 mm)"):
+        assert paper in out
+    names = [f"comparison_{plant}_{case}.csv" for case in ("original", "new_pid", "smoother")
+             for plant in ("rigid", "compliant")]  # fmt: skip
+    for name in names:
+        rows = read_csv(tmp_path / "results" / name)
         assert rows.dtype.names[0] == "time" and "plant.position" in rows.dtype.names
         np.testing.assert_array_equal(rows["time"], np.arange(2501) * 1e-3)
+        assert ("plant.end_effector_position" in rows.dtype.names) == ("compliant" in name), name
+        assert f"  results/{name}  (new)" in out
+    assert "7 file(s) written: 7 new, 0 replaced" in out
     assert (tmp_path / "results" / "comparison.png").stat().st_size > 10_000
     assert not list((tmp_path / "results").glob("*.part"))
+
+
+def test_a_second_run_says_which_files_it_replaced_and_out_dir_puts_them_elsewhere(
+    build_dir, tmp_path, monkeypatch, capsys
+):
+    monkeypatch.chdir(tmp_path)
+    argv = ["run", "--set", "trajectory.distance=0.05", "--stop-time", "0.6"]
+    assert main([*argv, "--plot", "a.png"]) == 0
+    first = capsys.readouterr().out
+    assert "2 file(s) written: 2 new, 0 replaced\n  results/run.csv  (new)\n  a.png  (new)" in first
+    assert main([*argv, "--plot", "a.png"]) == 0
+    second = capsys.readouterr().out
+    assert "2 file(s) written: 0 new, 2 replaced (the previous results are gone)" in second
+    assert "  results/run.csv  (replaced)\n  a.png  (replaced)" in second
+    assert main([*argv, "--out-dir", "elsewhere"]) == 0
+    assert "  elsewhere/run.csv  (new)" in capsys.readouterr().out
+    assert read_csv(tmp_path / "elsewhere" / "run.csv")["time"][-1] == 0.6
+
+
+def test_out_dir_and_build_dir_that_are_files_are_refused_before_any_work(
+    build_dir, tmp_path, monkeypatch, capsys
+):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "file").write_text("")
+    assert main(["run", "--out-dir", "file"]) == 2
+    assert "--out-dir 'file' is a file; it must be a folder (created if missing)" in capsys.readouterr().err
+    assert main(["run", "--build-dir", "file"]) == 2
+    assert "--build-dir 'file' is a file; it must be a folder (created if missing)" in capsys.readouterr().err
+    assert not (tmp_path / "results").exists()
 
 
 def test_run_with_set_writes_one_csv_at_full_precision(build_dir, tmp_path, capsys):
@@ -164,6 +213,7 @@ def test_swapping_the_plant_for_the_compliant_one_shows_the_end_effector(build_d
 
 CHANGE = r"[+-]\d+\.\d %"
 MISSING = r"n/a \(record ends inside the window\)"
+ORIGINAL_MISSING = r"n/a \(the original's record ends inside the window\)"
 
 
 @pytest.mark.parametrize(
@@ -181,8 +231,12 @@ def test_the_comparison_summary_labels_every_line_when_a_metric_is_missing(
     monkeypatch.chdir(tmp_path)
     assert main(["run", "--stop-time", stop_time]) == 0
     out = capsys.readouterr().out
-    summary = out.split("against the original:\n")[1].split("\n\n")[0].splitlines()
+    summary = out.split("and the commanded motion time:\n")[1].split("\n\n")[0].splitlines()
     np.testing.assert_array_equal(len(summary), len(expected), err_msg=out)
     for line, (label, vibration, time) in zip(summary, expected, strict=True):
-        pattern = rf"  {re.escape(label)} +residual vibration {vibration}, commanded motion time {time}.*"
+        end_effector = vibration if vibration != CHANGE or stop_time != "1.5" else ORIGINAL_MISSING
+        pattern = (
+            rf"  {re.escape(label)} +residual vibration {vibration}, commanded motion time {time}; "
+            rf"compliant plant's end-effector {end_effector} \(paper, Table III, track 1: -\d+\.\d %\)"
+        )
         assert re.fullmatch(pattern, line), (pattern, line)
