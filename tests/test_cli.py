@@ -240,3 +240,28 @@ def test_the_comparison_summary_labels_every_line_when_a_metric_is_missing(
             rf"compliant plant's end-effector {end_effector} \(paper, Table III, track 1: -\d+\.\d %\)"
         )
         assert re.fullmatch(pattern, line), (pattern, line)
+
+
+def _commands(parser):
+    """Every sub-command's parser, by name."""
+    import argparse
+
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield name, sub
+                for inner, subsub in _commands(sub):
+                    yield f"{name} {inner}", subsub
+
+
+def test_every_help_text_reads_as_written():
+    """No doubled %% (argparse formats help strings, not descriptions), no %(...) left over."""
+    from orchestrator.cli import build_parser
+
+    parser = build_parser()
+    texts = {"robotrack": parser.format_help()}
+    texts |= {f"robotrack {name}": sub.format_help() for name, sub in _commands(parser)}
+    assert len(texts) > 10, sorted(texts)
+    for name, text in texts.items():
+        assert "%%" not in text and "%(" not in text, f"{name} --help: {text}"
+    assert "the paper's 3.45 %), or" in " ".join(texts["robotrack optimize"].split())

@@ -259,7 +259,7 @@ def test_record_command_writes_a_log_that_identify_reads(build_dir, tmp_path, ca
     moves = ["--move", "0.1:0.3:0.2", "--move=-0.1:0.3:0.2"]
     assert run(["record", "--out", str(si), *moves, "--set", "plant.damping=1e-3"]) == 0
     out = capsys.readouterr().out
-    assert "robotrack record: 2 moves (1 forward, 1 backward, 3.94 to 3.94 in at 11.8 to 11.8 in/s)" in out
+    assert "robotrack record: 2 moves (1 forward, 1 backward, 3.94 in at 11.8 in/s)" in out
     assert "a2 = 1.00000e-03 N.m.s/rad (0.008851 lb.in.s/rad)" in out
     assert "asymmetry 0.15, ripple 12 % over 5 in" in out
     assert (

@@ -6,6 +6,7 @@ computed here from the recorded command): the co-simulation is deterministic, so
 must hold exactly the same doubles, whichever process ran the point.
 """
 
+import csv
 import math
 import os
 import textwrap
@@ -108,6 +109,7 @@ def test_local_dask_cluster_gives_the_numbers_of_the_points_run_one_by_one(build
     np.testing.assert_array_equal([r["index"] for r in rows], range(6), err_msg="one row per point, in order")
     np.testing.assert_array_equal([r["status"] for r in rows], ["ok", "error"] * 3, err_msg="status")
     table = runner.read_table(tmp_path / "table.csv")
+    text = list(csv.DictReader((tmp_path / "table.csv").read_text().splitlines()))
     np.testing.assert_array_equal(
         [r["point_id"] for r in table], [r["point_id"] for r in rows], err_msg="table"
     )
@@ -121,8 +123,18 @@ def test_local_dask_cluster_gives_the_numbers_of_the_points_run_one_by_one(build
             np.testing.assert_array_equal(row["motion_time"], None, err_msg="no metrics for a failed point")
             continue
         expected = one_by_one(spec, row)
+        cells = text[row["index"]]
         for name, value in expected.items():
-            np.testing.assert_array_equal(row[name], value, err_msg=f"{name}, point {row['index']}")
+            # the file holds mm and %: its cell is exactly the text of the double computed one by one,
+            # in that unit; read back in SI, the value may differ from it by an ulp
+            unit = runner.column_unit(name)
+            np.testing.assert_array_equal(
+                cells[f"{name} [{unit}]"], runner._cell(value, unit), err_msg=f"{name}, point {row['index']}"
+            )
+            if isinstance(value, float):
+                np.testing.assert_allclose(
+                    row[name], value, rtol=1e-15, err_msg=f"{name}, point {row['index']}"
+                )
         if row["trajectory.shaper"] == "none":
             unshaped = {"": expected["motion_time"], "_tol10": expected["motion_time_tol10"]}
     for row in (r for r in table if r["status"] == "ok"):

@@ -440,7 +440,7 @@ def command_record(args) -> int:
     rms = recording.torque_noise_std / logger.torque_noise if logger.torque_noise else float("nan")
     print(
         f"robotrack record: {len(moves)} moves ({forward} forward, {len(moves) - forward} backward, "
-        f"{min(distances):.3g} to {max(distances):.3g} in at {min(speeds):.3g} to {max(speeds):.3g} in/s), "
+        f"{_span(distances, 'in')} at {_span(speeds, 'in/s')}), "
         f"closed loop on the FMUs, {recording.time[-1] - recording.time[0] + logger.log_interval:.3f} s"
     )
     decimation = round(logger.log_interval / recording.controller_sample_time)
@@ -463,3 +463,9 @@ def command_record(args) -> int:
     flag = " --torque-unit lb.in" if args.torque_unit == "lb.in" else ""
     print(f"identify it with: robotrack identify {output}{flag} --plot {output.with_suffix('.png')}")
     return 0
+
+
+def _span(values, unit: str) -> str:
+    """``"4 to 17.5 in"``, or ``"12 in"`` when every value prints the same."""
+    low, high = f"{min(values):.3g}", f"{max(values):.3g}"
+    return f"{low} {unit}" if low == high else f"{low} to {high} {unit}"

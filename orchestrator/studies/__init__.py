@@ -79,7 +79,7 @@ def add_commands(subparsers) -> None:
         help="choose the command shaper (smoother, ZV, ZVD) and its parameters, robustly",
         description="Minimise the residual vibration (worst case over an uncertain plant) subject to a bound "
         "on the commanded motion time increase (--max-increase, default the paper's "
-        f"{DEFAULT_MAX_INCREASE:g} %%), or the motion time subject to a bound on the vibration "
+        f"{DEFAULT_MAX_INCREASE:g} %), or the motion time subject to a bound on the vibration "
         "(--max-vibration). Starts from the closed loop's dominant mode (python-control). Prints the "
         "trade-off and draws it with the paper's tau = 0.05 s marked.",
     )

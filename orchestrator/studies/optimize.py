@@ -26,6 +26,7 @@ from .runner import (
     check_execution,
     dask_client,
     default_workers,
+    factor_units,
     read_header,
     read_table,
     run_points,
@@ -111,6 +112,7 @@ def optimize(
     continuous = shaping.closed_loop_mode(system, sampled=False)
     variants = shaping.plant_variants(uncertainty)
     columns = table_columns([f.name for f in OPTIMIZE_FACTORS], tolerances)
+    units = factor_units(spec, build_dir)
     suffixes = {"": "by the trajectory's done output (its completion_tolerance, by default 1 encoder count)"}
     suffixes |= {f"_tol{n:g}": f"within {n:g} encoder counts (from the recorded command)" for n in tolerances}
     evaluated: dict = {}  # Candidate -> [(variant, row)]
@@ -171,6 +173,7 @@ def optimize(
             client=client,
             label=f"optimize, {len(new)} candidates",
             progress=progress,
+            factor_units=units,
         )
         for (candidate, variant), point in zip(pairs, points, strict=True):
             evaluated.setdefault(candidate, []).append((variant, rows[point.point_id]))
@@ -272,6 +275,7 @@ def command_optimize(args) -> int:
         print(f"robotrack: error: --uncertainty {args.uncertainty!r} must be in [0, 1)", file=sys.stderr)
         return 2
     out = Path(args.out)
+    existed = {suffix: out.with_suffix(suffix).exists() for suffix in (".csv", ".png")}
     try:
         study = optimize(
             scenario=Path(args.scenario).resolve() if args.scenario else None,
@@ -292,6 +296,9 @@ def command_optimize(args) -> int:
         return 2
     for line in study.report():
         print(line)
-    print(f"figure: {study.plot(out.with_suffix('.png'))}")
-    print(f"table:  {out.with_suffix('.csv')}")
+    print(f"figure: {study.plot(out.with_suffix('.png'))} ({'replaced' if existed['.png'] else 'new'})")
+    print(
+        f"table:  {out.with_suffix('.csv')} ({'resumed' if existed['.csv'] else 'new'}; "
+        "each column's unit in its header)"
+    )
     return 0

@@ -62,6 +62,7 @@ import itertools
 import logging
 import math
 import os
+import re
 import socket
 import sys
 import time
@@ -338,8 +339,69 @@ def failed_row(task: Mapping, error: BaseException | str) -> dict:
 
 
 def table_columns(factor_names: Sequence[str], extra_tolerances: Sequence[float]) -> list[str]:
-    """Every column of a sweep table, in order."""
+    """Every column of a sweep table, in order (the names, as the rows hold them)."""
     return [*_LEADING, *factor_names, *_STATUS, *metric_columns(extra_tolerances), *_TRAILING]
+
+
+#: the unit of each metric in the table: the units the terminal prints (SPEC section 5: mm for
+#: vibrations), and the factor from the SI value the rows hold
+_METRIC_UNITS = {
+    "motion_time": "s",
+    "motion_time_increase": "%",
+    "unshaped_motion_time": "s",
+    "residual_vibration": "mm",
+    "residual_vibration_plant": "mm",
+    "residual_vibration_end_effector": "mm",
+    "settling_time": "s",
+    "final_error": "mm",
+    "completion_time": "s",
+    "stop_time": "s",
+    "wall_time": "s",
+}
+_FROM_SI = {"mm": MM, "%": 100.0}  # table value = SI value x this, for a column in that unit
+_TOLERANCE_SUFFIX = re.compile(r"_tol[0-9.e+-]+$")
+_HEADER_CELL = re.compile(r"^(?P<name>.*?)(?: \[(?P<unit>[^\]]+)\])?$")
+RELATIVE = "relative"  # the unit of a relative factor: a multiplier of the parameter's base value
+
+
+def column_unit(column: str, factor_units: Mapping[str, str | None] | None = None) -> str | None:
+    """The unit a table column is written in: a metric's (mm, s, %), a factor's (its parameter's
+    SI unit, or ``relative``), else None."""
+    metric = _TOLERANCE_SUFFIX.sub("", column)
+    if metric in _METRIC_UNITS:
+        return _METRIC_UNITS[metric]
+    return (factor_units or {}).get(column)
+
+
+def table_header(columns: Sequence[str], factor_units: Mapping[str, str | None] | None = None) -> list[str]:
+    """The header cells of a table: each column's name and its unit, ``"residual_vibration [mm]"``."""
+    header = []
+    for column in columns:
+        unit = column_unit(column, factor_units)
+        header.append(column if unit is None else f"{column} [{unit}]")
+    return header
+
+
+def factor_units(spec: SweepSpec, build_dir: Path | None = None) -> dict[str, str | None]:
+    """Each factor's unit: its (first) parameter's unit in the FMU's model description (SI), None
+    for a dimensionless one (unit "1") or one without a unit (an Integer, String or Boolean), and
+    :data:`RELATIVE` for a relative factor."""
+    from ..catalogue import resolve_fmus
+    from ..system import model_info
+    from .design import base_case
+
+    system, _ = base_case(spec)
+    paths = resolve_fmus(system, build_dir)
+    units = {}
+    for factor in spec.factors:
+        if factor.relative:
+            units[factor.name] = RELATIVE
+            continue
+        instance, _, parameter = factor.targets[0].partition(".")
+        port = model_info(paths[instance]).ports.get(parameter) if instance in paths else None
+        unit = None if port is None else port.unit
+        units[factor.name] = None if unit in (None, "", "1") else unit
+    return units
 
 
 def _format(value) -> str:
@@ -367,36 +429,75 @@ def _parse(text: str, column: str = ""):
     return text
 
 
+def _cell(value, unit: str | None) -> str:
+    """The table's text of an SI value in ``unit``."""
+    if unit in _FROM_SI and isinstance(value, int | float) and not isinstance(value, bool):
+        value = float(value) * _FROM_SI[unit]
+    return _format(value)
+
+
+def _value(text: str, column: str, unit: str | None):
+    """The SI value of a table cell in ``unit``."""
+    value = _parse(text, column)
+    if unit in _FROM_SI and isinstance(value, int | float) and not isinstance(value, bool):
+        value = float(value) / _FROM_SI[unit]
+    return value
+
+
 def _by_index(rows: Iterable[Mapping]) -> list[Mapping]:
     """Rows sorted by their index; rows without one (an empty cell) last, in their order."""
     return sorted(rows, key=lambda r: (r.get("index") is None, r.get("index") or 0))
 
 
-def read_table(path: str | Path) -> list[dict]:
-    """The rows of a sweep table, values parsed (numbers, booleans, strings; empty = None).
-
-    A half-written last line (an interrupted write) is left out.
-    """
+def _read_cells(path: str | Path) -> tuple[list[str], list[str | None], list[list[str]]]:
+    """A table's column names, their units (from the header) and its rows of cells as written.
+    A half-written last line (an interrupted write) is left out."""
     text = Path(path).read_text()
     if text and not text.endswith("\n"):
         text = text[: text.rfind("\n") + 1]
-    reader = csv.DictReader(text.splitlines())
-    return [{key: _parse(value, key) for key, value in row.items()} for row in reader]
+    lines = list(csv.reader(text.splitlines()))
+    if not lines:
+        return [], [], []
+    cells = [_HEADER_CELL.match(cell) for cell in lines[0]]
+    return [c["name"] for c in cells], [c["unit"] for c in cells], lines[1:]
+
+
+def read_table(path: str | Path) -> list[dict]:
+    """The rows of a sweep table, values parsed (numbers, booleans, strings; empty = None), in SI
+    (the header says each column's unit: mm and % are turned back into m and fractions)."""
+    names, units, rows = _read_cells(path)
+    return [
+        {name: _value(text, name, unit) for name, unit, text in zip(names, units, row, strict=False)}
+        for row in rows
+    ]
 
 
 def read_header(path: Path) -> list[str] | None:
-    with path.open(newline="") as handle:
-        return next(csv.reader(handle), None)
+    """A table's column names, without their units; None for an empty file."""
+    names, _, _ = _read_cells(path)
+    return names or None
 
 
-def write_table(path: Path, columns: Sequence[str], rows: Iterable[Mapping]) -> Path:
-    """Write a whole table atomically."""
+def _write_cells(path: Path, header: Sequence[str], rows: Iterable[Sequence[str]]) -> Path:
+    """Write a whole table atomically: the header quoted (as fmpy's CSV has it), then the rows."""
     with replacing(path) as partial, partial.open("w", newline="") as handle:
+        csv.writer(handle, lineterminator="\n", quoting=csv.QUOTE_ALL).writerow(header)
         writer = csv.writer(handle, lineterminator="\n")
-        writer.writerow(columns)
         for row in rows:
-            writer.writerow([_format(row.get(c)) for c in columns])
+            writer.writerow(row)
     return path
+
+
+def write_table(
+    path: Path,
+    columns: Sequence[str],
+    rows: Iterable[Mapping],
+    factor_units: Mapping[str, str | None] | None = None,
+) -> Path:
+    """Write a whole table of rows (SI values) atomically, each column in its unit."""
+    units = [column_unit(c, factor_units) for c in columns]
+    cells = ([_cell(row.get(c), u) for c, u in zip(columns, units, strict=True)] for row in rows)
+    return _write_cells(path, table_header(columns, factor_units), cells)
 
 
 # --- execution -----------------------------------------------------------------------------------------
@@ -491,8 +592,10 @@ def run_points(
     client=None,
     stall_timeout: float | None = None,
     progress: Callable[[Mapping], None] | None = None,
+    factor_units: Mapping[str, str | None] | None = None,
 ) -> dict[str, dict]:
-    """Run the points that the table does not hold yet; return every point's row by point_id.
+    """Run the points that the table does not hold yet; return every point's row by point_id
+    (values in SI: s, m, fractions).
 
     Parameters
     ----------
@@ -516,24 +619,45 @@ def run_points(
         time limit plus 120 s).
     progress
         Called with each row as it is written (a point just computed).
+    factor_units
+        The factors' units (:func:`factor_units`), for the header. The table's header carries
+        each column's unit (``"residual_vibration [mm]"``; metrics in the units the terminal
+        prints: mm, s, %), quoted as fmpy quotes its CSV header. A table whose columns are in
+        other units (an earlier version's, all in SI without units) is read by its own header
+        and rewritten in these.
     """
     from tqdm import tqdm
 
     table = Path(table)
     columns = list(columns)
+    units = [column_unit(c, factor_units) for c in columns]
     wanted: dict[str, Point] = {}
     for point in points:  # a point listed twice (the same content) is one point: its first index
         wanted.setdefault(point.point_id, point)
+    # each row twice: its cells as the table holds them (rewritten as they are: no value drifts
+    # through a conversion and back), and its values in SI
+    cells: dict[str, list[str]] = {}
     rows: dict[str, dict] = {}
+
+    def keep(row_cells: list[str]) -> None:
+        values = {c: _value(text, c, u) for c, text, u in zip(columns, row_cells, units, strict=True)}
+        cells[str(values["point_id"])] = row_cells
+        rows[str(values["point_id"])] = values
+
     if table.exists():
-        header = read_header(table)
-        if header is not None and header != columns:
+        names, file_units, file_rows = _read_cells(table)
+        if names and names != columns:
             raise SweepError(
                 f"{table} holds a table with other columns (another sweep, or other factors or "
                 "metrics): give another --out or remove it"
             )
-        for row in read_table(table):
-            rows[str(row["point_id"])] = row
+        for row_cells in file_rows:
+            texts = dict(zip(names, row_cells, strict=False))
+            # a column in another unit (a table of an earlier version, in SI without units): converted once
+            keep([
+                texts.get(c, "") if written == unit else _cell(_value(texts.get(c, ""), c, written), unit)
+                for c, written, unit in zip(columns, file_units, units, strict=True)
+            ])  # fmt: skip
         foreign = [key for key in rows if key not in wanted]
         if foreign and not keep_other:
             raise SweepError(
@@ -542,9 +666,15 @@ def run_points(
                 "give another --out or remove it"
             )
         if retry_failed:
-            rows = {key: row for key, row in rows.items() if row.get("status") != "error"}
-    # rewrite: drops a half-written line and any failed rows to retry, keeps the order
-    write_table(table, columns, _by_index(rows.values()))
+            for key in [key for key, row in rows.items() if row.get("status") == "error"]:
+                del rows[key], cells[key]
+    header = table_header(columns, factor_units)
+
+    def rewrite() -> None:
+        order = sorted(rows, key=lambda k: (rows[k].get("index") is None, rows[k].get("index") or 0))
+        _write_cells(table, header, [cells[key] for key in order])
+
+    rewrite()  # drops a half-written line and any failed rows to retry, keeps the order
     todo = [p.task for p in wanted.values() if p.point_id not in rows]
     workers = default_workers() if workers is None else workers
     if stall_timeout is None:
@@ -564,15 +694,16 @@ def run_points(
                     dask = stack.enter_context(dask_client(min(workers, len(todo)), scheduler))
                     results = _run_dask(todo, dask, stall_timeout)
                 for row in results:
-                    writer.writerow([_format(row.get(c)) for c in columns])
+                    row_cells = [_cell(row.get(c), u) for c, u in zip(columns, units, strict=True)]
+                    writer.writerow(row_cells)
                     handle.flush()
-                    rows[row["point_id"]] = {c: _parse(_format(row.get(c)), c) for c in columns}
+                    keep(row_cells)
                     bar.update(1)
                     if progress is not None:
                         progress(rows[row["point_id"]])
     finally:
         bar.close()
-    write_table(table, columns, _by_index(rows.values()))
+    rewrite()
     return {key: rows[key] for key in wanted}
 
 
@@ -587,11 +718,16 @@ def run_sweep(
     retry_failed: bool = False,
     build_dir: Path | None = None,
     timeout: float = DEFAULT_POINT_TIMEOUT,
+    progress: Callable[[Mapping], None] | None = None,
 ) -> list[dict]:
-    """Run a whole sweep (resuming ``table``); the rows in the design's order."""
+    """Run a whole sweep (resuming ``table``); the rows in the design's order. ``progress`` is
+    called with each row computed now (not with those found in the table)."""
     points = make_points(spec, build_dir=build_dir, timeout=timeout)
     columns = table_columns([f.name for f in spec.factors], spec.extra_tolerances)
-    rows = run_points(points, table, columns, workers, scheduler, retry_failed)
+    units = factor_units(spec, build_dir)
+    rows = run_points(
+        points, table, columns, workers, scheduler, retry_failed, progress=progress, factor_units=units
+    )
     return [rows[p.point_id] for p in points]
 
 
@@ -604,6 +740,17 @@ def check_execution(args) -> str:
     return ""
 
 
+def describe_value(value, unit: str | None) -> str:
+    """A factor's value as the summary prints it: 6 significant digits and its unit."""
+    if isinstance(value, float):
+        text = f"{value:.6g}"
+    else:
+        text = str(value)
+    if unit == RELATIVE:
+        return f"{text} x its base value"
+    return text if unit is None else f"{text} {unit}"
+
+
 def command_sweep(args) -> int:
     problem = check_execution(args)
     if problem:
@@ -611,9 +758,19 @@ def command_sweep(args) -> int:
         return 2
     spec = load_sweep(args.spec)
     out = Path(args.out) if args.out else Path("results") / f"{Path(args.spec).stem}.csv"
+    existed = out.exists()
     started = time.perf_counter()
+    computed: list[Mapping] = []
     try:
-        rows = run_sweep(spec, out, args.workers, args.scheduler, args.retry_failed, timeout=args.timeout)
+        rows = run_sweep(
+            spec,
+            out,
+            args.workers,
+            args.scheduler,
+            args.retry_failed,
+            timeout=args.timeout,
+            progress=computed.append,
+        )
     except SweepError as error:
         print(f"robotrack: error: {error}", file=sys.stderr)
         return 2
@@ -621,9 +778,15 @@ def command_sweep(args) -> int:
     failed = [r for r in rows if r["status"] == "error"]
     workers = default_workers() if args.workers is None else args.workers
     where = args.scheduler or (f"{workers} local worker process(es)" if workers else "this process, no Dask")
+    if computed:
+        work = f"{len(computed)} computed in {elapsed:.1f} s on {where}"
+        if len(computed) < len(rows):
+            work += f", {len(rows) - len(computed)} read from the table"
+    else:
+        work = f"nothing to compute: every point read from the table ({elapsed:.1f} s)"
     print(
         f"{len(rows)} points ({spec.design} design over {', '.join(f.name for f in spec.factors)}), "
-        f"{len(rows) - len(failed)} ok, {len(failed)} failed; {elapsed:.1f} s on {where}"
+        f"{len(rows) - len(failed)} ok, {len(failed)} failed; {work}"
     )
     for row in failed[:10]:
         print(f"  point {row['index']} failed: {row['error']}")
@@ -631,11 +794,12 @@ def command_sweep(args) -> int:
         print(f"  ... and {len(failed) - 10} more (see the table's error column)")
     ok = [r for r in rows if r["status"] == "ok" and r["residual_vibration"] is not None]
     if ok:
+        units = factor_units(spec)
         best = min(ok, key=lambda r: (r["residual_vibration"], r["motion_time"]))
-        values = ", ".join(f"{f.name} = {best[f.name]!r}" for f in spec.factors)
+        values = ", ".join(f"{f.name} = {describe_value(best[f.name], units[f.name])}" for f in spec.factors)
         print(
             f"least residual vibration: {best['residual_vibration'] * MM:.4f} mm at {values} "
             f"(commanded motion time {best['motion_time']:.3f} s)"
         )
-    print(f"table: {out}")
+    print(f"table: {out} ({'resumed' if existed else 'new'}; each column's unit in its header)")
     return 1 if failed and len(failed) == len(rows) else 0

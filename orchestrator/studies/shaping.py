@@ -438,8 +438,13 @@ class Study:
                 else "ranked by the plant's continuous position, ties broken by the encoder's vibration"
             ),
             f"evaluated: {n_candidates} candidates ({self.reused} of them found in the table, from earlier "
-            f"runs), {self.runs} co-simulations ({self.failed} failed; {self.computed} run now, the others "
-            f"read from the table) in {self.elapsed:.0f} s on {self.where}",
+            f"runs), {self.runs} co-simulations ({self.failed} failed; "
+            + (
+                f"{self.computed} run now in {self.elapsed:.0f} s on {self.where}, the others read from "
+                "the table)"
+                if self.computed
+                else f"nothing run now: every one read from the table, {self.elapsed:.0f} s)"
+            ),
         ]
         lines += [f"  failed: {message}" for message in self.failures[:5]]
         for suffix, description in self.tolerances.items():
