@@ -37,6 +37,12 @@ ARRIVAL = (0.12, 0.25)
 _STYLE = {ENCODER: "-", END_EFFECTOR: "--"}
 
 
+def _signed(value: float) -> str:
+    """``value`` [m] in mm to 3 decimals with its sign; one that rounds to zero is 0.000, not -0.000."""
+    text = f"{value * MM:+.3f}"
+    return "0.000" if float(text) == 0 else text
+
+
 def _figure(figsize: tuple[float, float]):
     """A constrained-layout figure of matplotlib's object API (see :func:`orchestrator.results.subplots`)."""
     from matplotlib.figure import Figure
@@ -105,9 +111,7 @@ def _position_panel(axis, cases, colours) -> None:
     for label, result, _ in cases:
         encoder = measured_signals(result)[ENCODER][0]
         axis.plot(result.time, encoder * MM, color=colours[label], lw=0.9, label=f"{label}: encoder")
-    axis.set(
-        xlabel="time [s]", ylabel="track position [mm]", title="Position (they differ by < 1 mm: next panel)"
-    )
+    axis.set(xlabel="time [s]", ylabel="track position [mm]", title="Position (within 1 mm: see the arrival)")
 
 
 def _arrival_panel(axis, cases, colours, signals=(ENCODER, END_EFFECTOR)) -> None:
@@ -153,7 +157,7 @@ def _arrival_panel(axis, cases, colours, signals=(ENCODER, END_EFFECTOR)) -> Non
     axis.set(
         xlabel="time [s]",
         ylabel="position - target [mm]",
-        title="Arrival at the target (the last millimetres)",
+        title="Arrival (the last millimetres)",
     )
 
 
@@ -192,14 +196,14 @@ def _residual_panel(axis, label, result, metrics, name, colour) -> tuple[float, 
     axis.plot(
         [parts.maximum_time, parts.minimum_time],
         [high, low],
-        "v",
+        "D",
         color=colour,
-        ms=5,
-        label=f"maximum {high:+.3f} mm at {parts.maximum_time:.3f} s, minimum {low:+.3f} mm at "
-        f"{parts.minimum_time:.3f} s",
+        ms=4,
+        label=f"maximum {_signed(parts.maximum)} mm at {parts.maximum_time:.3f} s, minimum "
+        f"{_signed(parts.minimum)} mm at {parts.minimum_time:.3f} s",
     )
     axis.axhline(
-        parts.final * MM, color="black", lw=0.9, ls="--", label=f"final value {parts.final * MM:+.3f} mm"
+        parts.final * MM, color="black", lw=0.9, ls="--", label=f"final value {_signed(parts.final)} mm"
     )
     if parts.reached is not None and parts.reached > 0:
         axis.axvspan(
@@ -231,15 +235,14 @@ def _shared_limits(axes, bands) -> None:
         axis.set_ylim(low - margin, high + margin)
 
 
-def _finish(figure, axes, title: str, below: Sequence = (), wide: bool = False):
+def _finish(figure, axes, title: str, inside: Sequence = ()):
+    """Grids, and each legend under its panel, off the data (``inside``: in the panel)."""
     for axis in axes:
         axis.grid(True, alpha=0.3)
-        if axis in below and wide:  # the residual panels: the legend beside or under them, off the data
-            axis.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False)
-        elif axis in below:
-            axis.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.22), frameon=False)
-        else:
+        if axis in inside:
             axis.legend(fontsize=7, loc="best")
+        else:
+            axis.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), frameon=False)
     if title:
         figure.suptitle(title)
     return figure
@@ -307,7 +310,7 @@ def moves_figure(cases: Sequence[tuple[str, object, object]], title: str = ""):
             axes.append(axis)
         _shared_limits(axes, bands)
         residual += axes
-    return _finish(figure, [*top, *residual], title, below=residual, wide=len(cases) == 1)
+    return _finish(figure, [*top, *residual], title)
 
 
 def plot_comparison(
@@ -343,7 +346,7 @@ def comparison_figure(
     ax_arrival = figure.add_subplot(grid[0, 0])
     ax_bars = figure.add_subplot(grid[0, 1:])
     _arrival_panel(ax_arrival, compliant, colours, signals=(END_EFFECTOR,))
-    ax_arrival.set_title("Arrival at the target: the compliant plant's end-effector")
+    ax_arrival.set_title("Arrival: the compliant plant's end-effector")
     _completion_lines([ax_arrival], compliant, colours)
 
     def peak_to_peak(case, name):
@@ -387,4 +390,4 @@ def comparison_figure(
         ]
         _shared_limits(axes, bands)
         residual += axes
-    return _finish(figure, [ax_arrival, ax_bars, *residual], title, below=residual)
+    return _finish(figure, [ax_arrival, ax_bars, *residual], title, inside=[ax_bars])

@@ -96,15 +96,29 @@ def _parts(result, metrics: MoveMetrics, signal: str):
     return decompose(result.time, position, target, metrics.completion_time, metrics.window, resolution)
 
 
+#: how to read the two lines of :func:`_made_of`, printed once above them
+MADE_OF = (
+    "how to read a residual vibration: band = its maximum and minimum about the target; approach = the part\n"
+    "of the band from before the measurement first reaches its final value; the rest is overshoot and\n"
+    "oscillation about the final value (frequency, amplitude: half the largest swing, damping ratio)"
+)
+
+
+def _signed(value: float) -> str:
+    """``value`` [m] in mm with its sign; a value that rounds to zero is 0.0000, never -0.0000."""
+    text = f"{value * MM:+.4f}"
+    return "0.0000" if float(text) == 0 else text
+
+
 def _made_of(parts) -> list[str]:
     """What a residual vibration is made of, two lines (``parts``: a ResidualVibration)."""
     if parts is None:
         return []
     return [
-        f"band {parts.maximum * MM:+.4f} mm (at {parts.maximum_time:.3f} s) to {parts.minimum * MM:+.4f} mm "
-        f"(at {parts.minimum_time:.3f} s) about the target, final value {parts.final * MM:+.4f} mm",
-        f"approach {parts.approach * MM:.4f} mm (the band before the final value is first reached), about "
-        f"the final value {parts.oscillation * MM:.4f} mm: {parts.oscillation_text()}",
+        f"band {_signed(parts.maximum)} mm ({parts.maximum_time:.3f} s) to {_signed(parts.minimum)} mm "
+        f"({parts.minimum_time:.3f} s), final value {_signed(parts.final)} mm",
+        f"approach {parts.approach * MM:.4f} mm, about the final value {parts.oscillation * MM:.4f} mm: "
+        f"{parts.oscillation_text()}",
     ]
 
 
@@ -216,6 +230,7 @@ def command_run(args) -> int:
         metrics = result_metrics(result)
         for line in _describe(metrics):
             print("  " + line)
+        print("\n".join("  " + line for line in MADE_OF.split("\n")))
         for text in _made_of(_parts(result, metrics, ENCODER)):
             print("    " + text)
         if END_EFFECTOR in measured_signals(result):
@@ -261,6 +276,7 @@ def _run_comparison(system, experiment, args, build_dir, out_dir) -> int:
         f"{servo['sample_time'] * 1e3:g} ms, KP {servo['kp']:g}, KI {servo['ki']:g} (galil convention); "
         f"each case on two plants"
     )
+    print(MADE_OF)
     plants = {key: system.with_component(Component("plant", model)) for _, key, model in PLANTS}
     _ensure_fmus(plants.values(), build_dir)
     runs: dict[str, list] = {key: [] for _, key, _ in PLANTS}
@@ -299,8 +315,8 @@ def _run_comparison(system, experiment, args, build_dir, out_dir) -> int:
             (compliant[2].completion_time is not None, runs["compliant"][0][2].completion_time is not None),
         )
         print(
-            f"  {label:18s} {_against(rigid, runs['rigid'][0][2])}; compliant plant's end-effector "
-            f"{ee_change} (paper, Table III, track 1: -{TABLE_III[paper][1][0]:g} %)"
+            f"  {label:18s} {_against(rigid, runs['rigid'][0][2])} (rigid track)\n  {'':18s} end-effector "
+            f"{ee_change} (compliant plant; paper, Table III, track 1: -{TABLE_III[paper][1][0]:g} %)"
         )
     plot_comparison(
         runs["rigid"],
@@ -313,8 +329,8 @@ def _run_comparison(system, experiment, args, build_dir, out_dir) -> int:
     print()
     _print_files(files)
     print(
-        "note: the rigid track (the paper's model) has no arm or belt mode; the paper measured the "
-        "end-effector. The compliant plant's modes (10 Hz arm, 50 Hz belt) are assumptions, not identified "
+        "note: the rigid track (the paper's model) has no arm or belt mode; the paper measured the\n"
+        "end-effector. The compliant plant's modes (10 Hz arm, 50 Hz belt) are assumptions, not identified\n"
         "values, and none was tuned to the paper's amplitudes (README, 'The compliant-belt plant')."
     )
     return 0

@@ -38,6 +38,34 @@ def fmu_paths(build_dir) -> dict[str, Path]:
     return ensure_built(build_dir)
 
 
+#: what the documented examples' harness (tests/test_docs.py) did: how -> [(example, command, why)]
+DOC_COMMANDS = pytest.StashKey[dict]()
+
+
+@pytest.fixture(scope="session")
+def doc_commands(request) -> dict:
+    """Where tests/test_docs.py records each documented command it ran, or did not and why."""
+    return request.config.stash.setdefault(DOC_COMMANDS, {})
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    """The count of documented commands the harness ran, and of those it did not, with why."""
+    done = config.stash.get(DOC_COMMANDS, None)
+    if not done:
+        return
+    count = {how: len(done.get(how, [])) for how in ("ran", "quick", "slow", "skipped")}
+    write = terminalreporter.write_line
+    terminalreporter.write_sep("-", "documented examples (README.md, docs/*.md)")
+    write(
+        f"{count['ran'] + count['quick']} commands and Python blocks ran: {count['ran']} as written, "
+        f"{count['quick']} with their quick options; {count['slow']} slow ones not run (-m slow runs "
+        f"them); {count['skipped']} not run"
+    )
+    for how, title in (("quick", "with quick options"), ("slow", "slow, not run"), ("skipped", "not run")):
+        for example, command, why in done.get(how, []):
+            write(f"  {title}: {command} ({why}; {example.split()[0]})")
+
+
 _EXIT_STATUS = {}
 
 

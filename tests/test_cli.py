@@ -232,14 +232,16 @@ def test_the_comparison_summary_labels_every_line_when_a_metric_is_missing(
     assert main(["run", "--stop-time", stop_time]) == 0
     out = capsys.readouterr().out
     summary = out.split("and the commanded motion time:\n")[1].split("\n\n")[0].splitlines()
-    np.testing.assert_array_equal(len(summary), len(expected), err_msg=out)
-    for line, (label, vibration, time) in zip(summary, expected, strict=True):
+    np.testing.assert_array_equal(len(summary), 2 * len(expected), err_msg=out)
+    for i, (label, vibration, time) in enumerate(expected):
         end_effector = vibration if vibration != CHANGE or stop_time != "1.5" else ORIGINAL_MISSING
-        pattern = (
-            rf"  {re.escape(label)} +residual vibration {vibration}, commanded motion time {time}; "
-            rf"compliant plant's end-effector {end_effector} \(paper, Table III, track 1: -\d+\.\d %\)"
+        rigid = rf"  {re.escape(label)} +residual vibration {vibration}, commanded motion time {time}"
+        rigid += r" \(rigid track\)"
+        compliant = (
+            rf" +end-effector {end_effector} \(compliant plant; paper, Table III, track 1: -\d+\.\d %\)"
         )
-        assert re.fullmatch(pattern, line), (pattern, line)
+        for line, pattern in zip(summary[2 * i : 2 * i + 2], (rigid, compliant), strict=True):
+            assert re.fullmatch(pattern, line), (pattern, line)
 
 
 def _commands(parser):
