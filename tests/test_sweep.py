@@ -420,7 +420,7 @@ def test_bad_sweep_specifications_are_refused_with_their_message(tmp_path, text,
 def test_every_point_is_validated_before_anything_runs(build_dir, tmp_path):
     spec = designs.SweepSpec((designs.Factor("servo.kq", ("servo.kq",), values=(1.0,)),))
     with pytest.raises(
-        ScenarioError, match="sweep point 0 \\(servo.kq = 1.0\\): component servo: parameter kq"
+        ScenarioError, match="sweep point 0 \\(servo.kq = 1\\): component servo: parameter kq"
     ):
         designs.make_points(spec)
     spec = designs.SweepSpec((designs.Factor("servo.dac_bits", ("servo.dac_bits",), values=(16, 12.5)),))

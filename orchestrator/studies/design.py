@@ -417,4 +417,6 @@ def _base_value(system: System, models, target: str) -> float:
 
 
 def _describe_values(values: Mapping) -> str:
-    return ", ".join(f"{k} = {v!r}" for k, v in values.items())
+    """A point's factor values for a message: floats to 6 significant digits (the point's index
+    names it exactly), the others as written."""
+    return ", ".join(f"{k} = {v:.6g}" if isinstance(v, float) else f"{k} = {v!r}" for k, v in values.items())
