@@ -15,6 +15,8 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+from fmus.compliant_track_plant import ARM_FREQUENCY, BELT_FREQUENCY
+
 from .build import build_all, default_build_dir, ensure_built
 from .catalogue import is_builtin
 from .errors import BuildError, ScenarioError, SimulationError
@@ -330,7 +332,8 @@ def _run_comparison(system, experiment, args, build_dir, out_dir) -> int:
     _print_files(files)
     print(
         "note: the rigid track (the paper's model) has no arm or belt mode; the paper measured the\n"
-        "end-effector. The compliant plant's modes (10 Hz arm, 50 Hz belt) are assumptions, not identified\n"
-        "values, and none was tuned to the paper's amplitudes (README, 'The compliant-belt plant')."
+        f"end-effector. The compliant plant's modes (arm {ARM_FREQUENCY:g} Hz with the platform held, belt "
+        f"{BELT_FREQUENCY:g} Hz\nwith the motor held) are assumptions, not identified values, and none was "
+        "tuned to the paper's\namplitudes (README, 'The compliant-belt plant')."
     )
     return 0
