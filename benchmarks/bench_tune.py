@@ -3,8 +3,9 @@
     python benchmarks/bench_tune.py [--changes N] [--port P]
 
 Starts ``robotrack tune --no-browser`` in a child process, opens the page in headless Chromium
-(Debian's package, driven by Playwright), sets the smoother and then N different time
-constants one after the other, and times each from the keystroke to the page showing the new
+(Debian's package, driven by Playwright), sets the smoother and then changes its time constant
+N times, between 0.020 s and 0.012 s (two values whose residual vibrations differ: the metric
+moves in whole encoder counts), and times each from the keystroke to the page showing the new
 residual vibration; prints the median and the range, and the server's own time per run (the
 page's status line). Needs chromium and the test extras (playwright).
 """
@@ -66,6 +67,9 @@ def main() -> None:
                 start = time.perf_counter()
                 action()
                 while value.inner_text() == before:
+                    if time.perf_counter() - start > 120:
+                        status = " ".join(page.locator(".status").all_inner_texts())
+                        raise SystemExit(f"bench_tune: the metric stayed {before!r} for 120 s ({status})")
                     time.sleep(0.005)
                 return time.perf_counter() - start
 
@@ -73,7 +77,8 @@ def main() -> None:
             field = page.locator(".tau-input input")
             latencies, server_times = [], []
             for i in range(args.changes):
-                tau = f"{0.010 + 0.004 * i:.3f}"
+                # two values whose metrics differ (it moves in whole encoder counts): every change shows
+                tau = ("0.020", "0.012")[i % 2]
                 latencies.append(change(lambda tau=tau: (field.fill(tau), field.press("Enter"))))
                 status = page.locator(".status").all_inner_texts()
                 server_times += [

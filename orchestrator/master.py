@@ -361,7 +361,8 @@ class Simulator:
         What to run and how (validated at once; a run may take other parameters and another
         experiment).
     build_dir
-        Where built-in models are built (default ``build/fmus``, or ``$ROBOTRACK_BUILD_DIR``).
+        Where built-in models are built (default ``$ROBOTRACK_BUILD_DIR``, else the user cache,
+        ``~/.cache/robotrack/fmus``: :func:`orchestrator.build.default_build_dir`).
     output
         The recorded variables, ``"instance.variable"`` names in column order (fmpy's
         ``output``); default: every output of every instance.
@@ -699,7 +700,8 @@ def simulate(
     system, experiment
         What to run and how (validated before any FMU is instantiated).
     build_dir
-        Where built-in models are built (default ``build/fmus``, or ``$ROBOTRACK_BUILD_DIR``).
+        Where built-in models are built (default ``$ROBOTRACK_BUILD_DIR``, else the user cache,
+        ``~/.cache/robotrack/fmus``: :func:`orchestrator.build.default_build_dir`).
     progress
         Called as ``progress(done_steps, total_steps)`` every 1000 macro steps.
     output

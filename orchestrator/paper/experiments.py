@@ -425,7 +425,8 @@ def reproduce(
     config
         What to run (:data:`FULL` for the command, :data:`QUICK` for a short check).
     build_dir
-        Where the FMUs are (built if needed); default ``$ROBOTRACK_BUILD_DIR`` or ``build/fmus``.
+        Where the FMUs are (built if needed); default ``$ROBOTRACK_BUILD_DIR``, else the user
+        cache (``~/.cache/robotrack/fmus``).
     progress
         Called with a label after each co-simulation.
     """

@@ -17,8 +17,8 @@ other in this process, without Dask. The FMUs are built (or found current) once,
 point is submitted, into one build folder that every worker uses; a worker that finds them
 missing builds them under a file lock.
 
-The table (CSV, stdlib ``csv``, floats at full precision: the shortest text that reads back to
-the same double) is appended to, one flushed line per finished point, in the order the points
+The table (CSV, stdlib ``csv``; its file, columns and units: :mod:`orchestrator.studies.table`)
+is appended to, one flushed line per finished point, in the order the points
 finish; when every point is done it is rewritten sorted by the point index. A point is known by
 its ``point_id``, a digest of everything that determines its result, and nothing else (not its
 index: two points with the same content are one point, computed once): the parameter values,
@@ -35,7 +35,7 @@ worker, the point is tried once more and then recorded as failed (``KilledWorker
 wall-time limit (``--timeout``) is checked every 1000 steps; if no point at all finishes for
 the largest limit plus 120 s, the sweep stops with an error (the table is kept: resume it).
 
-Metrics of each point (SPEC section 5; SI: s, m), at the trajectory's own
+Metrics of each point (SPEC section 5; SI: s, m in the rows, mm and % in the file), at the trajectory's own
 ``completion_tolerance`` (its ``done`` output) and, with the suffix ``_tolN``, at a completion
 tolerance of N encoder counts found from the recorded command (the closed loop does not depend
 on the tolerance, so one co-simulation gives them all):
@@ -83,33 +83,33 @@ from ..metrics import (
     result_metrics,
     settling_time,
 )
-from ..results import MM, replacing
+from ..results import MM
 from ..system import Experiment, System, default_system, load_scenario
 from . import DEFAULT_POINT_TIMEOUT, default_workers
 from .design import Point, SweepSpec, load_sweep, make_points
+from .table import (  # noqa: F401 (the table's API, also as runner's)
+    _PER_TOLERANCE,
+    METRICS,
+    RELATIVE,
+    _cell,
+    _format,
+    _parse,
+    _read_cells,
+    _value,
+    _write_cells,
+    column_unit,
+    factor_units,
+    metric_columns,
+    read_header,
+    read_table,
+    table_columns,
+    table_header,
+    write_table,
+)
 
 AUTO_STOP_MARGIN = 0.05  # s after the residual-vibration window, for stop_time = "auto"
 _TIME_TOLERANCE = 1e-9  # fraction of a sample time within which two instants are equal
 _HORIZON = 120.0  # s from the start: a command that has not completed by then is an error under "auto"
-
-#: metrics at the primary tolerance (the trajectory's completion_tolerance); the same but
-#: final_error are repeated with the suffix _tolN for each extra tolerance of N counts
-METRICS = (
-    "motion_time",
-    "motion_time_increase",
-    "unshaped_motion_time",
-    "residual_vibration",
-    "residual_vibration_plant",
-    "residual_vibration_end_effector",
-    "settling_time",
-    "final_error",
-    "completion_time",
-)
-_PER_TOLERANCE = tuple(m for m in METRICS if m != "final_error")
-_LEADING = ("index", "point_id")
-_STATUS = ("status", "error")
-_TRAILING = ("stop_time", "wall_time", "worker")
-_TEXT_COLUMNS = ("point_id", "status", "error", "worker")  # read back as text, never as numbers
 
 
 class PointTimeout(RuntimeError):
@@ -250,11 +250,6 @@ def point_metrics(result, window: float, extra_tolerances: Sequence[float], unsh
     return row
 
 
-def metric_columns(extra_tolerances: Sequence[float]) -> list[str]:
-    """The metric columns of a table with these extra tolerances."""
-    return list(METRICS) + [f"{m}_tol{n:g}" for n in extra_tolerances for m in _PER_TOLERANCE]
-
-
 def evaluate(task: Mapping) -> dict:
     """Run one point and return its table row; never raises for a failing point.
 
@@ -332,71 +327,6 @@ def failed_row(task: Mapping, error: BaseException | str) -> dict:
         "status": "error",
         "error": message,
     }
-
-
-# --- the table ----------------------------------------------------------------------------------------
-
-
-def table_columns(factor_names: Sequence[str], extra_tolerances: Sequence[float]) -> list[str]:
-    """Every column of a sweep table, in order."""
-    return [*_LEADING, *factor_names, *_STATUS, *metric_columns(extra_tolerances), *_TRAILING]
-
-
-def _format(value) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float):
-        return repr(value)
-    return str(value)
-
-
-def _parse(text: str, column: str = ""):
-    if column in _TEXT_COLUMNS:
-        return text
-    if text == "":
-        return None
-    if text in ("true", "false"):
-        return text == "true"
-    for convert in (int, float):
-        try:
-            return convert(text)
-        except ValueError:
-            pass
-    return text
-
-
-def _by_index(rows: Iterable[Mapping]) -> list[Mapping]:
-    """Rows sorted by their index; rows without one (an empty cell) last, in their order."""
-    return sorted(rows, key=lambda r: (r.get("index") is None, r.get("index") or 0))
-
-
-def read_table(path: str | Path) -> list[dict]:
-    """The rows of a sweep table, values parsed (numbers, booleans, strings; empty = None).
-
-    A half-written last line (an interrupted write) is left out.
-    """
-    text = Path(path).read_text()
-    if text and not text.endswith("\n"):
-        text = text[: text.rfind("\n") + 1]
-    reader = csv.DictReader(text.splitlines())
-    return [{key: _parse(value, key) for key, value in row.items()} for row in reader]
-
-
-def read_header(path: Path) -> list[str] | None:
-    with path.open(newline="") as handle:
-        return next(csv.reader(handle), None)
-
-
-def write_table(path: Path, columns: Sequence[str], rows: Iterable[Mapping]) -> Path:
-    """Write a whole table atomically."""
-    with replacing(path) as partial, partial.open("w", newline="") as handle:
-        writer = csv.writer(handle, lineterminator="\n")
-        writer.writerow(columns)
-        for row in rows:
-            writer.writerow([_format(row.get(c)) for c in columns])
-    return path
 
 
 # --- execution -----------------------------------------------------------------------------------------
@@ -491,8 +421,10 @@ def run_points(
     client=None,
     stall_timeout: float | None = None,
     progress: Callable[[Mapping], None] | None = None,
+    factor_units: Mapping[str, str | None] | None = None,
 ) -> dict[str, dict]:
-    """Run the points that the table does not hold yet; return every point's row by point_id.
+    """Run the points that the table does not hold yet; return every point's row by point_id
+    (values in SI: s, m, fractions).
 
     Parameters
     ----------
@@ -516,24 +448,45 @@ def run_points(
         time limit plus 120 s).
     progress
         Called with each row as it is written (a point just computed).
+    factor_units
+        The factors' units (:func:`factor_units`), for the header. The table's header carries
+        each column's unit (``"residual_vibration [mm]"``; metrics in the units the terminal
+        prints: mm, s, %), quoted as fmpy quotes its CSV header. A table whose columns are in
+        other units (an earlier version's, all in SI without units) is read by its own header
+        and rewritten in these.
     """
     from tqdm import tqdm
 
     table = Path(table)
     columns = list(columns)
+    units = [column_unit(c, factor_units) for c in columns]
     wanted: dict[str, Point] = {}
     for point in points:  # a point listed twice (the same content) is one point: its first index
         wanted.setdefault(point.point_id, point)
+    # each row twice: its cells as the table holds them (rewritten as they are: no value drifts
+    # through a conversion and back), and its values in SI
+    cells: dict[str, list[str]] = {}
     rows: dict[str, dict] = {}
+
+    def keep(row_cells: list[str]) -> None:
+        values = {c: _value(text, c, u) for c, text, u in zip(columns, row_cells, units, strict=True)}
+        cells[str(values["point_id"])] = row_cells
+        rows[str(values["point_id"])] = values
+
     if table.exists():
-        header = read_header(table)
-        if header is not None and header != columns:
+        names, file_units, file_rows = _read_cells(table)
+        if names and names != columns:
             raise SweepError(
                 f"{table} holds a table with other columns (another sweep, or other factors or "
                 "metrics): give another --out or remove it"
             )
-        for row in read_table(table):
-            rows[str(row["point_id"])] = row
+        for row_cells in file_rows:
+            texts = dict(zip(names, row_cells, strict=False))
+            # a column in another unit (a table of an earlier version, in SI without units): converted once
+            keep([
+                texts.get(c, "") if written == unit else _cell(_value(texts.get(c, ""), c, written), unit)
+                for c, written, unit in zip(columns, file_units, units, strict=True)
+            ])  # fmt: skip
         foreign = [key for key in rows if key not in wanted]
         if foreign and not keep_other:
             raise SweepError(
@@ -542,9 +495,15 @@ def run_points(
                 "give another --out or remove it"
             )
         if retry_failed:
-            rows = {key: row for key, row in rows.items() if row.get("status") != "error"}
-    # rewrite: drops a half-written line and any failed rows to retry, keeps the order
-    write_table(table, columns, _by_index(rows.values()))
+            for key in [key for key, row in rows.items() if row.get("status") == "error"]:
+                del rows[key], cells[key]
+    header = table_header(columns, factor_units)
+
+    def rewrite() -> None:
+        order = sorted(rows, key=lambda k: (rows[k].get("index") is None, rows[k].get("index") or 0))
+        _write_cells(table, header, [cells[key] for key in order])
+
+    rewrite()  # drops a half-written line and any failed rows to retry, keeps the order
     todo = [p.task for p in wanted.values() if p.point_id not in rows]
     workers = default_workers() if workers is None else workers
     if stall_timeout is None:
@@ -564,15 +523,16 @@ def run_points(
                     dask = stack.enter_context(dask_client(min(workers, len(todo)), scheduler))
                     results = _run_dask(todo, dask, stall_timeout)
                 for row in results:
-                    writer.writerow([_format(row.get(c)) for c in columns])
+                    row_cells = [_cell(row.get(c), u) for c, u in zip(columns, units, strict=True)]
+                    writer.writerow(row_cells)
                     handle.flush()
-                    rows[row["point_id"]] = {c: _parse(_format(row.get(c)), c) for c in columns}
+                    keep(row_cells)
                     bar.update(1)
                     if progress is not None:
                         progress(rows[row["point_id"]])
     finally:
         bar.close()
-    write_table(table, columns, _by_index(rows.values()))
+    rewrite()
     return {key: rows[key] for key in wanted}
 
 
@@ -587,11 +547,16 @@ def run_sweep(
     retry_failed: bool = False,
     build_dir: Path | None = None,
     timeout: float = DEFAULT_POINT_TIMEOUT,
+    progress: Callable[[Mapping], None] | None = None,
 ) -> list[dict]:
-    """Run a whole sweep (resuming ``table``); the rows in the design's order."""
+    """Run a whole sweep (resuming ``table``); the rows in the design's order. ``progress`` is
+    called with each row computed now (not with those found in the table)."""
     points = make_points(spec, build_dir=build_dir, timeout=timeout)
     columns = table_columns([f.name for f in spec.factors], spec.extra_tolerances)
-    rows = run_points(points, table, columns, workers, scheduler, retry_failed)
+    units = factor_units(spec, build_dir)
+    rows = run_points(
+        points, table, columns, workers, scheduler, retry_failed, progress=progress, factor_units=units
+    )
     return [rows[p.point_id] for p in points]
 
 
@@ -604,6 +569,17 @@ def check_execution(args) -> str:
     return ""
 
 
+def describe_value(value, unit: str | None) -> str:
+    """A factor's value as the summary prints it: 6 significant digits and its unit."""
+    if isinstance(value, float):
+        text = f"{value:.6g}"
+    else:
+        text = str(value)
+    if unit == RELATIVE:
+        return f"{text} x its base value"
+    return text if unit is None else f"{text} {unit}"
+
+
 def command_sweep(args) -> int:
     problem = check_execution(args)
     if problem:
@@ -611,9 +587,19 @@ def command_sweep(args) -> int:
         return 2
     spec = load_sweep(args.spec)
     out = Path(args.out) if args.out else Path("results") / f"{Path(args.spec).stem}.csv"
+    existed = out.exists()
     started = time.perf_counter()
+    computed: list[Mapping] = []
     try:
-        rows = run_sweep(spec, out, args.workers, args.scheduler, args.retry_failed, timeout=args.timeout)
+        rows = run_sweep(
+            spec,
+            out,
+            args.workers,
+            args.scheduler,
+            args.retry_failed,
+            timeout=args.timeout,
+            progress=computed.append,
+        )
     except SweepError as error:
         print(f"robotrack: error: {error}", file=sys.stderr)
         return 2
@@ -621,9 +607,15 @@ def command_sweep(args) -> int:
     failed = [r for r in rows if r["status"] == "error"]
     workers = default_workers() if args.workers is None else args.workers
     where = args.scheduler or (f"{workers} local worker process(es)" if workers else "this process, no Dask")
+    if computed:
+        work = f"{len(computed)} computed in {elapsed:.1f} s on {where}"
+        if len(computed) < len(rows):
+            work += f", {len(rows) - len(computed)} read from the table"
+    else:
+        work = f"nothing to compute: every point read from the table ({elapsed:.1f} s)"
     print(
         f"{len(rows)} points ({spec.design} design over {', '.join(f.name for f in spec.factors)}), "
-        f"{len(rows) - len(failed)} ok, {len(failed)} failed; {elapsed:.1f} s on {where}"
+        f"{len(rows) - len(failed)} ok, {len(failed)} failed; {work}"
     )
     for row in failed[:10]:
         print(f"  point {row['index']} failed: {row['error']}")
@@ -631,11 +623,12 @@ def command_sweep(args) -> int:
         print(f"  ... and {len(failed) - 10} more (see the table's error column)")
     ok = [r for r in rows if r["status"] == "ok" and r["residual_vibration"] is not None]
     if ok:
+        units = factor_units(spec)
         best = min(ok, key=lambda r: (r["residual_vibration"], r["motion_time"]))
-        values = ", ".join(f"{f.name} = {best[f.name]!r}" for f in spec.factors)
+        values = ", ".join(f"{f.name} = {describe_value(best[f.name], units[f.name])}" for f in spec.factors)
         print(
             f"least residual vibration: {best['residual_vibration'] * MM:.4f} mm at {values} "
             f"(commanded motion time {best['motion_time']:.3f} s)"
         )
-    print(f"table: {out}")
+    print(f"table: {out} ({'resumed' if existed else 'new'}; each column's unit in its header)")
     return 1 if failed and len(failed) == len(rows) else 0
