@@ -68,7 +68,7 @@ def main() -> None:
                 action()
                 while value.inner_text() == before:
                     if time.perf_counter() - start > 120:
-                        status = " ".join(page.locator(".status").all_inner_texts())
+                        status = " ".join(page.get_by_text("updated in ").all_text_contents())
                         raise SystemExit(f"bench_tune: the metric stayed {before!r} for 120 s ({status})")
                     time.sleep(0.005)
                 return time.perf_counter() - start
@@ -80,10 +80,8 @@ def main() -> None:
                 # two values whose metrics differ (it moves in whole encoder counts): every change shows
                 tau = ("0.020", "0.012")[i % 2]
                 latencies.append(change(lambda tau=tau: (field.fill(tau), field.press("Enter"))))
-                status = page.locator(".status").all_inner_texts()
-                server_times += [
-                    float(t.split("updated in ")[1].split(" ms")[0]) for t in status if "updated in" in t
-                ]
+                for status in page.get_by_text("updated in ").all_text_contents():  # the status line
+                    server_times.append(float(status.split("updated in ")[1].split(" ms")[0]))
             browser.close()
     finally:
         server.send_signal(signal.SIGINT)
