@@ -76,18 +76,71 @@ mode already (an importer that reads the outputs then gets it). A bad parameter 
 returned as fmi2Fatal at the end of initialization, with the Real outputs NaN
 (``fmus.slave_support``).
 
+Move cycles. With ``move_count = M >= 1`` the generator runs a sequence instead of the one move
+of ``distance``: the moves ``i = 1..M`` go to the absolute positions ``move_target[i]`` with the
+limits ``move_max_velocity[i]``, ``move_max_acceleration[i]``, ``move_max_jerk[i]`` (0: the
+generator's ``max_velocity``, ``max_acceleration``, ``max_jerk``) and rest ``move_dwell[i]``
+seconds after each, the whole list ``cycle_count`` times, from ``start_position``. (FMI 2.0 has
+no arrays: ``move_target[i]`` are the elements of one, in the structured naming convention, up
+to :data:`MAX_MOVES`; slots beyond ``move_count`` are ignored.) Each move is the S-curve above
+from the previous target, rest to rest; the first begins at ``move_start``.
+
+The shaper acts on the sequence as one command: the raw command is the concatenation of the
+moves' S-curves (each held on its target until the next begins), and the smoother's recursion
+or the impulse train runs over it without a reset, so a ZV tap that is still finishing one move
+when the next begins is summed as it should be. The raw samples are evaluated from the closed
+form of the moves still within reach of the taps (``_moves``), no history buffer.
+
+A move may begin only when the previous one is complete, by ``completion_rule``:
+
+- ``"command"`` (the default; SPEC section 4's rule, nothing measured): the move's S-curve has
+  ended and the (shaped) command is within ``completion_tolerance`` of its target;
+- ``"in_position"`` (a motion controller's in-position check): that, and the measured position
+  (the input ``measured_position``, connected from the plant or an encoder model) within
+  ``in_position_window`` of the target at every sample instant over ``in_position_time`` (that
+  is, at ``1 + ceil(in_position_time / T)`` consecutive sample instants).
+
+The check at the sample instant ``t_k`` uses the command the generator output at ``t_k`` and the
+measured position as set before the ``doStep`` that contains ``t_k`` (held over the step, as the
+servo's inputs are: for a step longer than ``sample_time`` the check sees the measurement of the
+step's start, said once in the log); its result shows from the next sample ``t_{k+1}``, the
+move's *completion time*: ``completed_moves`` counts it, ``move_complete`` is true during the
+dwell, and the next move's profile begins at ``t_{k+1} + ceil(move_dwell / T) * T``. With the
+generator stepped before the plant (the Gauss-Seidel order servo -> trajectory -> plant that the
+sampled input implies), ``t_k``'s measurement is the plant's position at ``t_k`` exactly at
+``h = T``. ``done`` is true once the last move of the last cycle is complete; ``move``,
+``cycle`` and ``target`` are the active move's (its number in the cycle, the cycle's number,
+its target). With ``move_count = 0`` (the default) none of this acts: the generator is the one
+move above, ``move_complete`` equals ``done``.
+
 Runtime: standard library only.
 """
 
 import math
 
-from pythonfmu import Boolean, DefaultExperiment, Real, String
+from pythonfmu import Boolean, DefaultExperiment, Integer, Real, String
+from pythonfmu.enums import Fmi2Status
 
 from fmus.slave_support import INCH, MIL, RobotrackSlave, check_choice, check_parameter
 
 ENCODER_COUNT = 0.57755 * MIL  # track travel per encoder count [m] (SPEC section 2)
 _TIME_TOLERANCE = 1e-9  # fraction of the sample time within which two instants are equal
 SHAPERS = ("smoother", "zv", "zvd", "none")
+COMPLETION_RULES = ("command", "in_position")
+#: the number of move slots of a cycle (the length of the move_* parameter arrays)
+MAX_MOVES = 16
+#: the columns of a cycle's move table: parameter array -> (unit, display unit, description)
+MOVE_ARRAYS = {
+    "move_target": ("m", "in", "Absolute track position the move goes to"),
+    "move_max_velocity": ("m/s", "in/s", "Velocity limit of the move, 0 = max_velocity"),
+    "move_max_acceleration": ("m/s2", "in/s2", "Acceleration limit of the move, 0 = max_acceleration"),
+    "move_max_jerk": ("m/s3", "in/s3", "Jerk limit of the move, 0 = max_jerk"),
+    "move_dwell": ("s", None, "Rest after the move is complete, before the next one begins"),
+}
+#: the default in-position check (an assumption, not the paper's: it states none): +-0.1 mm, the
+#: wafer-handling placement class of orchestrator.metrics' settling band, held for 20 ms
+DEFAULT_IN_POSITION_WINDOW = 1e-4  # m
+DEFAULT_IN_POSITION_TIME = 0.02  # s
 #: the default closed loop's sampled dominant mode (orchestrator.shaping.closed_loop_mode)
 DEFAULT_SHAPER_FREQUENCY = 116.58  # rad/s
 DEFAULT_SHAPER_DAMPING = 0.1429
@@ -104,7 +157,21 @@ _PARAMETERS = (
     "sample_time",
     "move_start",
     "completion_tolerance",
+    "move_count",
+    "cycle_count",
+    "completion_rule",
+    "in_position_window",
+    "in_position_time",
 )
+
+
+def indexed(array: str, i: int) -> str:
+    """The name of element ``i`` (from 1) of a parameter array: ``move_target[3]``."""
+    return f"{array}[{i}]"
+
+
+#: every element of the move arrays, in the order of the model description
+MOVE_PARAMETERS = tuple(indexed(array, i) for i in range(1, MAX_MOVES + 1) for array in MOVE_ARRAYS)
 
 
 def scurve_durations(distance: float, max_velocity: float, max_acceleration: float, max_jerk: float) -> tuple:
@@ -243,6 +310,48 @@ def shaped_sample(
     return deviation, velocity, acceleration
 
 
+def planned_move(index: int, first: int, origin: float, start: float, target: float, limits: tuple) -> list:
+    """One move of a cycle as the generator keeps it: ``[index, first, origin, distance, target,
+    Tj, Ta, Tv, jerk]``.
+
+    ``index`` is its number in the sequence (from 0), ``first`` the first sample at which it is
+    the active move, ``origin`` [s] the instant its S-curve begins (from ``start`` to ``target``
+    [m]), ``limits`` its ``(velocity, acceleration, jerk)``. A list of numbers, so that the FMU
+    state saves it as it is.
+    """
+    distance = target - start
+    return [index, first, origin, distance, target, *scurve_durations(distance, *limits), limits[2]]
+
+
+def move_ended(move, t: float) -> bool:
+    """Whether the S-curve of ``move`` (:func:`planned_move`) has ended at the instant ``t`` [s]."""
+    _, _, origin, _, _, tj, ta, tv, _ = move
+    return t - origin >= 4.0 * tj + 2.0 * ta + tv
+
+
+def cycle_raw_sample(
+    j: int, moves, start_time: float, sample_time: float, start_position: float, target: float
+) -> tuple:
+    """The raw (unshaped) command of a cycle at sample ``j``: ``(deviation from target, v, a)``.
+
+    The active move at ``j`` is the last of ``moves`` (:func:`planned_move`, in order) whose first
+    sample is at or before ``j``; before sample 0 the command rests on ``start_position``. The
+    position is returned as its deviation from ``target`` (the active move's target at the sample
+    being shaped): ``(p - distance) + (move target - target)``, exactly 0 once a move has ended
+    on ``target``.
+    """
+    if j < 0:
+        return start_position - target, 0.0, 0.0
+    move = moves[0]
+    for candidate in moves:
+        if candidate[1] > j:
+            break
+        move = candidate
+    _, _, origin, distance, move_target, tj, ta, tv, jerk = move
+    p, v, a = scurve_state(start_time + j * sample_time - origin, distance, tj, ta, tv, jerk)
+    return (p - distance) + (move_target - target), v, a
+
+
 class TrajectoryGenerator(RobotrackSlave):
     """7-segment jerk-limited S-curve with a first-order acceleration smoother or a ZV/ZVD shaper."""
 
@@ -266,14 +375,27 @@ class TrajectoryGenerator(RobotrackSlave):
         "sample_time": ("s", None),
         "move_start": ("s", None),
         "completion_tolerance": ("m", "mil"),
+        "in_position_window": ("m", "mm"),
+        "in_position_time": ("s", None),
+        "measured_position": ("m", "in"),
         "position": ("m", "in"),
         "velocity": ("m/s", "in/s"),
         "acceleration": ("m/s2", "in/s2"),
+        "target": ("m", "in"),
+        **{indexed(a, i): MOVE_ARRAYS[a][:2] for a in MOVE_ARRAYS for i in range(1, MAX_MOVES + 1)},
     }
-    output_dependencies = {"position": [], "velocity": [], "acceleration": [], "done": []}
+    # No output follows the input at a communication point: the measured position is read at the
+    # sample instants inside doStep only (the ServoChain's semantics).
+    output_dependencies = dict.fromkeys(
+        ("position", "velocity", "acceleration", "done", "target", "move", "cycle", "completed_moves",
+         "move_complete"), []
+    )  # fmt: skip
     # The first sample depends on every parameter: the move may start before the start time.
-    initial_dependencies = {name: list(_PARAMETERS) for name in output_dependencies}
-    internal_state = ("_sample", "_start_time", "_filtered", "_durations", "_taps")
+    initial_dependencies = {name: [*_PARAMETERS, *MOVE_PARAMETERS] for name in output_dependencies}
+    internal_state = (
+        "_sample", "_start_time", "_filtered", "_durations", "_taps", "_checked", "_moves", "_in_window",
+        "_pending_complete", "_told_macro_step",
+    )  # fmt: skip
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -289,15 +411,38 @@ class TrajectoryGenerator(RobotrackSlave):
         self.sample_time = 1e-3
         self.move_start = 0.0
         self.completion_tolerance = ENCODER_COUNT
+        self.move_count = 0  # the single move of distance
+        self.cycle_count = 1
+        self.completion_rule = "command"
+        self.in_position_window = DEFAULT_IN_POSITION_WINDOW
+        self.in_position_time = DEFAULT_IN_POSITION_TIME
+        for i in range(1, MAX_MOVES + 1):  # FMI 2.0 arrays: one attribute per element
+            for array in MOVE_ARRAYS:
+                setattr(self, indexed(array, i), 0.0)
+        self.measured_position = 0.0
         self.position = 0.0
         self.velocity = 0.0
         self.acceleration = 0.0
         self.done = False
+        self.target = 0.0
+        self.move = 1
+        self.cycle = 1
+        self.completed_moves = 0
+        self.move_complete = False
         self._sample = 0
         self._start_time = 0.0
         self._filtered = [0.0, 0.0, 0.0]  # deviation from target, velocity, acceleration
         self._durations = [0.0, 0.0, 0.0]
         self._taps = []  # [delay in samples, weight] of an input shaper; empty otherwise
+        # A cycle: the checks taken (the next one is of sample _checked), the moves within reach of
+        # the taps (planned_move; never changed in place: the saved FMU state shares the lists),
+        # the consecutive in-position checks, a completion found by the last check, shown from the
+        # next sample; whether the long-step message was logged.
+        self._checked = 0
+        self._moves = []
+        self._in_window = 0
+        self._pending_complete = False
+        self._told_macro_step = False
 
         self.parameter(Real, "start_position", "Track position at rest before the move")
         self.parameter(Real, "distance", "Signed travel of the move (paper: 17.5 in end to end)")
@@ -323,10 +468,49 @@ class TrajectoryGenerator(RobotrackSlave):
         self.parameter(
             Real, "completion_tolerance", "Distance to the target within which the motion is complete"
         )
+        self.parameter(
+            Integer,
+            "move_count",
+            f"Moves in a cycle (the move_* arrays' first elements), 0..{MAX_MOVES}; 0 = the one move of "
+            "distance",
+        )
+        self.parameter(Integer, "cycle_count", "Times the cycle of moves runs, >= 1")
+        self.parameter(
+            String,
+            "completion_rule",
+            "When a move of a cycle is complete: 'command' (the command within completion_tolerance of "
+            "the target, its S-curve ended) or 'in_position' (also measured_position within "
+            "in_position_window for in_position_time)",
+        )
+        self.parameter(
+            Real, "in_position_window", "In-position check: distance of measured_position to the target"
+        )
+        self.parameter(
+            Real, "in_position_time", "In-position check: time measured_position must stay in the window"
+        )
+        for i in range(1, MAX_MOVES + 1):
+            for array, (_, _, text) in MOVE_ARRAYS.items():
+                self.parameter(Real, indexed(array, i), f"{text} (move {i} of a cycle)")
+        self.input(
+            Real,
+            "measured_position",
+            "Measured track position for the in-position check (a cycle with completion_rule = "
+            "'in_position'), sampled at each sample instant",
+        )
         self.output(Real, "position", "Commanded track position, held between samples")
         self.output(Real, "velocity", "Commanded track velocity, held between samples")
         self.output(Real, "acceleration", "Commanded track acceleration, held between samples")
-        self.output(Boolean, "done", "Commanded motion complete: within completion_tolerance of the target")
+        self.output(
+            Boolean,
+            "done",
+            "Commanded motion complete: within completion_tolerance of the target (a cycle: its last move "
+            "complete)",
+        )
+        self.output(Real, "target", "Target position of the active move")
+        self.output(Integer, "move", "Number of the active move in its cycle, from 1")
+        self.output(Integer, "cycle", "Number of the active cycle, from 1")
+        self.output(Integer, "completed_moves", "Moves of the sequence complete so far")
+        self.output(Boolean, "move_complete", "The active move is complete (a cycle: during its dwell)")
 
     def setup_experiment(self, start_time, stop_time, tolerance):
         self._start_time = float(start_time)
@@ -350,6 +534,37 @@ class TrajectoryGenerator(RobotrackSlave):
             if damping.endswith("it must be < 1.0"):
                 damping += " (an underdamped mode)"
             problems.append(damping)
+        return problems + self._cycle_problems()
+
+    def _cycle_problems(self) -> list:
+        """The cycle's parameters: checked when there is a cycle (move_count >= 1), its slots only."""
+        count = self.move_count
+        if isinstance(count, bool) or not isinstance(count, int) or not 0 <= count <= MAX_MOVES:
+            return [
+                f"parameter move_count = {count!r} is out of range: it must be an integer in "
+                f"[0, {MAX_MOVES}] (0: the one move of distance)"
+            ]
+        if count == 0:
+            return []
+        repeats = self.cycle_count
+        problems = [
+            check_choice("completion_rule", self.completion_rule, COMPLETION_RULES),
+            check_parameter("in_position_window", self.in_position_window, 0.0, inclusive=True),
+            check_parameter("in_position_time", self.in_position_time, 0.0, inclusive=True),
+        ]
+        if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
+            problems.append(
+                f"parameter cycle_count = {repeats!r} is out of range: it must be an integer >= 1"
+            )
+        for i in range(1, count + 1):
+            name = indexed("move_target", i)
+            problems.append(check_parameter(name, getattr(self, name), -math.inf, inclusive=True))
+            for array in ("move_max_velocity", "move_max_acceleration", "move_max_jerk", "move_dwell"):
+                name = indexed(array, i)
+                problem = check_parameter(name, getattr(self, name), 0.0, inclusive=True)
+                if problem and array != "move_dwell":
+                    problem += f" (0: the generator's {array[5:]})"
+                problems.append(problem)
         return problems
 
     def start(self):
@@ -361,10 +576,23 @@ class TrajectoryGenerator(RobotrackSlave):
             amplitudes, times = shaper_impulses(self.shaper, self.shaper_frequency, self.shaper_damping)
             self._taps = sampled_taps(amplitudes, times, self.sample_time)
         self._sample = 0
-        # The smoother has been at rest on the start position before the start time.
-        self._filtered = [-self.distance, 0.0, 0.0]
-        self.done = False
-        self._take_sample()
+        self._checked = 0
+        self._in_window = 0
+        self._pending_complete = False
+        self.done = self.move_complete = False
+        self.move = self.cycle = 1
+        self.completed_moves = 0
+        if self.move_count == 0:
+            # The smoother has been at rest on the start position before the start time.
+            self._filtered = [-self.distance, 0.0, 0.0]
+            self._moves = []
+            self.target = self.start_position + self.distance
+            self._take_sample()
+            return
+        self._moves = [self._plan(0, 0, self.move_start, self.start_position)]
+        self.target = self._moves[0][4]
+        self._filtered = [self.start_position - self.target, 0.0, 0.0]
+        self._take_cycle_sample()
 
     def _take_sample(self):
         """Sample the S-curve at sample index self._sample and shape it (smoother or impulse train)."""
@@ -397,13 +625,133 @@ class TrajectoryGenerator(RobotrackSlave):
         self.velocity, self.acceleration = self._filtered[1], self._filtered[2]
         if not self.done and t >= self.move_start - _TIME_TOLERANCE * self.sample_time:
             self.done = abs(self._filtered[0]) <= self.completion_tolerance
+        self.move_complete = self.done
+        self.completed_moves = int(self.done)
+
+    # --- a cycle of moves ----------------------------------------------------------------------
+
+    def _plan(self, index: int, first: int, origin: float, start: float) -> list:
+        """The move ``index`` of the sequence (from 0), from ``start`` [m]: :func:`planned_move`."""
+        slot = index % self.move_count + 1
+        limits = tuple(
+            getattr(self, indexed(f"move_{name}", slot)) or getattr(self, name)
+            for name in ("max_velocity", "max_acceleration", "max_jerk")
+        )
+        return planned_move(index, first, origin, start, getattr(self, indexed("move_target", slot)), limits)
+
+    def _take_cycle_sample(self):
+        """Sample ``self._sample`` of a cycle: show a completion found at the previous sample
+        (plan the next move), switch to a move that begins here, then shape the raw command."""
+        i, T = self._sample, self.sample_time
+        if self._pending_complete:
+            self._pending_complete = False
+            self.completed_moves += 1
+            self.move_complete = True
+            index = self._moves[-1][0]
+            if index + 1 == self.move_count * self.cycle_count:
+                self.done = True
+            else:
+                dwell = getattr(self, indexed("move_dwell", index % self.move_count + 1))
+                first = i + math.ceil(dwell / T - _TIME_TOLERANCE)
+                upcoming = self._plan(index + 1, first, self._start_time + first * T, self._moves[-1][4])
+                self._moves = [*self._moves, upcoming]
+        upcoming = self._moves[-1]
+        if self.move_complete and upcoming[0] == self.completed_moves and upcoming[1] <= i:
+            # the next move begins: the smoother's deviation is taken from its target from now on
+            self._filtered = [self._filtered[0] + (self.target - upcoming[4]), *self._filtered[1:]]
+            self.target = upcoming[4]
+            self.move_complete = False
+            self._in_window = 0
+            self.move = upcoming[0] % self.move_count + 1
+            self.cycle = upcoming[0] // self.move_count + 1
+        if self._taps:
+            deviation = velocity = acceleration = 0.0
+            for delay, weight in self._taps:
+                d, v, a = self._raw(i - delay)
+                deviation += weight * d
+                velocity += weight * v
+                acceleration += weight * a
+            self._filtered = [deviation, velocity, acceleration]
+        else:
+            raw = self._raw(i)
+            tau = 0.0 if self.shaper == "none" else self.smoother_time_constant
+            if tau == 0.0:
+                self._filtered = list(raw)
+            else:
+                decay = math.exp(-T / tau)
+                self._filtered = [decay * self._filtered[k] + (1.0 - decay) * raw[k] for k in range(3)]
+        self.position = self.target + self._filtered[0]
+        self.velocity, self.acceleration = self._filtered[1], self._filtered[2]
+        # the moves that no later sample reaches, through the taps or the checks, are let go
+        oldest = i + 1 - (self._taps[-1][0] if self._taps else 0)
+        keep = 0
+        while keep + 1 < len(self._moves) and self._moves[keep + 1][1] <= oldest:
+            keep += 1
+        if keep:
+            self._moves = self._moves[keep:]
+
+    def _raw(self, j: int) -> tuple:
+        return cycle_raw_sample(
+            j, self._moves, self._start_time, self.sample_time, self.start_position, self.target
+        )
+
+    def _check(self, k: int):
+        """The completion check at sample instant ``k`` (the command of sample k, the measured
+        position as set before this doStep); a completion shows from sample k + 1."""
+        if self.done or self.move_complete:
+            return  # dwelling, or every move is complete
+        move = self._moves[0]
+        for candidate in self._moves:
+            if candidate[1] > k:
+                break
+            move = candidate
+        t = self._start_time + k * self.sample_time
+        complete = move_ended(move, t) and abs(self.position - self.target) <= self.completion_tolerance
+        if self.completion_rule == "in_position":
+            measured = self.measured_position
+            if not math.isfinite(measured):
+                self.fail(
+                    f"input measured_position = {measured!r} m at t = {t!r} s (the in-position check): it "
+                    "must be a finite number"
+                )
+            inside = complete and abs(measured - self.target) <= self.in_position_window
+            self._in_window = self._in_window + 1 if inside else 0
+            settle = math.ceil(self.in_position_time / self.sample_time - _TIME_TOLERANCE)
+            complete = self._in_window > settle
+        self._pending_complete = complete
 
     def step(self, current_time, step_size):
         T = self.sample_time
         end = current_time + step_size
         # Advance to the last sample instant at or before the end of the step.
         last = math.floor((end - self._start_time) / T + _TIME_TOLERANCE)
-        while self._sample < last:
-            self._sample += 1
-            self._take_sample()
+        if self.move_count == 0:
+            while self._sample < last:
+                self._sample += 1
+                self._take_sample()
+            return True
+        if (
+            self.completion_rule == "in_position"
+            and not self._told_macro_step
+            and step_size > T * (1.0 + _TIME_TOLERANCE)
+        ):
+            self._told_macro_step = True
+            self.log(
+                f"{self.instance_name}: communication step {step_size!r} s > sample_time {T!r} s: each "
+                "in-position check of the step sees measured_position as it was at the step's start "
+                "(said once per instance)",
+                Fmi2Status.warning,
+            )
+        # In time order: the check of each sample instant in [t, t + h), the samples in (t, t + h].
+        while True:
+            if self._checked <= self._sample:
+                if self._start_time + self._sample * T >= end - _TIME_TOLERANCE * T:
+                    break
+                self._check(self._sample)
+                self._checked = self._sample + 1
+            elif self._sample < last:
+                self._sample += 1
+                self._take_cycle_sample()
+            else:
+                break
         return True

@@ -524,12 +524,14 @@ def step_warnings(
     sampled-data loop only when its step divides the sample time: a larger step holds its inputs
     over several samples (the feedback is then sampled every step), a step that does not divide
     it takes each sample with the inputs of the communication point before it. A component
-    without inputs (the trajectory generator) is exact at any step.
+    none of whose inputs is connected (the trajectory generator of a single move) is exact at
+    any step.
     """
     warnings = []
+    fed = {connection.target.partition(".")[0] for connection in system.connections}
     for component in system.components:
         sample_time = models[component.name].sample_time(component.parameters)
-        if sample_time is None or not sample_time > 0 or not models[component.name].inputs():
+        if sample_time is None or not sample_time > 0 or component.name not in fed:
             continue
         step = multiples[component.name] * experiment.step_size
         ratio = sample_time / step

@@ -540,7 +540,10 @@ def write_crosscheck(
             f"StartTime, {float(experiment.start_time)!r}\nStopTime, {float(stop_time)!r}\n"
             f"StepSize, {step!r}\nRelTol, 1e-06\n",
         )
-        inputs = [p for p in info.ports.values() if p.causality == "input"]
+        # an input the loop leaves unconnected keeps its start value (the generator's measured_position)
+        inputs = [
+            p for p in info.ports.values() if p.causality == "input" and f"{component.name}.{p.name}" in feeds
+        ]
         outputs = [p for p in info.ports.values() if p.causality == "output"]
         if inputs:
             values = {}
