@@ -164,3 +164,199 @@ def command_completion_time(
     eligible = time >= move_start - TIME_TOLERANCE * sample_time
     within = np.abs(np.asarray(position) - target) <= tolerance
     return completion_time(time, eligible & within)
+
+
+# --- a cycle of moves (orchestrator.cycles) --------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MoveInCycle:
+    """One move of a cycle, from the record (SI: s, m); ``None`` where the record cannot tell.
+
+    Times are from the move's ``start``, the instant its S-curve begins: ``motion_time`` to the
+    command's completion (SPEC section 4: the first sample after which the command stays within
+    the completion tolerance of the target until the next move begins), ``in_position_time`` to
+    the generator's completion by its rule (``completion_rule``: the command, or also the measured
+    position within the in-position window; the next move may begin from then). The residual
+    vibration is the measured position's peak-to-peak over ``window`` from the command's
+    completion, cut at the next move's start (``window`` is the one used); the settling time is
+    from the command's completion until the measured position stays within the band until then.
+    """
+
+    index: int  # in the sequence, from 0
+    cycle: int  # from 1
+    move: int  # in the cycle, from 1
+    start: float
+    target: float
+    motion_time: float | None
+    in_position_time: float | None
+    residual_vibration: float | None
+    window: float | None
+    settling_time: float | None
+
+
+@dataclass(frozen=True)
+class CycleMetrics:
+    """A cycle's metrics: every move, and the time of each cycle (SI: s, m).
+
+    ``cycle_times[c]`` runs from the start of cycle ``c``'s first move to the start of the next
+    cycle's (for the last cycle: its last completion plus that move's dwell); None if the record
+    ends before. The throughput is that of the last complete cycle, the steady state when the
+    cycle ends where it begins.
+    """
+
+    moves: tuple[MoveInCycle, ...]
+    cycle_times: tuple[float | None, ...]
+    moves_per_cycle: int
+    completion_rule: str
+    settling_band: float
+
+    @property
+    def complete(self) -> bool:
+        """Every move of every cycle completed within the record."""
+        return all(t is not None for t in self.cycle_times)
+
+    @property
+    def completed_moves(self) -> int:
+        return sum(m.in_position_time is not None for m in self.moves)
+
+    @property
+    def cycle_time(self) -> float | None:
+        """The last complete cycle's time [s]."""
+        return next((t for t in reversed(self.cycle_times) if t is not None), None)
+
+    @property
+    def moves_per_hour(self) -> float | None:
+        t = self.cycle_time
+        return None if t is None else 3600.0 * self.moves_per_cycle / t
+
+    @property
+    def cycles_per_hour(self) -> float | None:
+        t = self.cycle_time
+        return None if t is None else 3600.0 / t
+
+    def of_cycle(self, cycle: int) -> tuple[MoveInCycle, ...]:
+        """The moves of cycle ``cycle`` (from 1)."""
+        return tuple(m for m in self.moves if m.cycle == cycle)
+
+
+def cycle_metrics(
+    time: np.ndarray,
+    sequence: np.ndarray,
+    completed: np.ndarray,
+    command: np.ndarray,
+    measured: np.ndarray,
+    parameters,
+    window: float = DEFAULT_WINDOW,
+    settling_band: float = DEFAULT_SETTLING_BAND,
+) -> CycleMetrics:
+    """:class:`CycleMetrics` from a cycle's record.
+
+    ``sequence`` is the active move's number in the sequence (from 0) at each recorded instant,
+    ``completed`` the generator's ``completed_moves``, ``command`` its position, ``measured`` the
+    measured track position [m]; ``parameters`` the generator's parameters as run (a mapping, or
+    an :class:`orchestrator.cycles.Cycle`'s with ``move_start``, ``sample_time`` and
+    ``completion_tolerance``). Exact when the record holds every sample instant (``h = T/n``).
+    """
+    from .cycles import cycle_of  # the cycle's description imports the system, which this need not
+
+    cycle = cycle_of(parameters)
+    count, per_cycle = cycle.move_count, len(cycle.moves)
+    sample_time = float(parameters["sample_time"])
+    tolerance = float(parameters["completion_tolerance"])
+    time, sequence, completed = np.asarray(time), np.asarray(sequence), np.asarray(completed)
+    starts: list[float | None] = [float(parameters.get("move_start", 0.0))]
+    for m in range(1, count):
+        rows = np.flatnonzero(sequence >= m)
+        starts.append(float(time[rows[0]]) if rows.size else None)
+    completions = []
+    for m in range(count):
+        rows = np.flatnonzero(completed >= m + 1)
+        completions.append(float(time[rows[0]]) if rows.size else None)
+    moves = []
+    for m in range(count):
+        spec = cycle.moves[m % per_cycle]
+        start, completion = starts[m], completions[m]
+        following = starts[m + 1] if m + 1 < count else None
+        motion = vibration = used = settle = None
+        if start is not None:
+            segment = (time >= start - TIME_TOLERANCE * sample_time) & (sequence == m)
+            within = np.abs(command - spec.target) <= tolerance
+            done = completion_time(time[segment], within[segment]) if segment.any() else None
+            if done is not None:
+                motion = done - start
+                end = following if following is not None else float(time[-1])
+                used = min(window, end - done) if following is not None else window
+                if following is not None or time[-1] >= done + window - TIME_TOLERANCE * sample_time:
+                    vibration = residual_vibration(time, measured, done, used) if used > 0 else 0.0
+                else:
+                    used = None
+                span = (time >= done - TIME_TOLERANCE * sample_time) & (
+                    time <= end + TIME_TOLERANCE * sample_time
+                )
+                settle = settling_time(time[span], measured[span], spec.target, done, settling_band)
+        moves.append(
+            MoveInCycle(
+                m,
+                m // per_cycle + 1,
+                m % per_cycle + 1,
+                start,
+                spec.target,
+                motion,
+                None if completion is None or start is None else completion - start,
+                vibration,
+                used,
+                settle,
+            )
+        )
+    last_dwell = math.ceil(cycle.moves[-1].dwell / sample_time - 1e-9) * sample_time
+    cycle_times = []
+    for c in range(cycle.repeats):
+        begin = starts[c * per_cycle]
+        if c + 1 < cycle.repeats:
+            end = starts[(c + 1) * per_cycle]
+        else:
+            end = None if completions[-1] is None else completions[-1] + last_dwell
+        cycle_times.append(None if begin is None or end is None else end - begin)
+    return CycleMetrics(tuple(moves), tuple(cycle_times), per_cycle, cycle.completion_rule, settling_band)
+
+
+def result_cycle_metrics(
+    result, trajectory: str | None = None, servo: str | None = None, **options
+) -> CycleMetrics:
+    """:func:`cycle_metrics` of a co-simulation result of the robot track running a cycle.
+
+    The measured position is ``<servo>.encoder_counts * travel_per_count`` (as for a single move);
+    the instances are found as :func:`result_metrics` finds them.
+    """
+    if trajectory is None or servo is None:
+        found = move_instances(result)
+        if found is None:
+            raise ValueError("the result holds no trajectory generator and servo chain outputs")
+        trajectory, servo = trajectory or found[0], servo or found[1]
+    parameters = result.parameters[trajectory]
+    count = int(parameters["move_count"])
+    sequence = (result[f"{trajectory}.cycle"].astype(np.int64) - 1) * count + result[f"{trajectory}.move"] - 1
+    measured = result[f"{servo}.encoder_counts"] * result.parameters[servo]["travel_per_count"]
+    return cycle_metrics(
+        result.time,
+        sequence,
+        result[f"{trajectory}.completed_moves"],
+        result[f"{trajectory}.position"],
+        measured,
+        parameters,
+        **options,
+    )
+
+
+def throughput_loss(cycle_time: float, unshaped_cycle_time: float) -> tuple[float, float]:
+    """What a shaper costs a track that cycles all hour: ``(seconds per hour, percent)``.
+
+    The fraction of the hour's moves lost is ``1 - unshaped / shaped`` (the cycle rate falls from
+    ``1/unshaped`` to ``1/shaped``); in seconds per hour, 3600 times that (the paper's 7.1 s/h is
+    0.197 % of an hour). Negative: the shaper gains throughput.
+    """
+    if not (cycle_time > 0 and unshaped_cycle_time > 0):
+        raise ValueError(f"cycle times {cycle_time!r}, {unshaped_cycle_time!r} s must be > 0")
+    fraction = 1.0 - unshaped_cycle_time / cycle_time
+    return 3600.0 * fraction, 100.0 * fraction

@@ -122,6 +122,8 @@ def command_run(args) -> int:
     system = system.with_parameters(parse_assignments(args.set))
     output = Path(args.output_file) if args.output_file else DEFAULT_OUTPUT / "run.csv"
     label = Path(args.scenario).stem if args.scenario else "default system"
+    if _cycle_instance(system) is not None:
+        return _run_cycle(system, experiment, label, output, args.plot, build_dir)
     try:
         result = _run_one(system, experiment, label, build_dir)
     except SimulationError as error:
@@ -188,4 +190,128 @@ def _run_comparison(system, experiment, args, build_dir) -> int:
         "note: a rigid track model; the paper measured the end-effector (Table III: 1.35 / 1.02 / 0.71 mm on"
         " track 1), which includes the arm and belt modes this plant does not have."
     )
+    return 0
+
+
+# --- a cycle of moves (orchestrator.cycles) ----------------------------------------------------------
+
+
+def _cycle_instance(system) -> str | None:
+    """The instance of ``system`` that runs a cycle of moves (a built-in TrajectoryGenerator with
+    ``move_count >= 1``), or None."""
+    from .cycles import is_cycle
+
+    for component in system.components:
+        if component.fmu == "TrajectoryGenerator" and is_cycle(component.parameters):
+            return component.name
+    return None
+
+
+def _shaping(parameters) -> str:
+    shaper = parameters.get("shaper", "smoother")
+    if shaper == "smoother":
+        tau = parameters.get("smoother_time_constant", 0.05)
+        return f"smoother (tau {tau:g} s)" if tau > 0 else "none (smoother tau 0)"
+    if shaper in ("zv", "zvd"):
+        return (
+            f"{shaper.upper()} ({parameters.get('shaper_frequency', 116.58):g} rad/s, zeta "
+            f"{parameters.get('shaper_damping', 0.1429):g})"
+        )
+    return "none (raw S-curve)"
+
+
+def describe_cycle(metrics, parameters) -> list[str]:
+    """The printed summary of a cycle's metrics: its last cycle move by move, every cycle's time,
+    the throughput."""
+    from .cycles import cycle_of
+
+    cycle = cycle_of(parameters)
+
+    def seconds(x, digits=3):
+        return f"{'-':>7s}" if x is None else f"{x:7.{digits}f}"
+
+    def mm(x):
+        return f"{'-':>8s}" if x is None else f"{x * MM:8.4f}"
+
+    rule = (
+        f"in position (+-{cycle.in_position_window * MM:g} mm for {cycle.in_position_time:g} s, measured)"
+        if cycle.completion_rule == "in_position"
+        else "the command (within the completion tolerance, S-curve ended)"
+    )
+    lines = [
+        f"cycle: {cycle.label()}, a move is complete when {rule}; shaper {_shaping(parameters)}",
+        f"  the last cycle, move by move (times from the move's start; vibration and settling from the "
+        f"command's completion, settling band +-{metrics.settling_band * MM:g} mm):",
+        "  move  target [in]  motion [s]  in position [s]  residual vib. [mm]  settling [s]  dwell [s]",
+    ]
+    last = max(m.cycle for m in metrics.moves)
+    for m in metrics.of_cycle(last):
+        settle = (
+            "   never" if m.settling_time is None and m.motion_time is not None else seconds(m.settling_time)
+        )
+        lines.append(
+            f"  {m.move:4d}  {m.target / 0.0254:11.3f}  {seconds(m.motion_time):>10s}  "
+            f"{seconds(m.in_position_time):>15s}  {mm(m.residual_vibration):>18s}  {settle:>12s}  "
+            f"{cycle.moves[m.move - 1].dwell:9.3f}"
+        )
+    times = ", ".join("incomplete" if t is None else f"{t:.3f}" for t in metrics.cycle_times)
+    lines.append(f"  cycle times [s]: {times}")
+    if metrics.cycle_time is None:
+        lines.append(
+            f"  throughput: n/a, no cycle completed in the record ({metrics.completed_moves} of "
+            f"{len(metrics.moves)} moves complete): raise the stop time"
+        )
+    else:
+        lines.append(
+            f"  throughput (the last complete cycle): {metrics.moves_per_hour:.1f} moves/h, "
+            f"{metrics.cycles_per_hour:.2f} cycles/h"
+        )
+        if not metrics.complete:
+            lines.append(
+                f"  note: the record ends with {metrics.completed_moves} of {len(metrics.moves)} moves "
+                "complete: raise the stop time"
+            )
+    return lines
+
+
+def _run_cycle(system, experiment, label, output, plot, build_dir) -> int:
+    """``robotrack run`` on a cycle: the scenario's cycle and, unless it is unshaped already, the
+    same cycle unshaped (``shaper = "none"``), for the throughput loss of the shaper."""
+    from .cycle_plots import plot_cycle
+    from .metrics import result_cycle_metrics, throughput_loss
+    from .track import PAPER
+
+    trajectory = _cycle_instance(system)
+    parameters = system.component(trajectory).parameters
+    cases = [(label, system, output)]
+    if parameters.get("shaper", "smoother") != "none":
+        unshaped = system.with_parameters({f"{trajectory}.shaper": "none"})
+        cases.append(
+            ("unshaped", unshaped, output.with_name(f"{output.stem}_unshaped{output.suffix or '.csv'}"))
+        )
+    runs = []
+    for name, case, csv in cases:
+        result = _run_one(case, experiment, name, build_dir)
+        write_csv(csv, result.rows)
+        metrics = result_cycle_metrics(result, trajectory=trajectory)
+        runs.append((name, result, metrics))
+        print(f"{name}: {experiment.n_steps} steps of {experiment.step_size:g} s ({experiment.algorithm}, "
+              f"order {' -> '.join(result.order)}): {csv}")  # fmt: skip
+        for line in describe_cycle(metrics, result.parameters[trajectory]):
+            print("  " + line)
+    if len(runs) == 2:
+        shaped, raw = runs[0][2].cycle_time, runs[1][2].cycle_time
+        if shaped is None or raw is None:
+            print("throughput loss of the shaper: n/a (a cycle did not complete in the record)")
+        else:
+            seconds, percent = throughput_loss(shaped, raw)
+            print(
+                f"throughput loss of the shaper against the unshaped cycle: {seconds:.1f} s/h, "
+                f"{percent:.2f} % "
+                f"(cycle {raw:.3f} -> {shaped:.3f} s; the paper: {PAPER.throughput_seconds:g} s/h, "
+                f"{PAPER.throughput_loss:g} % for its tau = 0.05 s on a typical motion)"
+            )
+    figure = Path(plot) if plot else output.with_suffix(".png")
+    print(f"plot: {plot_cycle(runs, figure, title=f'{label}: {runs[0][2].moves_per_cycle} moves per cycle')}")
+    print(f"results: {output}")
     return 0

@@ -24,7 +24,8 @@ Scenario files (TOML)::
     to = "plant.torque"
 
 Without ``extends = "none"`` a scenario starts from the default system: its components are
-overridden or added by name (parameters merge), its connections kept unless given.
+overridden or added by name (parameters merge), its connections kept unless given. A ``[cycle]``
+table runs a cycle of moves on the trajectory generator (:mod:`orchestrator.cycles`).
 """
 
 from __future__ import annotations
@@ -228,11 +229,11 @@ def load_scenario(path: str | Path) -> tuple[System, Experiment]:
     """Read a TOML scenario file; relative FMU paths are taken from the file's folder."""
     path = Path(path)
     data = read_toml(path, "scenario file")
-    unknown = set(data) - {"extends", "experiment", "components", "connections"}
+    unknown = set(data) - {"extends", "experiment", "components", "connections", "cycle"}
     if unknown:
         raise ScenarioError(
             f"{path}: unknown top-level key(s) {sorted(unknown)}; "
-            "allowed: extends, experiment, components, connections"
+            "allowed: extends, experiment, components, connections, cycle"
         )
     extends = data.get("extends", "default")
     if extends not in ("default", "none"):
@@ -264,6 +265,10 @@ def load_scenario(path: str | Path) -> tuple[System, Experiment]:
                 raise ScenarioError(f"{path}: connections[{i}] needs exactly the keys 'from' and 'to'")
             connections.append(Connection(table["from"], table["to"]))
         system = replace(system, connections=tuple(connections))
+    if "cycle" in data:  # a cycle of moves (orchestrator.cycles), which imports this module
+        from .cycles import cycle_from_table, with_cycle
+
+        system = with_cycle(system, cycle_from_table(data["cycle"], f"{path}: cycle"))
     settings = dict(data.get("experiment", {}))
     allowed = {"start_time", "stop_time", "step_size", "output_interval", "algorithm", "order"}
     if set(settings) - allowed:

@@ -1,9 +1,10 @@
 """The TrajectoryGenerator's cycle of moves, in-process: the sequence, the shaping across moves,
 the completion rules, any communication step, FMU state, and the refusals.
 
-The expected commands are built here from the rules of ``fmus/trajectory_generator.py``'s
-docstring, in another form than the slave's: the raw command as an array of absolute positions,
-the smoother as the recursion on it, a shaper as the convolution of it with the taps.
+The expected commands come from tests/reference_cycle.py, the rules of
+``fmus/trajectory_generator.py``'s docstring written again in another form than the slave's: the
+raw command as an array of absolute positions, the smoother as the recursion on it, a shaper as
+the convolution of it with the taps.
 """
 
 import math
@@ -12,20 +13,12 @@ import numpy as np
 import pytest
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
+from reference_cycle import CycleCommand
 
 from fmus.slave_support import SlaveFailure
-from fmus.trajectory_generator import (
-    MAX_MOVES,
-    TrajectoryGenerator,
-    indexed,
-    sampled_taps,
-    scurve_durations,
-    scurve_state,
-    shaper_impulses,
-)
+from fmus.trajectory_generator import MAX_MOVES, TrajectoryGenerator, indexed, sampled_taps, shaper_impulses
 
 T = 1e-3
-LIMITS = (0.762, 2.54, 508.0)  # the generator's defaults: 30 in/s, 100 in/s^2, 20000 in/s^3
 #: (target [m], dwell [s], limits or None): short moves both ways, one of zero length, dwells of
 #: zero (a ZV tap then reaches across the boundary) and not a whole number of samples
 MOVES = (
@@ -84,56 +77,14 @@ def run(s, steps, h=T, first=0, measured=None):
 
 
 def expected_command(moves, repeats, n, tau=0.0, taps=None, start=None):
-    """The command rule's sequence, written again: ``(position, completed)`` for samples 0..n-1.
-
-    A move is complete at the first sample k at which its S-curve has ended and the shaped
-    command is within one count of its target; that shows at k + 1, from where the next move's
-    profile begins after ceil(dwell / T) samples. The raw command is kept as absolute positions.
-    """
-    start = moves[-1][0] if start is None else start
-    sequence = [moves[m % len(moves)] for m in range(len(moves) * repeats)]
-    tolerance = 0.57755 * 25.4e-6  # one encoder count
-
-    def plan(m, origin, source):
-        target, dwell, limits = sequence[m]
-        limits = tuple(x or default for x, default in zip(limits or (0.0,) * 3, LIMITS, strict=True))
-        tj, ta, tv = scurve_durations(target - source, *limits)
-        return {"origin": origin, "source": source, "target": target, "dwell": dwell, "jerk": limits[2],
-                "durations": (tj, ta, tv), "length": 4 * tj + 2 * ta + tv}  # fmt: skip
-
-    move, upcoming = plan(0, 0.0, start), None  # upcoming: (first sample, the next move)
-    count, done, pending = 0, False, False
-    decay = math.exp(-T / tau) if tau > 0 else 0.0
-    y = start
-    raw, shaped, completed = [], [], []
+    """The command rule's sequence, from the reference: ``(position, completed)`` for samples 0..n-1."""
+    command = CycleCommand(moves, repeats, moves[-1][0] if start is None else start, T, tau, taps)
+    position, completed = [], []
     for k in range(n):
-        if pending:
-            pending = False
-            count += 1
-            if count == len(sequence):
-                done = True
-            else:
-                first = k + math.ceil(move["dwell"] / T - 1e-9)
-                upcoming = (first, plan(count, first * T, move["target"]))
-        if upcoming is not None and k >= upcoming[0]:
-            move, upcoming = upcoming[1], None
-        distance = move["target"] - move["source"]
-        raw.append(
-            move["source"]
-            + scurve_state(k * T - move["origin"], distance, *move["durations"], move["jerk"])[0]
-        )
-        if taps:
-            r = sum(w * (raw[k - d] if k - d >= 0 else start) for d, w in taps)
-        elif tau > 0:
-            y = r = decay * y + (1 - decay) * raw[k]
-        else:
-            r = raw[k]
-        shaped.append(r)
-        completed.append(count)
-        ended = k * T - move["origin"] >= move["length"]
-        if not done and upcoming is None and ended and abs(r - move["target"]) <= tolerance:
-            pending = True
-    return np.array(shaped), np.array(completed)
+        position.append(command.sample(k))
+        completed.append(command.completed)
+        command.check(k)
+    return np.array(position), np.array(completed)
 
 
 @pytest.mark.parametrize(
