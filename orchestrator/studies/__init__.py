@@ -81,7 +81,9 @@ def add_commands(subparsers) -> None:
         "on the commanded motion time increase (--max-increase, default the paper's "
         f"{DEFAULT_MAX_INCREASE:g} %%), or the motion time subject to a bound on the vibration "
         "(--max-vibration). Starts from the closed loop's dominant mode (python-control). Prints the "
-        "trade-off and draws it with the paper's tau = 0.05 s marked.",
+        "trade-off and draws it with the paper's tau = 0.05 s marked. On a --scenario that runs a cycle of "
+        "moves (a [cycle] table): the least worst-case cycle time, i.e. the throughput, with --max-vibration "
+        "bounding the worst-case residual vibration of its moves.",
     )
     optimize.add_argument(
         "--max-increase",

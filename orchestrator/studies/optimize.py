@@ -20,7 +20,9 @@ from pathlib import Path
 
 from ..errors import SweepError
 from ..results import MM
+from ..system import load_scenario
 from . import DEFAULT_POINT_TIMEOUT, shaping
+from .cycles import optimize_cycle, runs_a_cycle
 from .design import Factor, SweepSpec, base_case, make_points
 from .runner import (
     check_execution,
@@ -107,6 +109,14 @@ def optimize(
         extra_tolerances=tolerances,
     )
     system, _ = base_case(spec)
+    if runs_a_cycle(system):  # optimised on the cycle's throughput (orchestrator.studies.cycles)
+        if objective != "vibration" or bound != shaping.DEFAULT_MAX_INCREASE / 100.0:
+            raise SweepError(
+                "a cycle is optimised on its throughput: the bound on one move's motion time increase does "
+                "not apply (optimize_cycle takes a bound on the residual vibration)"
+            )
+        return optimize_cycle(table, scenario, None, uncertainty, quick, refinements, workers, scheduler,
+                              timeout, build_dir, client, parameters, progress)  # fmt: skip
     mode = shaping.closed_loop_mode(system)
     continuous = shaping.closed_loop_mode(system, sampled=False)
     variants = shaping.plant_variants(uncertainty)
@@ -272,21 +282,43 @@ def command_optimize(args) -> int:
         print(f"robotrack: error: --uncertainty {args.uncertainty!r} must be in [0, 1)", file=sys.stderr)
         return 2
     out = Path(args.out)
+    scenario = Path(args.scenario).resolve() if args.scenario else None
     try:
-        study = optimize(
-            scenario=Path(args.scenario).resolve() if args.scenario else None,
-            table=out.with_suffix(".csv"),
-            objective=objective,
-            bound=bound,
-            uncertainty=args.uncertainty,
-            tolerances=tuple(args.tolerance_counts),
-            quick=args.quick,
-            refinements=args.refinements,
-            workers=args.workers,
-            scheduler=args.scheduler,
-            timeout=args.timeout,
-            rank_by=args.rank_by,
-        )
+        if scenario is not None and runs_a_cycle(load_scenario(scenario)[0]):
+            if args.max_increase is not None:
+                print(
+                    f"robotrack: error: --max-increase {args.max_increase:g}: {scenario.name} runs a cycle, "
+                    "which is optimised on its throughput; bound the worst-case residual vibration with "
+                    "--max-vibration MM instead",
+                    file=sys.stderr,
+                )
+                return 2
+            study = optimize_cycle(
+                out.with_suffix(".csv"),
+                scenario,
+                bound=None if args.max_vibration is None else args.max_vibration / MM,
+                uncertainty=args.uncertainty,
+                quick=args.quick,
+                refinements=args.refinements,
+                workers=args.workers,
+                scheduler=args.scheduler,
+                timeout=args.timeout,
+            )
+        else:
+            study = optimize(
+                scenario=scenario,
+                table=out.with_suffix(".csv"),
+                objective=objective,
+                bound=bound,
+                uncertainty=args.uncertainty,
+                tolerances=tuple(args.tolerance_counts),
+                quick=args.quick,
+                refinements=args.refinements,
+                workers=args.workers,
+                scheduler=args.scheduler,
+                timeout=args.timeout,
+                rank_by=args.rank_by,
+            )
     except SweepError as error:
         print(f"robotrack: error: {error}", file=sys.stderr)
         return 2

@@ -50,6 +50,10 @@ on the tolerance, so one co-simulation gives them all):
   ``end_effector_position`` where it has one (CompliantTrackPlant), else empty;
 - ``settling_time`` (band +-0.1 mm after completion), ``final_error``, ``completion_time``.
 
+A base scenario that runs a cycle of moves (a ``[cycle]`` table) is measured on the whole cycle
+instead: :mod:`orchestrator.studies.cycles` (cycle time, moves per hour, the moves' largest
+residual vibration...).
+
 The specification and the design: :mod:`orchestrator.studies.design`.
 """
 
@@ -86,7 +90,8 @@ from ..metrics import (
 from ..results import MM, replacing
 from ..system import Experiment, System, default_system, load_scenario
 from . import DEFAULT_POINT_TIMEOUT, default_workers
-from .design import Point, SweepSpec, load_sweep, make_points
+from .cycles import CYCLE_METRICS, evaluate_cycle, runs_a_cycle
+from .design import Point, SweepSpec, base_case, load_sweep, make_points
 
 AUTO_STOP_MARGIN = 0.05  # s after the residual-vibration window, for stop_time = "auto"
 _TIME_TOLERANCE = 1e-9  # fraction of a sample time within which two instants are equal
@@ -275,6 +280,16 @@ def evaluate(task: Mapping) -> dict:
         if "order" in settings and settings["order"] is not None:
             settings["order"] = tuple(settings["order"])
         move = trajectory_parameters(system)
+        if runs_a_cycle(system):  # the whole cycle's metrics (orchestrator.studies.cycles)
+            deadline = started + float(task["timeout"])
+
+            def cycle_watchdog(done: int, total: int):
+                if time.perf_counter() > deadline:
+                    raise PointTimeout(f"the point exceeded its time limit of {task['timeout']:g} s")
+
+            row.update(evaluate_cycle(system, settings, task, cycle_watchdog), status="ok", error="")
+            row["wall_time"] = time.perf_counter() - started
+            return row
         unshaped = [None] * (1 + len(extra))
         if move is not None:
             travel = float(system.component("servo").parameters.get("travel_per_count", _default_travel()))
@@ -337,9 +352,13 @@ def failed_row(task: Mapping, error: BaseException | str) -> dict:
 # --- the table ----------------------------------------------------------------------------------------
 
 
-def table_columns(factor_names: Sequence[str], extra_tolerances: Sequence[float]) -> list[str]:
-    """Every column of a sweep table, in order."""
-    return [*_LEADING, *factor_names, *_STATUS, *metric_columns(extra_tolerances), *_TRAILING]
+def table_columns(
+    factor_names: Sequence[str], extra_tolerances: Sequence[float], cycle: bool = False
+) -> list[str]:
+    """Every column of a sweep table, in order; ``cycle``: a base that runs a cycle of moves
+    (:data:`orchestrator.studies.cycles.CYCLE_METRICS`)."""
+    metrics = list(CYCLE_METRICS) if cycle else metric_columns(extra_tolerances)
+    return [*_LEADING, *factor_names, *_STATUS, *metrics, *_TRAILING]
 
 
 def _format(value) -> str:
@@ -589,8 +608,14 @@ def run_sweep(
     timeout: float = DEFAULT_POINT_TIMEOUT,
 ) -> list[dict]:
     """Run a whole sweep (resuming ``table``); the rows in the design's order."""
+    cycle = runs_a_cycle(base_case(spec)[0])
+    if cycle and spec.extra_tolerances:
+        raise SweepError(
+            f"metrics.extra_tolerances = {list(spec.extra_tolerances)}: the extra completion tolerances are "
+            "a single move's; a cycle's moves complete by the trajectory's completion_rule (remove them)"
+        )
     points = make_points(spec, build_dir=build_dir, timeout=timeout)
-    columns = table_columns([f.name for f in spec.factors], spec.extra_tolerances)
+    columns = table_columns([f.name for f in spec.factors], spec.extra_tolerances, cycle)
     rows = run_points(points, table, columns, workers, scheduler, retry_failed)
     return [rows[p.point_id] for p in points]
 
@@ -629,7 +654,15 @@ def command_sweep(args) -> int:
         print(f"  point {row['index']} failed: {row['error']}")
     if len(failed) > 10:
         print(f"  ... and {len(failed) - 10} more (see the table's error column)")
-    ok = [r for r in rows if r["status"] == "ok" and r["residual_vibration"] is not None]
+    cycles = [r for r in rows if r["status"] == "ok" and r.get("cycle_time") is not None]
+    if cycles:
+        best = min(cycles, key=lambda r: (r["cycle_time"], r["residual_vibration"] or 0.0))
+        values = ", ".join(f"{f.name} = {best[f.name]!r}" for f in spec.factors)
+        print(
+            f"shortest cycle: {best['cycle_time']:.3f} s ({best['moves_per_hour']:.1f} moves/h) at {values} "
+            f"(largest residual vibration of its moves {best['residual_vibration'] * MM:.4f} mm)"
+        )
+    ok = [r for r in rows if r["status"] == "ok" and r.get("residual_vibration") is not None and not cycles]
     if ok:
         best = min(ok, key=lambda r: (r["residual_vibration"], r["motion_time"]))
         values = ", ".join(f"{f.name} = {best[f.name]!r}" for f in spec.factors)
