@@ -305,6 +305,7 @@ def test_report_files_are_written_atomically(report):
             "motion_time",
             "shaped_command",
             "optimize",
+            "wafer_cycle",
         )
     )
     assert all((out / "figures" / name).stat().st_size > 10_000 for name in figures)
@@ -384,7 +385,7 @@ def test_html_holds_the_same_tables_and_figures(report):
     markdown, page = (out / "report.md").read_text(), (out / "report.html").read_text()
     assert page.count("<table>") == len(parse_tables(markdown))
     sources = re.findall(r'<img src="([^"]+)"', page)
-    assert len(sources) == 10 and all((out / s).is_file() for s in sources)
+    assert len(sources) == 11 and all((out / s).is_file() for s in sources)
     assert page.startswith("<!DOCTYPE html>") and page.rstrip().endswith("</html>")
 
 
@@ -521,4 +522,53 @@ def test_without_the_optimizer_the_section_says_so(report):
     assert "## 5. The paper's open question" in markdown
     assert "not run in this configuration (optimizer = 'off')" in markdown
     assert "Table 8:" not in markdown and "figures/optimize.png" not in markdown
-    assert experiments.simulation_count(off.config) == experiments.simulation_count(data.config) - 17 - 3
+    # without the optimizer: not its 17 candidates, its 3 shaped commands, nor the optimum on the cycle
+    assert experiments.simulation_count(off.config) == experiments.simulation_count(data.config) - 17 - 3 - 1
+
+
+# --- the throughput on the wafer-handling cycle ------------------------------------------------------------
+
+
+def test_the_cycle_rows_of_table_5_hold_the_cycle_runs_numbers(report):
+    from orchestrator.metrics import throughput_loss
+    from orchestrator.paper.cycle_experiments import losses
+
+    out, _, data = report
+    rows = {row["quantity"]: row for row in table(parse_tables((out / "report.md").read_text()), "Table 5:")}
+    runs = data.cycle_runs
+    assert [r.label for r in runs[:3]] == [
+        "ORG, unshaped",
+        "New PID (KD x2), unshaped",
+        "AC smoother tau = 0.05 s",
+    ]
+    assert all(r.metrics.complete for r in runs), "every case's cycle completes in its record"
+    unshaped, smoother = runs[0], runs[2]
+    seconds, percent = throughput_loss(smoother.cycle_time, unshaped.cycle_time)
+    assert losses(runs, smoother)["in_position"] == (seconds, percent)
+    cycle = [q for q in rows if q.startswith("the wafer cycle") and "in position (" in q]
+    (in_position,) = [q for q in cycle if q.endswith("tau = 0.05 s [s/h]")]
+    assert rows[in_position]["paper"] == "7.1"
+    np.testing.assert_allclose(number(rows[in_position]["this model"]), seconds, rtol=5e-3)
+    (command,) = [q for q in rows if "the command rule: throughput loss of tau = 0.05 s [%]" in q]
+    expected = throughput_loss(smoother.command_cycle_time, unshaped.command_cycle_time)[1]
+    assert rows[command]["paper"] == "0.19"
+    np.testing.assert_allclose(number(rows[command]["this model"]), expected, rtol=5e-3)
+    # the command rule's cycle is the co-simulated commands' schedule: in position is never shorter
+    assert all(r.cycle_time >= r.command_cycle_time - 1e-9 for r in runs)
+
+
+def test_the_wafer_cycle_scenario_is_the_reports_cycle(build_dir):
+    from orchestrator import load_scenario
+    from orchestrator.cycles import cycle_of
+    from orchestrator.paper.cycle_experiments import WAFER_CYCLE
+
+    system, _ = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "wafer_cycle.toml")
+    scenario = cycle_of({"move_count": 0, **system.component("trajectory").parameters})
+    # the targets in m in the file, in inches in the code (3.5 in = 0.0889 m): equal to rounding
+    np.testing.assert_allclose(
+        [m.target for m in scenario.moves], [m.target for m in WAFER_CYCLE.moves], atol=1e-15
+    )
+    assert [m.dwell for m in scenario.moves] == [m.dwell for m in WAFER_CYCLE.moves]
+    assert scenario.start == WAFER_CYCLE.start == 0.0
+    for name in ("completion_rule", "in_position_window", "in_position_time"):
+        assert getattr(scenario, name) == getattr(WAFER_CYCLE, name), name

@@ -13,8 +13,9 @@ It runs what the paper did, on this project's FMUs, and writes ``DIR/report.md``
    motions of several lengths and both directions, on the rigid plant (encoder, as the servo
    sees it), on the rigid plant with the breakaway test's friction profile, and on the compliant
    belt/arm plant (end-effector, as the paper's laser saw it): residual vibration, commanded
-   motion time and its increase, settling time, throughput at 120 wafers/h; the repeatability of
-   the final position (:mod:`.experiments`);
+   motion time and its increase, settling time, throughput at 120 wafers/h; the throughput on a
+   wafer-handling cycle of ten moves, by the command rule and in position
+   (:mod:`.cycle_experiments`); the repeatability of the final position (:mod:`.experiments`);
 4. the paper's figures that have a model counterpart (:mod:`.figures`);
 5. the paper's open question, a systematic design of the smoother: the optimizer of
    ``robotrack optimize`` (:func:`orchestrator.studies.optimize.optimize`, by default its

@@ -23,6 +23,7 @@ import numpy as np
 from fmus.trajectory_generator import scurve_durations
 
 from ..build import default_build_dir
+from ..cycles import Cycle
 from ..errors import SweepError
 from ..loop import (
     Chain,
@@ -54,6 +55,7 @@ from .analysis import (
     breakaway_test,
     constant_speed_test,
 )
+from .cycle_experiments import CYCLE_CASES, WAFER_CYCLE, quick_cycle, run_cycles
 
 MM = 1e3
 COUNT = PAPER.travel_per_count * 1e-3 * INCH  # m, the paper's track travel per encoder count
@@ -139,6 +141,8 @@ class Configuration:
     optimizer_uncertainty: float = shaping.DEFAULT_UNCERTAINTY  # a1, a2, friction +-20 %: 9 plants
     optimizer_tolerances: tuple = shaping.DEFAULT_EXTRA_TOLERANCES  # extra completion tolerances, counts
     optimizer_workers: int | None = None  # None: a local Dask cluster, one process per CPU; 0: no Dask
+    #: the throughput's wafer-handling cycle (.cycle_experiments), run in position; None: not run
+    cycle: Cycle | None = WAFER_CYCLE
 
     @property
     def breakaway_positions(self) -> tuple[float, ...]:
@@ -164,6 +168,7 @@ QUICK = Configuration(
     optimizer_uncertainty=0.0,
     optimizer_tolerances=(),
     optimizer_workers=0,
+    cycle=quick_cycle(),
 )
 
 
@@ -355,6 +360,7 @@ class Reproduction:
     study: shaping.Study | None = None  # the optimizer's, on motion 0 (None: not run)
     optimizer_error: str = ""  # why the optimizer gave no study, if it ran and failed
     shaped_commands: dict = field(default_factory=dict)  # shaper -> (Summary, command Result), motion 0
+    cycle_runs: list = field(default_factory=list)  # cycle_experiments.CycleRun, per case
     started: float = 0.0
     elapsed: float = 0.0
 
@@ -412,6 +418,7 @@ def simulation_count(config: Configuration) -> int:
         + repeat_plants * len(config.cases) * len(config.repeat_distances)
         + 2
         + (0 if config.optimizer == "off" else optimizer_runs(config) + len(SHAPED_COMMANDS))
+        + (0 if config.cycle is None else len(CYCLE_CASES) + (config.optimizer != "off"))
     )
 
 
@@ -495,6 +502,7 @@ def reproduce(
 
     if config.optimizer != "off":
         run_optimizer(data, build_dir, tick)
+    run_cycles(data, build_dir, tick)
     data.elapsed = clock.perf_counter() - started
     return data
 

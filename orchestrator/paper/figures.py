@@ -75,6 +75,10 @@ def write_figures(data: Reproduction, folder: Path) -> dict[str, Path]:
         paths["shaped_command"] = save_figure(figure, folder / "shaped_command.png")
         plt.close(figure)
         paths["optimize"] = data.study.plot(folder / "optimize.png")
+    if data.cycle_runs:
+        from .sections_cycle import plot_cycle_runs
+
+        paths["wafer_cycle"] = plot_cycle_runs(data, folder / "wafer_cycle.png")
     return paths
 
 

@@ -41,6 +41,7 @@ from .experiments import (
     smoother_tail,
     throughput_loss,
 )
+from .sections_cycle import cycle_blocks, cycle_rows
 from .sections_model import _analysis_rows, parameter_estimates, tuning_limits
 from .text import Block, Table, _mean, difference, fmt, improvement, quote, verdict
 
@@ -247,6 +248,7 @@ def _motion_time_section(data: Reproduction, means: dict) -> list[Block]:
             f"{quote(PAPER_MOTION_TIME_INCREASE)} %",
         ),
     ]
+    rows += cycle_rows(data)  # the throughput on the wafer-handling cycle (.sections_cycle)
     for plant in [p for p in plants(config)]:
         m = means[plant.key]
         total0 = _total(m[org.label])
@@ -271,6 +273,7 @@ def _motion_time_section(data: Reproduction, means: dict) -> list[Block]:
             ),
         )
     )
+    blocks.extend(cycle_blocks(data))
     blocks.extend(_tail_section(data, smoother))
     return blocks
 
