@@ -17,6 +17,7 @@ trajectory.measured_position``, which orders the loop servo -> trajectory -> pla
     completion_rule = "in_position"  # or "command" (the default)
     in_position_window = 1e-4        # m (default 0.1 mm)
     in_position_time = 0.02          # s (default 20 ms)
+    # measurement = "plant.position" # the output the check reads (default: the encoder side)
     # start_position = 0.0           # m; default: the last move's target (every cycle the same)
     moves = [
         { target = 0.4445, dwell = 2.0 },                       # m, s
@@ -56,6 +57,7 @@ _CYCLE_KEYS = (
     "completion_rule",
     "in_position_window",
     "in_position_time",
+    "measurement",
 )
 
 
@@ -94,6 +96,8 @@ class Cycle:
     completion_rule: str = "command"
     in_position_window: float = DEFAULT_IN_POSITION_WINDOW  # m
     in_position_time: float = DEFAULT_IN_POSITION_TIME  # s
+    #: the output that the in-position check reads, "instance.variable" (a connection, not a parameter)
+    measurement: str = MEASUREMENT.source
 
     def __post_init__(self):
         object.__setattr__(self, "moves", tuple(self.moves))
@@ -123,6 +127,12 @@ class Cycle:
             raise ScenarioError(
                 f"{where}.completion_rule = {self.completion_rule!r} is not one of "
                 f"{', '.join(repr(r) for r in COMPLETION_RULES)}"
+            )
+        instance, dot, variable = str(self.measurement).partition(".")
+        if not isinstance(self.measurement, str) or not (instance and dot and variable):
+            raise ScenarioError(
+                f"{where}.measurement = {self.measurement!r} must read 'instance.output', e.g. "
+                "'plant.end_effector_position'"
             )
         _finite(f"{where}.in_position_window", self.in_position_window, 0.0)
         _finite(f"{where}.in_position_time", self.in_position_time, 0.0)
@@ -190,7 +200,8 @@ def cycle_from_table(table: Mapping, where: str = "cycle") -> Cycle:
 def with_cycle(system: System, cycle: Cycle, trajectory: str = "trajectory", plant: str = "plant") -> System:
     """``system`` running ``cycle``: its trajectory instance's parameters, the plant at rest on the
     cycle's start (``theta_start``, from the plant's ``lead``), and for the in-position rule the
-    connection of the plant's position to the generator's ``measured_position``."""
+    connection of ``cycle.measurement`` (default the plant's position) to the generator's
+    ``measured_position``."""
     cycle.check()
     system = system.with_parameters({f"{trajectory}.{k}": v for k, v in cycle.parameters().items()})
     names = system.names()
@@ -198,7 +209,7 @@ def with_cycle(system: System, cycle: Cycle, trajectory: str = "trajectory", pla
         lead = system.component(plant).parameters.get("lead", DEFAULT_LEAD)
         system = system.with_parameters({f"{plant}.theta_start": cycle.start / lead})
     if cycle.completion_rule == "in_position":
-        measurement = Connection(f"{plant}.position", f"{trajectory}.measured_position")
+        measurement = Connection(cycle.measurement, f"{trajectory}.measured_position")
         others = tuple(c for c in system.connections if c.target != measurement.target)
         system = replace(system, connections=(*others, measurement))
     return system

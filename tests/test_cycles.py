@@ -229,6 +229,7 @@ BAD_CYCLES = [
     ),
     (Cycle(ONE, in_position_window=-1e-4), "cycle.in_position_window = -0.0001 is out of range"),
     (Cycle(ONE, start_position=math.inf), "cycle.start_position = inf is not a finite number"),
+    (Cycle(ONE, measurement="position"), "cycle.measurement = 'position' must read 'instance.output'"),
 ]
 
 
@@ -271,6 +272,14 @@ def test_a_scenario_with_a_cycle_table(tmp_path, build_dir):
     assert parameters["shaper"] == "zv" and parameters["cycle_count"] == 3
     assert parameters[indexed("move_max_velocity", 2)] == 0.4 and parameters["in_position_time"] == 0.01
     assert MEASUREMENT in system.connections
+    # the in-position check may read another output, the compliant plant's end-effector say
+    path.write_text(
+        '[components.plant]\nfmu = "CompliantTrackPlant"\n\n[cycle]\ncompletion_rule = "in_position"\n'
+        'measurement = "plant.end_effector_position"\nmoves = [{ target = 0.1 }]\n'
+    )
+    system, experiment = load_scenario(path)
+    measured = [c for c in system.connections if c.target == "trajectory.measured_position"]
+    assert [c.source for c in measured] == ["plant.end_effector_position"]
     path.write_text("[cycle]\nmoves = [{ target = 0.1, dwel = 0.5 }]\n")
     with pytest.raises(ScenarioError, match=r"cycle.toml: cycle.moves\[1\] needs 'target' and allows"):
         load_scenario(path)
