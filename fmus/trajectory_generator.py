@@ -69,12 +69,12 @@ command never leaves the tolerance band again once inside it.
 Co-simulation semantics (SPEC section 6), for any communication step, fixed or variable, on the
 sample grid or off it: after a ``doStep`` to ``t + h`` the outputs are the sample of the last
 sample instant at or before ``t + h`` (within 1e-9 sample times), every instant in between taken
-in order (the smoother is a recursion). The generator has no inputs, so its value at ``t + h``
-is known at the end of the step: at ``h = T`` the servo, stepped first, reads the command of the
-instant at which it samples. The first sample is taken at the start time, in initialization
-mode already (an importer that reads the outputs then gets it). A bad parameter is logged and
-returned as fmi2Fatal at the end of initialization, with the Real outputs NaN
-(``fmus.slave_support``).
+in order (the smoother is a recursion). The single move reads no input, so its value at
+``t + h`` is known at the end of the step: at ``h = T`` the servo, stepped first, reads the
+command of the instant at which it samples (a cycle's in-position check reads one, below).
+The first sample is taken at the start time, in initialization mode already (an importer that
+reads the outputs then gets it). A bad parameter is logged and returned as fmi2Fatal at the end
+of initialization, with the Real outputs NaN (``fmus.slave_support``).
 
 Move cycles. With ``move_count = M >= 1`` the generator runs a sequence instead of the one move
 of ``distance``: the moves ``i = 1..M`` go to the absolute positions ``move_target[i]`` with the
@@ -360,7 +360,8 @@ class TrajectoryGenerator(RobotrackSlave):
     description = (
         "Jerk-limited S-curve point-to-point move with the acceleration smoother or an input shaper, "
         "sampled every sample_time. Any communication step: after a doStep to t+h the outputs are "
-        "the sample at the last sample instant at or before t+h (the generator has no inputs)"
+        "the sample at the last sample instant at or before t+h; a cycle of moves checks its moves at "
+        "the sample instants in [t, t+h) with measured_position held"
     )
 
     units = {

@@ -67,12 +67,12 @@ def plot_cycle(cases: Sequence[tuple[str, object, CycleMetrics]], path: str | Pa
     if parameters.get("completion_rule") == "in_position" and window > 0:
         for sign in (-1, 1):
             ax_error.axhline(sign * window * MM, color="black", lw=0.8, ls=":")
-        panel = f"After each command's completion, last cycle (dotted: in position +-{window * MM:g} mm)"
+        panel = f"Each move after its command completes (dotted: +-{window * MM:g} mm)"
     else:
-        panel = "After each command's completion, last cycle"
+        panel = "Each move after its command completes"
     ax_position.set(xlabel="time [s]", ylabel="track position [mm]", title="Commanded vs measured position")
     ax_error.set(
-        xlabel="time after the move's commanded completion [s]",
+        xlabel="time after the move's commanded completion, last cycle [s]",
         ylabel="measured (encoder) - target [mm]",
         title=panel,
         xlim=(0.0, SETTLING_VIEW),
@@ -83,6 +83,7 @@ def plot_cycle(cases: Sequence[tuple[str, object, CycleMetrics]], path: str | Pa
         title="Commanded motion time (dark) and in-position time (light)",
     )
     ax_cycles.set(xlabel="cycle", ylabel="cycle time [s]", title="Cycle times (throughput: the last one)")
+    ax_cycles.set_xticks(range(1, len(cases[0][2].cycle_times) + 1))
     for axis in axes.flat:
         axis.grid(True, alpha=0.3)
         axis.legend(fontsize=7)

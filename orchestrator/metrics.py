@@ -1,4 +1,5 @@
-"""The paper's metrics of a point-to-point move (SPEC section 5), from recorded signals.
+"""The paper's metrics of a point-to-point move (SPEC section 5), and of a cycle of moves, from
+recorded signals.
 
 - commanded motion time: from ``move_start`` to motion completion, the first sample from which
   the (smoothed) command stays within the completion tolerance of the target (the trajectory
@@ -9,6 +10,10 @@
 - settling time: from motion completion until the measured position enters, and stays in
   until the end of the record, a band around the target (default +-0.1 mm: the wafer-handling
   placement class; the paper does not state one). ``None`` if it never settles in the record.
+
+A cycle of moves (:mod:`orchestrator.cycles`): the same per move, from the move's start and up
+to the next move's, with its in-position time (:class:`MoveInCycle`), each cycle's time and the
+throughput (:class:`CycleMetrics`), and the throughput loss of a shaper (:func:`throughput_loss`).
 
 All inputs and outputs are SI (s, m).
 """
@@ -254,8 +259,8 @@ def cycle_metrics(
 
     ``sequence`` is the active move's number in the sequence (from 0) at each recorded instant,
     ``completed`` the generator's ``completed_moves``, ``command`` its position, ``measured`` the
-    measured track position [m]; ``parameters`` the generator's parameters as run (a mapping, or
-    an :class:`orchestrator.cycles.Cycle`'s with ``move_start``, ``sample_time`` and
+    measured track position [m]; ``parameters`` the generator's parameters as run (a mapping:
+    ``result.parameters[trajectory]``, the cycle's with ``move_start``, ``sample_time`` and
     ``completion_tolerance``). Exact when the record holds every sample instant (``h = T/n``).
     """
     from .cycles import cycle_of  # the cycle's description imports the system, which this need not
@@ -322,12 +327,13 @@ def cycle_metrics(
 
 
 def result_cycle_metrics(
-    result, trajectory: str | None = None, servo: str | None = None, **options
+    result, trajectory: str | None = None, servo: str | None = None, measured: str | None = None, **options
 ) -> CycleMetrics:
     """:func:`cycle_metrics` of a co-simulation result of the robot track running a cycle.
 
-    The measured position is ``<servo>.encoder_counts * travel_per_count`` (as for a single move);
-    the instances are found as :func:`result_metrics` finds them.
+    The measured position is ``<servo>.encoder_counts * travel_per_count`` (as for a single move),
+    or the column ``measured`` (``"plant.end_effector_position"``, say); the instances are found as
+    :func:`result_metrics` finds them.
     """
     if trajectory is None or servo is None:
         found = move_instances(result)
@@ -337,13 +343,16 @@ def result_cycle_metrics(
     parameters = result.parameters[trajectory]
     count = int(parameters["move_count"])
     sequence = (result[f"{trajectory}.cycle"].astype(np.int64) - 1) * count + result[f"{trajectory}.move"] - 1
-    measured = result[f"{servo}.encoder_counts"] * result.parameters[servo]["travel_per_count"]
+    if measured is None:
+        position = result[f"{servo}.encoder_counts"] * result.parameters[servo]["travel_per_count"]
+    else:
+        position = result[measured]
     return cycle_metrics(
         result.time,
         sequence,
         result[f"{trajectory}.completed_moves"],
         result[f"{trajectory}.position"],
-        measured,
+        position,
         parameters,
         **options,
     )

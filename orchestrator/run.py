@@ -243,6 +243,7 @@ def describe_cycle(metrics, parameters) -> list[str]:
         f"  the last cycle, move by move (times from the move's start; vibration and settling from the "
         f"command's completion, settling band +-{metrics.settling_band * MM:g} mm):",
         "  move  target [in]  motion [s]  in position [s]  residual vib. [mm]  settling [s]  dwell [s]",
+        "                                                  (encoder)           (encoder)",
     ]
     last = max(m.cycle for m in metrics.moves)
     for m in metrics.of_cycle(last):
@@ -299,6 +300,10 @@ def _run_cycle(system, experiment, label, output, plot, build_dir) -> int:
               f"order {' -> '.join(result.order)}): {csv}")  # fmt: skip
         for line in describe_cycle(metrics, result.parameters[trajectory]):
             print("  " + line)
+        end_effector = _end_effector_vibration(result, trajectory)
+        if end_effector is not None:
+            print(f"    end-effector: the largest residual vibration of the last cycle's moves "
+                  f"{end_effector * MM:.4f} mm (the plant's end_effector_position)")  # fmt: skip
     if len(runs) == 2:
         shaped, raw = runs[0][2].cycle_time, runs[1][2].cycle_time
         if shaped is None or raw is None:
@@ -315,3 +320,16 @@ def _run_cycle(system, experiment, label, output, plot, build_dir) -> int:
     print(f"plot: {plot_cycle(runs, figure, title=f'{label}: {runs[0][2].moves_per_cycle} moves per cycle')}")
     print(f"results: {output}")
     return 0
+
+
+def _end_effector_vibration(result, trajectory: str) -> float | None:
+    """The largest residual vibration of the last cycle's moves on the plant's end-effector, if it
+    has one (CompliantTrackPlant)."""
+    from .metrics import result_cycle_metrics
+
+    if "plant.end_effector_position" not in result.columns:
+        return None
+    metrics = result_cycle_metrics(result, trajectory=trajectory, measured="plant.end_effector_position")
+    values = [m.residual_vibration for m in metrics.of_cycle(metrics.moves[-1].cycle)]
+    values = [v for v in values if v is not None]
+    return max(values) if values else None

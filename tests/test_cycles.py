@@ -155,6 +155,11 @@ def test_the_in_position_check_waits_for_the_plant(build_dir):
     for rule in ("command", "in_position"):
         result = simulate(cycle_system(ten_move_cycle(rule), **ZV), Experiment(stop_time=5.0))
         results[rule] = result_cycle_metrics(result)
+    # the metrics on another column: the plant's continuous position, within the encoder's counts
+    continuous = result_cycle_metrics(result, measured="plant.position")
+    for a, b in zip(results["in_position"].moves, continuous.moves, strict=True):
+        assert a.in_position_time == b.in_position_time and a.motion_time == b.motion_time
+        assert abs(a.residual_vibration - b.residual_vibration) <= 2 * TRAVEL, (a, b)
     command, in_position = results["command"], results["in_position"]
     for a, b in zip(command.moves, in_position.moves, strict=True):
         assert b.in_position_time >= a.in_position_time + 0.02 - 1e-9, (a, b)  # at least the 20 ms

@@ -50,14 +50,17 @@ def cycle_rows(data: Reproduction) -> list[tuple[str, ...]]:
         reference_p = PAPER_THROUGHPUT_LOSS if run is smoother else None
         command, in_position = loss["command"], loss["in_position"]
         wait0, wait1 = _wait(unshaped), _wait(run)
+        lengthened = (
+            "the smoother's tail to one count" if run is smoother else "the shaper's delay, its last tap"
+        )
         rows += [
             (
                 f"{words}, the command rule: throughput loss of {name} [s/h]",
                 paper_s,
                 fmt(None if command is None else command[0], 3),
                 difference(None if command is None else command[0], reference, 3),
-                "the paper's 'theoretically': each move's command lengthened (the smoother's tail to one "
-                "count), the dwells unchanged; a loss in s/h of a track that cycles all hour",
+                f"the paper's 'theoretically': each move's command lengthened ({lengthened}), the dwells "
+                "unchanged; a loss in s/h of a track that cycles all hour",
             ),
             (
                 f"{words}, the command rule: throughput loss of {name} [%]",
@@ -72,8 +75,9 @@ def cycle_rows(data: Reproduction) -> list[tuple[str, ...]]:
                 fmt(None if in_position is None else in_position[0], 3),
                 difference(None if in_position is None else in_position[0], reference, 3),
                 f"the paper's 'actual': a move waits in the window {fmt(wait0, 3)} s after its command "
-                f"unshaped, {fmt(wait1, 3)} s shaped (mean); the rigid loop's ringing is small, so the "
-                "settling saved is small against the command's added time",
+                f"unshaped, {fmt(wait1, 3)} s shaped (mean, at least the {fmt(cycle.in_position_time, 2)} s "
+                "check and a sample); the rigid loop's ringing is small, so little settling is saved "
+                "against the command's added time",
             ),
             (
                 f"{words}, in position: throughput loss of {name} [%]",

@@ -37,7 +37,7 @@ from pathlib import Path
 from ..cycles import cycle_stop_time, is_cycle
 from ..errors import SweepError
 from ..master import simulate
-from ..metrics import DEFAULT_WINDOW, cycle_metrics, result_cycle_metrics, throughput_loss
+from ..metrics import DEFAULT_WINDOW, result_cycle_metrics, throughput_loss
 from ..results import MM
 from ..system import Experiment, System
 from . import DEFAULT_POINT_TIMEOUT, shaping
@@ -86,23 +86,12 @@ def cycle_point_metrics(result, window: float = DEFAULT_WINDOW) -> dict:
         residual_vibration=_worst(m.residual_vibration for m in last),
         settling_time=_worst(m.settling_time for m in last),
     )
-    trajectory = "trajectory"
-    count = int(result.parameters[trajectory]["move_count"])
-    sequence = (result[f"{trajectory}.cycle"].astype(int) - 1) * count + result[f"{trajectory}.move"] - 1
     for column, output in (
         ("residual_vibration_plant", "plant.position"),
         ("residual_vibration_end_effector", "plant.end_effector_position"),
     ):
         if output in result.columns:
-            other = cycle_metrics(
-                result.time,
-                sequence,
-                result[f"{trajectory}.completed_moves"],
-                result[f"{trajectory}.position"],
-                result[output],
-                result.parameters[trajectory],
-                window=window,
-            )
+            other = result_cycle_metrics(result, measured=output, window=window)
             row[column] = _worst(m.residual_vibration for m in other.of_cycle(last[0].cycle))
     completions = [m.start + m.in_position_time for m in metrics.moves if m.in_position_time is not None]
     row["completion_time"] = completions[-1] if metrics.complete else None
