@@ -199,13 +199,13 @@ def cycle_from_table(table: Mapping, where: str = "cycle") -> Cycle:
 
 def with_cycle(system: System, cycle: Cycle, trajectory: str = "trajectory", plant: str = "plant") -> System:
     """``system`` running ``cycle``: its trajectory instance's parameters, the plant at rest on the
-    cycle's start (``theta_start``, from the plant's ``lead``), and for the in-position rule the
-    connection of ``cycle.measurement`` (default the plant's position) to the generator's
+    cycle's start (``theta_start``, from the plant's ``lead``; set only for a start other than 0,
+    which leaves a swapped-in plant without ``theta_start`` valid), and for the in-position rule
+    the connection of ``cycle.measurement`` (default the plant's position) to the generator's
     ``measured_position``."""
     cycle.check()
     system = system.with_parameters({f"{trajectory}.{k}": v for k, v in cycle.parameters().items()})
-    names = system.names()
-    if plant in names:
+    if plant in system.names() and cycle.start != 0.0:
         lead = system.component(plant).parameters.get("lead", DEFAULT_LEAD)
         system = system.with_parameters({f"{plant}.theta_start": cycle.start / lead})
     if cycle.completion_rule == "in_position":

@@ -382,3 +382,14 @@ def test_robotrack_run_says_when_the_record_ends_before_the_cycle(build_dir, tmp
         in printed
     )
     assert "unshaped" not in printed  # the cycle is unshaped already
+
+
+def test_the_guides_python_example_runs(build_dir, capsys):
+    import re
+    from pathlib import Path
+
+    guide = Path(__file__).resolve().parent.parent / "docs" / "cycles.md"
+    (block,) = re.findall(r"```python\n(.*?)```", guide.read_text(), flags=re.DOTALL)
+    exec(compile(block, "docs/cycles.md python block", "exec"), {})
+    printed = capsys.readouterr().out
+    assert re.fullmatch(r"\(\d+\.\d+, \d+\.\d+\) \d+\.\d+\n", printed), printed
