@@ -24,7 +24,8 @@ Scenario files (TOML)::
     to = "plant.torque"
 
 Without ``extends = "none"`` a scenario starts from the default system: its components are
-overridden or added by name (parameters merge), its connections kept unless given.
+overridden or added by name (parameters merge), its connections kept unless given. A ``[cycle]``
+table runs a cycle of moves on the trajectory generator (:mod:`orchestrator.cycles`).
 """
 
 from __future__ import annotations
@@ -228,11 +229,11 @@ def load_scenario(path: str | Path) -> tuple[System, Experiment]:
     """Read a TOML scenario file; relative FMU paths are taken from the file's folder."""
     path = Path(path)
     data = read_toml(path, "scenario file")
-    unknown = set(data) - {"extends", "experiment", "components", "connections"}
+    unknown = set(data) - {"extends", "experiment", "components", "connections", "cycle"}
     if unknown:
         raise ScenarioError(
             f"{path}: unknown top-level key(s) {sorted(unknown)}; "
-            "allowed: extends, experiment, components, connections"
+            "allowed: extends, experiment, components, connections, cycle"
         )
     extends = data.get("extends", "default")
     if extends not in ("default", "none"):
@@ -264,6 +265,10 @@ def load_scenario(path: str | Path) -> tuple[System, Experiment]:
                 raise ScenarioError(f"{path}: connections[{i}] needs exactly the keys 'from' and 'to'")
             connections.append(Connection(table["from"], table["to"]))
         system = replace(system, connections=tuple(connections))
+    if "cycle" in data:  # a cycle of moves (orchestrator.cycles), which imports this module
+        from .cycles import cycle_from_table, with_cycle
+
+        system = with_cycle(system, cycle_from_table(data["cycle"], f"{path}: cycle"))
     settings = dict(data.get("experiment", {}))
     allowed = {"start_time", "stop_time", "step_size", "output_interval", "algorithm", "order"}
     if set(settings) - allowed:
@@ -524,12 +529,14 @@ def step_warnings(
     sampled-data loop only when its step divides the sample time: a larger step holds its inputs
     over several samples (the feedback is then sampled every step), a step that does not divide
     it takes each sample with the inputs of the communication point before it. A component
-    without inputs (the trajectory generator) is exact at any step.
+    none of whose inputs is connected (the trajectory generator of a single move) is exact at
+    any step.
     """
     warnings = []
+    fed = {connection.target.partition(".")[0] for connection in system.connections}
     for component in system.components:
         sample_time = models[component.name].sample_time(component.parameters)
-        if sample_time is None or not sample_time > 0 or not models[component.name].inputs():
+        if sample_time is None or not sample_time > 0 or component.name not in fed:
             continue
         step = multiples[component.name] * experiment.step_size
         ratio = sample_time / step

@@ -261,12 +261,43 @@ def test_runs_of_a_simulator_leave_nothing_behind(build_dir):
 
 def test_a_macro_step_reads_only_the_connected_outputs_unless_it_records(build_dir):
     # default system: servo set, doStep, get torque; plant set, doStep, get theta; trajectory
-    # doStep, get position (straight into the inputs); recording: every output, by type
+    # doStep, get position (straight into the inputs); recording: every output, one get per
+    # instance and type (the trajectory's Real, Integer and Boolean outputs: three)
     with Simulator(default_system(**SHORT), EXPERIMENT) as simulator:
         simulator.run()
-        assert simulator._calls == (8, 10)
+        assert simulator._calls == (8, 11)
         simulator.run(experiment=replace(EXPERIMENT, algorithm="jacobi"))
-        assert simulator._calls == (8, 10)
+        assert simulator._calls == (8, 11)
     with Simulator(default_system(**SHORT), EXPERIMENT, output=["plant.theta"]) as simulator:
         simulator.run()
         assert simulator._calls == (8, 8)  # theta is read anyway: one get of the connected and recorded
+
+
+def test_kept_simulators_give_what_simulate_gives_and_are_bounded(build_dir):
+    """run_kept (the sweeps' and the optimizer's runs) keeps one simulator per system shape: the
+    rows of simulate() for every system, also for two of one shape where only one sets a value
+    (kd set to 1.92, then left at the FMU's start: different shapes, never the stale 1.92)."""
+    from orchestrator import simulators
+
+    base = default_system(**SHORT)
+    servo = base.component("servo")
+    unset = {k: v for k, v in servo.parameters.items() if k != "kd"}
+    systems = [
+        base.with_parameters({"servo.kd": 1.92}),
+        base.with_parameters({"servo.kd": 0.5}),
+        base.with_component(Component("servo", servo.fmu, unset)),  # kd not set: the FMU's start value
+        default_system(**SHORT).with_component(Component("plant", "CompliantTrackPlant")),
+        default_system(**SHORT).with_parameters({"servo.kd": 1.92}),
+    ]
+    try:
+        for system in systems:
+            kept = simulators.run_kept(system, EXPERIMENT)
+            assert kept.rows.tobytes() == simulate(system, EXPERIMENT).rows.tobytes()
+        assert len(simulators._LOCAL.kept) == 3  # three shapes: kd set, kd not set, the compliant plant
+        with pytest.MonkeyPatch.context() as patch:
+            patch.setattr(simulators, "KEPT_PER_THREAD", 1)
+            simulators.run_kept(systems[2], EXPERIMENT)
+            assert len(simulators._LOCAL.kept) == 1
+    finally:
+        simulators.close_kept()
+    assert not simulators._LOCAL.kept and not simulators._ALL

@@ -15,7 +15,8 @@ instead (its workers need robotrack installed, and the build folder and any scen
 the same paths, e.g. on a shared file system). ``--workers 0`` runs the points one after the
 other in this process, without Dask. The FMUs are built (or found current) once, before any
 point is submitted, into one build folder that every worker uses; a worker that finds them
-missing builds them under a file lock.
+missing builds them under a file lock. Each worker (and the serial run) keeps the FMUs loaded
+from one point to the next (:func:`orchestrator.simulators.run_kept`: the same rows).
 
 The table (CSV, stdlib ``csv``; its file, columns and units: :mod:`orchestrator.studies.table`)
 is appended to, one flushed line per finished point, in the order the points
@@ -50,6 +51,10 @@ on the tolerance, so one co-simulation gives them all):
   ``end_effector_position`` where it has one (CompliantTrackPlant), else empty;
 - ``settling_time`` (band +-0.1 mm after completion), ``final_error``, ``completion_time``.
 
+A base scenario that runs a cycle of moves (a ``[cycle]`` table) is measured on the whole cycle
+instead: :mod:`orchestrator.studies.cycles` (cycle time, moves per hour, the moves' largest
+residual vibration...).
+
 The specification and the design: :mod:`orchestrator.studies.design`.
 """
 
@@ -75,7 +80,6 @@ from fmus.trajectory_generator import TrajectoryGenerator, scurve_durations, sha
 
 from ..build import ensure_built
 from ..errors import SweepError
-from ..master import simulate
 from ..metrics import (
     command_completion_time,
     completion_time,
@@ -84,9 +88,11 @@ from ..metrics import (
     settling_time,
 )
 from ..results import MM
+from ..simulators import close_kept, run_kept
 from ..system import Experiment, System, default_system, load_scenario
 from . import DEFAULT_POINT_TIMEOUT, default_workers
-from .design import Point, SweepSpec, load_sweep, make_points
+from .cycles import CYCLE_METRICS, evaluate_cycle, runs_a_cycle  # noqa: F401 (CYCLE_METRICS: the table's)
+from .design import Point, SweepSpec, base_case, load_sweep, make_points
 from .table import (  # noqa: F401 (the table's API, also as runner's)
     _PER_TOLERANCE,
     METRICS,
@@ -270,6 +276,16 @@ def evaluate(task: Mapping) -> dict:
         if "order" in settings and settings["order"] is not None:
             settings["order"] = tuple(settings["order"])
         move = trajectory_parameters(system)
+        if runs_a_cycle(system):  # the whole cycle's metrics (orchestrator.studies.cycles)
+            deadline = started + float(task["timeout"])
+
+            def cycle_watchdog(done: int, total: int):
+                if time.perf_counter() > deadline:
+                    raise PointTimeout(f"the point exceeded its time limit of {task['timeout']:g} s")
+
+            row.update(evaluate_cycle(system, settings, task, cycle_watchdog), status="ok", error="")
+            row["wall_time"] = time.perf_counter() - started
+            return row
         unshaped = [None] * (1 + len(extra))
         if move is not None:
             travel = float(system.component("servo").parameters.get("travel_per_count", _default_travel()))
@@ -297,7 +313,7 @@ def evaluate(task: Mapping) -> dict:
                     f"the point exceeded its time limit of {task['timeout']:g} s at step {done} of {total}"
                 )
 
-        result = simulate(system, experiment, build_dir=Path(task["build_dir"]), progress=watchdog)
+        result = run_kept(system, experiment, build_dir=Path(task["build_dir"]), progress=watchdog)
         row.update(point_metrics(result, task["window"], extra, unshaped))
         row.update(status="ok", error="")
     except Exception as error:  # a failing point is recorded, never fatal
@@ -370,8 +386,11 @@ def dask_client(workers: int, scheduler: str | None = None, timeout: float = 60.
 
 
 def _run_serial(tasks: Iterable[Mapping]) -> Iterator[dict]:
-    for task in tasks:
-        yield evaluate(task)
+    try:
+        for task in tasks:
+            yield evaluate(task)
+    finally:
+        close_kept()  # this process's simulators: the FMUs of the points just run
 
 
 def _run_dask(tasks: Sequence[Mapping], client, stall_timeout: float) -> Iterator[dict]:
@@ -551,8 +570,14 @@ def run_sweep(
 ) -> list[dict]:
     """Run a whole sweep (resuming ``table``); the rows in the design's order. ``progress`` is
     called with each row computed now (not with those found in the table)."""
+    cycle = runs_a_cycle(base_case(spec)[0])
+    if cycle and spec.extra_tolerances:
+        raise SweepError(
+            f"metrics.extra_tolerances = {list(spec.extra_tolerances)}: the extra completion tolerances are "
+            "a single move's; a cycle's moves complete by the trajectory's completion_rule (remove them)"
+        )
     points = make_points(spec, build_dir=build_dir, timeout=timeout)
-    columns = table_columns([f.name for f in spec.factors], spec.extra_tolerances)
+    columns = table_columns([f.name for f in spec.factors], spec.extra_tolerances, cycle)
     units = factor_units(spec, build_dir)
     rows = run_points(
         points, table, columns, workers, scheduler, retry_failed, progress=progress, factor_units=units
@@ -621,7 +646,15 @@ def command_sweep(args) -> int:
         print(f"  point {row['index']} failed: {row['error']}")
     if len(failed) > 10:
         print(f"  ... and {len(failed) - 10} more (see the table's error column)")
-    ok = [r for r in rows if r["status"] == "ok" and r["residual_vibration"] is not None]
+    cycles = [r for r in rows if r["status"] == "ok" and r.get("cycle_time") is not None]
+    if cycles:
+        best = min(cycles, key=lambda r: (r["cycle_time"], r["residual_vibration"] or 0.0))
+        values = ", ".join(f"{f.name} = {best[f.name]!r}" for f in spec.factors)
+        print(
+            f"shortest cycle: {best['cycle_time']:.3f} s ({best['moves_per_hour']:.1f} moves/h) at {values} "
+            f"(largest residual vibration of its moves {best['residual_vibration'] * MM:.4f} mm)"
+        )
+    ok = [r for r in rows if r["status"] == "ok" and r.get("residual_vibration") is not None and not cycles]
     if ok:
         units = factor_units(spec)
         best = min(ok, key=lambda r: (r["residual_vibration"], r["motion_time"]))

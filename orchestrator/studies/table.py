@@ -45,9 +45,15 @@ def metric_columns(extra_tolerances: Sequence[float]) -> list[str]:
     return list(METRICS) + [f"{m}_tol{n:g}" for n in extra_tolerances for m in _PER_TOLERANCE]
 
 
-def table_columns(factor_names: Sequence[str], extra_tolerances: Sequence[float]) -> list[str]:
-    """Every column of a sweep table, in order (the names, as the rows hold them)."""
-    return [*_LEADING, *factor_names, *_STATUS, *metric_columns(extra_tolerances), *_TRAILING]
+def table_columns(
+    factor_names: Sequence[str], extra_tolerances: Sequence[float], cycle: bool = False
+) -> list[str]:
+    """Every column of a sweep table, in order (the names, as the rows hold them); ``cycle``: a
+    base that runs a cycle of moves (:data:`orchestrator.studies.cycles.CYCLE_METRICS`)."""
+    from .cycles import CYCLE_METRICS
+
+    metrics = list(CYCLE_METRICS) if cycle else metric_columns(extra_tolerances)
+    return [*_LEADING, *factor_names, *_STATUS, *metrics, *_TRAILING]
 
 
 #: the unit of each metric in the table: the units the terminal prints (SPEC section 5: mm for
@@ -62,6 +68,9 @@ _METRIC_UNITS = {
     "settling_time": "s",
     "final_error": "mm",
     "completion_time": "s",
+    "cycle_time": "s",  # a cycle's (orchestrator.studies.cycles.CYCLE_METRICS)
+    "moves_per_hour": "1/h",
+    "in_position_time": "s",
     "stop_time": "s",
     "wall_time": "s",
 }

@@ -1,0 +1,90 @@
+"""Simulators kept loaded for the many runs of a study: :func:`run_kept` is :func:`simulate`
+without the fixed cost of each run.
+
+A sweep, the optimizer and the paper's experiments run the same few systems again and again with
+other parameter values. :func:`run_kept` keeps one :class:`orchestrator.master.Simulator` per
+system *shape* and thread (the components, their FMUs, the names of the parameters they set, the
+connections), at most :data:`KEPT_PER_THREAD` of them (the least recently used is closed), and
+runs it with the system's parameter values: the rows are those of :func:`simulate`, bit for bit
+(the simulator resets its instances before each run). Two systems of one shape differ only in
+the values of the parameters both set, so every value a run needs is the run's own.
+
+A kept simulator holds its FMUs' libraries and its extracted folder until :func:`close_kept`
+(this thread's) or the end of the process. The FMU files are read when a simulator is made: a
+file rebuilt or replaced afterwards is not seen by a simulator already kept (a new built-in
+model is a new file of the build folder: a new shape).
+"""
+
+from __future__ import annotations
+
+import atexit
+import threading
+from collections import OrderedDict
+from collections.abc import Callable
+from pathlib import Path
+
+from .master import Result, Simulator
+from .system import Experiment, System
+
+#: simulators kept per thread (a sweep's base case and its plant variants are a few shapes)
+KEPT_PER_THREAD = 4
+
+_LOCAL = threading.local()
+_ALL: set[Simulator] = set()  # every kept simulator of every thread, for close at exit
+_ALL_LOCK = threading.Lock()
+
+
+def shape(system: System, build_dir: Path | None) -> tuple:
+    """What a kept simulator is looked up by: everything of the system but its parameter values."""
+    components = tuple(
+        (c.name, str(c.fmu), c.step_multiple, tuple(sorted(c.parameters))) for c in system.components
+    )
+    connections = tuple((c.source, c.target) for c in system.connections)
+    return components, connections, None if build_dir is None else str(Path(build_dir).resolve())
+
+
+def run_kept(
+    system: System,
+    experiment: Experiment,
+    build_dir: Path | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Result:
+    """:func:`orchestrator.master.simulate` (same arguments, same rows) on a simulator kept
+    loaded for the next run of a system of the same shape on this thread."""
+    kept: OrderedDict = getattr(_LOCAL, "kept", None)
+    if kept is None:
+        kept = _LOCAL.kept = OrderedDict()
+    key = shape(system, build_dir)
+    simulator = kept.get(key)
+    if simulator is None:
+        simulator = Simulator(system, experiment, build_dir=build_dir)
+        kept[key] = simulator
+        with _ALL_LOCK:
+            _ALL.add(simulator)
+    kept.move_to_end(key)
+    while len(kept) > max(1, KEPT_PER_THREAD):
+        _close(kept.popitem(last=False)[1])  # the least recently used
+    values = {f"{c.name}.{name}": value for c in system.components for name, value in c.parameters.items()}
+    return simulator.run(values, experiment=experiment, progress=progress)
+
+
+def close_kept() -> None:
+    """Close the simulators this thread keeps (their instances, libraries, extracted folders)."""
+    kept = getattr(_LOCAL, "kept", None)
+    while kept:
+        _close(kept.popitem()[1])
+
+
+def _close(simulator: Simulator) -> None:
+    with _ALL_LOCK:
+        _ALL.discard(simulator)
+    simulator.close()
+
+
+@atexit.register
+def _close_all() -> None:
+    with _ALL_LOCK:
+        remaining = list(_ALL)
+        _ALL.clear()
+    for simulator in remaining:
+        simulator.close()
