@@ -27,7 +27,8 @@ from pathlib import Path
 
 from . import __version__
 from .commands import lazy
-from .errors import BuildError, RobotrackError, SimulationError, exit_code
+from .errors import BuildError, Interrupted, RobotrackError, SimulationError, exit_code
+from .interrupt import stopping_on_sigint
 
 #: orchestrator.build.BUILD_DIR_VARIABLE (not imported: robotrack --help imports nothing heavy)
 BUILD_DIR_VARIABLE = "ROBOTRACK_BUILD_DIR"
@@ -111,24 +112,49 @@ def _build_dir(args) -> str | None:
     return str(folder)
 
 
+def _interrupted(error: KeyboardInterrupt) -> str:
+    """The last line of a command stopped by Ctrl-C: where it stopped, what it kept."""
+    where = ""
+    if isinstance(error, Interrupted) and error.time is not None:
+        where = f" at t = {error.time:.6g} s (simulated)"
+    kept = getattr(error, "kept", "") or "nothing half-written"
+    return f"interrupted (Ctrl-C){where}: {kept}"
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    """Run one command; every error it refuses or meets is one line on stderr,
+    ``robotrack COMMAND: error: ...``, and the exit status of :func:`orchestrator.errors.exit_code`
+    (2: refused before any work, 1: failed during the work, 130: Ctrl-C)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    command = " ".join(filter(None, (args.command, getattr(args, "format", None))))
+    prefix = f"{parser.prog} {command}:"
     previous = os.environ.get(BUILD_DIR_VARIABLE)
     try:
         build_dir = _build_dir(args)
         if build_dir is not None:  # for every tool, and the processes it starts (Dask workers)
             os.environ[BUILD_DIR_VARIABLE] = build_dir
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), stopping_on_sigint():
             # what a run's settings do (a step that is not sample_time / n, ...): one line each
             warnings.simplefilter("default", UserWarning)
             warnings.showwarning = _show_warning
             return args.handler(args)
     except SimulationError as error:
-        print(f"robotrack: simulation failed: {error}", file=sys.stderr)
+        print(f"{prefix} simulation failed: {error}", file=sys.stderr)
         return exit_code(error)
     except RobotrackError as error:
-        print(f"robotrack: error: {error}", file=sys.stderr)
+        print(f"{prefix} error: {error}", file=sys.stderr)
         return exit_code(error)
+    except KeyboardInterrupt as error:  # Interrupted, and Ctrl-C outside stopping_on_sigint
+        print(f"{prefix} {_interrupted(error)}", file=sys.stderr)
+        return exit_code(error)
+    except OSError as error:  # the file system during the work: a disk full, a file taken away
+        where = f": {error.filename}" if error.filename else ""
+        print(f"{prefix} error: {error.strerror or error}{where}", file=sys.stderr)
+        return exit_code(error)
+    except MemoryError:
+        print(f"{prefix} error: out of memory (a shorter run, or fewer outputs recorded)", file=sys.stderr)
+        return 1
     finally:
         if previous is None:
             os.environ.pop(BUILD_DIR_VARIABLE, None)

@@ -2,7 +2,8 @@
 
 Every error the project raises on purpose is a :class:`RobotrackError`; the command line maps
 them to exit codes in one place (:func:`exit_code`): 2 for input that cannot run (nothing was
-done), 1 for a failure during the work.
+done), 1 for a failure during the work, 130 for Ctrl-C (:class:`Interrupted`, the shell's
+128 + SIGINT). docs/errors.md lists what a user sees for each kind of bad input.
 """
 
 from __future__ import annotations
@@ -41,6 +42,13 @@ class SimulationError(RobotrackError, RuntimeError):
         self.result = None
 
 
+class UsageError(RobotrackError, ValueError):
+    """A command-line option that cannot be used (a number out of range, an output path that
+    cannot be written); the command refuses it before any work."""
+
+    exit_status = 2
+
+
 class LogError(RobotrackError, ValueError):
     """A log that cannot identify the model, or a bad option; the message names what and where."""
 
@@ -53,6 +61,24 @@ class SweepError(RobotrackError, RuntimeError):
     exit_status = 2
 
 
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C stopped the work at a clean point (:mod:`orchestrator.interrupt`).
+
+    A KeyboardInterrupt, so that ``except Exception`` (a sweep's "a failing point is recorded")
+    never takes it for a failure. ``time`` is the simulated time of the last row computed (None
+    outside a run), ``result`` the rows computed until then (an ``orchestrator.master.Result``),
+    ``kept`` what the command kept, for its last line ("the 1234 rows in run.csv").
+    """
+
+    exit_status = 130
+
+    def __init__(self, message: str = "interrupted (Ctrl-C)", time: float | None = None):
+        super().__init__(message)
+        self.time = time
+        self.result = None
+        self.kept = ""
+
+
 class StepSizeWarning(UserWarning):
     """The communication step is not a whole fraction of a sampled component's sample time."""
 
@@ -62,5 +88,6 @@ class InitializationWarning(UserWarning):
 
 
 def exit_code(error: BaseException) -> int:
-    """The command line's exit status for ``error``: its class's, 1 for anything else."""
-    return getattr(error, "exit_status", 1)
+    """The command line's exit status for ``error``: its class's; 130 for any KeyboardInterrupt,
+    1 for anything else."""
+    return getattr(error, "exit_status", 130 if isinstance(error, KeyboardInterrupt) else 1)

@@ -63,31 +63,25 @@ computed so far (``error.result``). FMUs are freed in every case (by :func:`simu
 from __future__ import annotations
 
 import ctypes
+import os
 import shutil
 import tempfile
 import threading
 import warnings
-from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from fmpy import calloc, extract, free
-from fmpy.fmi2 import (
-    FMU2Slave,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-    fmi2True,
-    fmi2ValueReference,
-)
-from fmpy.logging import addLoggerProxy
+from fmpy import extract
+from fmpy.fmi2 import FMU2Slave, fmi2True, fmi2ValueReference
 
 from .catalogue import resolve_fmus
-from .errors import InitializationWarning, ScenarioError, SimulationError
+from .errors import InitializationWarning, Interrupted, ScenarioError, SimulationError
 from .exchange import CTYPES, NUMPY, Layout, copy_value, lay_out, planner, recorded_ports
+from .fmilog import ROUTER as _ROUTER
+from .fmilog import STATUS as _STATUS
+from .interrupt import CHECK_EVERY, deferred, interrupted, requested
 from .results import CsvStream
 from .system import (
     Component,
@@ -102,7 +96,6 @@ from .system import (
     validate,
 )
 
-_STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 #: rows held in memory at a time by a run streamed to a CSV file
 CSV_CHUNK_ROWS = 4096
 #: C's memmove without ctypes.memmove's argument conversions (a third of its cost per call)
@@ -138,61 +131,6 @@ class Result:
         return self.rows.dtype.names
 
 
-class _LogRouter:
-    """The process's one FMI logger: every instance of every run logs through it.
-
-    fmpy formats an FMU's variadic message in a native proxy that holds one Python callback for
-    the whole process (the last one registered). So the router's callback is registered once,
-    lives as long as the process (an FMU left after fmi2Fatal may still log), and each instance
-    gets callbacks of its own whose ``componentEnvironment`` is a key: FMI hands it back with
-    every message, and pythonfmu does, so messages reach the run and instance that caused them
-    even with several runs on several threads.
-    """
-
-    def __init__(self):
-        self._lock = threading.Lock()
-        self._queues: dict[int, deque] = {}
-        self._next_key = 1
-        self._callback = fmi2CallbackLoggerTYPE(self._log)
-        self._allocate = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._free = fmi2CallbackFreeMemoryTYPE(free)
-        self._proxy = None
-
-    def register(self) -> None:
-        """(Re)install the callback behind fmpy's proxy (another fmpy user may have replaced it)."""
-        callbacks = fmi2CallbackFunctions()
-        callbacks.logger = self._callback
-        addLoggerProxy(ctypes.byref(callbacks))
-        self._proxy = callbacks.logger  # now the native proxy, which calls self._callback
-
-    def callbacks(self, queue=None) -> tuple[fmi2CallbackFunctions, deque, int]:
-        """Callbacks for one new instance, the queue its messages go to, and its key.
-
-        ``queue`` (anything with ``append``) receives the messages; default: the last 20.
-        """
-        with self._lock:
-            key = self._next_key
-            self._next_key += 1
-            queue = self._queues[key] = deque(maxlen=20) if queue is None else queue
-        callbacks = fmi2CallbackFunctions()
-        callbacks.logger = self._proxy
-        callbacks.allocateMemory = self._allocate
-        callbacks.freeMemory = self._free
-        callbacks.componentEnvironment = key
-        return callbacks, queue, key
-
-    def release(self, key: int) -> None:
-        with self._lock:
-            self._queues.pop(key, None)
-
-    def _log(self, environment, instance_name, status, category, message):
-        queue = self._queues.get(environment or 0)
-        if queue is not None:
-            label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
-            queue.append(f"[{label}] {message.decode('utf-8', 'replace')}")
-
-
-_ROUTER = _LogRouter()
 _LOAD_LOCK = threading.Lock()
 #: instances left after fmi2Fatal: never freed (FMI 2.0, 2.1.3), their callbacks kept alive
 _ABANDONED: list = []
@@ -414,13 +352,14 @@ class Simulator:
         self._calls = (0, 0)  # FMI calls of a macro step in the last run: without and with recording
         _ROUTER.register()
         try:
-            for component in system.components:
-                path = self._paths[component.name]
-                if path not in self._extracted:
-                    self._extracted[path] = extract(
-                        str(path), unzipdir=tempfile.mkdtemp(prefix="robotrack_fmu_")
-                    )
-                self._instances[component.name] = self._load(component)
+            with deferred():  # Ctrl-C waits until the libraries are loaded (orchestrator.interrupt)
+                for component in system.components:
+                    path = self._paths[component.name]
+                    if path not in self._extracted:
+                        self._extracted[path] = extract(
+                            str(path), unzipdir=tempfile.mkdtemp(prefix="robotrack_fmu_")
+                        )
+                    self._instances[component.name] = self._load(component)
         except BaseException:
             self.close()
             raise
@@ -442,7 +381,7 @@ class Simulator:
 
     def close(self) -> None:
         """Free the instances and their libraries, and delete the extracted FMUs."""
-        with self._lock:
+        with self._lock, deferred():
             if self._closed:
                 return
             self._closed = True
@@ -490,6 +429,10 @@ class Simulator:
         SimulationError
             An FMI call failed; ``error.result`` holds the rows recorded until then (with
             ``csv``: written to the file, unless there are none).
+        orchestrator.errors.Interrupted
+            Ctrl-C, inside :func:`orchestrator.interrupt.stopping_on_sigint`: the run stopped
+            between two macro steps; ``error.result`` holds the rows until then (as above),
+            ``error.time`` the last one's time.
         """
         return self._run(parameters, experiment, progress, csv, stacklevel=3)
 
@@ -513,11 +456,16 @@ class Simulator:
             else:
                 order = system.names()
             used = parameter_values(system, self._models)
+            if requested():  # Ctrl-C before the run: nothing to keep
+                raise interrupted()
             rows = _Rows(self, experiment, order, used, csv)
             try:
-                self._simulate(system, experiment, order, multiples, progress, rows)
-            except SimulationError as error:
+                with deferred():  # no FMU call is interrupted: the loop looks at the flag
+                    self._simulate(system, experiment, order, multiples, progress, rows)
+            except (SimulationError, Interrupted) as error:
                 error.result = rows.result(keep=True)
+                if isinstance(error, Interrupted):
+                    error.time = rows.last_time()
                 raise
             except BaseException:
                 rows.result(keep=False)
@@ -581,19 +529,27 @@ class Simulator:
                 return instance.failure(status, function.__name__, t)
 
             if uniform and every == 1:  # every macro step recorded: one loop, nothing to decide
-                for step in range(n):
-                    now.value = start + step * h
-                    for function, arguments in recording:
-                        if status := function(*arguments):
-                            raise failed(status, function, arguments, step)
-                    rows.record()
-                    if progress is not None and (step + 1) % 1000 == 0:
-                        progress(step + 1, n)
+                for first in range(0, n, CHECK_EVERY):
+                    if requested():  # Ctrl-C: stop between two macro steps (orchestrator.interrupt)
+                        raise interrupted()
+                    for step in range(first, min(n, first + CHECK_EVERY)):
+                        now.value = start + step * h
+                        for function, arguments in recording:
+                            if status := function(*arguments):
+                                raise failed(status, function, arguments, step)
+                        rows.record()
+                        if progress is not None and (step + 1) % 1000 == 0:
+                            progress(step + 1, n)
+                if requested():
+                    raise interrupted()
                 return
-            # The loop: segments of plain macro steps, each closed by a recorded one.
+            # The loop: segments of plain macro steps, each closed by a recorded one, and cut
+            # every CHECK_EVERY steps to look at the Ctrl-C flag.
             k = 0
             while k < n:
-                end = min(n, (k // every + 1) * every)
+                if requested():
+                    raise interrupted()
+                end = min(n, (k // every + 1) * every, (k // CHECK_EVERY + 1) * CHECK_EVERY)
                 if progress is not None:
                     end = min(end, (k // 1000 + 1) * 1000)
                 recorded = end % every == 0
@@ -620,9 +576,30 @@ class Simulator:
                 if progress is not None and end % 1000 == 0:
                     progress(end, n)
                 k = end
+            if requested():
+                raise interrupted()
         finally:
             for instance in instances.values():
                 instance.finish()
+
+
+def _memory() -> int | None:
+    """This machine's physical memory [bytes], where the system says."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, OSError, ValueError):
+        return None
+
+
+def _too_big(rows: int, row_bytes: int) -> ScenarioError:
+    """The error for a run whose rows cannot be kept in memory, naming the ways out."""
+    memory = _memory()
+    return ScenarioError(
+        f"experiment: {rows} rows to keep in memory ({rows * row_bytes / 1e9:.3g} GB) do not fit in this "
+        f"machine's ({'?' if memory is None else f'{memory / 1e9:.3g}'} GB); stream them to a file "
+        "(simulate(..., csv=path), Simulator.run(csv=path)), record fewer (output_interval, "
+        "output=[...]) or shorten the run"
+    )
 
 
 class _Rows:
@@ -637,10 +614,16 @@ class _Rows:
         )
         self.order, self.algorithm, self.parameters = tuple(order), experiment.algorithm, parameters
         total = experiment.n_steps // self.every + 1
+        held = total if csv is None else min(total, CSV_CHUNK_ROWS)
+        row_bytes = simulator._layout.record.itemsize + simulator._dtype.itemsize  # the block, the Result
+        memory = _memory()
+        if csv is None and memory is not None and total * row_bytes > memory:
+            raise _too_big(total, row_bytes)  # refused before any FMU call of the run
+        try:
+            self.block = np.zeros(held, simulator._layout.record)
+        except MemoryError:
+            raise _too_big(total, row_bytes) from None
         self.writer = None if csv is None else CsvStream(Path(csv), simulator.columns)
-        self.block = np.zeros(
-            total if self.writer is None else min(total, CSV_CHUNK_ROWS), simulator._layout.record
-        )
         self.count = self.flushed = 0
         self.stage = ctypes.c_void_p(ctypes.addressof(simulator._layout.stage))
         self.size = ctypes.c_size_t(self.block.dtype.itemsize)
@@ -656,6 +639,11 @@ class _Rows:
             self.flushed += self.count
             self.count = 0
             self.row.value = self.block.ctypes.data
+
+    def last_time(self) -> float | None:
+        """The time of the last row recorded, or None."""
+        recorded = self.flushed + self.count
+        return None if recorded == 0 else self.start + (recorded - 1) * self.every * self.h
 
     def rows(self) -> np.ndarray:
         """The rows in the block as the result's structured array."""

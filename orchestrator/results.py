@@ -115,9 +115,18 @@ class CsvStream:
         return None
 
 
+#: rows turned into text at a time by write_csv (each cell is a string first: ~1.8 kB a row)
+CSV_WRITE_ROWS = 65536
+
+
 def write_csv(path: str | Path, rows: np.ndarray) -> Path:
-    """Write a structured array as CSV (fmpy's format), atomically."""
-    return write_text(path, csv_text(rows))
+    """Write a structured array as CSV (fmpy's format, :func:`csv_text` byte for byte), atomically,
+    :data:`CSV_WRITE_ROWS` rows at a time."""
+    with replacing(path) as partial, open(partial, "w", encoding="utf-8") as file:
+        file.write(csv_header(rows.dtype.names) + "\n")
+        for first in range(0, len(rows), CSV_WRITE_ROWS):
+            file.write("\n".join(csv_lines(rows[first : first + CSV_WRITE_ROWS])) + "\n")
+    return Path(path)
 
 
 def subplots(nrows: int = 1, ncols: int = 1, figsize=None, constrained_layout: bool = True, **options):

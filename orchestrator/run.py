@@ -17,9 +17,10 @@ from pathlib import Path
 
 from fmus.compliant_track_plant import ARM_FREQUENCY, BELT_FREQUENCY
 
+from . import checks
 from .build import build_all, default_build_dir, ensure_built
 from .catalogue import is_builtin
-from .errors import BuildError, ScenarioError, SimulationError
+from .errors import Interrupted, SimulationError, UsageError
 from .master import simulate
 from .metrics import MoveMetrics, move_instances, result_metrics
 from .plots import plot_comparison, plot_moves
@@ -56,10 +57,10 @@ def _progress_bar(total_steps: int, label: str):
     return bar, update
 
 
-def _run_one(system, experiment, label, build_dir):
+def _run_one(system, experiment, label, build_dir, csv=None):
     bar, update = _progress_bar(experiment.n_steps, label)
     try:
-        return simulate(system, experiment, build_dir=build_dir, progress=update)
+        return simulate(system, experiment, build_dir=build_dir, progress=update, csv=csv)
     finally:
         bar.close()
 
@@ -163,15 +164,11 @@ def _ensure_fmus(systems, build_dir: Path) -> None:
 
 
 def command_build(args) -> int:
-    if args.out:
-        out = Path(args.out)
-        if out.exists() and not out.is_dir():
-            raise BuildError(f"--out {str(out)!r} is a file; it must be a folder (created if missing)")
+    out = checks.output_folder(args.out, "--out")
     if args.fmi_version == "3":
         from .interop.fmi3 import build_all as build_all_fmi3  # needs pythonfmu3, only for this
 
-        out = Path(args.out) if args.out else default_build_dir().with_name(default_build_dir().name + "3")
-        paths = build_all_fmi3(out)
+        paths = build_all_fmi3(out or default_build_dir().with_name(default_build_dir().name + "3"))
     elif args.out:
         paths = build_all(out)
     else:
@@ -187,9 +184,28 @@ def command_build(args) -> int:
 
 def _output_dir(args) -> Path:
     out = Path(args.out_dir) if args.out_dir else DEFAULT_OUTPUT
-    if out.exists() and not out.is_dir():
-        raise ScenarioError(f"--out-dir {str(out)!r} is a file; it must be a folder (created if missing)")
+    if args.out_dir or not args.output_file:  # the folder is written to
+        checks.output_folder(out, "--out-dir")
     return out
+
+
+def _check_run(args, experiment: Experiment, output: Path, comparison: bool) -> bool:
+    """Refuse what cannot be written or kept, before any work; True if the rows are to be streamed
+    to ``output`` (a run too long to keep in memory: no summary, no plot)."""
+    checks.output_file(args.output_file, "--output-file")
+    checks.output_file(args.plot, "--plot")
+    if args.output_file is None:
+        checks.output_file(output, "--out-dir")
+    rows = experiment.n_steps // experiment.output_every + 1  # checks the experiment's numbers
+    what = f"--stop-time {args.stop_time:g} s" if args.stop_time is not None else "the run"
+    cases = len(COMPARISON) * len(PLANTS) if comparison else 1
+    stream = checks.streamed(rows, output, what, files=cases)
+    if stream and args.plot:
+        raise UsageError(
+            f"--plot: {what} has {rows:.3g} rows, more than the {checks.MEMORY_ROWS} a plot keeps in memory; "
+            "leave --plot out (the rows are streamed to the CSV file), or shorten the run"
+        )
+    return stream
 
 
 def command_run(args) -> int:
@@ -207,26 +223,38 @@ def command_run(args) -> int:
         "algorithm": args.algorithm,
     }
     experiment = replace(experiment, **{k: v for k, v in overrides.items() if v is not None})
+    output = (
+        Path(args.output_file)
+        if args.output_file
+        else out_dir / ("comparison.csv" if comparison else "run.csv")
+    )
+    stream = _check_run(args, experiment, output, comparison)
     if comparison:
-        return _run_comparison(system, experiment, args, build_dir, out_dir)
+        compare = _stream_comparison if stream else _run_comparison
+        return compare(system, experiment, args, build_dir, out_dir)
     system = system.with_parameters(parse_assignments(args.set))
     files = OutputFiles()
-    output = Path(args.output_file) if args.output_file else out_dir / "run.csv"
     label = Path(args.scenario).stem if args.scenario else "default system"
     _ensure_fmus([system], build_dir)
     if _cycle_instance(system) is not None:
         return _run_cycle(system, experiment, label, output, args.plot, build_dir)
+    replaced = " (replaced the previous file)" if output.exists() else ""
     try:
-        result = _run_one(system, experiment, label, build_dir)
-    except SimulationError as error:
-        if error.result is not None and len(error.result.rows):
-            replaced = " (replaced the previous file)" if output.exists() else ""
-            write_csv(output, error.result.rows)
-            print(
-                f"kept the {len(error.result.rows)} rows computed before the failure in {output}{replaced}",
-                file=sys.stderr,
-            )
+        result = _run_one(system, experiment, label, build_dir, csv=files.add(output) if stream else None)
+    except (SimulationError, Interrupted) as error:
+        kept = _keep_rows(error.result, output, stream)
+        what = "before the failure" if isinstance(error, SimulationError) else "so far"
+        note = f"kept the {kept} rows computed {what} in {output}{replaced}" if kept else "no rows to keep"
+        if isinstance(error, Interrupted):
+            error.kept = f"{note} (of {experiment.stop_time:g} s)"
+        elif kept:
+            print(note, file=sys.stderr)
         raise
+    if stream:
+        print(f"{label}: {experiment.n_steps} steps of {experiment.step_size:g} s, {result.csv_rows} rows "
+              f"streamed to {output} (too many to keep in memory: no summary)")  # fmt: skip
+        _print_files(files)
+        return 0
     write_csv(files.add(output), result.rows)
     print(f"{label}: {experiment.n_steps} steps of {experiment.step_size:g} s ({experiment.algorithm}, "
           f"order {' -> '.join(result.order)})")  # fmt: skip
@@ -252,6 +280,17 @@ def command_run(args) -> int:
     return 0
 
 
+def _keep_rows(result, output: Path, streamed: bool) -> int:
+    """Write the rows of a run that stopped early (a streamed run's file holds them already)."""
+    if result is None:
+        return 0
+    if streamed:
+        return result.csv_rows
+    if len(result.rows):
+        write_csv(output, result.rows)
+    return len(result.rows)
+
+
 def _print_files(files: OutputFiles) -> None:
     lines = files.summary()
     print(f"results: {lines[0]}")
@@ -268,8 +307,38 @@ def _case_heading(label: str, gains: dict, tau: float) -> str:
     return f"{label}: KD {gains['kd']:g} s, {smoother}"
 
 
-def _run_comparison(system, experiment, args, build_dir, out_dir) -> int:
+def _stream_comparison(system, experiment, args, build_dir, out_dir) -> int:
+    """The comparison of a run too long to keep in memory: each case's rows streamed to its CSV
+    file, no metrics, no figure (they need the rows)."""
     files = OutputFiles()
+    output = Path(args.output_file) if args.output_file else out_dir / "comparison.csv"
+    plants = {key: system.with_component(Component("plant", model)) for _, key, model in PLANTS}
+    _ensure_fmus(plants.values(), build_dir)
+    print(
+        f"the comparison over {experiment.stop_time:g} s: {experiment.n_steps} steps per case, too many rows "
+        "to keep in memory: each case is streamed to its CSV file, no metrics, no figure"
+    )
+    for label, slug, gains, tau, _ in COMPARISON:
+        parameters = {**{f"servo.{k}": v for k, v in gains.items()}, "trajectory.smoother_time_constant": tau}
+        for _, key, _ in PLANTS:
+            path = files.add(output.with_name(f"{output.stem}_{key}_{slug}{output.suffix or '.csv'}"))
+            try:
+                result = _run_one(plants[key].with_parameters(parameters), experiment, f"{label}, {key}",
+                                  build_dir, csv=path)  # fmt: skip
+            except (SimulationError, Interrupted) as error:
+                rows = 0 if error.result is None else error.result.csv_rows
+                done = [str(p) for p, _ in files.entries[:-1]]
+                if isinstance(error, Interrupted):
+                    error.kept = f"kept the {rows} rows computed so far in {path}" if rows else "no rows"
+                    error.kept += f"; finished before: {', '.join(done) or 'none'}"
+                raise
+            print(f"  {_case_heading(label, gains, tau)}, {key}: {result.csv_rows} rows in {path}")
+    _print_files(files)
+    return 0
+
+
+def _run_comparison(system, experiment, args, build_dir, out_dir) -> int:
+    files = OutputFiles()  # every path is checked by _check_run
     output = Path(args.output_file) if args.output_file else out_dir / "comparison.csv"
     plot = Path(args.plot) if args.plot else output.with_suffix(".png")
     move = system.component("trajectory").parameters

@@ -42,6 +42,7 @@ from fmpy import read_model_description
 
 from fmus.servo_chain import DEFAULT_GAINS, SAMPLE_TIME
 
+from .checks import read_text
 from .errors import ScenarioError, StepSizeWarning  # noqa: F401 (StepSizeWarning: re-exported)
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
@@ -217,12 +218,30 @@ def parse_assignments(
 
 def read_toml(path: Path, kind: str) -> dict:
     """The TOML document at ``path``; ``kind`` ("scenario file") names it in the errors."""
+    text = read_text(path, kind, ScenarioError)
     try:
-        return tomllib.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise ScenarioError(f"{kind} {path} does not exist") from None
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise ScenarioError(f"{kind} {path} is not valid TOML: {error}") from None
+
+
+def _typed(where: str, value, kind: type | tuple, expected: str):
+    """``value`` if it is of ``kind`` (a bool is no number), else a ScenarioError naming it."""
+    number = kind in ((int, float), int, float)
+    if not isinstance(value, kind) or (number and isinstance(value, bool)):
+        raise ScenarioError(f"{where} = {value!r}: expected {expected}")
+    return value
+
+
+#: the experiment's keys in a scenario file: their types, and how the error says them
+_SETTINGS = {
+    "start_time": ((int, float), "a number of seconds"),
+    "stop_time": ((int, float), "a number of seconds"),
+    "step_size": ((int, float), "a number of seconds"),
+    "output_interval": ((int, float), "a number of seconds"),
+    "algorithm": (str, f"one of {', '.join(repr(a) for a in ALGORITHMS)}"),
+    "order": (list, "a list of instance names"),
+}
 
 
 def load_scenario(path: str | Path) -> tuple[System, Experiment]:
@@ -239,7 +258,8 @@ def load_scenario(path: str | Path) -> tuple[System, Experiment]:
     if extends not in ("default", "none"):
         raise ScenarioError(f"{path}: extends = {extends!r}; allowed: 'default', 'none'")
     system = default_system() if extends == "default" else System((), ())
-    for name, table in data.get("components", {}).items():
+    components = _typed(f"{path}: components", data.get("components", {}), dict, "a table of components")
+    for name, table in components.items():
         if not isinstance(table, dict):
             raise ScenarioError(f"{path}: components.{name} must be a table")
         unknown = set(table) - {"fmu", "parameters", "step_multiple"}
@@ -254,29 +274,43 @@ def load_scenario(path: str | Path) -> tuple[System, Experiment]:
         fmu = table.get("fmu", existing.fmu if existing else None)
         if isinstance(fmu, str) and fmu not in BUILTIN_MODELS:
             fmu = (path.parent / fmu).resolve()
+        elif not isinstance(fmu, (str, Path)):
+            _typed(f"{path}: components.{name}.fmu", fmu, str, "a built-in model or a path to an .fmu")
         parameters = dict(existing.parameters) if existing and "fmu" not in table else {}
-        parameters.update(table.get("parameters", {}))
+        where = f"{path}: components.{name}.parameters"
+        parameters.update(_typed(where, table.get("parameters", {}), dict, "a table of name = value"))
+        for parameter, value in parameters.items():
+            if not isinstance(value, (int, float, str)):  # a bool is an int
+                raise ScenarioError(
+                    f"{where}.{parameter} = {value!r}: expected a number, a boolean or a string"
+                )
         step_multiple = table.get("step_multiple", existing.step_multiple if existing else 1)
         system = system.with_component(Component(name, fmu, parameters, step_multiple))
     if "connections" in data:
         connections = []
-        for i, table in enumerate(data["connections"]):
-            if set(table) != {"from", "to"}:
+        tables = _typed(f"{path}: connections", data["connections"], list, "[[connections]] tables")
+        for i, table in enumerate(tables):
+            if not isinstance(table, dict) or set(table) != {"from", "to"}:
                 raise ScenarioError(f"{path}: connections[{i}] needs exactly the keys 'from' and 'to'")
+            for key in ("from", "to"):
+                _typed(f"{path}: connections[{i}].{key}", table[key], str, "'instance.variable'")
             connections.append(Connection(table["from"], table["to"]))
         system = replace(system, connections=tuple(connections))
     if "cycle" in data:  # a cycle of moves (orchestrator.cycles), which imports this module
         from .cycles import cycle_from_table, with_cycle
 
         system = with_cycle(system, cycle_from_table(data["cycle"], f"{path}: cycle"))
-    settings = dict(data.get("experiment", {}))
-    allowed = {"start_time", "stop_time", "step_size", "output_interval", "algorithm", "order"}
-    if set(settings) - allowed:
+    settings = dict(_typed(f"{path}: experiment", data.get("experiment", {}), dict, "an [experiment] table"))
+    if set(settings) - set(_SETTINGS):
         raise ScenarioError(
-            f"{path}: experiment has unknown key(s) {sorted(set(settings) - allowed)}; "
-            f"allowed: {sorted(allowed)}"
+            f"{path}: experiment has unknown key(s) {sorted(set(settings) - set(_SETTINGS))}; "
+            f"allowed: {sorted(_SETTINGS)}"
         )
+    for key, value in settings.items():
+        _typed(f"{path}: experiment.{key}", value, *_SETTINGS[key])
     if "order" in settings:
+        for name in settings["order"]:
+            _typed(f"{path}: experiment.order", name, str, "a list of instance names")
         settings["order"] = tuple(settings["order"])
     return system, Experiment(**settings)
 
@@ -406,12 +440,19 @@ def check_experiment(e: Experiment) -> None:
             f"experiment stop_time = {e.stop_time!r} s must be > start_time = {e.start_time!r} s"
         )
     span = (e.stop_time - e.start_time) / e.step_size
+    if not math.isfinite(span):
+        raise ScenarioError(
+            f"experiment: (stop_time - start_time) / step_size = {span!r} steps; make the step larger "
+            "or the run shorter"
+        )
     if abs(span - round(span)) > _RELATIVE_TOLERANCE * max(1.0, span):
         raise ScenarioError(
             f"experiment: stop_time - start_time = {e.stop_time - e.start_time!r} s is not a whole number "
             f"of steps of step_size = {e.step_size!r} s"
         )
     if e.output_interval is not None:
+        if not isinstance(e.output_interval, (int, float)) or not math.isfinite(e.output_interval):
+            raise ScenarioError(f"experiment output_interval = {e.output_interval!r} must be a finite number")
         ratio = e.output_interval / e.step_size if e.output_interval > 0 else 0.0
         if ratio < 1 - _RELATIVE_TOLERANCE or abs(ratio - round(ratio)) > _RELATIVE_TOLERANCE * ratio:
             raise ScenarioError(

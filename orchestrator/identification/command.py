@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -12,6 +11,7 @@ import numpy as np
 
 from fmus.servo_chain import ENCODER_RESOLUTION
 
+from .. import checks
 from ..errors import LogError
 from ..results import write_csv
 from ..track import LB_IN
@@ -245,37 +245,31 @@ def _print_report(data: dict) -> None:
 
 
 def command_identify(args) -> int:
-    try:
-        initial = parse_assignments(args.initial, "--initial", args.torque_unit) if args.initial else {}
-        fixed = {}
-        for text in args.fix:
-            fixed.update(parse_assignments(text, "--fix", args.torque_unit))
-        _parameter_names(args.friction)
-        if args.plot and Path(args.plot).suffix.lower() not in PLOT_SUFFIXES:
-            raise LogError(
-                f"--plot {args.plot}: the figure's suffix must be one of {', '.join(PLOT_SUFFIXES)}"
-            )
-        options = {
-            "time_column": args.time_column,
-            "torque_column": args.torque_column,
-            "theta_column": args.theta_column,
-            "torque_unit": args.torque_unit,
-            "angle_unit": args.angle_unit,
-            "counts_per_rad": args.counts_per_rad,
-        }
-        servo = parse_servo(args.servo, encoder_resolution=args.counts_per_rad)
-        logs = [read_log(path, command_column=args.command_column, **options) for path in args.logs]
-        validations = [
-            read_log(path, command_column=args.command_column, **options) for path in args.validate
-        ]
-        method = {"method": args.method, "servo": servo, "logged_torque": args.logged_torque}
-        inputs = [model_input(log, **method)[0] for log in validations]  # refused before any fitting
-        fit = identify(
-            logs, initial, friction=args.friction, fixed=fixed, jackknife=not args.no_jackknife, **method
-        )
-    except LogError as error:
-        print(f"robotrack identify: error: {error}", file=sys.stderr)
-        return 2
+    checks.output_file(args.plot, "--plot")
+    checks.output_file(args.output_file, "--output-file")
+    initial = parse_assignments(args.initial, "--initial", args.torque_unit) if args.initial else {}
+    fixed = {}
+    for text in args.fix:
+        fixed.update(parse_assignments(text, "--fix", args.torque_unit))
+    _parameter_names(args.friction)
+    if args.plot and Path(args.plot).suffix.lower() not in PLOT_SUFFIXES:
+        raise LogError(f"--plot {args.plot}: the figure's suffix must be one of {', '.join(PLOT_SUFFIXES)}")
+    options = {
+        "time_column": args.time_column,
+        "torque_column": args.torque_column,
+        "theta_column": args.theta_column,
+        "torque_unit": args.torque_unit,
+        "angle_unit": args.angle_unit,
+        "counts_per_rad": args.counts_per_rad,
+    }
+    servo = parse_servo(args.servo, encoder_resolution=args.counts_per_rad)
+    logs = [read_log(path, command_column=args.command_column, **options) for path in args.logs]
+    validations = [read_log(path, command_column=args.command_column, **options) for path in args.validate]
+    method = {"method": args.method, "servo": servo, "logged_torque": args.logged_torque}
+    inputs = [model_input(log, **method)[0] for log in validations]  # refused before any fitting
+    fit = identify(
+        logs, initial, friction=args.friction, fixed=fixed, jackknife=not args.no_jackknife, **method
+    )
     data = report(fit, logs, validations, args.friction)
     if args.plot:
         roles = [("identification", log) for log in fit.inputs] + [("validation", log) for log in inputs]

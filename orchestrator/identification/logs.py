@@ -137,7 +137,10 @@ def read_log(
         raise LogError(f"log {path} does not exist") from None
     except (OSError, UnicodeDecodeError) as error:
         raise LogError(f"log {path} cannot be read as text: {error}") from None
-    rows = [row for row in csv.reader(text.splitlines()) if row]
+    try:
+        rows = [row for row in csv.reader(text.splitlines()) if row]
+    except csv.Error as error:  # a NUL character, say
+        raise LogError(f"log {path} is not a CSV file: {error}") from None
     if not rows:
         raise LogError(f"log {path} is empty; expected a header line naming the columns, then the samples")
     header = [name.strip() for name in rows[0]]

@@ -75,6 +75,7 @@ import numpy as np
 from fmus.servo_chain import ENCODER_RESOLUTION, SAMPLE_TIME, TRAVEL_PER_COUNT
 from fmus.trajectory_generator import scurve_durations
 
+from .. import checks
 from ..master import simulate
 from ..moves import Move
 from ..results import write_csv
@@ -418,6 +419,7 @@ def _parse_sets(items: Sequence[str]) -> tuple[dict, dict]:
 
 
 def command_record(args) -> int:
+    checks.output_file(args.out, "--out")
     moves = tuple(parse_move(m) for m in args.move) if args.move else DEFAULT_MOVES
     check_moves(moves)
     if not (math.isfinite(args.log_rate) and args.log_rate > 0):

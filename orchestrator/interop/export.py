@@ -52,7 +52,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
+from .. import __version__, checks
 from ..build import write_zip
 from ..catalogue import resolve_fmus
 from ..master import simulate
@@ -588,6 +588,7 @@ def _describe_step(path: Path, experiment: Experiment, note: str) -> None:
 
 
 def command_ssp(args) -> int:
+    checks.output_file(args.output, "OUT.ssp")
     system, experiment = _system(args)
     target = write_ssp(system, experiment, args.output, step_size=args.step_size)
     with zipfile.ZipFile(target) as archive:
@@ -604,6 +605,7 @@ def command_ssp(args) -> int:
 
 
 def command_osp(args) -> int:
+    checks.output_folder(args.output, "DIR")
     system, experiment = _system(args)
     target = write_osp(system, experiment, args.output, step_size=args.step_size)
     step = float(ET.parse(target).getroot().findtext(f"{{{OSP_NS}}}BaseStepSize"))
@@ -613,6 +615,7 @@ def command_osp(args) -> int:
 
 
 def command_container(args) -> int:
+    checks.output_file(args.output, "OUT.fmu")
     system, experiment = _system(args)
     target = write_container(system, experiment, args.output, step_size=args.step_size)
     step = args.step_size if args.step_size is not None else experiment.step_size
@@ -622,6 +625,7 @@ def command_container(args) -> int:
 
 
 def command_crosscheck(args) -> int:
+    checks.output_folder(args.output, "DIR")
     folders = write_crosscheck(args.output, stop_time=args.stop_time if args.stop_time is not None else 2.0)
     for folder in folders:
         print(folder)

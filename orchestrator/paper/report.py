@@ -9,7 +9,6 @@ are written atomically; ``report.html`` is written last.
 from __future__ import annotations
 
 import html
-import os
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
@@ -18,7 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
+from .. import __version__, checks
+from ..errors import UsageError
+from ..interrupt import deferred
 from ..results import write_text
 from .experiments import (
     FULL,
@@ -157,15 +158,10 @@ def check_output_folder(out: Path) -> str:
     """'' if ``out`` can take the report, else the message the user sees."""
     if out.exists() and not out.is_dir():
         return f"--out {out}: is a file, not a folder; give a folder for report.md, report.html and figures/"
-    for parent in out.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                return f"--out {out}: {parent} is a file, so the folder cannot be created"
-            if not out.exists() and not os.access(parent, os.W_OK | os.X_OK):
-                return f"--out {out}: cannot create it, {parent} is not writable"
-            break
-    if out.exists() and not os.access(out, os.W_OK | os.X_OK):
-        return f"--out {out}: the folder is not writable"
+    try:
+        checks.output_folder(out, "--out")
+    except UsageError as error:
+        return str(error)
     return ""
 
 
@@ -173,7 +169,7 @@ def write_report(data: Reproduction, out: Path) -> dict[str, Path]:
     """Write the figures, ``report.md`` and (last) ``report.html`` into ``out``; return their paths."""
     problem = check_output_folder(out)
     if problem:
-        raise ValueError(problem)
+        raise UsageError(problem)
     out.mkdir(parents=True, exist_ok=True)
     paths = write_figures(data, out / "figures")
     blocks = report_blocks(data)
@@ -198,8 +194,7 @@ def command_reproduce(args) -> int:
     out = Path(args.out)
     problem = check_output_folder(out)
     if problem:
-        print(f"robotrack reproduce: error: {problem}", file=sys.stderr)
-        return 2
+        raise UsageError(problem)
     config = FULL if args.optimizer is None else replace(FULL, optimizer=args.optimizer)
     from tqdm import tqdm
 
@@ -211,16 +206,18 @@ def command_reproduce(args) -> int:
         bar.set_postfix_str(label[:60], refresh=False)
         bar.update(1)
 
+    paths = None
     try:
         data = reproduce(config, progress=tick)
         bar.total = bar.n
         bar.set_postfix_str("figures and report")
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-        except OSError as error:
-            print(f"robotrack reproduce: error: --out {out}: {error.strerror}", file=sys.stderr)
-            return 2
-        paths = write_report(data, out)
+        with deferred():  # Ctrl-C waits until the report is whole
+            paths = write_report(data, out)
+    except KeyboardInterrupt as error:  # orchestrator.errors.Interrupted, from Ctrl-C
+        written = "was written whole" if paths else f"was not written ({out} is as it was)"
+        error.time = None  # one experiment's simulated time: not where the report stopped
+        error.kept = f"the report {written}"
+        raise
     finally:
         bar.close()
     print(main_tables(report_blocks(data)))

@@ -12,13 +12,13 @@ from __future__ import annotations
 import contextlib
 import itertools
 import math
-import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import astuple, replace
 from pathlib import Path
 
-from ..errors import SweepError
+from .. import checks
+from ..errors import SweepError, UsageError
 from ..results import MM
 from ..system import load_scenario
 from . import DEFAULT_POINT_TIMEOUT, shaping
@@ -118,8 +118,16 @@ def optimize(
             )
         return optimize_cycle(table, scenario, None, uncertainty, quick, refinements, workers, scheduler,
                               timeout, build_dir, client, parameters, progress)  # fmt: skip
-    mode = shaping.closed_loop_mode(system)
-    continuous = shaping.closed_loop_mode(system, sampled=False)
+    try:  # the base system's loop has a mode to shape for, and is stable
+        mode = shaping.closed_loop_mode(system)
+        continuous = shaping.closed_loop_mode(system, sampled=False)
+    except (ValueError, ArithmeticError) as error:
+        raise SweepError(f"the base system's closed loop: {error}") from None
+    if mode.damping <= 0:
+        raise SweepError(
+            f"the base system's closed loop is unstable (damping ratio {mode.damping:.3g} at "
+            f"{mode.frequency:.4g} rad/s): no shaper makes it settle; change the servo's gains"
+        )
     variants = shaping.plant_variants(uncertainty)
     columns = table_columns([f.name for f in OPTIMIZE_FACTORS], tolerances)
     units = factor_units(spec, build_dir)
@@ -259,17 +267,15 @@ def _candidate(row: Mapping):
 
 
 def command_optimize(args) -> int:
-
     problem = check_execution(args)
     if problem:
-        print(f"robotrack: error: {problem}", file=sys.stderr)
-        return 2
+        raise UsageError(problem)
     if args.refinements is not None and args.refinements < 0:
-        print(f"robotrack: error: --refinements {args.refinements} must be 0 or more", file=sys.stderr)
-        return 2
+        raise UsageError(f"--refinements {args.refinements} must be 0 or more")
     if args.max_increase is not None and args.max_vibration is not None:
-        print("robotrack: error: give --max-increase or --max-vibration, not both", file=sys.stderr)
-        return 2
+        raise UsageError("give --max-increase or --max-vibration, not both")
+    checks.number(args.max_increase, "--max-increase", minimum=0.0, unit="%")
+    checks.number(args.max_vibration, "--max-vibration", positive=True, unit="mm")
     objective = "time" if args.max_vibration is not None else "vibration"
     bound = (
         args.max_vibration / MM
@@ -277,26 +283,22 @@ def command_optimize(args) -> int:
         else ((args.max_increase if args.max_increase is not None else shaping.DEFAULT_MAX_INCREASE) / 100.0)
     )
     if not all(n > 0 and math.isfinite(n) for n in args.tolerance_counts):
-        print(
-            f"robotrack: error: --tolerance-counts {args.tolerance_counts} must be positive", file=sys.stderr
-        )
-        return 2
-    if args.uncertainty < 0 or args.uncertainty >= 1:
-        print(f"robotrack: error: --uncertainty {args.uncertainty!r} must be in [0, 1)", file=sys.stderr)
-        return 2
+        raise UsageError(f"--tolerance-counts {args.tolerance_counts} must be positive")
+    if not 0 <= args.uncertainty < 1:
+        raise UsageError(f"--uncertainty {args.uncertainty!r} must be in [0, 1)")
     out = Path(args.out)
+    for suffix in (".csv", ".png"):
+        checks.output_file(out.with_suffix(suffix), "--out")
     existed = {suffix: out.with_suffix(suffix).exists() for suffix in (".csv", ".png")}
     scenario = Path(args.scenario).resolve() if args.scenario else None
     try:
         if scenario is not None and runs_a_cycle(load_scenario(scenario)[0]):
             if args.max_increase is not None:
-                print(
-                    f"robotrack: error: --max-increase {args.max_increase:g}: {scenario.name} runs a cycle, "
-                    "which is optimised on its throughput; bound the worst-case residual vibration with "
-                    "--max-vibration MM instead",
-                    file=sys.stderr,
+                raise UsageError(
+                    f"--max-increase {args.max_increase:g}: {scenario.name} runs a cycle, which is "
+                    "optimised on its throughput; bound the worst-case residual vibration with "
+                    "--max-vibration MM instead"
                 )
-                return 2
             study = optimize_cycle(
                 out.with_suffix(".csv"),
                 scenario,
@@ -323,9 +325,13 @@ def command_optimize(args) -> int:
                 timeout=args.timeout,
                 rank_by=args.rank_by,
             )
-    except SweepError as error:
-        print(f"robotrack: error: {error}", file=sys.stderr)
-        return 2
+    except KeyboardInterrupt as error:  # orchestrator.errors.Interrupted, from Ctrl-C
+        error.time = None  # one co-simulation's time: not where the optimisation stopped
+        error.kept = (
+            f"{out.with_suffix('.csv')} keeps every co-simulation finished; run the same command again to "
+            "resume"
+        )
+        raise
     for line in study.report():
         print(line)
     print(f"figure: {study.plot(out.with_suffix('.png'))} ({'replaced' if existed['.png'] else 'new'})")

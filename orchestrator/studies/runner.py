@@ -68,7 +68,6 @@ import logging
 import math
 import os
 import socket
-import sys
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
@@ -78,8 +77,10 @@ import numpy as np
 from fmus import MODELS
 from fmus.trajectory_generator import TrajectoryGenerator, scurve_durations, shaper_impulses
 
+from .. import checks
 from ..build import ensure_built
-from ..errors import SweepError
+from ..errors import SweepError, UsageError
+from ..interrupt import ignoring_sigint
 from ..metrics import (
     command_completion_time,
     completion_time,
@@ -369,19 +370,21 @@ def dask_client(workers: int, scheduler: str | None = None, timeout: float = 60.
         "distributed.worker.profile.enabled": False,
     }
     with dask.config.set(settings):
-        with (
-            LocalCluster(
+        with ignoring_sigint():  # the worker processes it starts: the cluster stops them on Ctrl-C
+            cluster = LocalCluster(
                 n_workers=workers,
                 threads_per_worker=1,
                 processes=True,
                 dashboard_address=None,
                 # no dashboard; its HTTP server would still try port 8787 and warn if taken
                 scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-                silence_logs=logging.ERROR,
+                # CRITICAL: a worker busy in an FMU call (it holds the GIL) can miss its heartbeat while
+                # the cluster closes after Ctrl-C, and would log that with a traceback at ERROR; a
+                # failing point reaches the table through its future either way
+                silence_logs=logging.CRITICAL,
                 timeout=timeout,
-            ) as cluster,
-            Client(cluster, timeout=timeout) as client,
-        ):
+            )
+        with cluster, Client(cluster, timeout=timeout) as client:
             yield client
 
 
@@ -586,7 +589,7 @@ def run_sweep(
 
 
 def check_execution(args) -> str:
-    """The message for bad --workers or --timeout values, or ''."""
+    """The message for bad --workers or --timeout values, or '' (raised as a UsageError)."""
     if args.workers is not None and args.workers < 0:
         return f"--workers {args.workers} must be 0 (no Dask) or more"
     if not (args.timeout > 0 and math.isfinite(args.timeout)):
@@ -608,10 +611,10 @@ def describe_value(value, unit: str | None) -> str:
 def command_sweep(args) -> int:
     problem = check_execution(args)
     if problem:
-        print(f"robotrack: error: {problem}", file=sys.stderr)
-        return 2
+        raise UsageError(problem)
     spec = load_sweep(args.spec)
     out = Path(args.out) if args.out else Path("results") / f"{Path(args.spec).stem}.csv"
+    checks.output_file(out, "--out")
     existed = out.exists()
     started = time.perf_counter()
     computed: list[Mapping] = []
@@ -625,9 +628,13 @@ def command_sweep(args) -> int:
             timeout=args.timeout,
             progress=computed.append,
         )
-    except SweepError as error:
-        print(f"robotrack: error: {error}", file=sys.stderr)
-        return 2
+    except KeyboardInterrupt as error:  # orchestrator.errors.Interrupted, from Ctrl-C
+        error.time = None  # one point's simulated time: not where the sweep stopped
+        error.kept = (
+            f"{out} keeps the {len(computed)} point(s) finished now (and those it had); run the same "
+            "command again to resume"
+        )
+        raise
     elapsed = time.perf_counter() - started
     failed = [r for r in rows if r["status"] == "error"]
     workers = default_workers() if args.workers is None else args.workers

@@ -7,7 +7,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from ..errors import ScenarioError
+from ..errors import ScenarioError, UsageError
 from ..system import load_scenario
 from .model import PLANTS, Settings
 
@@ -57,8 +57,7 @@ def check_address(host: str, port: int) -> str | None:
 def command_tune(args) -> int:
     problem = check_address(args.host, args.port)
     if problem:
-        print(f"robotrack tune: error: {problem}", file=sys.stderr)
-        return 2
+        raise UsageError(problem)
     initial = settings_from_scenario(args.scenario) if args.scenario else Settings()
     local = args.host in ("127.0.0.1", "localhost", "::1")
     if not local:
