@@ -14,7 +14,6 @@ import os
 import re
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -71,18 +70,13 @@ def test_the_pages_loaded_fmus_give_what_a_fresh_run_gives(build_dir):
 @pytest.mark.parametrize(
     ("host", "port", "message"),
     [
-        ("127.0.0.1", 0, "--port 0: a TCP port is 1 to 65535"),
+        ("127.0.0.1", -1, "--port -1: a TCP port is 1 to 65535 (0: any free one)"),
+        ("127.0.0.1", 65536, "--port 65536: a TCP port is 1 to 65535"),
         ("my host", 5006, "--host 'my host': an IP address"),
     ],
 )
 def test_bad_addresses_are_refused(host, port, message):
     assert message in check_address(host, port)
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module")
@@ -92,24 +86,31 @@ def server(build_dir, tmp_path_factory):
     pytest.importorskip(
         "playwright.sync_api", reason="playwright is a test dependency (pip install -e '.[test]')"
     )
-    port = _free_port()
     log = tmp_path_factory.mktemp("tune") / "server.log"
     handle = log.open("w")
+    # --port 0: the command picks a free port and names it in its first line
     process = subprocess.Popen(
-        [sys.executable, "-c", "from orchestrator.cli import console; console()", "tune", "--port", str(port),
+        [sys.executable, "-c", "from orchestrator.cli import console; console()", "tune", "--port", "0",
          "--no-browser"],
         stdout=handle, stderr=subprocess.STDOUT, env=dict(os.environ),
     )  # fmt: skip
-    url = f"http://127.0.0.1:{port}/"
     deadline = time.monotonic() + 60
+    url = None
     while True:
+        if url is None:
+            served = re.search(r"serving (http://127\.0\.0\.1:(\d+)/)", log.read_text())
+            url = served and served.group(1)
+            if url:
+                assert int(served.group(2)) > 0, log.read_text()
         try:
-            urllib.request.urlopen(url, timeout=2).read()
-            break
+            if url:
+                urllib.request.urlopen(url, timeout=2).read()
+                break
         except OSError:
-            if process.poll() is not None or time.monotonic() > deadline:
-                raise AssertionError(f"the server did not start:\n{log.read_text()}") from None
-            time.sleep(0.2)
+            pass
+        if process.poll() is not None or time.monotonic() > deadline:
+            raise AssertionError(f"the server did not start:\n{log.read_text()}")
+        time.sleep(0.2)
     yield url, process, log
     if process.poll() is None:
         process.kill()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ipaddress
+import socket
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -44,8 +45,8 @@ def settings_from_scenario(path: str | Path) -> Settings:
 
 def check_address(host: str, port: int) -> str | None:
     """Why ``host:port`` cannot be served, or None."""
-    if not 0 < port < 65536:
-        return f"--port {port}: a TCP port is 1 to 65535"
+    if not 0 <= port < 65536:
+        return f"--port {port}: a TCP port is 1 to 65535 (0: any free one)"
     if host != "localhost":
         try:
             ipaddress.ip_address(host)
@@ -54,10 +55,23 @@ def check_address(host: str, port: int) -> str | None:
     return None
 
 
+def free_port(host: str) -> int:
+    """A port that is free on ``host`` now (the system's choice, as for a bind to port 0)."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as probe:
+        probe.bind((host, 0))
+        return probe.getsockname()[1]
+
+
 def command_tune(args) -> int:
     problem = check_address(args.host, args.port)
     if problem:
         raise UsageError(problem)
+    if args.port == 0:
+        try:
+            args.port = free_port(args.host)
+        except OSError as exc:
+            raise UsageError(f"--host {args.host!r}: cannot listen there ({exc.strerror})") from None
     initial = settings_from_scenario(args.scenario) if args.scenario else Settings()
     local = args.host in ("127.0.0.1", "localhost", "::1")
     if not local:
