@@ -121,6 +121,20 @@ def _interrupted(error: KeyboardInterrupt) -> str:
     return f"interrupted (Ctrl-C){where}: {kept}"
 
 
+BROKEN_PIPE = 128 + 13
+"""The exit status when stdout's reader went away: a shell's status for a process ended by SIGPIPE."""
+
+
+def _silence_stdout() -> None:
+    """Point stdout at the null device, so that no later flush meets the closed pipe again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one command; every error it refuses or meets is one line on stderr,
     ``robotrack COMMAND: error: ...``, and the exit status of :func:`orchestrator.errors.exit_code`
@@ -148,6 +162,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt as error:  # Interrupted, and Ctrl-C outside stopping_on_sigint
         print(f"{prefix} {_interrupted(error)}", file=sys.stderr)
         return exit_code(error)
+    except BrokenPipeError:  # the reader of stdout stopped (robotrack run | head): stop, as Unix tools do
+        _silence_stdout()
+        return BROKEN_PIPE
     except OSError as error:  # the file system during the work: a disk full, a file taken away
         where = f": {error.filename}" if error.filename else ""
         print(f"{prefix} error: {error.strerror or error}{where}", file=sys.stderr)
@@ -171,8 +188,14 @@ def console() -> None:
     so that the exit code is the command's own.
     """
     code = main()
-    sys.stdout.flush()
-    sys.stderr.flush()
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        code = BROKEN_PIPE
+    try:
+        sys.stderr.flush()
+    except OSError:
+        pass
     os._exit(code)
 
 

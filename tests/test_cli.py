@@ -267,3 +267,24 @@ def test_every_help_text_reads_as_written():
     for name, text in texts.items():
         assert "%%" not in text and "%(" not in text, f"{name} --help: {text}"
     assert "the paper's 3.45 %), or" in " ".join(texts["robotrack optimize"].split())
+
+
+def test_a_reader_that_stops_early_ends_the_command_quietly_with_the_sigpipe_status(build_dir, tmp_path):
+    """``robotrack run | head -1``: the run stops when its reader goes away, as Unix tools do,
+    with no traceback and no error line, and the shell's status for SIGPIPE (141)."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, ROBOTRACK_BUILD_DIR=str(build_dir))
+    process = subprocess.Popen(
+        [sys.executable, "-c", "from orchestrator.cli import console; console()", "run", "--out-dir",
+         str(tmp_path)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path, env=env,
+    )  # fmt: skip
+    assert process.stdout.readline().startswith(b"robot track, 17.5 in move")
+    process.stdout.close()  # the reader goes away before the summary is printed
+    with process.stderr:
+        stderr = process.stderr.read().decode()
+    assert process.wait(timeout=120) == 141, stderr
+    assert "Traceback" not in stderr and "error" not in stderr, stderr
