@@ -9,7 +9,8 @@ Coupling schemes (one macro step from ``t = start + k*h``, ``k`` an integer coun
   (:func:`orchestrator.system.gauss_seidel_order`). For the robot track,
   servo -> plant -> trajectory at ``h = T`` reproduces the sampled-data loop exactly: the
   servo samples the plant and the command at ``t_k`` and its torque drives the plant over
-  ``[t_k, t_k + T)``.
+  ``[t_k, t_k + T)``. A cycle with an in-position check, where the generator samples the
+  plant's position too, gets servo -> trajectory -> plant.
 - **Jacobi**: every component takes its inputs from the outputs at ``t``, then all step. The
   plant then sees the servo's torque one macro step late: one step of delay between servo and
   plant, as any parallel (Jacobi) master adds.

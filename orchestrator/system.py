@@ -628,7 +628,10 @@ def gauss_seidel_order(system: System, models: Mapping[str, ModelInfo]) -> list[
     Among free choices, a component that others wait for goes first, then one fed by a component
     already placed, then the system's order. The default system gives servo -> plant ->
     trajectory: the servo samples the plant and the command at ``t_k``, and its torque drives the
-    plant over ``[t_k, t_k + T)``, the sampled-data loop of SPEC section 6.
+    plant over ``[t_k, t_k + T)``, the sampled-data loop of SPEC section 6. A cycle that waits
+    for the plant to be in position (``plant.position -> trajectory.measured_position``, where
+    the trajectory generator samples its input) gives servo -> trajectory -> plant: the generator
+    then samples the plant at ``t_k`` too, before the plant steps.
     """
     names = system.names()
     before = {name: set() for name in names}  # before[b]: the components that must step before b

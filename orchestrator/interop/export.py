@@ -587,6 +587,11 @@ def _describe_step(path: Path, experiment: Experiment, note: str) -> None:
     print(f"{path}: stop time {experiment.stop_time:g} s, communication step {step:g} s ({note})")
 
 
+def _count(number: int, noun: str) -> str:
+    """``1 component``, ``3 components``."""
+    return f"{number} {noun}{'' if number == 1 else 's'}"
+
+
 def command_ssp(args) -> int:
     checks.output_file(args.output, "OUT.ssp")
     system, experiment = _system(args)
@@ -594,8 +599,8 @@ def command_ssp(args) -> int:
     with zipfile.ZipFile(target) as archive:
         ssd = ET.fromstring(archive.read("SystemStructure.ssd"))
     step = float(ssd.find(f".//{{{OSP_ANNOTATION_NS}}}FixedStepAlgorithm").get("baseStepSize"))
-    print(f"{target}: SSP 1.0, {len(system.components)} components ({', '.join(system.names())}), "
-          f"{len(system.connections)} connections")  # fmt: skip
+    print(f"{target}: SSP 1.0, {_count(len(system.components), 'component')} ({', '.join(system.names())}), "
+          f"{_count(len(system.connections), 'connection')}")  # fmt: skip
     _describe_step(
         target,
         replace(experiment, step_size=step),
