@@ -20,11 +20,12 @@ from __future__ import annotations
 import atexit
 import threading
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from .catalogue import resolve_fmus
 from .master import Result, Simulator
-from .system import Experiment, System
+from .system import Experiment, System, model_info
 
 #: simulators kept per thread (a sweep's base case and its plant variants are a few shapes)
 KEPT_PER_THREAD = 4
@@ -48,16 +49,29 @@ def run_kept(
     experiment: Experiment,
     build_dir: Path | None = None,
     progress: Callable[[int, int], None] | None = None,
+    output: Sequence[str] | None = None,
+    output_if_present: Sequence[str] = (),
 ) -> Result:
     """:func:`orchestrator.master.simulate` (same arguments, same rows) on a simulator kept
-    loaded for the next run of a system of the same shape on this thread."""
+    loaded for the next run of a system of the same shape on this thread.
+
+    ``output`` names the recorded variables as :func:`simulate` does (default every output);
+    with ``output`` given, the variables of ``output_if_present`` that the system's FMUs have are
+    recorded after them (a study's optional columns, such as a compliant plant's end-effector). A
+    simulator is kept per shape and recorded variables."""
     kept: OrderedDict = getattr(_LOCAL, "kept", None)
     if kept is None:
         kept = _LOCAL.kept = OrderedDict()
-    key = shape(system, build_dir)
+    # every output (output None) holds those of output_if_present already
+    wanted = None if output is None else (tuple(output), tuple(output_if_present))
+    key = (shape(system, build_dir), wanted)
     simulator = kept.get(key)
     if simulator is None:
-        simulator = Simulator(system, experiment, build_dir=build_dir)
+        recorded = None
+        if wanted is not None:
+            models = {name: model_info(path) for name, path in resolve_fmus(system, build_dir).items()}
+            recorded = list(wanted[0]) + [name for name in wanted[1] if _has_output(models, name)]
+        simulator = Simulator(system, experiment, build_dir=build_dir, output=recorded)
         kept[key] = simulator
         with _ALL_LOCK:
             _ALL.add(simulator)
@@ -66,6 +80,12 @@ def run_kept(
         _close(kept.popitem(last=False)[1])  # the least recently used
     values = {f"{c.name}.{name}": value for c in system.components for name, value in c.parameters.items()}
     return simulator.run(values, experiment=experiment, progress=progress)
+
+
+def _has_output(models, name: str) -> bool:
+    instance, _, variable = name.partition(".")
+    port = models[instance].ports.get(variable) if instance in models else None
+    return port is not None and port.causality == "output"
 
 
 def close_kept() -> None:

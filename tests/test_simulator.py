@@ -301,3 +301,26 @@ def test_kept_simulators_give_what_simulate_gives_and_are_bounded(build_dir):
     finally:
         simulators.close_kept()
     assert not simulators._LOCAL.kept and not simulators._ALL
+
+
+def test_kept_simulators_record_what_they_are_asked_and_the_optional_outputs_the_plant_has(build_dir):
+    """A sweep point records only what its metrics read (run_kept(output=, output_if_present=)):
+    the named columns, then those of the optional ones the system's FMUs have, with the bits of
+    the same columns of a run that records everything."""
+    from orchestrator import simulators
+
+    wanted = ("trajectory.position", "servo.encoder_counts")
+    optional = ("plant.position", "plant.end_effector_position")
+    try:
+        for plant, present in (("TrackPlant", ["plant.position"]), ("CompliantTrackPlant", list(optional))):
+            system = default_system(**SHORT).with_component(Component("plant", plant))
+            kept = simulators.run_kept(system, EXPERIMENT, output=wanted, output_if_present=optional)
+            assert kept.columns == ("time", *wanted, *present)
+            full = simulate(system, EXPERIMENT)
+            for column in kept.columns:
+                assert kept[column].tobytes() == full[column].tobytes(), column
+        every = simulators.run_kept(system, EXPERIMENT)  # the same shape, every output: another simulator
+        assert every.columns == full.columns
+        assert len(simulators._LOCAL.kept) == 3
+    finally:
+        simulators.close_kept()

@@ -224,11 +224,17 @@ def _completion_from_command(result, tolerance: float, trajectory: str = "trajec
     )
 
 
+#: what a point records: the variables its metrics read (a step reads no other; every step is recorded)
+POINT_OUTPUTS = ("trajectory.position", "trajectory.done", "servo.encoder_counts")
+#: and these where the plant has them (its own residual vibrations)
+POINT_OUTPUTS_IF_PRESENT = ("plant.position", "plant.end_effector_position")
+
+
 def point_metrics(result, window: float, extra_tolerances: Sequence[float], unshaped: Sequence) -> dict:
     """The metrics of one point's result (see the module docstring); ``unshaped`` holds the raw
     S-curve's completion times, primary tolerance first, then each extra tolerance."""
     row = {}
-    primary = result_metrics(result, window=window)
+    primary = result_metrics(result, trajectory="trajectory", servo="servo", window=window)
     move = result.parameters["trajectory"]
     travel = result.parameters["servo"]["travel_per_count"]
     measured = result["servo.encoder_counts"] * travel
@@ -314,7 +320,14 @@ def evaluate(task: Mapping) -> dict:
                     f"the point exceeded its time limit of {task['timeout']:g} s at step {done} of {total}"
                 )
 
-        result = run_kept(system, experiment, build_dir=Path(task["build_dir"]), progress=watchdog)
+        result = run_kept(
+            system,
+            experiment,
+            build_dir=Path(task["build_dir"]),
+            progress=watchdog,
+            output=POINT_OUTPUTS,
+            output_if_present=POINT_OUTPUTS_IF_PRESENT,
+        )
         row.update(point_metrics(result, task["window"], extra, unshaped))
         row.update(status="ok", error="")
     except Exception as error:  # a failing point is recorded, never fatal
