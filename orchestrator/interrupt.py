@@ -129,3 +129,12 @@ def ignoring_sigint() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+def ignore_sigint_here() -> bool:
+    """Ignore SIGINT in this process (a local sweep worker, from its Dask plugin: Ctrl-C is the
+    sweep's, which stops its cluster); True if done (only the main thread may set a handler)."""
+    if threading.current_thread() is not threading.main_thread():
+        return False
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return True

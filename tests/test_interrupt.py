@@ -215,3 +215,34 @@ def test_a_library_run_that_opts_in_stops_between_steps_and_keeps_the_rows(build
         assert caught.value.result.csv == tmp_path / "part.csv"
         assert len(_read_rows(tmp_path / "part.csv")) == caught.value.result.csv_rows >= 2001
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_a_local_sweep_worker_ignores_sigint_also_after_its_nanny_restarts_it():
+    """Ctrl-C reaches the whole process group; a local Dask worker leaves it to the sweep, which
+    stops the cluster. A worker that died and was started again by its nanny ignores it too
+    (it does not inherit the SIG_IGN under which the cluster was made)."""
+    pytest.importorskip("distributed")
+    from orchestrator.studies.runner import dask_client
+
+    def disposition():
+        return signal.getsignal(signal.SIGINT) == signal.SIG_IGN, os.getpid()
+
+    with dask_client(1) as client:
+        [(ignored, first)] = client.run(disposition).values()
+        assert ignored
+        os.kill(first, signal.SIGKILL)  # the nanny starts another worker process
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                answers = list(client.run(disposition).values())
+            except OSError:  # the scheduler still knows the dead worker (distributed's CommClosedError)
+                answers = []
+            if answers and answers[0][1] != first:
+                break
+            assert time.monotonic() < deadline, "the nanny did not restart the worker"
+            time.sleep(0.2)
+        [(ignored, second)] = answers
+        assert ignored, "the restarted worker would die of Ctrl-C"
+        os.kill(second, signal.SIGINT)
+        time.sleep(1.0)
+        assert [pid for _, pid in client.run(disposition).values()] == [second]

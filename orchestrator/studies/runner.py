@@ -80,7 +80,7 @@ from fmus.trajectory_generator import TrajectoryGenerator, scurve_durations, sha
 from .. import checks
 from ..build import ensure_built
 from ..errors import SweepError, UsageError
-from ..interrupt import ignoring_sigint
+from ..interrupt import ignore_sigint_here, ignoring_sigint
 from ..metrics import (
     command_completion_time,
     completion_time,
@@ -398,7 +398,22 @@ def dask_client(workers: int, scheduler: str | None = None, timeout: float = 60.
                 timeout=timeout,
             )
         with cluster, Client(cluster, timeout=timeout) as client:
+            # and every worker the cluster starts later (a nanny restarts a worker that died): the
+            # processes started above inherited SIG_IGN, a restarted one would not
+            client.register_plugin(_sigint_ignored_plugin(), name="robotrack-ignore-sigint")
             yield client
+
+
+def _sigint_ignored_plugin():
+    from distributed import WorkerPlugin
+
+    class IgnoreSigint(WorkerPlugin):
+        """A local worker ignores SIGINT, from its start on (also after a restart)."""
+
+        def setup(self, worker) -> None:
+            ignore_sigint_here()
+
+    return IgnoreSigint()
 
 
 def _run_serial(tasks: Iterable[Mapping]) -> Iterator[dict]:
