@@ -84,6 +84,11 @@ RULES = {
     "robotrack optimize --uncertainty 0": Rule(
         "quick", "about 1 min", "robotrack optimize --uncertainty 0 --quick --refinements 0"
     ),
+    "robotrack optimize --scenario scenarios/wafer_cycle.toml --quick": Rule(
+        "quick",
+        "about 14 min on 2 cores (35 candidates x 9 plants of a 20-move cycle); the nominal plant only",
+        "robotrack optimize --scenario scenarios/wafer_cycle.toml --quick --refinements 0 --uncertainty 0",
+    ),
     "robotrack optimize --rank-by plant": Rule(
         "quick", "about 4 min", "robotrack optimize --rank-by plant --quick --refinements 0"
     ),
