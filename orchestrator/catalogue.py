@@ -3,7 +3,8 @@
 A component names a built-in model (``"TrackPlant"``, see :data:`orchestrator.system.BUILTIN_MODELS`)
 or a path to an ``.fmu``. :func:`resolve_fmus` turns every name of a system into a file: a path as
 it is, a built-in model as the FMU that :mod:`orchestrator.build` keeps up to date in the build
-folder (built there when missing or stale). The master takes the files; it builds nothing.
+folder (built there when missing or stale), FMI 2.0 by default or its FMI 3.0 twin
+(``fmi_version=3``, :mod:`orchestrator.build3`). The master takes the files; it builds nothing.
 """
 
 from __future__ import annotations
@@ -18,13 +19,38 @@ def is_builtin(fmu) -> bool:
     return isinstance(fmu, str) and fmu in BUILTIN_MODELS
 
 
-def resolve_fmus(system: System, build_dir: Path | None = None) -> dict[str, Path]:
+#: the FMI versions of the built-in models
+FMI_VERSIONS = (2, 3)
+
+
+def check_fmi_version(fmi_version) -> int:
+    """``fmi_version`` if it is one of :data:`FMI_VERSIONS`, else a ScenarioError naming it."""
+    if isinstance(fmi_version, bool) or fmi_version not in FMI_VERSIONS:
+        raise ScenarioError(
+            f"fmi_version = {fmi_version!r}: the built-in models are built as FMI 2.0 or FMI 3.0 FMUs; "
+            f"allowed: {', '.join(map(str, FMI_VERSIONS))}"
+        )
+    return int(fmi_version)
+
+
+def builder(fmi_version: int = 2):
+    """The ``ensure_built`` of the FMI version: :func:`orchestrator.build.ensure_built` or
+    :func:`orchestrator.build3.ensure_built`."""
+    if check_fmi_version(fmi_version) == 3:
+        from .build3 import ensure_built as ensure_built3  # pythonfmu3, only when asked for
+
+        return ensure_built3
+    return ensure_built
+
+
+def resolve_fmus(system: System, build_dir: Path | None = None, fmi_version: int = 2) -> dict[str, Path]:
     """Map each component to its FMU file, building the built-in models where needed.
 
-    ``build_dir`` defaults to :func:`orchestrator.build.default_build_dir`.
+    ``build_dir`` defaults to :func:`orchestrator.build.default_build_dir`; ``fmi_version`` (2 or
+    3) is the version of the built-in models (a path is taken as it is, of either version).
     """
     builtin = sorted({c.fmu for c in system.components if is_builtin(c.fmu)})
-    built = ensure_built(build_dir, builtin) if builtin else {}
+    built = builder(fmi_version)(build_dir, builtin) if builtin else {}
     paths = {}
     for component in system.components:
         if is_builtin(component.fmu):

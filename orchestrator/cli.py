@@ -3,8 +3,8 @@
     robotrack [--build-dir DIR] COMMAND ...
     robotrack build [--out DIR]
     robotrack run [SCENARIO.toml] [--set INSTANCE.PARAM=VALUE ...] [--stop-time S] [--step-size S]
-                  [--algorithm gauss-seidel|jacobi] [--out-dir DIR] [--output-file FILE.csv]
-                  [--plot FILE.png] [--build-dir DIR]
+                  [--algorithm gauss-seidel|jacobi] [--fmi-version 2|3] [--out-dir DIR]
+                  [--output-file FILE.csv] [--plot FILE.png] [--build-dir DIR]
 
 ``robotrack run`` with no scenario and no ``--set`` runs the default comparison: the paper's
 17.5 in move with the original PID and no smoother, with KD doubled, and with the
@@ -61,8 +61,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--fmi-version",
         choices=["2", "3"],
         default="2",
-        help="2: the FMI 2.0 FMUs (default); 3: the three components as FMI 3.0 FMUs with pythonfmu3, "
-        "from the same physics (default folder: the build folder's name + 3, e.g. ~/.cache/robotrack/fmus3)",
+        help="2: the FMI 2.0 FMUs (default); 3: their FMI 3.0 twins, built with pythonfmu3 from the same "
+        "physics (kept in the same build folder, beside the FMI 2.0 ones)",
     )
     build.set_defaults(handler=lazy(f"{__package__}.run", "command_build"))
 
@@ -73,6 +73,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--stop-time", type=float, help="stop time [s]")
     run.add_argument("--step-size", type=float, help="communication step [s]")
     run.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], help="coupling scheme")
+    run.add_argument(
+        "--fmi-version",
+        choices=["2", "3"],
+        default="2",
+        help="the FMI version of the built-in models: 2 (default) or 3, their FMI 3.0 twins (same physics, "
+        "the same results bit for bit); a component that names an .fmu file runs that file, either version",
+    )
     run.add_argument(
         "--out-dir",
         metavar="DIR",

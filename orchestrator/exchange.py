@@ -4,8 +4,10 @@ The outputs of each instance are read, per type, into one stage buffer (:func:`l
 connected outputs first, then the recorded ones, every 8-byte value aligned, so that a row is a
 copy of the buffer. A connected input is filled by copying a value from its source's slice of the
 buffer (:func:`copy_value`), or, for a lone connected output that drives a lone input, read by
-fmpy's ``fmi2Get<Type>`` straight into the input's value array. :func:`planner` turns a macro step
-(which instances step, whether the row is recorded) into the list of calls to make, cached.
+fmpy's ``fmi2Get<Type>`` straight into the input's value array. The buffers are typed per
+instance: an FMI 3.0 FMU passes its Booleans as C's one-byte ``bool`` (:func:`ctype`).
+:func:`planner` turns a macro step (which instances step, whether the row is recorded) into the
+list of calls to make, cached.
 """
 
 from __future__ import annotations
@@ -16,14 +18,25 @@ from dataclasses import dataclass
 
 import numpy as np
 from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
+from fmpy.fmi3 import fmi3Boolean, fmi3Float64, fmi3Int32
 
 from .errors import ScenarioError
 from .system import CONNECTABLE, ModelInfo, Port, System
 
 CTYPES = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}
+#: the C types of FMI 3.0's Float64, Int32 and Boolean (C's bool, one byte), by FMI 2.0 name
+CTYPES3 = {"Real": fmi3Float64, "Integer": fmi3Int32, "Boolean": fmi3Boolean}
 NUMPY = {"Real": np.float64, "Integer": np.int32, "Boolean": np.bool_}
-_STAGED = {"Real": np.float64, "Integer": np.int32, "Boolean": np.int32}  # as FMI 2.0 passes them
+_STAGED = {  # how each version passes them, as NumPy reads them from the stage buffer
+    "2": {"Real": np.float64, "Integer": np.int32, "Boolean": np.int32},
+    "3": {"Real": np.float64, "Integer": np.int32, "Boolean": np.bool_},
+}
 _TYPES = ("Real", "Integer", "Boolean")
+
+
+def ctype(info: ModelInfo, kind: str):
+    """The C type in which the FMU of ``info`` passes values of ``kind`` (Real, Integer, Boolean)."""
+    return (CTYPES3 if info.fmi_version.startswith("3") else CTYPES)[kind]
 
 
 def copy_value(target, i, source, j):
@@ -99,13 +112,15 @@ def lay_out(system: System, models: Mapping[str, ModelInfo], recorded: Sequence[
             if ports:
                 vrs = (fmi2ValueReference * len(ports))(*(p.value_reference for p in ports))
                 n_connected = len(connected.get((name, t), []))
+                size = ctypes.sizeof(ctype(models[name], t))
+                offset = -(-offset // size) * size  # aligned: a 4-byte FMI 2.0 Boolean after 1-byte ones
                 reads.setdefault(name, []).append(_Reads(t, ports, vrs, n_connected, None, offset))
-                offset += len(ports) * ctypes.sizeof(CTYPES[t])
+                offset += len(ports) * size
     size = max(8, -(-offset // 8) * 8)
     stage = (ctypes.c_char * size)()
-    for entries in reads.values():
+    for name, entries in reads.items():
         for entry in entries:
-            entry.stage = (CTYPES[entry.type] * entry.n_all).from_buffer(stage, entry.offset)
+            entry.stage = (ctype(models[name], entry.type) * entry.n_all).from_buffer(stage, entry.offset)
 
     inputs: dict[str, list[_Inputs]] = {}
     by_target: dict[tuple[str, str], list] = {}
@@ -117,11 +132,13 @@ def lay_out(system: System, models: Mapping[str, ModelInfo], recorded: Sequence[
     source_reads = {(name, entry.type): entry for name, entries in reads.items() for entry in entries}
     for (target, t), entries in by_target.items():
         vrs = (fmi2ValueReference * len(entries))(*(port.value_reference for port, _, _ in entries))
-        values = (CTYPES[t] * len(entries))()
+        kind = ctype(models[target], t)
+        values = (kind * len(entries))()
         copies = []
         for i, (_, source, output) in enumerate(entries):
             entry = source_reads[source, output.type]
-            if entry.n_connected == 1 and len(drives[source, output.name]) == 1 and output.type == t:
+            same = output.type == t and ctype(models[source], output.type) is kind  # read straight in
+            if entry.n_connected == 1 and len(drives[source, output.name]) == 1 and same:
                 entry.direct = (values, i)  # read straight into this input's value
             else:
                 copies.append((i, entry.stage, entry.ports.index(output)))
@@ -133,8 +150,8 @@ def lay_out(system: System, models: Mapping[str, ModelInfo], recorded: Sequence[
     for k, (name, port) in enumerate(recorded):
         entry, index = locations[name, port.name]
         fields["names"].append(f"c{k}")
-        fields["formats"].append(_STAGED[port.type])
-        fields["offsets"].append(entry.offset + index * ctypes.sizeof(CTYPES[port.type]))
+        fields["formats"].append(_STAGED[models[name].fmi_version[0]][port.type])
+        fields["offsets"].append(entry.offset + index * ctypes.sizeof(ctype(models[name], port.type)))
     return Layout(reads, inputs, stage, np.dtype(fields))
 
 

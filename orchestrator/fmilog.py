@@ -6,6 +6,10 @@ long as the process (an FMU left after fmi2Fatal may still log), and each instan
 of its own whose ``componentEnvironment`` is a key: FMI hands it back with every message, and
 pythonfmu does, so messages reach the run and instance that caused them even with several runs on
 several threads (:mod:`orchestrator.master`).
+
+FMI 3.0 passes a formatted message with the instance environment (``fmi3LogMessageCallback``,
+no variadic arguments, no proxy): :meth:`LogRouter.callbacks3` gives an FMI 3.0 instance the
+router's one FMI 3.0 callback and a key for its environment, routed the same way.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from fmpy.fmi2 import (
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
 )
+from fmpy.fmi3 import fmi3LogMessageCallback
 from fmpy.logging import addLoggerProxy
 
 #: fmi2Status by value
@@ -38,6 +43,7 @@ class LogRouter:
         self._allocate = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._free = fmi2CallbackFreeMemoryTYPE(free)
         self._proxy = None
+        self._callback3 = fmi3LogMessageCallback(self._log3)
 
     def register(self) -> None:
         """(Re)install the callback behind fmpy's proxy (another fmpy user may have replaced it)."""
@@ -46,21 +52,31 @@ class LogRouter:
         addLoggerProxy(ctypes.byref(callbacks))
         self._proxy = callbacks.logger  # now the native proxy, which calls self._callback
 
-    def callbacks(self, queue=None) -> tuple[fmi2CallbackFunctions, deque, int]:
-        """Callbacks for one new instance, the queue its messages go to, and its key.
-
-        ``queue`` (anything with ``append``) receives the messages; default: the last 20.
-        """
+    def _queue(self, queue) -> tuple[deque, int]:
         with self._lock:
             key = self._next_key
             self._next_key += 1
             queue = self._queues[key] = deque(maxlen=20) if queue is None else queue
+        return queue, key
+
+    def callbacks(self, queue=None) -> tuple[fmi2CallbackFunctions, deque, int]:
+        """Callbacks for one new FMI 2.0 instance, the queue its messages go to, and its key.
+
+        ``queue`` (anything with ``append``) receives the messages; default: the last 20.
+        """
+        queue, key = self._queue(queue)
         callbacks = fmi2CallbackFunctions()
         callbacks.logger = self._proxy
         callbacks.allocateMemory = self._allocate
         callbacks.freeMemory = self._free
         callbacks.componentEnvironment = key
         return callbacks, queue, key
+
+    def callbacks3(self, queue=None):
+        """The log callback of one new FMI 3.0 instance, its queue, and its key (the instance
+        environment to instantiate it with)."""
+        queue, key = self._queue(queue)
+        return self._callback3, queue, key
 
     def release(self, key: int) -> None:
         with self._lock:
@@ -71,6 +87,9 @@ class LogRouter:
         if queue is not None:
             label = STATUS[status] if 0 <= status < len(STATUS) else str(status)
             queue.append(f"[{label}] {message.decode('utf-8', 'replace')}")
+
+    def _log3(self, environment, status, category, message):
+        self._log(environment, None, status, category, message or b"")
 
 
 #: the process's router

@@ -54,6 +54,13 @@ at a time (fmpy changes the process's working directory while it loads one). A c
 ``fmpy.simulate_fmu`` in the same process replaces fmpy's one logger proxy; each run reinstalls
 it when it starts.
 
+FMI 2.0 and FMI 3.0: each instance is driven through its FMU's own C API
+(:mod:`orchestrator.instances`: fmpy's FMU2Slave or FMU3Slave, with the differences listed
+there), with the same semantics, the same step counter, the same errors and the same rows; a
+system may mix both versions (an FMI 2.0 servo driving an FMI 3.0 plant), the connections
+checked across them (Float64 as Real, Int32 as Integer, Boolean; units). The built-in models are
+FMI 2.0 unless ``fmi_version=3`` asks for their FMI 3.0 twins.
+
 Every FMI call is checked: a status other than OK becomes a :class:`SimulationError` naming the
 component, the call, the time and the FMU's last log messages. A failure mid-run keeps the rows
 computed so far (``error.result``). FMUs are freed in every case (by :func:`simulate`, or by
@@ -74,19 +81,17 @@ from pathlib import Path
 
 import numpy as np
 from fmpy import extract
-from fmpy.fmi2 import FMU2Slave, fmi2True, fmi2ValueReference
 
-from .catalogue import resolve_fmus
+from .catalogue import check_fmi_version, resolve_fmus
 from .errors import InitializationWarning, Interrupted, ScenarioError, SimulationError
-from .exchange import CTYPES, NUMPY, Layout, copy_value, lay_out, planner, recorded_ports
+from .exchange import NUMPY, copy_value, lay_out, planner, recorded_ports
 from .fmilog import ROUTER as _ROUTER
-from .fmilog import STATUS as _STATUS
+from .instances import Instance2, load_instance
 from .interrupt import CHECK_EVERY, deferred, interrupted, requested
 from .results import CsvStream
 from .system import (
     Component,
     Experiment,
-    ModelInfo,
     StepSizeWarning,
     System,
     gauss_seidel_order,
@@ -131,165 +136,6 @@ class Result:
         return self.rows.dtype.names
 
 
-_LOAD_LOCK = threading.Lock()
-#: instances left after fmi2Fatal: never freed (FMI 2.0, 2.1.3), their callbacks kept alive
-_ABANDONED: list = []
-
-
-class _Instance:
-    """One FMU instance: its library, its FMI calls, its state between runs.
-
-    ``call`` is the checked way to call any FMI function. The macro step's calls are planned
-    per run (:meth:`plan`) as ``(function, arguments)`` pairs on the library's untyped
-    functions, with every argument a ctypes object of the FMI type, built once.
-    """
-
-    def __init__(self, component: Component, info: ModelInfo, unzip_dir: str):
-        self.name = component.name
-        self.info = info
-        self.multiple, self.step = 1, 0.0  # step multiple and communication step of the run
-        self.callbacks, self.log, self.log_key = _ROUTER.callbacks()
-        with _LOAD_LOCK:  # fmpy changes the process's working directory while it loads a library
-            self.fmu = FMU2Slave(
-                guid=info.guid,
-                unzipDirectory=unzip_dir,
-                modelIdentifier=info.model_identifier,
-                instanceName=component.name,
-            )
-        # The same library again (no second load), its functions without argument types. A
-        # pythonfmu FMU (resources/slavemodule.txt) runs Python: it is called holding the GIL.
-        python = (Path(unzip_dir) / "resources" / "slavemodule.txt").is_file()
-        library = ctypes.PyDLL if python else ctypes.CDLL
-        self.raw = library(self.fmu.dll._name, handle=self.fmu.dll._handle)
-        self.functions = {}  # FMI function name -> fmpy's typed ctypes function, resolved on first use
-        self.instantiated = self.initialized = self.failed = self.fatal = False
-        self.used = False  # run since it was instantiated or reset: reset before the next run
-        self.pre = self.stepping = self.plain = self.full = ()
-
-    def call(self, name: str, time: float, *args):
-        """Call ``fmi2<name>`` of this instance; any status but OK raises SimulationError.
-
-        The function is the one fmpy loaded and typed (``fmu.dll``), called without fmpy's
-        per-call wrapper: the status is checked here, warnings included.
-        """
-        function = self.functions.get(name)
-        if function is None:
-            function = self.functions[name] = getattr(self.fmu.dll, "fmi2" + name)
-        status = function(self.fmu.component, *args)
-        if status != 0:
-            raise self.failure(status, "fmi2" + name, time)
-
-    def failure(self, status: int, call: str, time: float) -> SimulationError:
-        """Mark the instance failed (fatal for fmi2Fatal) and return the error to raise."""
-        self.failed = True
-        self.fatal = self.fatal or status >= 4
-        label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
-        return SimulationError("the FMU did not return OK", self.name, call, time, label, self.log)
-
-    def start(self, start_time: float, stop_time: float) -> None:
-        """Instantiate the instance, or reset it if it has run, and set up the experiment."""
-        self.log.clear()
-        if self.instantiated and self.used:
-            try:
-                self.call("Reset", start_time)
-            except SimulationError:
-                if self.fatal:
-                    raise
-                self.fmu.fmi2FreeInstance(self.fmu.component)  # cannot reset: a new instance
-                self.instantiated = False
-        if not self.instantiated:
-            try:
-                self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
-            except Exception as error:  # fmpy raises a plain Exception for a NULL instance
-                raise SimulationError(
-                    str(error), self.name, "fmi2Instantiate", start_time, "NULL", self.log
-                ) from None
-            self.instantiated = True
-        self.used = True
-        self.initialized = self.failed = False
-        self.call("SetupExperiment", start_time, 0, 0.0, start_time, 1, stop_time)
-
-    def set_parameters(self, parameters: Mapping, time: float):
-        for name, value in parameters.items():
-            port = self.info.ports[name]
-            vr = (fmi2ValueReference * 1)(port.value_reference)
-            if port.type == "String":
-                self.call("SetString", time, vr, 1, (ctypes.c_char_p * 1)(value.encode()))
-            else:
-                self.call("Set" + port.type, time, vr, 1, (CTYPES[port.type] * 1)(value))
-
-    def plan(self, layout: Layout, now: ctypes.c_double) -> None:
-        """The calls of a macro step, for this run: ``pre`` (copy and set the inputs),
-        ``stepping`` (doStep), ``plain`` (get the connected outputs), ``full`` (get everything
-        connected or recorded, and pass it on to the inputs read straight into)."""
-        component = ctypes.c_void_p(self.fmu.component)
-        self.size = ctypes.c_double(self.step)
-        raw = self.raw
-        self.pre = []
-        for inputs in layout.inputs.get(self.name, ()):
-            self.pre.extend((copy_value, (inputs.values, i, source, j)) for i, source, j in inputs.copies)
-            setter = getattr(raw, "fmi2Set" + inputs.type)
-            self.pre.append((setter, (component, inputs.vrs, ctypes.c_size_t(inputs.n), inputs.values)))
-        self.stepping = [(raw.fmi2DoStep, (component, now, self.size, ctypes.c_int(fmi2True)))]
-        self.plain, self.full = [], []
-        for reads in layout.reads.get(self.name, ()):
-            getter = getattr(raw, "fmi2Get" + reads.type)
-            if reads.n_connected:
-                if reads.direct is None:
-                    destination = reads.stage
-                else:
-                    target, index = reads.direct
-                    destination = ctypes.byref(target, index * ctypes.sizeof(target._type_))
-                self.plain.append(
-                    (getter, (component, reads.vrs, ctypes.c_size_t(reads.n_connected), destination))
-                )
-            self.full.append((getter, (component, reads.vrs, ctypes.c_size_t(reads.n_all), reads.stage)))
-            if reads.direct is not None:
-                self.full.append((copy_value, (*reads.direct, reads.stage, 0)))
-
-    def execute(self, calls, time: float) -> None:
-        """Run planned calls outside the macro step loop (initialization), checking each."""
-        for function, arguments in calls:
-            if status := function(*arguments):
-                raise self.failure(status, function.__name__, time)
-
-    def write_inputs(self, time: float):
-        self.execute(self.pre, time)
-
-    def read_outputs(self, time: float):
-        self.execute(self.full, time)
-
-    def finish(self) -> None:
-        """End a run: terminate, unless it failed (then FMI 2.0 allows only a reset or a free)."""
-        if self.initialized and not self.failed:
-            try:
-                self.call("Terminate", 0.0)
-            except SimulationError:
-                pass  # the run has already succeeded or failed; it is marked failed, a reset follows
-        self.initialized = False
-
-    def free(self):
-        """Terminate and free the instance, and unload its library.
-
-        After fmi2Fatal no further call is allowed (FMI 2.0, 2.1.3), fmi2FreeInstance included:
-        the instance is left as it is. With pythonfmu 0.7.0 this is also what keeps the process
-        alive: its fatal path already released the slave's Python objects, and freeing the
-        instance releases them a second time, which corrupts the interpreter (a segmentation
-        fault at a later garbage collection, measured here).
-        """
-        if self.fatal:
-            _ABANDONED.append(self)  # its callbacks must outlive it
-            return
-        _ROUTER.release(self.log_key)
-        if self.instantiated:
-            try:
-                self.finish()
-            finally:
-                self.fmu.fmi2FreeInstance(self.fmu.component)
-                self.instantiated = False
-        self.fmu.freeLibrary()
-
-
 class Simulator:
     """A system's FMUs, loaded once, for many runs.
 
@@ -304,6 +150,10 @@ class Simulator:
     output
         The recorded variables, ``"instance.variable"`` names in column order (fmpy's
         ``output``); default: every output of every instance.
+    fmi_version
+        The FMI version of the built-in models (2, the default, or 3: their FMI 3.0 twins,
+        :mod:`orchestrator.build3`). A component that names an .fmu file runs that file, of
+        either version: a system may mix FMI 2.0 and FMI 3.0 FMUs.
 
     The constructor extracts the FMUs and loads their libraries; the first :meth:`run`
     instantiates them, each later one resets them (``fmi2Reset``) and runs with the same
@@ -326,17 +176,13 @@ class Simulator:
         *,
         build_dir: Path | None = None,
         output: Sequence[str] | None = None,
+        fmi_version: int = 2,
     ):
         self.system = system
         self.experiment = Experiment() if experiment is None else experiment
-        self._paths = resolve_fmus(system, build_dir)
+        self.fmi_version = check_fmi_version(fmi_version)
+        self._paths = resolve_fmus(system, build_dir, fmi_version)
         self._models = {name: model_info(path) for name, path in self._paths.items()}
-        for name, info in self._models.items():
-            if info.fmi_version != "2.0":
-                raise ScenarioError(
-                    f"component {name}: {info.path.name} is an FMI {info.fmi_version} FMU; this master "
-                    "runs FMI 2.0 co-simulation FMUs (FMI 3.0: orchestrator.interop.fmi3.simulate_fmi3)"
-                )
         validate(system, self.experiment, self._models)
         self._recorded = recorded_ports(system, self._models, output)
         self._layout = lay_out(system, self._models, self._recorded)
@@ -347,7 +193,7 @@ class Simulator:
         self._units = {"time": "s"} | {f"{name}.{port.name}": port.unit for name, port in self._recorded}
         self._lock = threading.Lock()
         self._extracted: dict[Path, str] = {}
-        self._instances: dict[str, _Instance] = {}
+        self._instances: dict[str, Instance2] = {}
         self._closed = False
         self._calls = (0, 0)  # FMI calls of a macro step in the last run: without and with recording
         _ROUTER.register()
@@ -364,9 +210,9 @@ class Simulator:
             self.close()
             raise
 
-    def _load(self, component: Component) -> _Instance:
+    def _load(self, component: Component) -> Instance2:
         folder = self._extracted[self._paths[component.name]]
-        return _Instance(component, self._models[component.name], folder)
+        return load_instance(component, self._models[component.name], folder)
 
     @property
     def columns(self) -> tuple[str, ...]:
@@ -490,7 +336,7 @@ class Simulator:
                 instance.multiple = multiples[component.name]
                 instance.step = instance.multiple * h
                 instance.start(start, float(experiment.stop_time))
-                instance.call("EnterInitializationMode", start)
+                instance.enter_initialization(start, float(experiment.stop_time))
                 instance.set_parameters(component.parameters, start)
                 instance.plan(self._layout, now)
             _initialize(system, instances, start)
@@ -524,7 +370,7 @@ class Simulator:
             def failed(status, function, arguments, k):
                 instance = owner[id(arguments)]
                 t = start + k * h
-                if function.__name__.startswith("fmi2Get"):
+                if function.__name__[4:].startswith("Get"):  # fmi2Get..., fmi3Get...
                     t = t + instance.size.value
                 return instance.failure(status, function.__name__, t)
 
@@ -677,6 +523,7 @@ def simulate(
     *,
     output: Sequence[str] | None = None,
     csv: str | Path | None = None,
+    fmi_version: int = 2,
 ) -> Result:
     """Co-simulate ``system`` over ``experiment``, once.
 
@@ -696,6 +543,8 @@ def simulate(
         The recorded variables (``"instance.variable"``, in column order); default every output.
     csv
         Stream the rows to this CSV file instead of keeping them (see :meth:`Simulator.run`).
+    fmi_version
+        The FMI version of the built-in models: 2 (default) or 3 (see :class:`Simulator`).
 
     Returns
     -------
@@ -716,14 +565,14 @@ def simulate(
     >>> f"{result['plant.position'][-1] / 0.0254:.2f} in"
     '17.50 in'
     """
-    simulator = Simulator(system, experiment, build_dir=build_dir, output=output)
+    simulator = Simulator(system, experiment, build_dir=build_dir, output=output, fmi_version=fmi_version)
     try:
         return simulator._run(None, None, progress, csv, stacklevel=3)
     finally:
         simulator.close()
 
 
-def _initialize(system: System, instances: Mapping[str, _Instance], start: float) -> None:
+def _initialize(system: System, instances: Mapping[str, Instance2], start: float) -> None:
     """Exchange the initial values in initialization mode, in dependency order, with real values.
 
     An instance's inputs are written once every instance feeding it has had its outputs read;

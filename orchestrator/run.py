@@ -18,8 +18,8 @@ from pathlib import Path
 from fmus.compliant_track_plant import ARM_FREQUENCY, BELT_FREQUENCY
 
 from . import checks
-from .build import build_all, default_build_dir, ensure_built
-from .catalogue import is_builtin
+from .build import build_all, default_build_dir
+from .catalogue import builder, is_builtin
 from .errors import Interrupted, SimulationError, UsageError
 from .master import simulate
 from .metrics import MoveMetrics, move_instances, result_metrics
@@ -57,10 +57,15 @@ def _progress_bar(total_steps: int, label: str):
     return bar, update
 
 
+#: the FMI version of the built-in models in this command (robotrack run --fmi-version)
+_FMI_VERSION = {"version": 2}
+
+
 def _run_one(system, experiment, label, build_dir, csv=None):
     bar, update = _progress_bar(experiment.n_steps, label)
     try:
-        return simulate(system, experiment, build_dir=build_dir, progress=update, csv=csv)
+        return simulate(system, experiment, build_dir=build_dir, progress=update, csv=csv,
+                        fmi_version=_FMI_VERSION["version"])  # fmt: skip
     finally:
         bar.close()
 
@@ -156,24 +161,27 @@ def _ensure_fmus(systems, build_dir: Path) -> None:
     if not names:
         return
     built: list[str] = []
-    ensure_built(build_dir, names, on_build=lambda name, path: built.append(name))
+    version = _FMI_VERSION["version"]
+    builder(version)(build_dir, names, on_build=lambda name, path: built.append(name))
+    kind = "" if version == 2 else " (FMI 3.0)"
     if built:
-        print(f"FMUs: built {', '.join(built)} in {build_dir} (their sources changed, or first use)")
+        print(f"FMUs{kind}: built {', '.join(built)} in {build_dir} (their sources changed, or first use)")
     else:
-        print(f"FMUs: {', '.join(names)} up to date in {build_dir}")
+        print(f"FMUs{kind}: {', '.join(names)} up to date in {build_dir}")
 
 
 def command_build(args) -> int:
     out = checks.output_folder(args.out, "--out")
-    if args.fmi_version == "3":
-        from .interop.fmi3 import build_all as build_all_fmi3  # needs pythonfmu3, only for this
+    if args.fmi_version == "3" and args.out:
+        from .build3 import build_all as build_all_fmi3  # needs pythonfmu3, only for this
 
-        paths = build_all_fmi3(out or default_build_dir().with_name(default_build_dir().name + "3"))
+        paths = build_all_fmi3(out)
     elif args.out:
         paths = build_all(out)
     else:
         built: list[str] = []
-        paths = ensure_built(default_build_dir(), on_build=lambda name, path: built.append(name))
+        ensure = builder(int(args.fmi_version))
+        paths = ensure(default_build_dir(), on_build=lambda name, path: built.append(name))
         print(
             f"built: {', '.join(built) or 'none (all up to date)'}; the build folder: {default_build_dir()}"
         )
@@ -210,6 +218,7 @@ def _check_run(args, experiment: Experiment, output: Path, comparison: bool) -> 
 
 def command_run(args) -> int:
     build_dir = default_build_dir()
+    _FMI_VERSION["version"] = int(getattr(args, "fmi_version", "2"))
     comparison = args.scenario is None and not args.set
     out_dir = _output_dir(args)
     if args.scenario:

@@ -19,6 +19,7 @@ from orchestrator import (
     default_system,
     simulate,
 )
+from orchestrator import instances as instances_module
 from orchestrator import master as master_module
 from orchestrator.build import build_fmu
 from orchestrator.results import write_csv
@@ -68,15 +69,15 @@ def test_the_bits_after_failed_runs_are_those_of_fresh_instances(build_dir, fres
         _equal(simulator.run(), reference, "after a Discard")
         assert simulator._instances["faulty"] is kept
         # a bad parameter (fmi2Fatal at initialization): that instance is abandoned, a new one runs
-        abandoned = len(master_module._ABANDONED)
+        abandoned = len(instances_module._ABANDONED)
         plant = simulator._instances["plant"]
         with pytest.raises(SimulationError) as raised:
             simulator.run({"plant.inertia": -1.0})
         assert (raised.value.component, raised.value.status) == ("plant", "Fatal")
         assert "inertia = -1.0 is out of range" in str(raised.value)
         _equal(simulator.run(), reference, "after a Fatal")
-        assert simulator._instances["plant"] is not plant and plant in master_module._ABANDONED
-        assert len(master_module._ABANDONED) == abandoned + 1
+        assert simulator._instances["plant"] is not plant and plant in instances_module._ABANDONED
+        assert len(instances_module._ABANDONED) == abandoned + 1
         # a fatal failure mid-run (a raising slave), then a run interrupted by its progress callback
         with pytest.raises(SimulationError) as raised:
             simulator.run({"faulty.fail_time": 0.1, "faulty.mode": 1})

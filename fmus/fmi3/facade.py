@@ -8,6 +8,20 @@ String), with the same name, causality, variability, description and SI unit, wh
 and setter read and write the core's attribute; every FMI call is handed to the core's method
 of the same meaning. Nothing is computed here.
 
+FMU state. PythonFMU3's ``fmi3GetFMUState`` keeps what the slave's ``_get_fmu_state`` returns
+(a Python object) and ``fmi3SerializeFMUState`` writes it as JSON. Its own ``_get_fmu_state``
+saves the registered variables only, through their getters: here, the facade's, which leaves
+out the core's internal state (measured: a restored ServoChain or TrajectoryGenerator departs
+from the original continuation at the first step after the restore). The facade saves the
+core's complete state instead, as the FMI 2.0 FMU does (``fmus/slave_support.py``), with the
+facade's ``time``: a restore continues bit for bit.
+
+Start time. PythonFMU3 0.3.4 never calls ``setup_experiment`` (its ``fmi3EnterInitializationMode``
+drops the ``startTime``): the core always starts at t = 0, and a run of the FMI 3.0 FMUs must
+start at 0 too (the trajectory generator would sample its S-curve from 0, and the servo its
+instants on a grid from 0). The facade's ``setup_experiment`` is there for a PythonFMU3 that
+passes it on.
+
 ``orchestrator.interop.fmi3`` writes the FMU's script: a subclass of this facade and of
 ``pythonfmu3.Fmi3Slave`` that names the core class, the model name and the unit definitions.
 
@@ -103,3 +117,10 @@ class Fmi3Facade:
 
     def terminate(self):
         self._core.terminate()
+
+    def _get_fmu_state(self):
+        return {"core": self._core._get_fmu_state(), "time": self.time}
+
+    def _set_fmu_state(self, state):
+        self._core._set_fmu_state(state["core"])
+        self.time = state["time"]

@@ -183,7 +183,7 @@ IMPORTERS = [
     ("libcosim from code", "libcosim-code", JACOBI, "default"),
     ("Ecos from the SSP", "ecos-ssp", JACOBI, "ssp"),
     ("FMU container under fmpy", "fmpy-container", GAUSS_SEIDEL, "container"),
-    ("FMI 3.0 FMUs on fmpy", "fmpy-fmi3", GAUSS_SEIDEL, "fmi3"),
+    ("FMI 3.0 FMUs, our master", "robotrack-fmi3", GAUSS_SEIDEL, "fmi3"),
 ]
 
 

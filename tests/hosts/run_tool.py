@@ -12,8 +12,8 @@ TOOL and SOURCE:
 - ``fmpy-ssp``: fmpy's SSP simulator (``fmpy.ssp.simulation.simulate_ssp``) on an .ssp file;
 - ``fmpy-container``: ``fmpy.simulate_fmu`` on SOURCE, an FMU written by ``robotrack export
   container``;
-- ``fmpy-fmi3``: ``fmpy.simulate_fmu`` on each FMI 3.0 FMU in SOURCE, a folder written by
-  ``orchestrator.interop.fmi3.build_all``, closed in a loop by :mod:`orchestrator.interop.fmi3`'s master;
+- ``robotrack-fmi3``: robotrack's own master (Gauss-Seidel) on the FMI 3.0 FMUs in SOURCE, a
+  folder written by ``orchestrator.interop.fmi3.build_all`` (fmpy's FMU3Slave underneath);
 - ``ecos-ssp``: Ecos (``ecospy``, a C++ co-simulation engine) on an .ssp file, initialised with
   the one parameter set name that ``robotrack export ssp`` gives every component;
 - ``fmpy-fmu``: each FMU of the default system alone under ``fmpy.simulate_fmu`` (open loop),
@@ -169,10 +169,14 @@ def fmpy_container(source: str, stop_time: float, step_size: float) -> dict:
     return {"time": rows["time"].tolist(), **{c: rows[c].tolist() for c in COLUMNS}}
 
 
-def fmpy_fmi3(source: str, stop_time: float, step_size: float) -> dict:
-    from orchestrator.interop.fmi3 import simulate_fmi3
+def robotrack_fmi3(source: str, stop_time: float, step_size: float) -> dict:
+    from orchestrator import Component, Experiment, default_system, simulate
 
-    return simulate_fmi3(Path(source), stop_time, step_size, COLUMNS)
+    system = default_system()
+    for c in system.components:
+        system = system.with_component(Component(c.name, Path(source) / f"{c.fmu}.fmu", c.parameters))
+    result = simulate(system, Experiment(stop_time=stop_time, step_size=step_size), output=COLUMNS)
+    return {"time": result.time[1:].tolist(), **{c: result[c][1:].tolist() for c in COLUMNS}}
 
 
 def ecos_ssp(source: str, stop_time: float, step_size: float) -> dict:
@@ -247,7 +251,7 @@ TOOLS = {
     "libcosim-code": libcosim_code,
     "fmpy-ssp": fmpy_ssp,
     "fmpy-container": fmpy_container,
-    "fmpy-fmi3": fmpy_fmi3,
+    "robotrack-fmi3": robotrack_fmi3,
     "ecos-ssp": ecos_ssp,
     "fmpy-fmu": fmpy_fmu,
 }

@@ -92,8 +92,8 @@ def main() -> None:
         from orchestrator.interop.fmi3 import build_all
 
         build_all(folder / "fmi3")
-        result = child("fmpy-fmi3", folder / "fmi3", folder, stop, T)
-        rows.append(("FMI 3.0 FMUs, fmpy loop", T, result["elapsed"], *differences(result, reference, T)[:2]))
+        result = child("robotrack-fmi3", folder / "fmi3", folder, stop, T)
+        rows.append(("FMI 3.0 FMUs, robotrack master", T, result["elapsed"], *differences(result, reference, T)[:2]))
 
         compiler = "cc"
         host = folder / "fmi2_host"
