@@ -43,8 +43,8 @@ from fmpy.ssp.ssd import read_ssd
 from fmpy.util import read_csv, read_ref_opt_file
 from pyssp_standard.standard import ModelicaStandard
 
-from fmus import SOURCES
-from orchestrator import Component, Experiment, ScenarioError, System, default_system, simulate
+from fmus import MODELS
+from orchestrator import Component, Experiment, System, default_system, simulate
 from orchestrator.build import build_fmu, module_name
 from orchestrator.cli import main
 from orchestrator.interop.export import PARAMETER_SET, write_container, write_osp, write_ssp
@@ -513,7 +513,7 @@ def fmi3_dir(build_dir, tmp_path_factory) -> Path:
 def test_fmi3_fmus_validate_and_keep_the_fmi2_interface_with_units(fmi3_dir, fmu_paths):
     from fmpy.validation import validate_fmu
 
-    for model in ("TrackPlant", "ServoChain", "TrajectoryGenerator"):
+    for model in MODELS:
         path = fmi3_dir / f"{model}.fmu"
         assert validate_fmu(str(path)) == [], f"{model} (FMI 3.0)"
         fmi3 = read_model_description(str(path))
@@ -529,13 +529,13 @@ def test_fmi3_fmus_validate_and_keep_the_fmi2_interface_with_units(fmi3_dir, fmu
                 assert float(three[name].start) == float(variable.start), f"{model}.{name}: start"
         with zipfile.ZipFile(path) as archive:
             packed = [n for n in archive.namelist() if n.startswith("resources/robotrack_")]
-        core = f"resources/{module_name(SOURCES[model])}.py"
+        core = f"resources/{module_name(MODELS[model])}.py"
         assert core in packed, f"{model}: the FMI 2.0 slave module is packed as the core"
 
 
-def test_fmi3_loop_under_fmpy_is_the_sampled_data_loop(fmi3_dir, build_dir, tmp_path):
+def test_our_master_on_the_plain_fmi3_files_is_the_sampled_data_loop(fmi3_dir, build_dir, tmp_path):
     reference = simulate(default_system(), Experiment(stop_time=STOP, step_size=T))
-    result = run_tool("fmpy-fmi3", fmi3_dir, tmp_path, T)
+    result = run_tool("robotrack-fmi3", fmi3_dir, tmp_path, T)
     counts, mm, torque = differences(result, reference, T)
     assert (counts, mm, torque) == (0, 0.0, 0.0), f"FMI 3.0 loop: {counts} counts, {mm} mm, {torque} N.m"
 
@@ -550,9 +550,3 @@ def test_no_fmu_imports_the_project_package_at_run_time(fmi3_dir, fmu_paths):
             for name in ours:
                 code = archive.read(name).decode()
                 assert "from fmus" not in code and "import fmus" not in code, f"{path.name}: {name}"
-
-
-def test_our_master_says_it_runs_fmi2_when_given_an_fmi3_fmu(fmi3_dir):
-    system = default_system().with_component(Component("plant", fmi3_dir / "TrackPlant.fmu"))
-    with pytest.raises(ScenarioError, match="TrackPlant.fmu is an FMI 3.0 FMU; this master runs FMI 2.0"):
-        simulate(system, Experiment(stop_time=0.01))

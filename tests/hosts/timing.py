@@ -93,7 +93,7 @@ def main() -> None:
 
         build_all(folder / "fmi3")
         result = child("robotrack-fmi3", folder / "fmi3", folder, stop, T)
-        rows.append(("FMI 3.0 FMUs, robotrack master", T, result["elapsed"], *differences(result, reference, T)[:2]))
+        rows.append(("FMI 3.0, our master", T, result["elapsed"], *differences(result, reference, T)[:2]))
 
         compiler = "cc"
         host = folder / "fmi2_host"
