@@ -82,7 +82,7 @@ def test_the_default_comparison_on_fmi3_is_the_fmi2_one_bit_for_bit(twins, tmp_p
     csvs = sorted(p.name for p in (tmp_path / "fmi2").glob("*.csv"))
     assert len(csvs) == 6, csvs
     for name in csvs:
-        assert (tmp_path / "3" / name).read_bytes() == (tmp_path / "fmi2" / name).read_bytes(), name
+        assert (tmp_path / "fmi3" / name).read_bytes() == (tmp_path / "fmi2" / name).read_bytes(), name
 
     def summary(text):  # the lines about the runs, not about the FMUs' files and folders
         return [line for line in text.splitlines() if not line.startswith(("FMUs", "  " + str(tmp_path)))]
@@ -137,6 +137,15 @@ def test_a_refusal_of_an_fmi3_fmu_is_a_simulation_error_with_its_message(twins, 
     assert "parameter inertia = -1.0 is out of range: it must be > 0.0" in alone["text"]
     assert found["in a simulator"]["call"] == "fmi3ExitInitializationMode"
     assert found["runs after the failure equal a fresh run"] is True
+
+
+def test_a_refused_fmi3_run_ends_with_the_command_s_own_exit_status(twins, tmp_path):
+    """The refused instance is never freed (FMI 3.0 forbids any call after Fatal) and stays loaded
+    until the process ends: the console script still exits with its status, 1, and the message."""
+    process = child("-m", "orchestrator.cli", "run", "--fmi-version", "3", "--set", "plant.inertia=-1",
+                    "--stop-time", "0.1", "--output-file", str(tmp_path / "run.csv"))  # fmt: skip
+    assert process.returncode == 1, process.stderr
+    assert "parameter inertia = -1.0 is out of range: it must be > 0.0" in process.stderr
 
 
 def test_fmi3_fmu_state_restores_a_bit_identical_continuation(twins, tmp_path):

@@ -262,6 +262,36 @@ def test_ecos_runs_the_ssp_like_our_jacobi_master_over_the_whole_move(build_dir,
         assert moved > 17.0, f"Ecos at h = {h}: the track got to {moved:.3f} in, not to the 17.5 in target"
 
 
+def test_ecos_runs_the_ssp_of_fmi3_fmus_like_that_of_fmi2_fmus_bit_for_bit(build_dir, tmp_path):
+    """``write_ssp(..., fmi_version=3)`` packs the FMI 3.0 twins under the same SSD; Ecos (which
+    imports FMI 3.0) runs it with the same numbers as the FMI 2.0 package, every value."""
+    env = dict(os.environ, LD_LIBRARY_PATH=os.pathsep.join(
+        filter(None, [str(Path(sys.prefix) / "lib"), os.environ.get("LD_LIBRARY_PATH")])))  # fmt: skip
+    runs = {}
+    for version in (2, 3):
+        ssp = write_ssp(
+            SYSTEM, Experiment(stop_time=STOP), tmp_path / f"track{version}.ssp", fmi_version=version
+        )
+        with zipfile.ZipFile(ssp) as archive:
+            fmus = [n for n in archive.namelist() if n.endswith(".fmu")]
+            for name in fmus:
+                inner = zipfile.ZipFile(io.BytesIO(archive.read(name)))
+                assert f'fmiVersion="{version}.0"' in inner.read("modelDescription.xml").decode(), name
+        assert len(fmus) == 3, fmus
+        output = tmp_path / f"ecos{version}.json"
+        command = [sys.executable, str(RUN_TOOL), "ecos-ssp", str(ssp), str(output),
+                   "--stop-time", repr(STOP), "--step-size", repr(H)]  # fmt: skip
+        process = subprocess.run(command, capture_output=True, text=True, timeout=300, env=env)
+        assert output.exists(), f"Ecos wrote nothing ({process.returncode}): {process.stderr[-2000:]}"
+        runs[version] = json.loads(output.read_text())
+    for column in ("time", "trajectory.position", "servo.encoder_counts", "servo.torque", "plant.position"):
+        assert len(runs[3][column]) == round(STOP / H), column
+        assert runs[3][column] == runs[2][column], f"Ecos, FMI 3.0 against FMI 2.0: {column}"
+    counts, _, _ = differences(runs[3], simulate(SYSTEM, Experiment(stop_time=STOP, step_size=H,
+                                                                      algorithm="jacobi")), H)  # fmt: skip
+    assert counts == 0, f"Ecos on FMI 3.0: {counts} counts from our Jacobi master"
+
+
 def test_an_ssp_of_a_lone_fmu_validates(build_dir, tmp_path):
     system = System((Component("plant", "TrackPlant", {"omega_start": 1.0}),), ())
     document = zipfile.ZipFile(write_ssp(system, Experiment(stop_time=0.1), tmp_path / "x.ssp"))

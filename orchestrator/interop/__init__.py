@@ -23,6 +23,12 @@ def add_commands(subparsers) -> None:
     ssp = formats.add_parser("ssp", help="an SSP 1.0 package (SystemStructure.ssd, FMUs under resources/)")
     ssp.add_argument("output", metavar="OUT.ssp")
     system_arguments(ssp, jacobi_step, stop)
+    ssp.add_argument(
+        "--fmi-version",
+        choices=["2", "3"],
+        default="2",
+        help="the FMI version of the packed built-in models: 2 (default) or 3, their FMI 3.0 twins",
+    )
     ssp.set_defaults(handler=lazy(f"{__name__}.export", "command_ssp"))
 
     osp = formats.add_parser("osp", help="libcosim's OspSystemStructure.xml with the FMUs, in a folder")

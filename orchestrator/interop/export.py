@@ -93,8 +93,10 @@ class ExportError(ScenarioError):
 # --- what every export shares --------------------------------------------------------------------
 
 
-def _models(system: System, build_dir: Path | None) -> tuple[dict[str, Path], dict[str, ModelInfo]]:
-    paths = resolve_fmus(system, build_dir)
+def _models(
+    system: System, build_dir: Path | None, fmi_version: int = 2
+) -> tuple[dict[str, Path], dict[str, ModelInfo]]:
+    paths = resolve_fmus(system, build_dir, fmi_version)
     return paths, {name: model_info(path) for name, path in paths.items()}
 
 
@@ -122,13 +124,15 @@ def prepare(
     step_size: float | None = None,
     build_dir: Path | None = None,
     jacobi: bool = True,
+    fmi_version: int = 2,
 ) -> tuple[dict[str, Path], dict[str, ModelInfo], Experiment]:
     """Resolve and validate a system for export; return its FMUs, models and the experiment to export.
 
     The experiment's step is ``step_size`` if given, else :func:`exchange_step` for a Jacobi
     importer (``jacobi``), else the experiment's own; it is validated like a run of our master.
+    ``fmi_version`` is the FMI version of the built-in models (2 or 3).
     """
-    paths, models = _models(system, build_dir)
+    paths, models = _models(system, build_dir, fmi_version)
     if step_size is None:
         step_size = exchange_step(system, models, experiment) if jacobi else experiment.step_size
     exported = replace(experiment, step_size=float(step_size), output_interval=None)
@@ -291,15 +295,21 @@ def write_ssp(
     target: str | Path,
     step_size: float | None = None,
     build_dir: Path | None = None,
+    fmi_version: int = 2,
 ) -> Path:
     """Write ``system`` as an SSP 1.0 package; return its path.
+
+    ``fmi_version=3`` packs the FMI 3.0 twins of the built-in models (an .fmu file named by a
+    component goes in as it is, of either version). The SSD is the same: SSP 1.0 connectors and
+    parameters are typed Real, Integer, Boolean, String whatever the FMI version of the FMU
+    (FMI 3.0's Float64, Int32, Boolean, String), which importers map onto the FMU's variables.
 
     The FMUs go under ``resources/`` (one file per distinct FMU); the DefaultExperiment has the
     experiment's start and stop time and the step of :func:`prepare` (a tenth of the servo's
     sample time unless ``step_size`` is given), also as libcosim's fixed-step annotation.
     The package is reproducible: the same system and FMUs give the same bytes.
     """
-    paths, models, exported = prepare(system, experiment, step_size, build_dir)
+    paths, models, exported = prepare(system, experiment, step_size, build_dir, fmi_version=fmi_version)
     names = _resource_names(paths)
     sources = {name: f"resources/{names[Path(path).resolve()]}" for name, path in paths.items()}
     entries = {f"resources/{file}": path.read_bytes() for path, file in names.items()}
@@ -590,12 +600,13 @@ def _describe_step(path: Path, experiment: Experiment, note: str) -> None:
 def command_ssp(args) -> int:
     checks.output_file(args.output, "OUT.ssp")
     system, experiment = _system(args)
-    target = write_ssp(system, experiment, args.output, step_size=args.step_size)
+    version = int(args.fmi_version)
+    target = write_ssp(system, experiment, args.output, step_size=args.step_size, fmi_version=version)
     with zipfile.ZipFile(target) as archive:
         ssd = ET.fromstring(archive.read("SystemStructure.ssd"))
     step = float(ssd.find(f".//{{{OSP_ANNOTATION_NS}}}FixedStepAlgorithm").get("baseStepSize"))
     print(f"{target}: SSP 1.0, {len(system.components)} components ({', '.join(system.names())}), "
-          f"{len(system.connections)} connections")  # fmt: skip
+          f"{len(system.connections)} connections, FMI {version}.0 FMUs")  # fmt: skip
     _describe_step(
         target,
         replace(experiment, step_size=step),
