@@ -9,6 +9,10 @@ In one run, pinned to one CPU (``--cpu``; child processes inherit it), at h = 1 
      100 steps, and Jacobi every step. A step's cost excludes the fixed cost of a run: each
      round times a run of N steps and one of N0 = 10, and the cost per step is
      ``(W(N) - median W(N0)) / (N - N0)``;
+   - **robot track, FMI 3.0**: the same system and settings on the FMI 3.0 twins of the FMUs
+     (``Simulator(..., fmi_version=3)``, :mod:`orchestrator.build3`: the same slave code behind
+     PythonFMU3's binary and the facade of ``fmus/fmi3/facade.py``), timed in the same rounds,
+     interleaved with the FMI 2.0 runs, so that their ratio is measured side by side;
    - **trivial ring**: three ``TrivialSlave`` FMUs (``benchmarks/trivial_slave.py``, which copy
      their input to their output) in a ring, run the same way: the floor of three pythonfmu
      doSteps with their inputs and outputs, no physics;
@@ -33,7 +37,8 @@ Figures are medians over ``--repeat`` rounds with the range (min-max); ratios ar
 medians, and of the minima (which other load on a shared machine moves less). On the commit
 before the Simulator existed, the script measures ``simulate()`` for every case (printed as such).
 
-Run: ``python benchmarks/bench_master.py [--repeat N] [--stop-time S] [--cpu K] [--long-run S]``.
+Run: ``python benchmarks/bench_master.py [--repeat N] [--stop-time S] [--cpu K] [--long-run S]
+[--no-fmi3]``.
 """
 
 from __future__ import annotations
@@ -47,6 +52,7 @@ from pathlib import Path
 from time import perf_counter
 
 import common
+import numpy as np
 
 from orchestrator import Experiment, default_system, simulate
 from orchestrator.interop.export import write_ssp
@@ -92,9 +98,10 @@ def experiment(n_steps: int, algorithm: str = "gauss-seidel", every: int = 1) ->
 class Runner:
     """Runs one system with one setting: a reused Simulator, or simulate() when there is none."""
 
-    def __init__(self, system: System, algorithm: str, every: int, build_dir: Path):
+    def __init__(self, system: System, algorithm: str, every: int, build_dir: Path, fmi_version: int = 2):
         self.system, self.algorithm, self.every, self.build_dir = system, algorithm, every, build_dir
-        self.simulator = None if Simulator is None else Simulator(system, build_dir=build_dir)
+        options = {} if fmi_version == 2 else {"fmi_version": fmi_version}  # older commits: FMI 2.0 only
+        self.simulator = None if Simulator is None else Simulator(system, build_dir=build_dir, **options)
 
     def __call__(self, n_steps: int):
         settings = experiment(n_steps, self.algorithm, self.every)
@@ -140,7 +147,11 @@ def main() -> int:
     parser.add_argument(
         "--long-run", type=float, default=3600.0, help="the long run's simulated time [s], 0: none"
     )
+    parser.add_argument(
+        "--no-fmi3", action="store_true", help="leave out the robot track on its FMI 3.0 twins"
+    )
     args = parser.parse_args()
+    fmi3 = not args.no_fmi3 and Simulator is not None
     n = common.steps_of(parser, args, minimum=10 * SHORT_STEPS)
     h = common.STEP
     pinned = pin(args.cpu)
@@ -161,8 +172,15 @@ def main() -> int:
             f"FMUs:      built into {build_dir} with orchestrator.build; SSP {ssp.name} for Ecos and libcosim"
         )
         systems = {"robot track": default_system(), "trivial ring": trivial_ring(paths[common.TRIVIAL_MODEL])}
+        versions = {"robot track": 2, "trivial ring": 2}
+        if fmi3:
+            from orchestrator.build3 import ensure_built as ensure_built3
+
+            ensure_built3(build_dir, sorted({c.fmu for c in default_system().components}))
+            systems["robot track, FMI 3.0"], versions["robot track, FMI 3.0"] = default_system(), 3
+            print("           and their FMI 3.0 twins with orchestrator.build3 (PythonFMU3), same folder")
         cases = [(kind, label) for kind in systems for label, _, _ in SETTINGS]
-        runners = {(kind, label): Runner(systems[kind], algorithm, every, build_dir)
+        runners = {(kind, label): Runner(systems[kind], algorithm, every, build_dir, versions[kind])
                    for kind in systems for label, algorithm, every in SETTINGS}  # fmt: skip
         robot = default_system()
 
@@ -177,6 +195,8 @@ def main() -> int:
                 sample[case] = tuple(walls)
                 if case == ("robot track", SETTINGS[0][0]):
                     sample["result"] = result
+                if case == ("robot track, FMI 3.0", SETTINGS[0][0]):
+                    sample["result3"] = result
             for steps in (SHORT_STEPS, n):  # one-shot simulate(): extract, load, instantiate, free
                 start = perf_counter()
                 simulate(robot, experiment(steps), build_dir=build_dir)
@@ -247,6 +267,18 @@ def main() -> int:
                 f"{ratio(robot_step, tools['libcosim'], invert=True):>22}{ratio(robot_step, direct):>20}"
                 f"{ratio(robot_step, per_step['trivial ring', label]):>20}"
             )
+        if fmi3:
+            print()
+            print("   FMI 3.0 against FMI 2.0: the robot track's master step on the twins, same rounds")
+            print(f"   {'settings':<40}{'FMI 3.0 µs':>14}{'FMI 2.0 µs':>14}{'FMI 3.0 / FMI 2.0':>24}")
+            for label, _, _ in SETTINGS:
+                three, two = per_step["robot track, FMI 3.0", label], per_step["robot track", label]
+                print(f"   {label:<40}{three.median * 1e6:>14.2f}{two.median * 1e6:>14.2f}"
+                      f"{ratio(three, two):>24}")  # fmt: skip
+            same = all(np.array_equal(samples[-1]["result"][c], samples[-1]["result3"][c])
+                       for c in samples[-1]["result"].columns)  # fmt: skip
+            print(f"   the FMI 3.0 rows of the last round {'equal' if same else 'DIFFER FROM'} the FMI 2.0 "
+                  "rows bit for bit")  # fmt: skip
 
         print()
         print(

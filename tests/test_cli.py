@@ -2,6 +2,8 @@
 
 import doctest
 import re
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -185,12 +187,19 @@ SCENARIOS = __import__("pathlib").Path(__file__).resolve().parent.parent / "scen
 
 
 @pytest.mark.parametrize("name", sorted(p.name for p in SCENARIOS.glob("*.toml")))
-def test_shipped_scenarios_load_and_validate(build_dir, name):
+def test_shipped_scenarios_load_and_validate(build_dir, name, tmp_path):
     from orchestrator import load_scenario
     from orchestrator.catalogue import resolve_fmus
     from orchestrator.system import model_info, validate
 
-    system, experiment = load_scenario(SCENARIOS / name)
+    path = SCENARIOS / name
+    if name == "fmi3_plant.toml":  # names ../fmi3/TrackPlant.fmu, which robotrack build writes
+        from orchestrator.build3 import build_fmi3
+
+        (tmp_path / "scenarios").mkdir()
+        path = Path(shutil.copy(path, tmp_path / "scenarios"))
+        build_fmi3("TrackPlant", tmp_path / "fmi3")
+    system, experiment = load_scenario(path)
     paths = resolve_fmus(system)
     validate(system, experiment, {n: model_info(p) for n, p in paths.items()})
 
