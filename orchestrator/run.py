@@ -12,7 +12,7 @@ paper's units (mm, in) beside them, and what each residual vibration is made of
 from __future__ import annotations
 
 import sys
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from fmus.compliant_track_plant import ARM_FREQUENCY, BELT_FREQUENCY
@@ -57,15 +57,23 @@ def _progress_bar(total_steps: int, label: str):
     return bar, update
 
 
-#: the FMI version of the built-in models in this command (robotrack run --fmi-version)
-_FMI_VERSION = {"version": 2}
+@dataclass(frozen=True)
+class Fmus:
+    """Where a command's built-in models come from: the build folder and their FMI version
+    (``robotrack run --fmi-version``)."""
+
+    folder: Path
+    version: int = 2
+
+    def __str__(self) -> str:
+        return str(self.folder)
 
 
-def _run_one(system, experiment, label, build_dir, csv=None):
+def _run_one(system, experiment, label, fmus: Fmus, csv=None):
     bar, update = _progress_bar(experiment.n_steps, label)
     try:
-        return simulate(system, experiment, build_dir=build_dir, progress=update, csv=csv,
-                        fmi_version=_FMI_VERSION["version"])  # fmt: skip
+        return simulate(system, experiment, build_dir=fmus.folder, progress=update, csv=csv,
+                        fmi_version=fmus.version)  # fmt: skip
     finally:
         bar.close()
 
@@ -155,19 +163,18 @@ def _against(metrics: MoveMetrics, baseline: MoveMetrics) -> str:
     return f"residual vibration {change('residual_vibration')}, commanded motion time {change('motion_time')}"
 
 
-def _ensure_fmus(systems, build_dir: Path) -> None:
+def _ensure_fmus(systems, fmus: Fmus) -> None:
     """Build the built-in models of the systems where needed, and say what was done."""
     names = sorted({c.fmu for system in systems for c in system.components if is_builtin(c.fmu)})
     if not names:
         return
     built: list[str] = []
-    version = _FMI_VERSION["version"]
-    builder(version)(build_dir, names, on_build=lambda name, path: built.append(name))
-    kind = "" if version == 2 else " (FMI 3.0)"
+    builder(fmus.version)(fmus.folder, names, on_build=lambda name, path: built.append(name))
+    kind = "" if fmus.version == 2 else " (FMI 3.0)"
     if built:
-        print(f"FMUs{kind}: built {', '.join(built)} in {build_dir} (their sources changed, or first use)")
+        print(f"FMUs{kind}: built {', '.join(built)} in {fmus} (their sources changed, or first use)")
     else:
-        print(f"FMUs{kind}: {', '.join(names)} up to date in {build_dir}")
+        print(f"FMUs{kind}: {', '.join(names)} up to date in {fmus}")
 
 
 def command_build(args) -> int:
@@ -217,8 +224,7 @@ def _check_run(args, experiment: Experiment, output: Path, comparison: bool) -> 
 
 
 def command_run(args) -> int:
-    build_dir = default_build_dir()
-    _FMI_VERSION["version"] = int(getattr(args, "fmi_version", "2"))
+    build_dir = Fmus(default_build_dir(), int(args.fmi_version))
     comparison = args.scenario is None and not args.set
     out_dir = _output_dir(args)
     if args.scenario:
@@ -316,7 +322,7 @@ def _case_heading(label: str, gains: dict, tau: float) -> str:
     return f"{label}: KD {gains['kd']:g} s, {smoother}"
 
 
-def _stream_comparison(system, experiment, args, build_dir, out_dir) -> int:
+def _stream_comparison(system, experiment, args, build_dir: Fmus, out_dir) -> int:
     """The comparison of a run too long to keep in memory: each case's rows streamed to its CSV
     file, no metrics, no figure (they need the rows)."""
     files = OutputFiles()
@@ -346,7 +352,7 @@ def _stream_comparison(system, experiment, args, build_dir, out_dir) -> int:
     return 0
 
 
-def _run_comparison(system, experiment, args, build_dir, out_dir) -> int:
+def _run_comparison(system, experiment, args, build_dir: Fmus, out_dir) -> int:
     files = OutputFiles()  # every path is checked by _check_run
     output = Path(args.output_file) if args.output_file else out_dir / "comparison.csv"
     plot = Path(args.plot) if args.plot else output.with_suffix(".png")
@@ -501,7 +507,7 @@ def describe_cycle(metrics, parameters) -> list[str]:
     return lines
 
 
-def _run_cycle(system, experiment, label, output, plot, build_dir) -> int:
+def _run_cycle(system, experiment, label, output, plot, build_dir: Fmus) -> int:
     """``robotrack run`` on a cycle: the scenario's cycle and, unless it is unshaped already, the
     same cycle unshaped (``shaper = "none"``), for the throughput loss of the shaper."""
     from .cycle_plots import plot_cycle

@@ -3,11 +3,11 @@
     python tests/test_layout.py        # prints the import graph between the parts
 
 The parts: ``fmus`` (the FMU slaves, standard library and pythonfmu only); the core, the modules
-directly in ``orchestrator/`` (system, build, catalogue, master, exchange, fmilog, simulators,
-results, metrics, vibration, plots, cycles, cycle_plots, loop, track, moves, errors, checks,
-interrupt, commands); the command line (``cli``, ``run``), which may import everything; and the
-tools, one sub-package each (``paper``, ``studies``, ``identification``, ``interop``, ``tune``).
-A tool imports the core and its own modules; of another tool only its public modules
+directly in ``orchestrator/`` (system, build, build3, catalogue, master, instances, exchange,
+fmilog, simulators, results, metrics, vibration, plots, cycles, cycle_plots, loop, track, moves,
+errors, checks, interrupt, commands); the command line (``cli``, ``run``), which may import
+everything; and the tools, one sub-package each (``paper``, ``studies``, ``identification``,
+``interop``, ``tune``). A tool imports the core and its own modules; of another tool only its public modules
 (:data:`PUBLIC`). The core imports no tool. Nothing in ``fmus`` imports ``orchestrator``.
 """
 
