@@ -43,8 +43,8 @@ from fmpy.ssp.ssd import read_ssd
 from fmpy.util import read_csv, read_ref_opt_file
 from pyssp_standard.standard import ModelicaStandard
 
-from fmus import SOURCES
-from orchestrator import Component, Experiment, ScenarioError, System, default_system, simulate
+from fmus import MODELS
+from orchestrator import Component, Experiment, System, default_system, simulate
 from orchestrator.build import build_fmu, module_name
 from orchestrator.cli import main
 from orchestrator.interop.export import PARAMETER_SET, write_container, write_osp, write_ssp
@@ -260,6 +260,36 @@ def test_ecos_runs_the_ssp_like_our_jacobi_master_over_the_whole_move(build_dir,
         assert counts.max() <= 1, f"Ecos at h = {h}: {counts.max()} counts from our Jacobi master"
         moved = np.max(run["plant.position"]) / 0.0254
         assert moved > 17.0, f"Ecos at h = {h}: the track got to {moved:.3f} in, not to the 17.5 in target"
+
+
+def test_ecos_runs_the_ssp_of_fmi3_fmus_like_that_of_fmi2_fmus_bit_for_bit(build_dir, tmp_path):
+    """``write_ssp(..., fmi_version=3)`` packs the FMI 3.0 twins under the same SSD; Ecos (which
+    imports FMI 3.0) runs it with the same numbers as the FMI 2.0 package, every value."""
+    env = dict(os.environ, LD_LIBRARY_PATH=os.pathsep.join(
+        filter(None, [str(Path(sys.prefix) / "lib"), os.environ.get("LD_LIBRARY_PATH")])))  # fmt: skip
+    runs = {}
+    for version in (2, 3):
+        ssp = write_ssp(
+            SYSTEM, Experiment(stop_time=STOP), tmp_path / f"track{version}.ssp", fmi_version=version
+        )
+        with zipfile.ZipFile(ssp) as archive:
+            fmus = [n for n in archive.namelist() if n.endswith(".fmu")]
+            for name in fmus:
+                inner = zipfile.ZipFile(io.BytesIO(archive.read(name)))
+                assert f'fmiVersion="{version}.0"' in inner.read("modelDescription.xml").decode(), name
+        assert len(fmus) == 3, fmus
+        output = tmp_path / f"ecos{version}.json"
+        command = [sys.executable, str(RUN_TOOL), "ecos-ssp", str(ssp), str(output),
+                   "--stop-time", repr(STOP), "--step-size", repr(H)]  # fmt: skip
+        process = subprocess.run(command, capture_output=True, text=True, timeout=300, env=env)
+        assert output.exists(), f"Ecos wrote nothing ({process.returncode}): {process.stderr[-2000:]}"
+        runs[version] = json.loads(output.read_text())
+    for column in ("time", "trajectory.position", "servo.encoder_counts", "servo.torque", "plant.position"):
+        assert len(runs[3][column]) == round(STOP / H), column
+        assert runs[3][column] == runs[2][column], f"Ecos, FMI 3.0 against FMI 2.0: {column}"
+    counts, _, _ = differences(runs[3], simulate(SYSTEM, Experiment(stop_time=STOP, step_size=H,
+                                                                      algorithm="jacobi")), H)  # fmt: skip
+    assert counts == 0, f"Ecos on FMI 3.0: {counts} counts from our Jacobi master"
 
 
 def test_an_ssp_of_a_lone_fmu_validates(build_dir, tmp_path):
@@ -513,7 +543,7 @@ def fmi3_dir(build_dir, tmp_path_factory) -> Path:
 def test_fmi3_fmus_validate_and_keep_the_fmi2_interface_with_units(fmi3_dir, fmu_paths):
     from fmpy.validation import validate_fmu
 
-    for model in ("TrackPlant", "ServoChain", "TrajectoryGenerator"):
+    for model in MODELS:
         path = fmi3_dir / f"{model}.fmu"
         assert validate_fmu(str(path)) == [], f"{model} (FMI 3.0)"
         fmi3 = read_model_description(str(path))
@@ -529,13 +559,13 @@ def test_fmi3_fmus_validate_and_keep_the_fmi2_interface_with_units(fmi3_dir, fmu
                 assert float(three[name].start) == float(variable.start), f"{model}.{name}: start"
         with zipfile.ZipFile(path) as archive:
             packed = [n for n in archive.namelist() if n.startswith("resources/robotrack_")]
-        core = f"resources/{module_name(SOURCES[model])}.py"
+        core = f"resources/{module_name(MODELS[model])}.py"
         assert core in packed, f"{model}: the FMI 2.0 slave module is packed as the core"
 
 
-def test_fmi3_loop_under_fmpy_is_the_sampled_data_loop(fmi3_dir, build_dir, tmp_path):
+def test_our_master_on_the_plain_fmi3_files_is_the_sampled_data_loop(fmi3_dir, build_dir, tmp_path):
     reference = simulate(default_system(), Experiment(stop_time=STOP, step_size=T))
-    result = run_tool("fmpy-fmi3", fmi3_dir, tmp_path, T)
+    result = run_tool("robotrack-fmi3", fmi3_dir, tmp_path, T)
     counts, mm, torque = differences(result, reference, T)
     assert (counts, mm, torque) == (0, 0.0, 0.0), f"FMI 3.0 loop: {counts} counts, {mm} mm, {torque} N.m"
 
@@ -550,9 +580,3 @@ def test_no_fmu_imports_the_project_package_at_run_time(fmi3_dir, fmu_paths):
             for name in ours:
                 code = archive.read(name).decode()
                 assert "from fmus" not in code and "import fmus" not in code, f"{path.name}: {name}"
-
-
-def test_our_master_says_it_runs_fmi2_when_given_an_fmi3_fmu(fmi3_dir):
-    system = default_system().with_component(Component("plant", fmi3_dir / "TrackPlant.fmu"))
-    with pytest.raises(ScenarioError, match="TrackPlant.fmu is an FMI 3.0 FMU; this master runs FMI 2.0"):
-        simulate(system, Experiment(stop_time=0.01))

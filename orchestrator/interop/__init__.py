@@ -2,8 +2,9 @@
 
 - :mod:`.export`: SSP 1.0 packages, libcosim's OSP files, the closed loop as one FMU (FMU
   container), the FMI Cross-Check layout (``robotrack export ...``);
-- :mod:`.fmi3`: the components as FMI 3.0 FMUs (``robotrack build --fmi-version 3``) and a loop
-  that runs them on fmpy.
+- :mod:`.fmi3`: the models as plain FMI 3.0 FMU files (``robotrack build --fmi-version 3 --out``),
+  built by the core (:mod:`orchestrator.build3`); SSP packages of FMI 3.0 FMUs
+  (``robotrack export ssp --fmi-version 3``).
 
 docs/third-party.md says, tool by tool, how to import the FMUs and what was measured.
 """
@@ -22,6 +23,12 @@ def add_commands(subparsers) -> None:
     ssp = formats.add_parser("ssp", help="an SSP 1.0 package (SystemStructure.ssd, FMUs under resources/)")
     ssp.add_argument("output", metavar="OUT.ssp")
     system_arguments(ssp, jacobi_step, stop)
+    ssp.add_argument(
+        "--fmi-version",
+        choices=["2", "3"],
+        default="2",
+        help="the FMI version of the packed built-in models: 2 (default) or 3, their FMI 3.0 twins",
+    )
     ssp.set_defaults(handler=lazy(f"{__name__}.export", "command_ssp"))
 
     osp = formats.add_parser("osp", help="libcosim's OspSystemStructure.xml with the FMUs, in a folder")
