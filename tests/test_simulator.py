@@ -248,8 +248,10 @@ def _resident() -> int:
 def test_runs_of_a_simulator_leave_nothing_behind(build_dir):
     # one-shot simulate() leaves ~80 kB per run here (pythonfmu executes the slave module for
     # every instance, and fmpy loads a library copy per extraction): 300 runs would add ~24 MB
+    # the process's memory settles over the first few hundred runs (~1.5 MB once, the allocator's
+    # and the FMUs' caches: measured flat from 300 to 1000 runs), so warm up that long first
     with Simulator(default_system(**SHORT), Experiment(stop_time=0.01)) as simulator:
-        for i in range(30):
+        for i in range(300):
             simulator.run({"servo.kd": 0.5 + i % 5 * 0.1})
         gc.collect()
         before = _resident()
