@@ -25,7 +25,9 @@ Scenario files (TOML)::
 
 Without ``extends = "none"`` a scenario starts from the default system: its components are
 overridden or added by name (parameters merge), its connections kept unless given. A ``[cycle]``
-table runs a cycle of moves on the trajectory generator (:mod:`orchestrator.cycles`).
+table runs a cycle of moves on the trajectory generator (:mod:`orchestrator.cycles`); an
+``[identification]`` table (``robotrack identify --scenario-out``) records where the plant's
+values come from and their standard errors, and sets nothing (:mod:`orchestrator.identified`).
 """
 
 from __future__ import annotations
@@ -248,12 +250,16 @@ def load_scenario(path: str | Path) -> tuple[System, Experiment]:
     """Read a TOML scenario file; relative FMU paths are taken from the file's folder."""
     path = Path(path)
     data = read_toml(path, "scenario file")
-    unknown = set(data) - {"extends", "experiment", "components", "connections", "cycle"}
+    unknown = set(data) - {"extends", "experiment", "components", "connections", "cycle", "identification"}
     if unknown:
         raise ScenarioError(
             f"{path}: unknown top-level key(s) {sorted(unknown)}; "
-            "allowed: extends, experiment, components, connections, cycle"
+            "allowed: extends, experiment, components, connections, cycle, identification"
         )
+    if "identification" in data:  # where the plant's values come from (orchestrator.identified)
+        from .identified import identification_from_table
+
+        identification_from_table(data["identification"], path)
     extends = data.get("extends", "default")
     if extends not in ("default", "none"):
         raise ScenarioError(f"{path}: extends = {extends!r}; allowed: 'default', 'none'")

@@ -96,14 +96,22 @@ def add_commands(subparsers) -> None:
         action="append",
         default=[],
         metavar="NAME=VALUE",
-        help="the servo chain that made the torque, ServoChain's parameters in SI (default: the paper's "
-        "galil kp=320, kd=0.96, ki=1.5, sample_time=0.001, 16-bit DAC 0.0003 V, 10/7 A/V, 16.8/16 "
-        "lb.in/A); a Galil KD register value KD_reg is kd=KD_reg*sample_time; repeatable",
+        help="the servo chain that made the torque, ServoChain's parameters in SI (default: the log's "
+        "header, '# servo.kp = 320' lines, else the paper's galil kp=320, kd=0.96, ki=1.5, "
+        "sample_time=0.001, 16-bit DAC 0.0003 V, 10/7 A/V, 16.8/16 lb.in/A); a Galil KD register value "
+        "KD_reg is kd=KD_reg*sample_time; repeatable",
     )
     parser.add_argument(
         "--command-column",
         default="command",
         help="name of the commanded motor angle column, same unit as the angle (default: command)",
+    )
+    parser.add_argument(
+        "--scenario-out",
+        metavar="TRACK.toml",
+        help="write the identified track as a scenario that run, sweep, optimize, tune and reproduce "
+        "take: the plant (a1, a2, the friction model), the servo (--servo, else the log's header, else "
+        "the paper's), the standard errors and where they come from (docs/your-track.md)",
     )
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     parser.add_argument("--no-jackknife", action="store_true", help="skip the leave-one-move-out refits")

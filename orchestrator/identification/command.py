@@ -24,10 +24,12 @@ from .logs import (
     Log,
     find_moves,
     interval_speed,
+    log_settings,
     read_log,
 )
 from .model import cruise_measurements, direct_damping, simulate_log, speed_error_index
 from .reconstruct import SERVO_PARAMETERS, parse_servo
+from .scenario import write_scenario
 
 # --- the command line -------------------------------------------------------------------------
 
@@ -244,9 +246,41 @@ def _print_report(data: dict) -> None:
     )
 
 
+def servo_items(paths: Sequence[str], given: Sequence[str]) -> tuple[list[str], str]:
+    """The ``--servo`` items: the logs' headers (``# servo.NAME = VALUE``), then ``given`` over
+    them; and where the servo comes from, for the scenario's comment."""
+    header: dict[str, tuple[str, str]] = {}
+    for path in paths:
+        for key, value in log_settings(path).items():
+            name = key.removeprefix("servo.")
+            if not key.startswith("servo.") or name == "encoder_resolution":  # that one: --counts-per-rad
+                continue
+            if name in header and header[name][0] != value:
+                raise LogError(
+                    f"logs {header[name][1]} and {path} disagree on the servo's {name} ({header[name][0]} "
+                    f"and {value} in their headers): identify logs of one servo together, or give --servo "
+                    f"{name}=VALUE"
+                )
+            header[name] = (value, path)
+    named = {item.partition("=")[0].strip() for item in given}
+    items = [f"{name}={value}" for name, (value, _) in header.items() if name not in named]
+    sources = []
+    if header:
+        gains = [
+            f"{n} {header[n][0]}" for n in ("gain_convention", "kp", "kd", "ki", "sample_time") if n in header
+        ]
+        sources.append(f"the log's header ({', '.join(gains) or 'no gains'}; {len(header)} parameters)")
+    if given:
+        sources.append(f"--servo {' '.join(given)}")
+    return items + list(given), " over ".join(reversed(sources)) or "the paper's (no --servo, no header)"
+
+
 def command_identify(args) -> int:
     checks.output_file(args.plot, "--plot")
     checks.output_file(args.output_file, "--output-file")
+    checks.output_file(args.scenario_out, "--scenario-out")
+    if args.scenario_out and Path(args.scenario_out).suffix.lower() != ".toml":
+        raise LogError(f"--scenario-out {args.scenario_out!r}: a scenario is a TOML file; name it NAME.toml")
     initial = parse_assignments(args.initial, "--initial", args.torque_unit) if args.initial else {}
     fixed = {}
     for text in args.fix:
@@ -262,7 +296,8 @@ def command_identify(args) -> int:
         "angle_unit": args.angle_unit,
         "counts_per_rad": args.counts_per_rad,
     }
-    servo = parse_servo(args.servo, encoder_resolution=args.counts_per_rad)
+    items, servo_source = servo_items(args.logs, args.servo)
+    servo = parse_servo(items, encoder_resolution=args.counts_per_rad)
     logs = [read_log(path, command_column=args.command_column, **options) for path in args.logs]
     validations = [read_log(path, command_column=args.command_column, **options) for path in args.validate]
     method = {"method": args.method, "servo": servo, "logged_torque": args.logged_torque}
@@ -276,6 +311,8 @@ def command_identify(args) -> int:
         data["plot"] = str(plot_fit(fit, roles, args.plot))
     if args.output_file:
         data["output_file"] = str(write_model_output(args.output_file, fit.inputs[0], fit))
+    if args.scenario_out:
+        data["scenario"] = str(write_scenario(args.scenario_out, fit, logs, args.friction, servo_source))
     if args.json:
         print(json.dumps(data, indent=2))
         return 0
@@ -284,6 +321,11 @@ def command_identify(args) -> int:
         print(f"plot: {data['plot']}")
     if args.output_file:
         print(f"model output: {data['output_file']}")
+    if args.scenario_out:
+        print(
+            f"scenario: {data['scenario']} (the identified plant, the servo from {servo_source}, the "
+            f"standard errors and where they come from); run it with: robotrack run {data['scenario']}"
+        )
     return 0
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
@@ -137,8 +137,10 @@ def read_log(
         raise LogError(f"log {path} does not exist") from None
     except (OSError, UnicodeDecodeError) as error:
         raise LogError(f"log {path} cannot be read as text: {error}") from None
+    lines = text.splitlines()
+    skipped = len(settings_lines(lines))  # the header's "# name = value" lines, before the columns
     try:
-        rows = [row for row in csv.reader(text.splitlines()) if row]
+        rows = [row for row in csv.reader(lines[skipped:]) if row]
     except csv.Error as error:  # a NUL character, say
         raise LogError(f"log {path} is not a CSV file: {error}") from None
     if not rows:
@@ -157,11 +159,11 @@ def read_log(
         wanted["command"] = command_column
         index["command"] = header.index(command_column)
     data = {role: np.empty(len(rows) - 1) for role in wanted}
-    for line, row in enumerate(rows[1:], start=2):
+    for line, row in enumerate(rows[1:], start=2 + skipped):
         for role, column in index.items():
             cell = row[column].strip() if column < len(row) else ""
             try:
-                data[role][line - 2] = float(cell)
+                data[role][line - 2 - skipped] = float(cell)
             except ValueError:
                 raise LogError(
                     f"log {path}, line {line}, column {wanted[role]!r}: {cell!r} is not a number"
@@ -170,16 +172,50 @@ def read_log(
     angle_scale = 1.0 / counts_per_rad if angle_unit == "count" else 1.0
     command = data["command"] * angle_scale if "command" in data else None
     log = Log(str(path), data["time"], data["torque"] * torque_scale, data["theta"] * angle_scale, command)
-    return check_log(log, columns=wanted)
+    return check_log(log, columns=wanted, header_line=1 + skipped)
 
 
-def check_log(log: Log, columns: Mapping[str, str] | None = None) -> Log:
+def settings_lines(lines: Sequence[str]) -> list[str]:
+    """The comment lines (``#``) at the top of a log, before its header of column names."""
+    found = []
+    for line in lines:
+        if not line.lstrip().startswith("#"):
+            break
+        found.append(line)
+    return found
+
+
+def log_settings(path: str | Path) -> dict[str, str]:
+    """The ``# name = value`` lines at the top of a log (``robotrack record`` writes the servo's
+    parameters there as ``# servo.kp = 320.0``): name -> value text; other comments are ignored."""
+    try:
+        with open(path, encoding="utf-8-sig") as file:
+            lines = []
+            for line in file:
+                if not line.lstrip().startswith("#"):
+                    break
+                lines.append(line)
+    except FileNotFoundError:
+        raise LogError(f"log {path} does not exist") from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise LogError(f"log {path} cannot be read as text: {error}") from None
+    settings = {}
+    for line in lines:
+        name, equals, value = line.lstrip()[1:].partition("=")
+        if equals and name.strip() and " " not in name.strip():
+            settings[name.strip()] = value.strip()
+    return settings
+
+
+def check_log(log: Log, columns: Mapping[str, str] | None = None, header_line: int = 1) -> Log:
     """Refuse a log that cannot identify the model; return it unchanged otherwise.
 
     Refused, each with its reason: a value that is not finite (NaN, inf), too few samples, a time
     that does not increase, a gap (an interval over 1.5 times the median one), no motion. Line
-    numbers count the header as line 1, as a text editor shows the file.
+    numbers are as a text editor shows the file: the header of column names is ``header_line``
+    (1, or after the comment lines of settings).
     """
+    line = header_line - 1  # + k + 2: the line of sample k
     columns = columns or {"time": "time", "torque": "torque", "theta": "theta", "command": "command"}
     for role in ("time", "torque", "theta", "command"):
         values = getattr(log, role)
@@ -189,9 +225,9 @@ def check_log(log: Log, columns: Mapping[str, str] | None = None) -> Log:
         if bad.size:
             k = int(bad[0])
             raise LogError(
-                f"log {log.name}, line {k + 2}, column {columns[role]!r}: {float(values[k])!r} is not a "
-                f"finite number ({bad.size} such value(s)); every sample must have a finite time, torque "
-                "and angle (and commanded angle, if logged)"
+                f"log {log.name}, line {line + k + 2}, column {columns[role]!r}: {float(values[k])!r} is "
+                f"not a finite number ({bad.size} such value(s)); every sample must have a finite time, "
+                "torque and angle (and commanded angle, if logged)"
             )
     n = len(log.time)
     if n < MIN_SAMPLES:
@@ -204,17 +240,18 @@ def check_log(log: Log, columns: Mapping[str, str] | None = None) -> Log:
     if backwards.size:
         k = int(backwards[0])
         raise LogError(
-            f"log {log.name}, line {k + 3}: time {float(log.time[k + 1])!r} s does not increase after "
-            f"{float(log.time[k])!r} s (line {k + 2}); the samples must be in time order, without repeats"
+            f"log {log.name}, line {line + k + 3}: time {float(log.time[k + 1])!r} s does not increase "
+            f"after {float(log.time[k])!r} s (line {line + k + 2}); the samples must be in time order, "
+            "without repeats"
         )
     median = float(np.median(steps))
     gaps = np.flatnonzero(steps > GAP_FACTOR * median)
     if gaps.size:
         k = int(gaps[0])
         raise LogError(
-            f"log {log.name}, lines {k + 2}-{k + 3}: a gap of {steps[k]:.6g} s between samples at "
-            f"t = {float(log.time[k])!r} and {float(log.time[k + 1])!r} s, where the log's interval is "
-            f"{median:.6g} s "
+            f"log {log.name}, lines {line + k + 2}-{line + k + 3}: a gap of {steps[k]:.6g} s between "
+            f"samples at t = {float(log.time[k])!r} and {float(log.time[k + 1])!r} s, where the log's "
+            f"interval is {median:.6g} s "
             f"(allowed: up to {GAP_FACTOR:g} times that; {gaps.size} gap(s)); the model would hold the "
             "torque over the gap: split the log there"
         )

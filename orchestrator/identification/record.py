@@ -78,9 +78,10 @@ from fmus.trajectory_generator import scurve_durations
 from .. import checks
 from ..master import simulate
 from ..moves import Move
-from ..results import write_csv
+from ..results import csv_text, write_text
 from ..system import Experiment, ScenarioError, Value, default_system, parse_assignments
 from ..track import FIGURE_4_FRICTION, INCH, LB_IN, PAPER
+from .reconstruct import SERVO_PARAMETERS
 
 CONTROLLER_SAMPLE_TIME = SAMPLE_TIME  # s, the servo's T (SPEC section 2)
 #: the log's column names, as :mod:`orchestrator.identification` reads them by default
@@ -386,9 +387,22 @@ def relog(recording: Recording, logger: Logger) -> Recording:
     )
 
 
-def write_log(path: str | Path, recording: Recording) -> Path:
-    """Write the log (``time``, ``torque``, ``theta``) as CSV, atomically."""
-    return write_csv(path, recording.rows())
+def write_log(path: str | Path, recording: Recording, rows: np.ndarray | None = None) -> Path:
+    """Write the log (``time``, ``torque``, ``theta``, ``command``; ``rows`` if given, e.g. in
+    lb.in) as CSV, atomically, after a header of the servo's parameters (:func:`settings_header`)."""
+    rows = recording.rows() if rows is None else rows
+    return write_text(path, settings_header(recording.servo) + csv_text(rows))
+
+
+def settings_header(servo: Mapping[str, Value]) -> str:
+    """The log's first lines: the servo chain that made the torque, ``# servo.NAME = VALUE`` (SI),
+    as a controller's data record can state its gains; ``robotrack identify`` reads them
+    (:func:`orchestrator.identification.logs.log_settings`)."""
+    lines = ["# robotrack record: the servo chain that made this log's torque (ServoChain's parameters, SI)"]
+    for name in SERVO_PARAMETERS:
+        if name in servo:
+            lines.append(f"# servo.{name} = {servo[name]}")
+    return "\n".join(lines) + "\n"
 
 
 # --- the command line -------------------------------------------------------------------------
@@ -434,7 +448,7 @@ def command_record(args) -> int:
     rows = recording.rows()
     if args.torque_unit == "lb.in":
         rows["torque"] /= LB_IN
-    write_csv(output, rows)
+    write_log(output, recording, rows)
     p = recording.plant
     distances = [abs(m.distance) / INCH for m in moves]
     speeds = [m.max_velocity / INCH for m in moves]
