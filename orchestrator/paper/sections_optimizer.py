@@ -67,8 +67,8 @@ def _search_text(config: Configuration, study: shaping.Study) -> str:
     plants_text = (
         "on the nominal plant only"
         if n == 1
-        else f"each on the nominal plant and the {n - 1} corners of a1, a2 and friction "
-        f"+-{100 * study.uncertainty:g} %"
+        else f"each on the nominal plant and the {n - 1} corners of "
+        f"{shaping.as_uncertainty(study.uncertainty).describe()}"
     )
     return (
         f"{search} search: the grid around the closed loop's mode and "
@@ -149,8 +149,8 @@ def optimizer_table(data: Reproduction) -> Table:
             + (
                 ""
                 if n == 1
-                else f": the largest over the nominal plant and the corners of a1, a2 and friction "
-                f"+-{100 * study.uncertainty:g} %"
+                else ": the largest over the nominal plant and the corners of "
+                f"{shaping.as_uncertainty(study.uncertainty).describe()}"
             ),
         ),
         vibration_row(

@@ -101,10 +101,11 @@ def add_commands(subparsers) -> None:
     optimize.add_argument(
         "--uncertainty",
         type=float,
-        default=DEFAULT_UNCERTAINTY,
+        default=None,
         metavar="FRACTION",
-        help="relative uncertainty of a1, a2 and the friction torques (default "
-        f"{DEFAULT_UNCERTAINTY:g}: +-20 %%); the nominal plant and the 8 corners",
+        help="relative uncertainty of a1, a2 and the friction torques; the nominal plant and the 8 corners "
+        "(default: for a --scenario from robotrack identify --scenario-out, 2 standard errors of each "
+        f"identified parameter; else {DEFAULT_UNCERTAINTY:g}, +-20 %%)",
     )
     optimize.add_argument(
         "--tolerance-counts",

@@ -205,7 +205,7 @@ class CycleStudy:
 
     mode: shaping.ClosedLoopMode
     variants: list
-    uncertainty: float
+    uncertainty: float | shaping.Uncertainty
     bound: float | None
     summaries: list[CycleSummary]
     label: str  # the cycle, in words
@@ -229,7 +229,7 @@ class CycleStudy:
         lines = [
             f"cycle: {self.label}; closed loop (python-control): dominant mode wn = "
             f"{self.mode.frequency:.2f} rad/s, zeta = {self.mode.damping:.4f} sampled",
-            f"plant uncertainty: a1, a2 and friction +-{100 * self.uncertainty:g} %: "
+            f"plant uncertainty: {shaping.as_uncertainty(self.uncertainty).describe()}: "
             + ("the nominal plant only" if n == 1 else f"the nominal plant and the {n - 1} corners"),
             f"objective: the least worst-case cycle time over the plants (the throughput the track can count "
             f"on){bound}",
@@ -343,7 +343,7 @@ def optimize_cycle(
     table: str | Path,
     scenario: Path,
     bound: float | None = None,
-    uncertainty: float | None = None,
+    uncertainty: float | shaping.Uncertainty | None = None,
     quick: bool = False,
     refinements: int | None = None,
     workers: int | None = None,
@@ -364,11 +364,10 @@ def optimize_cycle(
     """
     from ..cycles import cycle_of
     from .design import SweepSpec, base_case, make_points
-    from .optimize import OPTIMIZE_FACTORS, _readable_table
+    from .optimize import OPTIMIZE_FACTORS, _readable_table, plant_uncertainty
     from .runner import dask_client, default_workers, run_points
     from .table import factor_units, table_columns
 
-    uncertainty = shaping.DEFAULT_UNCERTAINTY if uncertainty is None else uncertainty
     refinements = (1 if quick else 2) if refinements is None else refinements
     started = time.perf_counter()
     spec = SweepSpec(
@@ -381,6 +380,7 @@ def optimize_cycle(
     system, _ = base_case(spec)
     if not runs_a_cycle(system):
         raise SweepError(f"{scenario}: the scenario runs no cycle of moves (a [cycle] table)")
+    uncertainty = plant_uncertainty(uncertainty, scenario, system)
     mode = shaping.closed_loop_mode(system)
     variants = shaping.plant_variants(uncertainty)
     columns = table_columns([f.name for f in OPTIMIZE_FACTORS], (), cycle=True)

@@ -19,6 +19,7 @@ from pathlib import Path
 
 from .. import checks
 from ..errors import SweepError, UsageError
+from ..identified import COVERAGE, read_identification
 from ..results import MM
 from ..system import load_scenario
 from . import DEFAULT_POINT_TIMEOUT, shaping
@@ -98,7 +99,6 @@ def optimize(
         if objective == "time":
             raise ValueError("objective 'time' needs a bound on the residual vibration [m]")
         bound = shaping.DEFAULT_MAX_INCREASE / 100.0
-    uncertainty = shaping.DEFAULT_UNCERTAINTY if uncertainty is None else uncertainty
     tolerances = tuple(shaping.DEFAULT_EXTRA_TOLERANCES if tolerances is None else tolerances)
     refinements = (1 if quick else 2) if refinements is None else refinements
     started = time.perf_counter()
@@ -110,6 +110,7 @@ def optimize(
         extra_tolerances=tolerances,
     )
     system, _ = base_case(spec)
+    uncertainty = plant_uncertainty(uncertainty, scenario, system)
     if runs_a_cycle(system):  # optimised on the cycle's throughput (orchestrator.studies.cycles)
         if objective != "vibration" or bound != shaping.DEFAULT_MAX_INCREASE / 100.0:
             raise SweepError(
@@ -242,6 +243,35 @@ def optimize(
     )
 
 
+def plant_uncertainty(
+    uncertainty: float | shaping.Uncertainty | None, scenario: Path | None, system
+) -> shaping.Uncertainty:
+    """The box of plant variants: ``uncertainty`` if given; else, for a scenario with an
+    ``[identification]`` table (``robotrack identify --scenario-out``), :data:`COVERAGE` standard
+    errors of its a1, a2 and friction relative to the base ``system``'s plant; else the default
+    +-20 %."""
+    if uncertainty is not None:
+        return shaping.as_uncertainty(uncertainty)
+    identification = None if scenario is None else read_identification(scenario)
+    if identification is None:
+        return shaping.Uncertainty.uniform(shaping.DEFAULT_UNCERTAINTY)
+    plant = system.component("plant").parameters
+    widths = identification.relative_uncertainty(plant, COVERAGE)
+    if any(w >= 1.0 for w in widths.values()):
+        wide = ", ".join(f"{name} +-{100 * w:.3g} %" for name, w in widths.items() if w >= 1.0)
+        raise SweepError(
+            f"{Path(scenario).name}: {COVERAGE:g} standard errors of the identification reach zero or below "
+            f"({wide}): the plant is not identified well enough to optimise over; log more (or longer, "
+            "faster) moves, or give --uncertainty FRACTION"
+        )
+    return shaping.Uncertainty(
+        widths["inertia"],
+        widths["damping"],
+        widths["coulomb_friction"],
+        f"{COVERAGE:g} standard errors of the identification in {Path(scenario).name}",
+    )
+
+
 def _readable_table(table: str | Path, columns: Sequence[str]) -> list[dict]:
     """The rows of ``table`` if it exists with these columns, else none (run_points refuses a
     table with other columns)."""
@@ -284,7 +314,7 @@ def command_optimize(args) -> int:
     )
     if not all(n > 0 and math.isfinite(n) for n in args.tolerance_counts):
         raise UsageError(f"--tolerance-counts {args.tolerance_counts} must be positive")
-    if not 0 <= args.uncertainty < 1:
+    if args.uncertainty is not None and not 0 <= args.uncertainty < 1:
         raise UsageError(f"--uncertainty {args.uncertainty!r} must be in [0, 1)")
     out = Path(args.out)
     for suffix in (".csv", ".png"):

@@ -188,13 +188,46 @@ class PlantVariant:
         return ", ".join(f"{name} {100 * (value - 1):+.0f} %" for name, value in parts)
 
 
-def plant_variants(uncertainty: float = DEFAULT_UNCERTAINTY) -> list[PlantVariant]:
-    """The nominal plant and, for ``uncertainty > 0``, the 8 corners of the box
-    ``(1 +- uncertainty)`` on a1, a2 and friction."""
+@dataclass(frozen=True)
+class Uncertainty:
+    """The relative half-widths of the box of plant variants on a1, a2 and the friction, and where
+    they come from (``source``: "" for a fixed fraction, else e.g. "2 standard errors of the
+    identification in mytrack.toml")."""
+
+    inertia: float
+    damping: float
+    friction: float
+    source: str = ""
+
+    @classmethod
+    def uniform(cls, fraction: float) -> Uncertainty:
+        return cls(fraction, fraction, fraction)
+
+    @property
+    def widths(self) -> tuple[float, float, float]:
+        return (self.inertia, self.damping, self.friction)
+
+    def describe(self) -> str:
+        """``"a1, a2 and friction +-20 %"``, or each parameter's own with the source."""
+        if not self.source and self.inertia == self.damping == self.friction:
+            return f"a1, a2 and friction +-{100 * self.inertia:g} %"
+        names = ("a1", "a2", "friction")
+        parts = ", ".join(f"{n} +-{100 * w:.2g} %" for n, w in zip(names, self.widths, strict=True))
+        return f"{parts}{f' ({self.source})' if self.source else ''}"
+
+
+def as_uncertainty(uncertainty: float | Uncertainty) -> Uncertainty:
+    """An :class:`Uncertainty` from a fraction (the same on a1, a2 and friction) or itself."""
+    return uncertainty if isinstance(uncertainty, Uncertainty) else Uncertainty.uniform(float(uncertainty))
+
+
+def plant_variants(uncertainty: float | Uncertainty = DEFAULT_UNCERTAINTY) -> list[PlantVariant]:
+    """The nominal plant and the corners of the box ``(1 +- width)`` on a1, a2 and friction: 8 for
+    three widths > 0, fewer when a width is 0 (that parameter is not varied), none for no width."""
     variants = [PlantVariant()]
-    if uncertainty > 0:
-        levels = (1.0 - uncertainty, 1.0 + uncertainty)
-        variants += [PlantVariant(*corner) for corner in itertools.product(levels, repeat=3)]
+    levels = [(1.0 - w, 1.0 + w) if w > 0 else (1.0,) for w in as_uncertainty(uncertainty).widths]
+    if any(len(level) > 1 for level in levels):
+        variants += [PlantVariant(*corner) for corner in itertools.product(*levels)]
     return variants
 
 
@@ -377,7 +410,7 @@ class Study:
     mode: ClosedLoopMode
     continuous: ClosedLoopMode
     variants: list[PlantVariant]
-    uncertainty: float
+    uncertainty: float | Uncertainty
     objective: str
     bound: float
     tolerances: dict[str, str]
@@ -429,7 +462,7 @@ class Study:
             f"closed loop (python-control, linear part): dominant mode wn = {mode.frequency:.2f} rad/s, "
             f"zeta = {mode.damping:.4f} sampled (ZOH); continuous {continuous.frequency:.2f} rad/s, "
             f"zeta = {continuous.damping:.4f}",
-            f"plant uncertainty: a1, a2 and friction +-{100 * self.uncertainty:g} %: {variants}",
+            f"plant uncertainty: {as_uncertainty(self.uncertainty).describe()}: {variants}",
             f"objective: {self._bound_text()}; "
             + (
                 "ranked by the encoder's vibration (SPEC section 5; quantised, 1 count = 0.0147 mm), ties "
@@ -598,8 +631,8 @@ class Study:
             axis.grid(True, alpha=0.3)
             axis.legend(fontsize=8)
         figure.suptitle(
-            "Command shaping on the robot track: the trade-off, robust over a1, a2 and friction "
-            f"+-{100 * self.uncertainty:g} %"
+            "Command shaping on the robot track: the trade-off, robust over "
+            f"{as_uncertainty(self.uncertainty).describe()}"
         )
         saved = save_figure(figure, path)
         return saved
