@@ -267,7 +267,10 @@ def test_record_command_writes_a_log_that_identify_reads(build_dir, tmp_path, ca
         == 0
     )
     assert "torque [lb.in]" in capsys.readouterr().out
-    assert si.read_text().splitlines()[0] == '"time","torque","theta","command"'
+    lines = si.read_text().splitlines()
+    columns = next(line for line in lines if not line.startswith("#"))  # after the servo's header lines
+    assert columns == '"time","torque","theta","command"', lines[:14]
+    assert "# servo.kd = 0.96" in lines and "# servo.gain_convention = galil" in lines, lines[:14]
     a, b = read_log(si), read_log(paper, torque_unit="lb.in")
     np.testing.assert_allclose(b.torque, a.torque, rtol=1e-14)
     np.testing.assert_array_equal(a.theta, b.theta)

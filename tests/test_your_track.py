@@ -238,3 +238,48 @@ def test_the_identified_uncertainty_makes_the_plant_variants(tmp_path):
     box = plant_uncertainty(None, path, load_scenario(path)[0].with_parameters({"plant.damping": 1e-2}))
     np.testing.assert_equal((len(shaping.plant_variants(box)), box.friction), (5, 0.0))
     assert math.isclose(box.damping, 2 * 6e-4 / 1e-2)
+
+
+@pytest.mark.fmu
+def test_reproduce_on_your_track_leaves_the_paper_out(identified, tmp_path):
+    from dataclasses import replace
+
+    from orchestrator.paper.experiments import QUICK, reproduce
+    from orchestrator.paper.own_track import configuration, own_track, parse_measured
+    from orchestrator.paper.report import render_markdown, report_blocks
+
+    _, scenario = identified
+    track = own_track(scenario, parse_measured(["ORG=0.3", "smoother=0.1"]))
+    config = replace(configuration(track, QUICK), optimizer_uncertainty=0.0)  # the optimizer, quick
+    np.testing.assert_equal([c.kd for c in config.cases], [TRUE_KD, 2 * TRUE_KD, TRUE_KD], err_msg="your KD")
+    data = reproduce(config)
+    blocks = report_blocks(data)
+    tables = {b[1].title.split(":")[0]: b[1] for b in blocks if b[0] == "table"}
+    for title, table in tables.items():
+        assert not [c for c in table.columns if "paper" in c and c != "paper units"], (title, table.columns)
+    org = next(r for r in tables["Table 4"].rows if r[0] == "ORG")
+    columns = tables["Table 4"].columns
+    np.testing.assert_equal(org[columns.index("your measurement [mm]")], "0.300", err_msg="your ORG")
+    assert "galil, KD 1.1, continuous" in [r[0] for r in tables["Table 2"].rows], tables["Table 2"].rows
+    text = render_markdown(blocks)
+    assert text.startswith(f"# Your track, {scenario.stem}") and "are left out" in text
+    simulated = [r for r in data.runs if r.case == "ORG"]
+    np.testing.assert_equal({r.plant for r in simulated}, {"rigid"}, err_msg="your plant alone")
+    np.testing.assert_allclose(
+        data.plant_parameters["plant"]["inertia"], track.plant.parameters["inertia"], rtol=0, err_msg="a1"
+    )
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--measured", "ORG=1"], "--measured: your track's measurements go with --scenario TRACK.toml"),
+        (["--scenario", "x.toml", "--measured", "orig=1"], "--measured 'orig=1': expected CASE=MM"),
+        (["--scenario", "x.toml", "--measured", "ORG=-1"], "--measured 'ORG=-1': must be a finite"),
+        (["--scenario", "no-such.toml"], "scenario file no-such.toml does not exist"),
+    ],
+)
+def test_reproduce_refuses_bad_track_options(argv, message, tmp_path, capsys):
+    assert run(["reproduce", "--out", str(tmp_path / "r"), *argv]) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "r").exists(), "nothing written"

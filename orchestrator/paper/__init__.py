@@ -53,4 +53,18 @@ def add_commands(subparsers) -> None:
         help="section 5, the optimal shaper against tau = 0.05 s: robotrack optimize's quick search "
         "(default, about 40 s on two cores), its full search (about 4 min), or off",
     )
+    parser.add_argument(
+        "--scenario",
+        metavar="TRACK.toml",
+        help="the report on your own track: the scenario's plant and servo (robotrack identify "
+        "--scenario-out) instead of the paper's; the paper's columns left out (docs/your-track.md)",
+    )
+    parser.add_argument(
+        "--measured",
+        action="append",
+        default=[],
+        metavar="CASE=MM",
+        help="with --scenario: your track's measured residual vibration of a case, mm, in place of the "
+        "paper's Table III; CASE one of ORG, new-pid (KD doubled), smoother (tau 0.05 s); repeatable",
+    )
     parser.set_defaults(handler=lazy(f"{__name__}.report", "command_reproduce"))

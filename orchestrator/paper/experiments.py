@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 import tempfile
 import time as clock
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -26,7 +26,9 @@ from ..build import default_build_dir
 from ..cycles import Cycle
 from ..errors import SweepError
 from ..loop import (
+    ORIGINAL,
     Chain,
+    Gains,
     chain_from_system,
     system_parameters,
 )
@@ -138,11 +140,15 @@ class Configuration:
     #: (``--quick``) or "full", or "off"; the rest as its options (None: the optimizer's default)
     optimizer: str = "quick"
     optimizer_refinements: int | None = None  # rounds after the grid (default 1 quick, 2 full)
-    optimizer_uncertainty: float = shaping.DEFAULT_UNCERTAINTY  # a1, a2, friction +-20 %: 9 plants
+    #: a1, a2, friction +-20 %: 9 plants; None: the optimizer's default (a scenario's identified one)
+    optimizer_uncertainty: float | None = shaping.DEFAULT_UNCERTAINTY
     optimizer_tolerances: tuple = shaping.DEFAULT_EXTRA_TOLERANCES  # extra completion tolerances, counts
     optimizer_workers: int | None = None  # None: a local Dask cluster, one process per CPU; 0: no Dask
     #: the throughput's wafer-handling cycle (.cycle_experiments), run in position; None: not run
     cycle: Cycle | None = WAFER_CYCLE
+    #: your own track (:mod:`.own_track`: ``robotrack reproduce --scenario``): its plant and servo
+    #: replace the paper's; None: the paper's track
+    track: object | None = None
 
     @property
     def breakaway_positions(self) -> tuple[float, ...]:
@@ -188,7 +194,11 @@ class Plant:
 
 
 def plants(config: Configuration) -> tuple[Plant, ...]:
-    """The rigid plant (paper's model), the rigid plant with the friction profile, the compliant plant."""
+    """The rigid plant (paper's model), the rigid plant with the friction profile, the compliant plant;
+    on your own track (``config.track``) its identified plant alone."""
+    if config.track is not None:
+        label = f"your track ({config.track.name}), encoder"
+        return (Plant("rigid", label, config.track.plant, "encoder"),)
     variants = [
         Plant("rigid", "rigid (paper's model), encoder", Component("plant", "TrackPlant", {}), "encoder"),
         Plant(
@@ -275,11 +285,32 @@ def _value_at(time: np.ndarray, signal: np.ndarray, instant: float) -> float | N
     return None if index >= len(time) else float(signal[index])
 
 
-def move_system(plant: Plant, case: Case, motion: Move, lead: float) -> System:
-    """The default system on one motion, case and plant (the plant starts where the move starts)."""
+def base_system(config: Configuration) -> System:
+    """The default system, with your own track's plant and servo (``config.track``) if given."""
+    system = default_system()
+    if config.track is None:
+        return system
+    servo = {f"servo.{name}": value for name, value in config.track.servo.items()}
+    return system.with_component(config.track.plant).with_parameters(servo)
+
+
+def base_gains(config: Configuration) -> Gains:
+    """The gains of ORG: the paper's, or your own track's servo (``config.track``)."""
+    if config.track is None:
+        return ORIGINAL
+    servo = config.track.servo
+    values = {name: float(servo.get(name, getattr(ORIGINAL, name))) for name in ("kp", "kd", "ki")}
+    return Gains(**values, convention=str(servo.get("gain_convention", ORIGINAL.convention)))
+
+
+def move_system(
+    plant: Plant, case: Case, motion: Move, lead: float, servo: Mapping[str, object] | None = None
+) -> System:
+    """The default system on one motion, case and plant (the plant starts where the move starts);
+    ``servo``: the servo's parameters (your own track's), KD the case's."""
     system = default_system(
         start_position=motion.start, distance=motion.distance, smoother_time_constant=case.smoother
-    ).with_parameters({"servo.kd": case.kd})
+    ).with_parameters({**{f"servo.{k}": v for k, v in (servo or {}).items()}, "servo.kd": case.kd})
     parameters = {**plant.component.parameters, "theta_start": motion.start / lead}
     return system.with_component(replace(plant.component, parameters=parameters))
 
@@ -399,7 +430,11 @@ def optimizer_runs(config: Configuration) -> int:
     quick = config.optimizer == "quick"
     grid = len(shaping.candidate_grid(shaping.ClosedLoopMode(1.0, 0.1, True, ()), quick))
     rounds = (1 if quick else 2) if config.optimizer_refinements is None else config.optimizer_refinements
-    return (grid + _REFINED_PER_ROUND * rounds) * len(shaping.plant_variants(config.optimizer_uncertainty))
+    # the variants: 9 for any box with three widths (a scenario's identified one included)
+    uncertainty = (
+        shaping.DEFAULT_UNCERTAINTY if config.optimizer_uncertainty is None else config.optimizer_uncertainty
+    )
+    return (grid + _REFINED_PER_ROUND * rounds) * len(shaping.plant_variants(uncertainty))
 
 
 def simulation_count(config: Configuration) -> int:
@@ -440,8 +475,8 @@ def reproduce(
     started = clock.perf_counter()
     build_dir = default_build_dir() if build_dir is None else build_dir
     tick = progress or (lambda label: None)
-    chain, _ = chain_from_system(default_system(), build_dir)
-    parameters = system_parameters(default_system(), build_dir)
+    chain, _ = chain_from_system(base_system(config), build_dir)
+    parameters = system_parameters(base_system(config), build_dir)
     data = Reproduction(config, chain, parameters, started=clock.time())
     lead = parameters["plant"]["lead"]
 
@@ -449,7 +484,10 @@ def reproduce(
     if compliant:
         with_compliant = default_system().with_component(compliant[0].component)
         data.compliant_parameters = system_parameters(with_compliant, build_dir)["plant"]
-    profile = Component("plant", "TrackPlant", friction_profile())
+    # the parameter tests on the paper's virtual track, or on your own identified one
+    profile = (
+        Component("plant", "TrackPlant", friction_profile()) if config.track is None else config.track.plant
+    )
     data.breakaway = breakaway_test(config.breakaway_positions, profile, config.ramp_rate, build_dir, tick)
     starts = {1: 0.5 * INCH, -1: config.track_length - 0.5 * INCH}
     data.constant_speed = constant_speed_test(
@@ -529,6 +567,7 @@ def run_optimizer(data: Reproduction, build_dir: Path, tick: Progress) -> None:
         try:
             data.study = optimize(
                 Path(folder) / "optimize.csv",
+                scenario=None if config.track is None else config.track.path,
                 parameters=_move_parameters(motion, data.plant_parameters["plant"]["lead"]),
                 uncertainty=config.optimizer_uncertainty,
                 tolerances=config.optimizer_tolerances,
@@ -569,7 +608,7 @@ def best_of_shaper(study: shaping.Study, shaper: str, suffix: str = "") -> shapi
 
 
 def _simulate_move(plant, case, motion, lead, config, build_dir) -> Result:
-    system = move_system(plant, case, motion, lead)
+    system = move_system(plant, case, motion, lead, None if config.track is None else config.track.servo)
     return simulate(system, Experiment(stop_time=move_stop_time(motion, case, config)), build_dir=build_dir)
 
 

@@ -12,8 +12,6 @@ from pathlib import Path
 import numpy as np
 
 from ..loop import (
-    ORIGINAL,
-    RETUNED,
     closed_loop,
     loop_transfer_function,
     root_locus,
@@ -26,7 +24,14 @@ from ..track import (
     LB_IN,
     PAPER,
 )
-from .experiments import MM, PAPER_MOTION_TIME_INCREASE, Reproduction, command_completion, plants
+from .experiments import (
+    MM,
+    PAPER_MOTION_TIME_INCREASE,
+    Reproduction,
+    base_gains,
+    command_completion,
+    plants,
+)
 from .sections_experiments import _mm
 from .sections_model import tuning_limits
 from .sections_optimizer import shaped_command_rows
@@ -125,18 +130,20 @@ def _figure_shaped_commands(plt, data: Reproduction):
 
 def _figure_root_locus(plt, data: Reproduction):
     chain, n = data.chain, data.config.locus_points
+    original = base_gains(data.config)
+    retuned = replace(original, kd=2.0 * original.kd)
     figure, axes = plt.subplots(1, 2, figsize=(12, 5.5), constrained_layout=True)
-    wn = closed_loop(ORIGINAL, chain).natural_frequency
+    wn = closed_loop(original, chain).natural_frequency
     for axis, vary, values in (
         (axes[0], "kp", np.geomspace(1.0, 3200.0, n)),
         (axes[1], "kd", np.geomspace(0.01, 20.0, n)),
     ):
         loci = [
-            (ORIGINAL, False, "-", "k", "continuous"),
-            (ORIGINAL, True, ":", "0.4", "sampled, ln(z)/T"),
+            (original, False, "-", "k", "continuous"),
+            (original, True, ":", "0.4", "sampled, ln(z)/T"),
         ]
         if vary == "kp":
-            loci.append((RETUNED, False, "--", "tab:blue", "continuous, KD 1.92"))
+            loci.append((retuned, False, "--", "tab:blue", f"continuous, KD {retuned.kd:g}"))
         for gains, sampled, style, colour, label in loci:
             locus = root_locus(vary, values, gains, chain, sampled)
             s = s_plane(locus.loci, chain.sample_time if sampled else None)
@@ -145,8 +152,8 @@ def _figure_root_locus(plt, data: Reproduction):
                     s[:, k].real, s[:, k].imag, style, color=colour, lw=1, label=label if k == 0 else None
                 )
         for gains, marker, colour, label in (
-            (ORIGINAL, "s", "red", "original"),
-            (RETUNED, "D", "blue", "KD doubled"),
+            (original, "s", "red", "original"),
+            (retuned, "D", "blue", "KD doubled"),
         ):
             poles = closed_loop(gains, chain).poles
             axis.plot(
@@ -191,18 +198,20 @@ def _figure_step_response(plt, data: Reproduction):
     import control
 
     chain = data.chain
+    original = base_gains(data.config)
+    retuned = replace(original, kd=2.0 * original.kd)
     figure, axis = plt.subplots(figsize=(9, 5), constrained_layout=True)
     time = np.arange(0, 0.2, chain.sample_time)
-    limits = tuning_limits(chain)
+    limits = tuning_limits(chain, original)
     cases = [
-        (ORIGINAL, "galil KD 0.96 (original)"),
-        (RETUNED, "galil KD 1.92 (retuned)"),
-        (replace(ORIGINAL, convention="textbook"), "textbook KD 0.96"),
+        (original, f"{original.convention} KD {original.kd:g} (original)"),
+        (retuned, f"{retuned.convention} KD {retuned.kd:g} (retuned)"),
+        (replace(original, convention="textbook"), f"textbook KD {original.kd:g}"),
     ]
     if limits["kd_critical_sampled"] is not None:
         cases.append(
             (
-                replace(ORIGINAL, kd=limits["kd_critical_sampled"]),
+                replace(original, kd=limits["kd_critical_sampled"]),
                 f"galil KD {fmt(limits['kd_critical_sampled'])} (zeta 0.707)",
             )
         )

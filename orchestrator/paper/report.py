@@ -24,12 +24,14 @@ from ..results import write_text
 from .experiments import (
     FULL,
     Reproduction,
+    base_gains,
     compliant_modes,
     plants,
     reproduce,
     simulation_count,
 )
 from .figures import write_figures
+from .own_track import configuration, own_track, own_track_blocks, parse_measured
 from .sections_experiments import _claims_section, experiments_section
 from .sections_model import _parameters_section, analysis_section
 from .sections_optimizer import OPTIMIZER_TABLE, optimizer_section
@@ -46,6 +48,11 @@ def report_blocks(data: Reproduction) -> list[Block]:
         c.label: max((r.peak_following_error for r in data.select("rigid", c.label)), default=None)
         for c in data.config.cases
     }
+    if data.config.track is not None:  # your own track (robotrack reproduce --scenario)
+        travel = data.plant_parameters["servo"]["travel_per_count"]
+        analysis = analysis_section(data.chain, following, travel, base_gains(data.config))
+        sections = [analysis, experiments_section(data)]
+        return own_track_blocks(data, [*sections, optimizer_section(data)])
     blocks: list[Block] = [
         ("h1", "Industrial robot track: the paper reproduced"),
         (
@@ -174,8 +181,9 @@ def write_report(data: Reproduction, out: Path) -> dict[str, Path]:
     paths = write_figures(data, out / "figures")
     blocks = report_blocks(data)
     paths["report.md"] = write_text(out / "report.md", render_markdown(blocks))
+    title = "the paper" if data.config.track is None else f"your track, {data.config.track.name}"
     paths["report.html"] = write_text(
-        out / "report.html", render_html(blocks, "robotrack reproduce: the paper")
+        out / "report.html", render_html(blocks, f"robotrack reproduce: {title}")
     )
     return paths
 
@@ -196,6 +204,11 @@ def command_reproduce(args) -> int:
     if problem:
         raise UsageError(problem)
     config = FULL if args.optimizer is None else replace(FULL, optimizer=args.optimizer)
+    measured = parse_measured(args.measured)
+    if measured and not args.scenario:
+        raise UsageError("--measured: your track's measurements go with --scenario TRACK.toml (your track)")
+    if args.scenario:
+        config = configuration(own_track(args.scenario, measured), config)
     from tqdm import tqdm
 
     bar = tqdm(total=simulation_count(config), desc="reproduce", unit="run", disable=None, file=sys.stderr)

@@ -13,8 +13,8 @@ from fmus.trajectory_generator import scurve_durations, scurve_state
 
 from ..loop import (
     ORIGINAL,
-    RETUNED,
     Chain,
+    Gains,
     closed_loop,
     damping_scan,
     derivative_gain,
@@ -279,23 +279,33 @@ def _parameters_section(data: Reproduction) -> list[Block]:
     return blocks
 
 
-def _analysis_rows(chain: Chain) -> dict:
+def _retuned(original: Gains) -> Gains:
+    """The paper's new PID: KD doubled."""
+    return replace(original, kd=2.0 * original.kd)
+
+
+def _analysis_rows(chain: Chain, original: Gains = ORIGINAL) -> dict:
+    retuned = _retuned(original)
     loops = {}
     for convention in ("galil", "textbook"):
-        for gains in (ORIGINAL, RETUNED):
+        for gains in (original, retuned):
             for sampled in (False, True):
                 g = replace(gains, convention=convention)
                 loops[convention, gains.kd, sampled] = closed_loop(g, chain, sampled)
     return loops
 
 
-def analysis_section(chain: Chain, following: dict | None = None, travel: float = COUNT) -> list[Block]:
+def analysis_section(
+    chain: Chain, following: dict | None = None, travel: float = COUNT, original: Gains = ORIGINAL
+) -> list[Block]:
     """Section 2 of the report: the root-cause analysis, from the chain's constants alone.
 
     ``following`` maps case labels to the co-simulated peak following error [m] (optional);
-    ``travel`` is the track travel per encoder count [m].
+    ``travel`` is the track travel per encoder count [m]; ``original``: the gains of ORG (the
+    paper's, or your own track's), the new PID doubling its KD.
     """
-    loops = _analysis_rows(chain)
+    retuned = _retuned(original)
+    loops = _analysis_rows(chain, original)
     T = chain.sample_time
     blocks: list[Block] = [("h2", "2. Root cause (paper, section 'Root-cause analysis')")]
     blocks.append(
@@ -314,10 +324,10 @@ def analysis_section(chain: Chain, following: dict | None = None, travel: float 
     )
     rows = []
     for convention in ("galil", "textbook"):
-        for gains in (ORIGINAL, RETUNED):
+        for gains in (original, retuned):
             for sampled in (False, True):
                 loop = loops[convention, gains.kd, sampled]
-                paper = PAPER.damping_ratio if gains is ORIGINAL else None
+                paper = PAPER.damping_ratio if gains is original else None
                 domain = f"sampled {fmt(T * 1e3, 2)} ms (ZOH)" if sampled else "continuous"
                 if paper is None:
                     reason = "the paper gives no damping ratio for the new gains"
@@ -352,9 +362,9 @@ def analysis_section(chain: Chain, following: dict | None = None, travel: float 
             ),
         )
     )
-    galil_c, galil_s = loops["galil", ORIGINAL.kd, False], loops["galil", ORIGINAL.kd, True]
-    text_c = loops["textbook", ORIGINAL.kd, False]
-    implied = sample_time_for_damping(PAPER.damping_ratio, ORIGINAL, chain)
+    galil_c, galil_s = loops["galil", original.kd, False], loops["galil", original.kd, True]
+    text_c = loops["textbook", original.kd, False]
+    implied = sample_time_for_damping(PAPER.damping_ratio, original, chain)
     brackets = min(galil_c.damping_ratio, galil_s.damping_ratio) <= PAPER.damping_ratio
     brackets &= PAPER.damping_ratio <= max(galil_c.damping_ratio, galil_s.damping_ratio)
     blocks.append(
@@ -398,7 +408,7 @@ def analysis_section(chain: Chain, following: dict | None = None, travel: float 
     )
     blocks.append(("image", ("Root locus over KP and KD (the paper's Figure 8)", "figures/root_locus.png")))
     blocks.append(("image", ("Step response of the linear closed loop", "figures/step_response.png")))
-    blocks.extend(_limits_section(chain, following, travel))
+    blocks.extend(_limits_section(chain, following, travel, original))
     return blocks
 
 
@@ -410,15 +420,16 @@ def _complex(z: complex) -> str:
 
 
 @functools.lru_cache(maxsize=8)
-def tuning_limits(chain: Chain) -> dict:
+def tuning_limits(chain: Chain, original: Gains = ORIGINAL) -> dict:
     """What the root locus allows: KP and KD for zeta 0.707, and their costs (see the report)."""
-    kp_grid = np.geomspace(ORIGINAL.kp, ORIGINAL.kp / 1000.0, 300)
-    zetas, growth = damping_scan("kp", kp_grid, ORIGINAL, chain)
+    retuned = _retuned(original)
+    kp_grid = np.geomspace(original.kp, original.kp / 1000.0, 300)
+    zetas, growth = damping_scan("kp", kp_grid, original, chain)
     best = int(np.argmax(zetas))
     unstable = np.flatnonzero(growth >= 0.0)
-    kd_critical = gain_for_damping(CRITICAL_DAMPING, "kd", ORIGINAL, chain)
-    kd_critical_sampled = gain_for_damping(CRITICAL_DAMPING, "kd", ORIGINAL, chain, sampled=True)
-    kp_with_retuned = gain_for_damping(CRITICAL_DAMPING, "kp", RETUNED, chain)
+    kd_critical = gain_for_damping(CRITICAL_DAMPING, "kd", original, chain)
+    kd_critical_sampled = gain_for_damping(CRITICAL_DAMPING, "kd", original, chain, sampled=True)
+    kp_with_retuned = gain_for_damping(CRITICAL_DAMPING, "kp", retuned, chain)
     return {
         "kp_best": float(kp_grid[best]),
         "zeta_best": float(zetas[best]),
@@ -446,20 +457,23 @@ def _scurve_counts(motion: Move, sample_time: float, travel: float, n: int) -> n
     )
 
 
-def _limits_section(chain: Chain, following: dict | None, travel: float) -> list[Block]:
-    limits = tuning_limits(chain)
+def _limits_section(
+    chain: Chain, following: dict | None, travel: float, original: Gains = ORIGINAL
+) -> list[Block]:
+    retuned = _retuned(original)
+    limits = tuning_limits(chain, original)
     T = chain.sample_time
     full_scale = 2**15  # DAC counts, +-10 V
     motion = FIVE_MOTIONS[0]
     command = _scurve_counts(motion, T, travel, round(1.2 / T))
     peak = {}
-    for label, gains in (("original", ORIGINAL), ("kp_best", replace(ORIGINAL, kp=limits["kp_best"]))):
+    for label, gains in (("original", original), ("kp_best", replace(original, kp=limits["kp_best"]))):
         peak[label] = float(np.max(np.abs(following_error(gains, command, chain)))) * travel
     rows = []
-    kick = {label: derivative_gain(g, T) for label, g in (("original", ORIGINAL), ("retuned", RETUNED))}
-    ratio = closed_loop(RETUNED, chain).damping_ratio / closed_loop(ORIGINAL, chain).damping_ratio
+    kick = {label: derivative_gain(g, T) for label, g in (("original", original), ("retuned", retuned))}
+    ratio = closed_loop(retuned, chain).damping_ratio / closed_loop(original, chain).damping_ratio
     kd_c = limits["kd_critical"]
-    o, r, z = ORIGINAL, RETUNED, fmt(CRITICAL_DAMPING, 3)
+    o, r, z = original, retuned, fmt(CRITICAL_DAMPING, 3)
     rows.append(
         (
             f"lowering KP alone (KD {o.kd:g}): best damping ratio",
@@ -486,12 +500,12 @@ def _limits_section(chain: Chain, following: dict | None, travel: float) -> list
             f"KD for zeta {z} (KP {o.kp:g}): continuous / sampled",
             "critical damping impossible",
             f"{fmt(kd_c)} / {fmt(limits['kd_critical_sampled'])}",
-            "n/a" if kd_c is None else f"x {fmt(kd_c / ORIGINAL.kd, 3)} the original KD",
+            "n/a" if kd_c is None else f"x {fmt(kd_c / original.kd, 3)} the original KD",
             "what the root locus allows",
         )
     )
     if kd_c is not None:
-        critical = replace(ORIGINAL, kd=kd_c)
+        critical = replace(original, kd=kd_c)
         for label, gains in (
             (f"KD {o.kd:g}", o),
             (f"KD {r.kd:g}", r),
@@ -516,7 +530,7 @@ def _limits_section(chain: Chain, following: dict | None, travel: float) -> list
                 f"KP for zeta {z} with KD {r.kd:g}",
                 "n/a",
                 fmt(limits["kp_with_retuned"]),
-                f"x {fmt(limits['kp_with_retuned'] / ORIGINAL.kp, 3)} the original KP",
+                f"x {fmt(limits['kp_with_retuned'] / original.kp, 3)} the original KP",
                 f"both levers together still need KP below {o.kp:g} (larger following error)",
             )
         )
