@@ -283,3 +283,29 @@ def test_reproduce_refuses_bad_track_options(argv, message, tmp_path, capsys):
     assert run(["reproduce", "--out", str(tmp_path / "r"), *argv]) == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "r").exists(), "nothing written"
+
+
+@pytest.mark.fmu
+def test_the_tuning_page_starts_from_your_track(identified, tmp_path):
+    from orchestrator.tune.command import settings_from_scenario
+    from orchestrator.tune.model import Evaluator, scenario_toml, system_of
+
+    _, scenario = identified
+    settings = settings_from_scenario(scenario)
+    identified_plant = load_scenario(scenario)[0].component("plant").parameters
+    np.testing.assert_equal(
+        dict(system_of(settings).component("plant").parameters), dict(identified_plant), err_msg="your plant"
+    )
+    np.testing.assert_equal(settings.kd, TRUE_KD, err_msg="your servo's KD")
+    evaluator = Evaluator()
+    try:
+        evaluation = evaluator.evaluate(settings)
+    finally:
+        evaluator.close()
+    np.testing.assert_allclose(
+        evaluation.result.parameters["plant"]["inertia"], identified_plant["inertia"], rtol=0, err_msg="run"
+    )
+    saved = tmp_path / "page.toml"  # the page's download runs the same track
+    saved.write_text(scenario_toml(settings))
+    plant = load_scenario(saved)[0].component("plant").parameters
+    np.testing.assert_equal(plant["damping"], identified_plant["damping"], err_msg="the page's scenario")

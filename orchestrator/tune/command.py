@@ -8,7 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from ..errors import ScenarioError, UsageError
-from ..system import load_scenario
+from ..system import default_system, load_scenario
 from .model import PLANTS, Settings
 
 _SERVO = ("kp", "kd", "ki", "gain_convention")
@@ -37,6 +37,13 @@ def settings_from_scenario(path: str | Path) -> Settings:
     for instance, keys in (("servo", _SERVO), ("trajectory", _TRAJECTORY)):
         parameters = system.component(instance).parameters
         values.update({key: parameters[key] for key in keys if key in parameters})
+    # the rest of the plant and the servo (your own track's identified a1, a2, friction, its servo chain)
+    servo, default = system.component("servo").parameters, default_system().component("servo").parameters
+    values["servo_parameters"] = tuple(
+        (k, v) for k, v in servo.items() if k not in _SERVO and (k not in default or default[k] != v)
+    )
+    if plant == "TrackPlant":
+        values["plant_parameters"] = tuple(system.component("plant").parameters.items())
     if values.get("shaper") is None and "smoother_time_constant" in values:
         values["shaper"] = "smoother" if values["smoother_time_constant"] > 0 else "none"
     return replace(settings, **values)

@@ -56,6 +56,10 @@ class Settings:
     plant: str = "rigid"
     step_size: float = SAMPLE_TIME
     algorithm: str = "gauss-seidel"
+    #: TrackPlant's and ServoChain's other parameters, as (name, value) pairs: a scenario's (your own
+    #: track's, from robotrack identify --scenario-out); the rigid plant's apply to TrackPlant only
+    plant_parameters: tuple[tuple[str, float], ...] = ()
+    servo_parameters: tuple[tuple[str, object], ...] = ()
 
     def problems(self) -> list[str]:
         """What the page refuses before running (the FMUs check the rest and say why)."""
@@ -100,13 +104,15 @@ def system_of(settings: Settings) -> System:
     }
     system = default_system(**trajectory).with_parameters(
         {
+            **{f"servo.{name}": value for name, value in settings.servo_parameters},
             "servo.kp": settings.kp,
             "servo.kd": settings.kd,
             "servo.ki": settings.ki,
             "servo.gain_convention": settings.gain_convention,
         }
     )
-    return system.with_component(Component("plant", PLANTS[settings.plant]))
+    plant = dict(settings.plant_parameters) if settings.plant == "rigid" else {}
+    return system.with_component(Component("plant", PLANTS[settings.plant], plant))
 
 
 def experiment_of(settings: Settings) -> Experiment:
@@ -199,7 +205,7 @@ class Evaluator:
                 simulator = self._simulators[settings.plant] = Simulator(system, experiment)
             parameters = {
                 f"{name}.{key}": value
-                for name in ("trajectory", "servo")
+                for name in ("trajectory", "servo", "plant")
                 for key, value in system.component(name).parameters.items()
             }
             result = simulator.run(parameters, experiment=experiment)
@@ -249,6 +255,10 @@ def scenario_toml(settings: Settings) -> str:
         "[components.plant]",
         f'fmu = "{PLANTS[settings.plant]}"',
     ]
+    plant = system.component("plant").parameters
+    if plant:
+        lines += ["", "[components.plant.parameters]"]
+        lines += [f"{key} = {value!r}" for key, value in plant.items()]
     for name in ("trajectory", "servo"):
         lines += ["", f"[components.{name}.parameters]"]
         for key, value in system.component(name).parameters.items():
