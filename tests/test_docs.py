@@ -84,6 +84,17 @@ RULES = {
     "robotrack optimize --uncertainty 0": Rule(
         "quick", "about 1 min", "robotrack optimize --uncertainty 0 --quick --refinements 0"
     ),
+    "robotrack optimize --scenario results/mytrack.toml --out results/mytrack_optimize": Rule(
+        "quick",
+        "about 4 min; its grid only",
+        "robotrack optimize --scenario results/mytrack.toml --out results/mytrack_optimize --quick "
+        "--refinements 0",
+    ),
+    "robotrack reproduce --scenario results/mytrack.toml --out results/mytrack_report": Rule(
+        "quick",
+        "about 70 s; without section 5's optimizer",
+        "robotrack reproduce --scenario results/mytrack.toml --out results/mytrack_report --optimizer off",
+    ),
     "robotrack optimize --rank-by plant": Rule(
         "quick", "about 4 min", "robotrack optimize --rank-by plant --quick --refinements 0"
     ),

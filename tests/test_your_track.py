@@ -309,3 +309,17 @@ def test_the_tuning_page_starts_from_your_track(identified, tmp_path):
     saved.write_text(scenario_toml(settings))
     plant = load_scenario(saved)[0].component("plant").parameters
     np.testing.assert_equal(plant["damping"], identified_plant["damping"], err_msg="the page's scenario")
+
+
+def test_logs_of_two_servos_are_refused_before_any_fitting(tmp_path, capsys):
+    header = "# servo.kd = {}\n" + '"time","torque","theta","command"\n0.0,0.0,0.0,0.0\n'
+    first, second = tmp_path / "a.csv", tmp_path / "b.csv"
+    first.write_text(header.format("0.96"))
+    second.write_text(header.format("1.92"))
+    assert run(["identify", str(first), str(second)]) == 2
+    message = f"logs {first} and {second} disagree on the servo's kd (0.96 and 1.92 in their headers)"
+    assert message in capsys.readouterr().err
+    capsys.readouterr()
+    # --servo decides: then the logs are read (and this one is too short to identify)
+    assert run(["identify", str(first), str(second), "--servo", "kd=1.2"]) == 2
+    assert "is too short" in capsys.readouterr().err

@@ -250,19 +250,19 @@ def servo_items(paths: Sequence[str], given: Sequence[str]) -> tuple[list[str], 
     """The ``--servo`` items: the logs' headers (``# servo.NAME = VALUE``), then ``given`` over
     them; and where the servo comes from, for the scenario's comment."""
     header: dict[str, tuple[str, str]] = {}
+    named = {item.partition("=")[0].strip() for item in given}  # these the header does not decide
     for path in paths:
         for key, value in log_settings(path).items():
             name = key.removeprefix("servo.")
             if not key.startswith("servo.") or name == "encoder_resolution":  # that one: --counts-per-rad
                 continue
-            if name in header and header[name][0] != value:
+            if name in header and header[name][0] != value and name not in named:
                 raise LogError(
                     f"logs {header[name][1]} and {path} disagree on the servo's {name} ({header[name][0]} "
                     f"and {value} in their headers): identify logs of one servo together, or give --servo "
                     f"{name}=VALUE"
                 )
             header[name] = (value, path)
-    named = {item.partition("=")[0].strip() for item in given}
     items = [f"{name}={value}" for name, (value, _) in header.items() if name not in named]
     sources = []
     if header:

@@ -631,8 +631,9 @@ class Study:
             axis.grid(True, alpha=0.3)
             axis.legend(fontsize=8)
         figure.suptitle(
-            "Command shaping on the robot track: the trade-off, robust over "
-            f"{as_uncertainty(self.uncertainty).describe()}"
+            "Command shaping on the robot track: the trade-off, robust over"
+            + ("\n" if as_uncertainty(self.uncertainty).source else " ")
+            + as_uncertainty(self.uncertainty).describe()
         )
         saved = save_figure(figure, path)
         return saved
