@@ -78,6 +78,7 @@ class Log:
     torque: np.ndarray
     theta: np.ndarray
     command: np.ndarray | None = None
+    first_line: int = 2  # the file's line of sample 0, as an editor numbers it (after the header)
 
     @property
     def speed(self) -> np.ndarray:
@@ -171,7 +172,8 @@ def read_log(
     torque_scale = LB_IN if torque_unit == "lb.in" else 1.0
     angle_scale = 1.0 / counts_per_rad if angle_unit == "count" else 1.0
     command = data["command"] * angle_scale if "command" in data else None
-    log = Log(str(path), data["time"], data["torque"] * torque_scale, data["theta"] * angle_scale, command)
+    torque, theta = data["torque"] * torque_scale, data["theta"] * angle_scale
+    log = Log(str(path), data["time"], torque, theta, command, first_line=2 + skipped)
     return check_log(log, columns=wanted, header_line=1 + skipped)
 
 

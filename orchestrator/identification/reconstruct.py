@@ -173,8 +173,9 @@ def decimation_of(log: Log, servo: ServoLaw) -> int:
     off = np.flatnonzero(np.abs(steps - n) > 1e-6 * max(n, 1))
     if n < 1 or off.size:
         k = int(off[0]) if off.size else 0
+        line = log.first_line + k + 1
         raise LogError(
-            f"log {log.name}, line {k + 3}: the interval {float(np.diff(log.time)[k]):.6g} s is not "
+            f"log {log.name}, line {line}: the interval {float(np.diff(log.time)[k]):.6g} s is not "
             f"{max(n, 1)} servo samples of {servo.sample_time:g} s (--servo sample_time); the reconstructed "
             "method needs a log taken every n servo samples, on the servo's clock; use --method "
             "output-error for this log"
@@ -214,8 +215,9 @@ def reconstruct_torque(
     off = np.flatnonzero(np.abs(y - np.round(y)) > 1e-6)
     if off.size:
         k = int(off[0])
+        line = log.first_line + k
         raise LogError(
-            f"log {log.name}, line {k + 2}: the angle {float(log.theta[k])!r} rad is {y[k]:.4f} encoder "
+            f"log {log.name}, line {line}: the angle {float(log.theta[k])!r} rad is {y[k]:.4f} encoder "
             f"counts at {res:g} count/rad, not a whole count; the reconstructed method needs the encoder's "
             "counts (--counts-per-rad)"
         )
