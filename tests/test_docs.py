@@ -91,9 +91,7 @@ RULES = {
         "--refinements 0",
     ),
     "robotrack reproduce --scenario results/mytrack.toml --out results/mytrack_report": Rule(
-        "quick",
-        "about 70 s; without section 5's optimizer",
-        "robotrack reproduce --scenario results/mytrack.toml --out results/mytrack_report --optimizer off",
+        "slow", "about 70 s on 2 cores; tests/test_your_track.py runs the same report, quick"
     ),
     "robotrack optimize --rank-by plant": Rule(
         "quick", "about 4 min", "robotrack optimize --rank-by plant --quick --refinements 0"

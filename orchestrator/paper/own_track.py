@@ -201,8 +201,8 @@ def own_track_blocks(data: Reproduction, sections: Sequence[list[Block]]) -> lis
     measured = (
         "Your measured residual vibrations (--measured) stand beside the model's in Table 4."
         if track.measured
-        else "No measurements of your own were given (--measured ORG=MM new-pid=MM smoother=MM): Table 4 has "
-        "the model's numbers only."
+        else "No measurements of your own were given (--measured ORG=MM, new-pid=MM, smoother=MM): Table 4 "
+        "has the model's numbers only."
     )
     blocks: list[Block] = [
         ("h1", f"Your track, {track.name}: the paper's analysis on it"),
