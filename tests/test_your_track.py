@@ -26,7 +26,7 @@ from orchestrator.errors import LogError, ScenarioError, SweepError
 from orchestrator.identification.logs import log_settings, read_log
 from orchestrator.identified import COVERAGE, read_identification
 from orchestrator.master import simulate
-from orchestrator.metrics import residual_vibration, result_metrics
+from orchestrator.metrics import command_completion_time, residual_vibration, result_metrics
 from orchestrator.studies import shaping
 from orchestrator.studies.optimize import optimize, plant_uncertainty
 from orchestrator.system import Experiment, load_scenario
@@ -64,12 +64,22 @@ def identified(tmp_path_factory, build_dir):
     return log, scenario
 
 
-def _residuals(system) -> tuple[float, float]:
-    """(encoder, plant position) residual vibration [m] of one co-simulation of ``system``."""
+def _residuals(system, tolerance_counts: float | None = None) -> tuple[float, float]:
+    """(encoder, plant position) residual vibration [m] of one co-simulation of ``system``, from
+    the trajectory's completion (its done output: one count), or the command's within
+    ``tolerance_counts`` encoder counts (the optimizer's extra tolerance)."""
     result = simulate(system, Experiment(stop_time=2.5))
-    completion = result_metrics(result, window=WINDOW).completion_time
-    assert completion is not None, "the move completes"
     travel = result.parameters["servo"]["travel_per_count"]
+    if tolerance_counts is None:
+        completion = result_metrics(result, window=WINDOW).completion_time
+    else:
+        move = result.parameters["trajectory"]
+        target = move["start_position"] + move["distance"]
+        completion = command_completion_time(
+            result.time, result["trajectory.position"], target, tolerance_counts * travel,
+            move["move_start"], move["sample_time"],
+        )  # fmt: skip
+    assert completion is not None, "the move completes"
     encoder = residual_vibration(result.time, result["servo.encoder_counts"] * travel, completion, WINDOW)
     plant = residual_vibration(result.time, result["plant.position"], completion, WINDOW)
     return encoder, plant
@@ -120,6 +130,16 @@ def test_from_a_log_to_a_tuned_shaper_on_the_true_track(identified, tmp_path, ca
         [optimum.worst_vibration * (1 + 1e-9) + 1e-12, optimum.worst_plant_vibration * (1 + 1e-9) + 1e-12],
         err_msg=f"true track, {optimum.candidate.label()}: residual (encoder, plant) [m] within the worst "
         f"case {optimum.worst_vibration!r}, {optimum.worst_plant_vibration!r}",
+    )
+    # the same within 10 counts (the optimizer's extra tolerance), where the prediction is not 0
+    optimum10 = study.optimum("_tol10")
+    shaper10 = {f"trajectory.{k}": v for k, v in optimum10.candidate.values().items()}
+    assert optimum10.worst_vibration > 0 and optimum10.worst_plant_vibration > 0, optimum10
+    truth10 = system.with_parameters({**{f"plant.{k}": v for k, v in TRUTH.items()}, **shaper10})
+    np.testing.assert_array_less(
+        _residuals(truth10, tolerance_counts=10),
+        [optimum10.worst_vibration * (1 + 1e-9), optimum10.worst_plant_vibration * (1 + 1e-9)],
+        err_msg=f"within 10 counts, {optimum10.candidate.label()}: the true track within the worst case",
     )
     unshaped, _ = _residuals(system.with_parameters({f"plant.{k}": v for k, v in TRUTH.items()}))
     np.testing.assert_array_less(encoder, unshaped, err_msg="the shaper reduces the true track's vibration")
