@@ -7,7 +7,7 @@ identify --scenario-out``, optimises the shaper on that scenario with ``robotrac
 the true track through the FMUs. The check: the true track's residual vibration is within the
 optimiser's prediction, the worst case over its plant variants, on the encoder and on the
 plant's continuous position. It can fail: the same shaper on a track outside the identified box
-(a1 30 % off, about 100 standard errors) vibrates more than the prediction, and the test shows
+(a1 30 % off, some 350 standard errors) vibrates more than the prediction, and the test shows
 that too. The other tests: the scenario file (what it holds, that it loads and runs, its
 refusals), the log's header of servo parameters, the identified uncertainty in the optimiser.
 """
