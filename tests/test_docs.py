@@ -89,6 +89,15 @@ RULES = {
         "about 14 min on 2 cores (35 candidates x 9 plants of a 20-move cycle); the nominal plant only",
         "robotrack optimize --scenario scenarios/wafer_cycle.toml --quick --refinements 0 --uncertainty 0",
     ),
+    "robotrack optimize --scenario results/mytrack.toml --out results/mytrack_optimize": Rule(
+        "quick",
+        "about 4 min; its grid only",
+        "robotrack optimize --scenario results/mytrack.toml --out results/mytrack_optimize --quick "
+        "--refinements 0",
+    ),
+    "robotrack reproduce --scenario results/mytrack.toml --out results/mytrack_report": Rule(
+        "slow", "about 70 s on 2 cores; tests/test_your_track.py runs the same report, quick"
+    ),
     "robotrack optimize --rank-by plant": Rule(
         "quick", "about 4 min", "robotrack optimize --rank-by plant --quick --refinements 0"
     ),
