@@ -175,13 +175,18 @@ def default_build_dir() -> Path:
     return Path(configured).expanduser() if configured else user_cache_dir() / "fmus"
 
 
-def is_current(fmu: Path, source: Path) -> bool:
-    """True if ``fmu`` exists and was built from ``source`` as it is now, by this build."""
+def built_as(fmu: Path, module: str) -> bool:
+    """True if ``fmu`` exists and is a pythonfmu FMU of the slave module ``module``."""
     try:
         with zipfile.ZipFile(fmu) as archive:
-            return archive.read("resources/slavemodule.txt").decode().strip() == module_name(source)
+            return archive.read("resources/slavemodule.txt").decode().strip() == module
     except (OSError, KeyError, zipfile.BadZipFile):
         return False
+
+
+def is_current(fmu: Path, source: Path) -> bool:
+    """True if ``fmu`` exists and was built from ``source`` as it is now, by this build."""
+    return built_as(fmu, module_name(source))
 
 
 def stored_fmu(out_dir: Path, name: str) -> Path:
@@ -230,13 +235,34 @@ def ensure_built(
         Called with the name and path of each model this call built (not of those it found).
     """
     out_dir = default_build_dir() if out_dir is None else Path(out_dir)
+    return keep_built(
+        out_dir,
+        names,
+        lambda name: stored_fmu(out_dir, name),
+        lambda name: module_name(MODELS[name]),
+        lambda name, target: build_fmu(MODELS[name], target.parent),
+        on_build,
+    )
+
+
+def keep_built(
+    out_dir: Path,
+    names: list[str] | None,
+    stored: Callable[[str], Path],
+    module: Callable[[str], str],
+    build: Callable[[str, Path], None],
+    on_build: Callable[[str, Path], None] | None,
+) -> dict[str, Path]:
+    """The build folder's cache, for either FMI version: each model at ``stored(name)``, current
+    while it is built as the slave module ``module(name)``, else built there by ``build(name,
+    target)`` under a lock across processes, the model's unused old versions pruned."""
     paths = {}
     for name in MODELS if names is None else names:
-        target = stored_fmu(out_dir, name)
-        if not is_current(target, MODELS[name]):
+        target = stored(name)
+        if not built_as(target, module(name)):
             with _exclusive(out_dir / f".{target.parent.name}.lock"):
-                if not is_current(target, MODELS[name]):  # another process may have built it meanwhile
-                    build_fmu(MODELS[name], target.parent)
+                if not built_as(target, module(name)):  # another process may have built it meanwhile
+                    build(name, target)
                     _prune(out_dir, target.parent)
                     if on_build is not None:
                         on_build(name, target)

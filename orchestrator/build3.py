@@ -24,7 +24,6 @@ a process that loads them leaves with ``os._exit`` (the ``robotrack`` command do
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import io
 import os
@@ -45,9 +44,9 @@ from fmus import FMU_DIR, MODELS
 from .build import (
     _BUILD_LOCK,
     UNITS,
-    _exclusive,
-    _prune,
+    built_as,
     default_build_dir,
+    keep_built,
     module_name,
     slave_class,
     slave_modules,
@@ -194,11 +193,7 @@ def stored_fmu(out_dir: Path, model: str) -> Path:
 
 def is_current(fmu: Path, model: str) -> bool:
     """True if ``fmu`` exists and is ``model``'s FMI 3.0 FMU as this build makes it now."""
-    try:
-        with zipfile.ZipFile(fmu) as archive:
-            return archive.read("resources/slavemodule.txt").decode().strip() == script_name(model)
-    except (OSError, KeyError, zipfile.BadZipFile):
-        return False
+    return built_as(fmu, script_name(model))
 
 
 def ensure_built(
@@ -209,20 +204,11 @@ def ensure_built(
     """The FMI 3.0 FMUs of the named models (default: all) in the build folder, built where
     missing; name -> FMU path. As :func:`orchestrator.build.ensure_built`, whose folder it shares."""
     out_dir = default_build_dir() if out_dir is None else Path(out_dir)
-    paths = {}
-    for name in MODELS if names is None else names:
-        target = stored_fmu(out_dir, name)
-        if not is_current(target, name):
-            with _exclusive(out_dir / f".{target.parent.name}.lock"):
-                if not is_current(target, name):  # another process may have built it meanwhile
-                    with _BUILD_LOCK, tempfile.TemporaryDirectory(prefix="robotrack_fmi3_") as tmp:
-                        built = build_fmi3(name, Path(tmp))
-                        target.parent.mkdir(parents=True, exist_ok=True)
-                        os.replace(built, target)
-                    _prune(out_dir, target.parent)
-                    if on_build is not None:
-                        on_build(name, target)
-        with contextlib.suppress(OSError):  # a read-only shared folder: used, but not marked
-            os.utime(target.parent)
-        paths[name] = target
-    return paths
+
+    def build(name: str, target: Path) -> None:
+        with _BUILD_LOCK, tempfile.TemporaryDirectory(prefix="robotrack_fmi3_") as tmp:
+            built = build_fmi3(name, Path(tmp))
+            target.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(built, target)
+
+    return keep_built(out_dir, names, lambda name: stored_fmu(out_dir, name), script_name, build, on_build)
