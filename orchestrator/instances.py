@@ -57,6 +57,7 @@ class Instance2:
     """
 
     prefix = "fmi2"
+    slave = FMU2Slave  # fmpy's class of the version's C API
     #: the FMI type names of the C API, by robotrack's (FMI 2.0) type names
     type_names = {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean", "String": "String"}
     version = "2.0"
@@ -81,9 +82,9 @@ class Instance2:
     def _callbacks(self) -> None:
         self.callbacks, self.log, self.log_key = _ROUTER.callbacks()
 
-    @staticmethod
-    def _load(info: ModelInfo, unzip_dir: str, name: str):
-        return FMU2Slave(
+    @classmethod
+    def _load(cls, info: ModelInfo, unzip_dir: str, name: str):
+        return cls.slave(
             guid=info.guid, unzipDirectory=unzip_dir, modelIdentifier=info.model_identifier, instanceName=name
         )
 
@@ -238,17 +239,12 @@ class Instance3(Instance2):
     """One FMI 3.0 co-simulation instance (the module docstring lists what differs)."""
 
     prefix = "fmi3"
+    slave = FMU3Slave
     type_names = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
     version = "3.0"
 
     def _callbacks(self) -> None:
         self.callbacks, self.log, self.log_key = _ROUTER.callbacks3()
-
-    @staticmethod
-    def _load(info: ModelInfo, unzip_dir: str, name: str):
-        return FMU3Slave(
-            guid=info.guid, unzipDirectory=unzip_dir, modelIdentifier=info.model_identifier, instanceName=name
-        )
 
     def _instantiate(self) -> None:
         fmu = self.fmu
