@@ -149,7 +149,7 @@ def test_local_dask_cluster_gives_the_numbers_of_the_points_run_one_by_one(build
 
 
 CRASHING_SLAVE = '''
-"""Ends its process, as a crashing FMU binary would, when crash = 1."""
+"""Ends its process, as a crashing FMU binary would, when tag = crash_at."""
 
 import os
 
@@ -164,14 +164,17 @@ class CrashingSlave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.crash = 0
+        self.tag = 0
+        self.crash_at = -1
         self.steps = 0.0
-        self.register_variable(Integer("crash", causality=Fmi2Causality.parameter,
-                               variability=Fmi2Variability.fixed, description="1: end the process"))
+        self.register_variable(Integer("tag", causality=Fmi2Causality.parameter,
+                               variability=Fmi2Variability.fixed, description="The point"))
+        self.register_variable(Integer("crash_at", causality=Fmi2Causality.parameter,
+                               variability=Fmi2Variability.fixed, description="The tag that crashes"))
         self.register_variable(Real("steps", causality=Fmi2Causality.output, description="Steps"))
 
     def do_step(self, current_time, step_size):
-        if self.crash == 1:
+        if self.tag == self.crash_at:
             os._exit(3)
         self.steps += 1
         return True
@@ -179,7 +182,10 @@ class CrashingSlave(Fmi2Slave):
 
 
 @pytest.mark.fmu
-def test_a_point_that_crashes_its_worker_is_recorded_and_the_sweep_goes_on(build_dir, tmp_path):
+def test_a_point_that_crashes_its_worker_is_recorded_and_the_sweep_goes_on(build_dir, tmp_path, monkeypatch):
+    # 40 short points: after the first ones the workers get them in batches (runner.evaluate_batch),
+    # and point 30 ends its worker's process in the middle of one: its batch is run again point by
+    # point, so only point 30 is recorded as failed
     source = tmp_path / "crashing_slave.py"
     source.write_text(CRASHING_SLAVE)
     fmu = build_fmu(source, tmp_path)
@@ -187,15 +193,30 @@ def test_a_point_that_crashes_its_worker_is_recorded_and_the_sweep_goes_on(build
     spec = tmp_path / "crash.toml"
     spec.write_text(
         '[sweep]\nscenario = "base.toml"\n[experiment]\nstop_time = 0.05\n'
-        '[factors."crash.crash"]\nvalues = [0, 1, 0]\n'
+        '[parameters]\n"crash.crash_at" = 30\n'
+        f'[factors."crash.tag"]\nvalues = {list(range(40))}\n'
     )
+    monkeypatch.setattr(runner, "BATCH_SECONDS", 100.0)  # batches as large as the share left allows
     before = children()
     rows = runner.run_sweep(
         designs.load_sweep(spec), tmp_path / "table.csv", workers=2, build_dir=build_dir, timeout=30
     )
     np.testing.assert_array_equal(children(), before, err_msg="no process left behind")
-    np.testing.assert_array_equal([r["status"] for r in rows], ["ok", "error", "ok"], err_msg="status")
-    assert rows[1]["error"].startswith("KilledWorker:"), rows[1]["error"]
+    expected = ["error" if i == 30 else "ok" for i in range(40)]
+    np.testing.assert_array_equal([r["status"] for r in rows], expected, err_msg="status")
+    assert rows[30]["error"].startswith("KilledWorker:"), rows[30]["error"]
+
+
+def test_points_go_to_the_workers_in_batches_of_about_half_a_second():
+    # 1 until a point has finished; then about BATCH_SECONDS of work, at most MAX_BATCH points and
+    # no more than an even share of what is left over two tasks per worker thread
+    np.testing.assert_array_equal(runner._batch_size([], 1000, 2), 1, err_msg="nothing known yet")
+    np.testing.assert_array_equal(runner._batch_size([0.07] * 5, 1000, 2), 7, err_msg="0.5 s / 70 ms")
+    np.testing.assert_array_equal(runner._batch_size([1e-4], 1000, 2), runner.MAX_BATCH, err_msg="capped")
+    np.testing.assert_array_equal(runner._batch_size([1e-4], 20, 2), 5, err_msg="the share of 20 left")
+    np.testing.assert_array_equal(runner._batch_size([3.0], 1000, 2), 1, err_msg="long points alone")
+    # the mean is over the last 20 points: a worker's first point also loads its FMUs
+    np.testing.assert_array_equal(runner._batch_size([5.0] + [0.05] * 20, 1000, 2), 10, err_msg="recent")
 
 
 # --- resume, failures, time limits (in-process: the same code path without Dask) -----------------------
@@ -647,6 +668,43 @@ def test_command_completions_follow_the_start_time():
     for start in (0.0, 200.0):
         short = runner.command_completions({**move, "move_start": start}, tolerances, start, horizon=0.5)
         np.testing.assert_array_equal(short, [None] * 3, err_msg=f"start {start} s")
+
+
+def test_command_completions_are_kept_by_what_determines_the_command(monkeypatch):
+    # kept answers are the replay's own; the unshaped command of a sweep over the smoother's or
+    # ZV's parameters is replayed once; any parameter that the shaper reads makes another command
+    monkeypatch.setattr(runner, "_COMMANDS", {})
+    move = dict(default_system().component("trajectory").parameters)
+    tolerances = [None, 10 * 0.57755e-3 * 0.0254]
+    cases = [
+        {"shaper": "none", "smoother_time_constant": tau, "shaper_frequency": wn}
+        for tau in (0.0, 0.02, 0.05)
+        for wn in (100.0, 122.4)
+    ]
+
+    def replayed(case):
+        return runner._replay_completions({**move, **case}, tolerances, 0.0, 120.0)
+
+    for case in cases:
+        got = runner.command_completions({**move, **case}, tolerances)
+        np.testing.assert_array_equal(got, replayed(case))
+    np.testing.assert_array_equal(len(runner._COMMANDS), 1, err_msg="one unshaped command")
+    shaped = [
+        {"shaper": "smoother", "smoother_time_constant": 0.02},
+        {"shaper": "smoother", "smoother_time_constant": 0.05},
+        {"shaper": "zv", "shaper_frequency": 100.0},
+        {"shaper": "zv", "shaper_frequency": 122.4},
+        {"shaper": "zv", "shaper_frequency": 122.4, "shaper_damping": 0.1},
+    ]
+    answers = [runner.command_completions({**move, **case}, tolerances) for case in shaped]
+    for case, got in zip(shaped, answers, strict=True):
+        np.testing.assert_array_equal(got, replayed(case))
+    np.testing.assert_array_equal(len(runner._COMMANDS), 6, err_msg="each shaped command its own")
+    assert len({tuple(a) for a in answers}) == 5, answers
+    # a refused parameter is refused on every call, never answered from what was kept
+    for _ in range(2):
+        with pytest.raises(Exception, match="smoother_time_constant"):
+            runner.command_completions({**move, "shaper": "none", "smoother_time_constant": -1.0}, tolerances)
 
 
 def test_a_table_row_without_an_index_is_kept_and_sorted_last(tmp_path):

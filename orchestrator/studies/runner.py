@@ -30,11 +30,14 @@ the table, keeps the finished points (a half-written last line is dropped) and c
 others; a table written by another sweep, or by other FMU sources, is refused rather than
 mixed. A point that fails (a refused parameter, an FMI error, a crashed worker, its time limit)
 is recorded with ``status = error`` and its message, and the sweep goes on; ``--retry-failed``
-computes the failed points again. On a local cluster each worker holds one point at a time, so
-a point that crashes its worker process takes no other point with it; the nanny restarts the
-worker, the point is tried once more and then recorded as failed (``KilledWorker``). A point's
-wall-time limit (``--timeout``) is checked every 1000 steps; if no point at all finishes for
-the largest limit plus 120 s, the sweep stops with an error (the table is kept: resume it).
+computes the failed points again. The points go to the workers in batches of about half a
+second of work (one task per batch: one round trip to the scheduler per batch, not per point), one
+batch at a time per worker; a batch whose worker crashes is split and its points run again one per
+task, so a point that crashes its worker process takes no other point with it: the nanny restarts
+the worker, the point is tried once more and then recorded as failed (``KilledWorker``). A point's
+wall-time limit (``--timeout``) is checked every 1000 steps; if no batch at all finishes for
+the largest limit times the points of the largest batch in flight, plus 120 s, the sweep stops
+with an error (the table is kept: resume it).
 
 Metrics of each point (SPEC section 5; SI: s, m in the rows, mm and % in the file), at the trajectory's own
 ``completion_tolerance`` (its ``done`` output) and, with the suffix ``_tolN``, at a completion
@@ -63,7 +66,6 @@ from __future__ import annotations
 import contextlib
 import csv
 import fcntl
-import itertools
 import logging
 import math
 import os
@@ -166,6 +168,28 @@ def _command_settles(slave: TrajectoryGenerator) -> float:
     return slave.move_start + sum(durations) + delay + 2.0 * slave.sample_time
 
 
+_COMMANDS: dict = {}  # command_completions' answers in this process, by _command_key
+_COMMANDS_KEPT = 256
+
+
+def _command_key(parameters: Mapping) -> tuple:
+    """What determines the command of a TrajectoryGenerator with ``parameters``: the parameters
+    less those its shaper does not read (the ZV/ZVD design unless the shaper is one of those, and
+    a valid smoother time constant under ``"none"``: the slave checks it there, but it acts only
+    under ``"smoother"``). In a sweep of a shaper's parameters, every point has one unshaped
+    command: it is replayed once per worker, not once per point."""
+    values = dict(parameters)
+    shaper = values.get("shaper", "smoother")
+    if shaper not in ("zv", "zvd"):
+        values.pop("shaper_frequency", None)
+        values.pop("shaper_damping", None)
+    tau = values.get("smoother_time_constant")
+    valid = isinstance(tau, (int, float)) and not isinstance(tau, bool) and 0.0 <= tau < math.inf
+    if shaper == "none" and valid:
+        values["smoother_time_constant"] = 0.0
+    return tuple(sorted(values.items()))
+
+
 def command_completions(
     parameters: Mapping,
     tolerances: Sequence[float | None],
@@ -179,7 +203,17 @@ def command_completions(
     ``completion_tolerance``); a number [m] is a tolerance on the position, with the rule of
     :func:`command_completion_time`. A completion is known once the command can no longer leave
     the band (past :func:`_command_settles`); None if that is not so within the horizon.
+    The answers are kept in this process (by :func:`_command_key`): asked again, the same.
     """
+    key = (_command_key(parameters), tuple(tolerances), float(start_time), float(horizon))
+    if key not in _COMMANDS:
+        if len(_COMMANDS) >= _COMMANDS_KEPT:
+            _COMMANDS.clear()
+        _COMMANDS[key] = _replay_completions(parameters, tolerances, start_time, horizon)
+    return list(_COMMANDS[key])
+
+
+def _replay_completions(parameters, tolerances, start_time, horizon) -> list[float | None]:
     slave = TrajectoryGenerator(instance_name="command")
     for name, value in parameters.items():
         setattr(slave, name, value)
@@ -374,8 +408,9 @@ def dask_client(workers: int, scheduler: str | None = None, timeout: float = 60.
             client.wait_for_workers(1, timeout=timeout)
             yield client
         return
-    # One task per worker at a time: a point that crashes its worker takes no neighbour with it;
-    # a point that has crashed two workers is recorded as failed (KilledWorker), not tried again.
+    # One task (a batch of points) per worker at a time; a task that has crashed two workers fails
+    # with KilledWorker and _run_dask runs its points one per task: a point that crashes its worker
+    # takes no neighbour with it, and one that has crashed two workers is recorded as failed.
     # The workers' statistical profiler (a stack sample every 10 ms, for the dashboard) is off.
     settings = {
         "distributed.scheduler.worker-saturation": 1.0,
@@ -424,39 +459,91 @@ def _run_serial(tasks: Iterable[Mapping]) -> Iterator[dict]:
         close_kept()  # this process's simulators: the FMUs of the points just run
 
 
+#: a batch of points per Dask task holds about this much work [s] (from the points' wall times so far)
+BATCH_SECONDS = 0.5
+MAX_BATCH = 64  # points per task at most
+
+
+def evaluate_batch(tasks: Sequence[Mapping]) -> list[dict]:
+    """Run the points of ``tasks`` one after the other in this worker; their rows, in order.
+
+    What a Dask worker runs: a task of many short points costs one round trip to the scheduler
+    instead of one per point (which cost about as much as a 2 s point itself).
+    """
+    return [evaluate(task) for task in tasks]
+
+
+def _batch_size(wall_times: Sequence[float], remaining: int, threads: int) -> int:
+    """Points for the next task: about :data:`BATCH_SECONDS` of work at the mean wall time of the
+    points finished so far, no more than an even share of what is left (so that no worker is left
+    alone with a long last batch), 1 until a point has finished."""
+    if not wall_times:
+        return 1
+    recent = wall_times[-20:]  # (the first points of a worker also load its FMUs)
+    mean = max(sum(recent) / len(recent), 1e-6)
+    share = math.ceil(remaining / (2 * threads))
+    return max(1, min(MAX_BATCH, share, round(BATCH_SECONDS / mean)))
+
+
 def _run_dask(tasks: Sequence[Mapping], client, stall_timeout: float) -> Iterator[dict]:
-    """Submit the tasks with a bounded number in flight; yield rows as points finish."""
+    """Submit the tasks in batches, with two batches in flight per worker thread; yield rows as
+    batches finish.
+
+    A batch that does not return (its worker crashed, or the connection was lost) is split: its
+    points are submitted again one per task, so that a point that crashes its worker takes no
+    other point with it; a single point that does not return is recorded as failed.
+    """
     from distributed import wait
 
     threads = max(1, sum(client.nthreads().values()))
-    queue = iter(tasks)
-    pending = {}
+    point_limit = max((float(t["timeout"]) for t in tasks), default=0.0)
+    queue = list(tasks)
+    queue.reverse()  # popped from the end: the design's order
+    alone: list[Mapping] = []  # points of a failed batch, each to run in a task of its own
+    pending: dict = {}
+    wall_times: list[float] = []
 
-    def submit(task):
-        future = client.submit(evaluate, task, key=f"robotrack-point-{task['point_id']}", pure=False)
-        pending[future] = task
+    def submit() -> bool:
+        if alone:
+            batch = [alone.pop()]
+        elif queue:
+            size = _batch_size(wall_times, len(queue), threads)
+            batch = [queue.pop() for _ in range(min(size, len(queue)))]
+        else:
+            return False
+        key = f"robotrack-points-{batch[0]['point_id']}-{len(batch)}"
+        pending[client.submit(evaluate_batch, batch, key=key, pure=False)] = batch
+        return True
 
-    for task in itertools.islice(queue, 2 * threads):
-        submit(task)
+    while len(pending) < 2 * threads and submit():
+        pass
     while pending:
+        longest = max(len(batch) for batch in pending.values())
+        limit = stall_timeout + (longest - 1) * point_limit  # a batch's points each have their limit
         try:
-            finished, _ = wait(list(pending), timeout=stall_timeout, return_when="FIRST_COMPLETED")
+            finished, _ = wait(list(pending), timeout=limit, return_when="FIRST_COMPLETED")
         except TimeoutError:
             raise SweepError(
-                f"no point finished within {stall_timeout:g} s; the cluster may be stuck. "
+                f"no point finished within {limit:g} s; the cluster may be stuck. "
                 "The table holds every finished point: run the sweep again to resume."
             ) from None
         for future in finished:
-            task = pending.pop(future)
+            batch = pending.pop(future)
             try:
-                row = future.result()
+                rows = future.result()
             except Exception as error:  # KilledWorker and the like: the worker, not the point
-                row = failed_row(task, error)
+                if len(batch) > 1:
+                    alone.extend(reversed(batch))
+                    rows = []
+                else:
+                    rows = [failed_row(batch[0], error)]
             future.release()
-            yield row
-            next_task = next(queue, None)
-            if next_task is not None:
-                submit(next_task)
+            for row in rows:
+                if row.get("wall_time") is not None:
+                    wall_times.append(float(row["wall_time"]))
+                yield row
+            while len(pending) < 2 * threads and submit():  # (a split batch's points, then the queue)
+                pass
 
 
 def run_points(
