@@ -119,13 +119,39 @@ def servo_sample(
         ``(encoder_counts, error, integral, dac_counts)``: y_k (int), e_k (float, counts),
         I_k (float, DAC counts) and the DAC output (int, counts).
     """
+    law = servo_law(sample_time, kp, kd, ki, gain_convention, integrator_limit, dac_bits, encoder_resolution,
+                    travel_per_count)  # fmt: skip
+    return servo_update(position_command, theta, previous_error, integral, law)
+
+
+def servo_law(
+    sample_time: float,
+    kp: float,
+    kd: float,
+    ki: float,
+    gain_convention: str,
+    integrator_limit: float,
+    dac_bits: int,
+    encoder_resolution: float,
+    travel_per_count: float,
+) -> tuple:
+    """What :func:`servo_update` takes of the parameters, worked out once for a run:
+    ``(p, d, i, integrator_limit, dac_low, dac_high, encoder_resolution, travel_per_count)``."""
+    p_gain, d_gain, i_gain = pid_coefficients(gain_convention, kp, kd, ki, sample_time)
+    low, high = -(2 ** (dac_bits - 1)), 2 ** (dac_bits - 1) - 1
+    return p_gain, d_gain, i_gain, integrator_limit, low, high, encoder_resolution, travel_per_count
+
+
+def servo_update(position_command: float, theta: float, previous_error: float, integral: float, law: tuple):
+    """:func:`servo_sample` with the parameters as :func:`servo_law` gives them: the law itself
+    (the slave calls it at every sample, with ``law`` from its parameters at initialization)."""
+    p_gain, d_gain, i_gain, limit, low, high, encoder_resolution, travel_per_count = law
     encoder_counts = nearest_integer(theta * encoder_resolution)
     error = position_command / travel_per_count - encoder_counts
-    p_gain, d_gain, i_gain = pid_coefficients(gain_convention, kp, kd, ki, sample_time)
-    integral = min(max(integral + i_gain * error, -integrator_limit), integrator_limit)
+    integral = integral + i_gain * error  # clamped to +-limit (a NaN passes, as through min and max)
+    integral = -limit if integral < -limit else limit if integral > limit else integral
     u = p_gain * error + d_gain * (error - previous_error) + integral
-    low, high = -(2 ** (dac_bits - 1)), 2 ** (dac_bits - 1) - 1
-    dac_counts = nearest_integer(min(max(u, low), high))
+    dac_counts = nearest_integer(low if u < low else high if u > high else u)
     return encoder_counts, error, integral, dac_counts
 
 
@@ -167,7 +193,9 @@ class ServoChain(RobotrackSlave):
     }
     # Before the first sample the chain outputs zero: no initial output depends on anything.
     initial_dependencies = {name: [] for name in output_dependencies}
-    internal_state = ("_next_sample", "_start_time", "_previous_error", "_integral", "_told_macro_step")
+    # _law: the parameters as the law takes them (servo_law), worked out at initialization
+    internal_state = ("_next_sample", "_start_time", "_previous_error", "_integral", "_told_macro_step",
+                      "_law")  # fmt: skip
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -196,6 +224,7 @@ class ServoChain(RobotrackSlave):
         self._previous_error = 0.0
         self._integral = 0.0
         self._told_macro_step = False
+        self._law = ()
 
         self.parameter(Real, "sample_time", "Controller sample time T")
         self.parameter(Real, "kp", "Proportional gain KP (paper, original: 320)")
@@ -249,6 +278,17 @@ class ServoChain(RobotrackSlave):
         return problems
 
     def start(self):
+        self._law = servo_law(  # the parameters are fixed from here on
+            self.sample_time,
+            self.kp,
+            self.kd,
+            self.ki,
+            self.gain_convention,
+            self.integrator_limit,
+            self.dac_bits,
+            self.encoder_resolution,
+            self.travel_per_count,
+        )
         self._next_sample = 0
         self._previous_error = 0.0
         self._integral = 0.0
@@ -275,20 +315,8 @@ class ServoChain(RobotrackSlave):
                 Fmi2Status.warning,
             )
         while instant < end:
-            counts, error, integral, dac = servo_sample(
-                self.position_command,
-                self.theta,
-                self._previous_error,
-                self._integral,
-                T,
-                self.kp,
-                self.kd,
-                self.ki,
-                self.gain_convention,
-                self.integrator_limit,
-                self.dac_bits,
-                self.encoder_resolution,
-                self.travel_per_count,
+            counts, error, integral, dac = servo_update(
+                self.position_command, self.theta, self._previous_error, self._integral, self._law
             )
             self._next_sample += 1
             self._previous_error, self._integral = error, integral

@@ -3,8 +3,10 @@
 The outputs of each instance are read, per type, into one stage buffer (:func:`lay_out`): the
 connected outputs first, then the recorded ones, every 8-byte value aligned, so that a row is a
 copy of the buffer. A connected input is filled by copying a value from its source's slice of the
-buffer (:func:`copy_value`), or, for a lone connected output that drives a lone input, read by
-fmpy's ``fmi2Get<Type>`` straight into the input's value array. The buffers are typed per
+buffer (:func:`copy_value`), or, for a lone connected output that drives one input of several,
+read by fmpy's ``fmi2Get<Type>`` straight into the input's value array; a lone input of its
+type (of the same C type as its source) is set straight from its source's place in the stage
+buffer, with no copy at all. The buffers are typed per
 instance: an FMI 3.0 FMU passes its Booleans as C's one-byte ``bool`` (:func:`ctype`).
 :func:`planner` turns a macro step (which instances step, whether the row is recorded) into the
 list of calls to make, cached.
@@ -65,7 +67,8 @@ class _Reads:
 @dataclass
 class _Inputs:
     """The connected inputs of one type of one instance: value references and values to set,
-    and the copies that fill the values from the sources' stages (none for a direct read)."""
+    and the copies that fill the values from the sources' stages (none for a direct read, and
+    none for a lone input, whose values are its source's place in the stage buffer)."""
 
     type: str
     vrs: ctypes.Array
@@ -133,6 +136,14 @@ def lay_out(system: System, models: Mapping[str, ModelInfo], recorded: Sequence[
     for (target, t), entries in by_target.items():
         vrs = (fmi2ValueReference * len(entries))(*(port.value_reference for port, _, _ in entries))
         kind = ctype(models[target], t)
+        if len(entries) == 1:  # a lone input of its type: set from its source's value in the stage
+            _, source, output = entries[0]
+            entry = source_reads[source, output.type]
+            if output.type == t and ctype(models[source], output.type) is kind:
+                offset = entry.offset + entry.ports.index(output) * ctypes.sizeof(kind)
+                values = (kind * 1).from_buffer(stage, offset)
+                inputs.setdefault(target, []).append(_Inputs(t, vrs, values, []))
+                continue
         values = (kind * len(entries))()
         copies = []
         for i, (_, source, output) in enumerate(entries):
