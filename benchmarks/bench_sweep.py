@@ -31,7 +31,12 @@ checked to give the same metrics for every point (the plain loop's ``motion_time
 exits with status 1, after printing everything, if one differs. It flushes and leaves with
 ``os._exit``, as the other benchmarks do (SPEC section 6).
 
-Run: ``python benchmarks/bench_sweep.py [--points N] [--repeat R] [--stop-time S]``.
+With ``--sweep-points M`` it then runs one sweep of M more points (tau from 0 to 0.1 s) on a
+cluster of two workers, as ``robotrack sweep`` runs it, after two warm-up points: its wall time
+and co-simulations per second, measured rather than projected (the goal: 10,000 points in under
+5 minutes), and each worker's resident set after the warm-up and after the sweep (the goal: flat).
+
+Run: ``python benchmarks/bench_sweep.py [--points N] [--repeat R] [--stop-time S] [--sweep-points M]``.
 """
 
 from __future__ import annotations
@@ -108,6 +113,44 @@ def dask_run(points, warm_up, columns, folder: Path, workers: int) -> tuple[floa
     return elapsed, rows, startup, shutdown
 
 
+def worker_memory(client) -> dict:
+    """Each worker's ``(pid, resident set [MB])``, by worker address."""
+    import psutil
+
+    def memory() -> tuple[int, float]:
+        return os.getpid(), psutil.Process().memory_info().rss / 1e6
+
+    return client.run(memory)
+
+
+def long_sweep(count: int, stop_time: float, build_dir: Path, folder: Path) -> None:
+    """One sweep of ``count`` points on two workers: wall time, rate, the workers' resident sets."""
+    spec = spec_for(count, stop_time)
+    points = design.make_points(spec, build_dir=build_dir, first_index=20_000)
+    warm_up = design.make_points(spec_for(WARM_UP_POINTS, stop_time), build_dir=build_dir, first_index=90_000)
+    columns = runner.table_columns([f.name for f in spec.factors], ())
+    with runner.dask_client(2) as client:
+        sweep_run(warm_up, columns, folder, 2, client)
+        before = worker_memory(client)
+        elapsed, rows = sweep_run(points, columns, folder, 2, client)
+        after = worker_memory(client)
+    failed = sum(row["status"] != "ok" for row in rows)
+    busy = sum(row["wall_time"] for row in rows) / 2  # s per worker inside evaluate
+    print(f"\none sweep of {count} points on 2 workers (after {WARM_UP_POINTS} warm-up points):")
+    rate = count / elapsed
+    print(f"  wall time {elapsed:.1f} s ({elapsed / 60:.2f} min), {rate:.2f} co-sims/s, {failed} failed")
+    print(f"  inside the points (their wall_time, summed, over 2): {busy:.1f} s ({busy / elapsed:.1%})")
+    for address, (pid, start) in sorted(before.items()):
+        done = sum(row["worker"].endswith(f":{pid}") for row in rows)
+        pid_after, end = after.get(address, (None, None))
+        if pid_after != pid:
+            print(f"  worker {pid}: {start:.1f} MB after the warm-up; not the same process at the end")
+            continue
+        growth = (end - start) * 1e3 / max(done, 1)
+        memory = f"resident set {start:.1f} -> {end:.1f} MB, {growth:+.2f} kB per point"
+        print(f"  worker {pid}: {done} points, {memory}")
+
+
 def stat(samples) -> str:
     s = common.Stat.of(samples)
     return f"{s.median:8.2f} ({s.low:.2f}-{s.high:.2f})"
@@ -120,9 +163,15 @@ def main() -> int:
     parser.add_argument(
         "--stop-time", type=float, default=2.0, help="simulated time per point, s (default 2)"
     )
+    parser.add_argument(
+        "--sweep-points",
+        type=int,
+        default=0,
+        help="then one sweep of this many points on 2 workers (default 0: none)",
+    )
     args = parser.parse_args()
-    if args.points < 2 or args.repeat < 1 or not 0.1 <= args.stop_time <= 60:
-        parser.error("--points >= 2, --repeat >= 1, 0.1 <= --stop-time <= 60")
+    if args.points < 2 or args.repeat < 1 or not 0.1 <= args.stop_time <= 60 or args.sweep_points < 0:
+        parser.error("--points >= 2, --repeat >= 1, 0.1 <= --stop-time <= 60, --sweep-points >= 0")
     folder = Path(tempfile.mkdtemp(prefix="robotrack_bench_sweep_"))
     build_dir = folder / "fmus"
     ensure_built(build_dir, ["TrajectoryGenerator", "ServoChain", "TrackPlant"])
@@ -212,6 +261,8 @@ def main() -> int:
         status |= not same
         print(f"  {case:18s} {'agrees' if same else 'DIFFERS'}")
     sys.stdout.flush()
+    if args.sweep_points:
+        long_sweep(args.sweep_points, args.stop_time, build_dir, folder)
     return status
 
 
