@@ -292,6 +292,7 @@ def test_kept_simulators_give_what_simulate_gives_and_are_bounded(build_dir):
         default_system(**SHORT).with_component(Component("plant", "CompliantTrackPlant")),
         default_system(**SHORT).with_parameters({"servo.kd": 1.92}),
     ]
+    simulators.close_kept()  # what earlier tests left on this thread (the paper's runs keep theirs)
     try:
         for system in systems:
             kept = simulators.run_kept(system, EXPERIMENT)
@@ -314,6 +315,7 @@ def test_kept_simulators_record_what_they_are_asked_and_the_optional_outputs_the
 
     wanted = ("trajectory.position", "servo.encoder_counts")
     optional = ("plant.position", "plant.end_effector_position")
+    simulators.close_kept()  # what earlier tests left on this thread
     try:
         for plant, present in (("TrackPlant", ["plant.position"]), ("CompliantTrackPlant", list(optional))):
             system = default_system(**SHORT).with_component(Component("plant", plant))

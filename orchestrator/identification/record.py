@@ -2,8 +2,9 @@
 
 What it does (``robotrack record``): the default system (S-curve -> PID + DAC + amplifier ->
 rigid track, SPEC section 6) runs a sequence of moves, forward and backward, short and long, at
-several speeds, through :func:`orchestrator.simulate`. Each move is one ``simulate()`` call; the
-next call starts where the last one ended (the plant's ``theta_start`` / ``omega_start``, the
+several speeds, through :func:`orchestrator.simulate` (on a simulator kept loaded from one move
+to the next: :func:`orchestrator.simulators.run_kept`, the same rows). Each move is one run; the
+next run starts where the last one ended (the plant's ``theta_start`` / ``omega_start``, the
 trajectory's ``start_position``, and a time axis that continues). What is recorded is what a
 motion controller's data logger sees at its sample instants ``t_k``:
 
@@ -54,7 +55,7 @@ sample taken at t, held), so a log sample at ``t_k`` is row ``k + 1``'s ``servo.
 ``servo.encoder_counts``, and row ``k``'s ``plant.theta`` (the true angle).
 
 One consequence of chaining the moves: the servo's state (integral, previous error) starts from
-zero at each move, as it does in every ``simulate()``; the derivative term then sees the residual
+zero at each move, as it does in every run; the derivative term then sees the residual
 error of the last move as a step, a short torque pulse at the start of the move. It is real torque
 that the plant receives and the log records, so the log stays a consistent input-output record.
 
@@ -76,9 +77,9 @@ from fmus.servo_chain import ENCODER_RESOLUTION, SAMPLE_TIME, TRAVEL_PER_COUNT
 from fmus.trajectory_generator import scurve_durations
 
 from .. import checks
-from ..master import simulate
 from ..moves import Move
 from ..results import csv_text, write_text
+from ..simulators import run_kept
 from ..system import Experiment, ScenarioError, Value, default_system, parse_assignments
 from ..track import FIGURE_4_FRICTION, INCH, LB_IN, PAPER
 from .reconstruct import SERVO_PARAMETERS
@@ -318,7 +319,7 @@ def record(
             stop_time=(start_step + n_steps) * sample_time,
             step_size=sample_time,
         )
-        result = simulate(system, experiment, build_dir=build_dir)
+        result = run_kept(system, experiment, build_dir=build_dir)
         starts.append(start_step)
         # row j + 1 holds the servo's sample at t_j; row j the plant's angle at t_j
         torques.append(result["servo.torque"][1:])

@@ -32,7 +32,8 @@ from pathlib import Path
 import numpy as np
 
 from ..loop import DEFAULT_CHAIN, Chain, chain_from_system, system_parameters
-from ..master import Result, simulate
+from ..master import Result
+from ..simulators import run_kept
 from ..system import Component, Experiment, System, default_system
 from ..track import GRAVITY_IN, INCH, PAPER, TABLE_I, TableI
 
@@ -193,7 +194,7 @@ def breakaway_test(
             system = breakaway_system(
                 position, direction, plant, ramp_rate, chain=chain, travel_per_count=travel, lead=lead
             )
-            result = simulate(system, Experiment(stop_time=stop, step_size=T), build_dir=build_dir)
+            result = run_kept(system, Experiment(stop_time=stop, step_size=T), build_dir=build_dir)
             points.append(_breakaway_point(result, position, direction))
             if progress is not None:
                 progress(
@@ -290,7 +291,7 @@ def constant_speed_test(
             direction, start[direction], plant, speed_counts, acceleration_counts, window, travel, lead
         )
         parameters = system_parameters(system, build_dir)
-        result = simulate(system, Experiment(stop_time=stop), build_dir=build_dir)
+        result = run_kept(system, Experiment(stop_time=stop), build_dir=build_dir)
         travel = parameters["servo"]["travel_per_count"]
         origin = round(parameters["trajectory"]["start_position"] / travel)
         counts = direction * (result["servo.encoder_counts"].astype(float) - origin)

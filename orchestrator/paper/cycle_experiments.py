@@ -29,8 +29,9 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from ..cycles import Cycle, CycleMove, command_schedule, cycle_stop_time, cycle_system
-from ..master import Result, simulate
+from ..master import Result
 from ..metrics import CycleMetrics, result_cycle_metrics, throughput_loss
+from ..simulators import run_kept
 from ..studies.shaping import Candidate
 from ..system import Experiment
 from ..track import INCH, PAPER
@@ -84,7 +85,7 @@ def run_cycle(cycle: Cycle, kd: float, candidate: Candidate, label: str, build_d
     system = cycle_system(cycle, **candidate.values()).with_parameters({"servo.kd": kd})
     command = command_schedule(system.component("trajectory").parameters)
     stop = cycle_stop_time(system, per_move=0.2, margin=1.05)
-    result = simulate(system, Experiment(stop_time=stop), build_dir=build_dir)
+    result = run_kept(system, Experiment(stop_time=stop), build_dir=build_dir)
     metrics = result_cycle_metrics(result)
     return CycleRun(label, kd, candidate, command.end - command.starts[0], metrics, result)
 

@@ -32,7 +32,7 @@ from ..loop import (
     chain_from_system,
     system_parameters,
 )
-from ..master import Result, simulate
+from ..master import Result
 from ..metrics import (
     DEFAULT_SETTLING_BAND,
     MoveMetrics,
@@ -42,6 +42,7 @@ from ..metrics import (
 )
 from ..metrics import move_metrics as _move_metrics
 from ..moves import Move
+from ..simulators import run_kept
 from ..studies import shaping
 from ..studies.optimize import optimize
 from ..system import BUILTIN_MODELS, Component, Experiment, System, default_system
@@ -609,7 +610,7 @@ def best_of_shaper(study: shaping.Study, shaper: str, suffix: str = "") -> shapi
 
 def _simulate_move(plant, case, motion, lead, config, build_dir) -> Result:
     system = move_system(plant, case, motion, lead, None if config.track is None else config.track.servo)
-    return simulate(system, Experiment(stop_time=move_stop_time(motion, case, config)), build_dir=build_dir)
+    return run_kept(system, Experiment(stop_time=move_stop_time(motion, case, config)), build_dir=build_dir)
 
 
 def _command(
@@ -631,7 +632,7 @@ def _command(
         stop = move_stop_time(motion, Case("", 0.0, candidate.smoother_time_constant), config) + delay
         stop = math.ceil(stop / 1e-3 - 1e-9) * 1e-3
     system = System((Component("trajectory", "TrajectoryGenerator", move),), ())
-    return simulate(system, Experiment(stop_time=stop), build_dir=build_dir)
+    return run_kept(system, Experiment(stop_time=stop), build_dir=build_dir)
 
 
 def command_completion(command: Result, tolerance: float) -> float | None:
