@@ -85,19 +85,7 @@ def nearest_integer(x: float) -> int:
 
 
 def servo_sample(
-    position_command: float,
-    theta: float,
-    previous_error: float,
-    integral: float,
-    sample_time: float,
-    kp: float,
-    kd: float,
-    ki: float,
-    gain_convention: str,
-    integrator_limit: float,
-    dac_bits: int,
-    encoder_resolution: float,
-    travel_per_count: float,
+    position_command: float, theta: float, previous_error: float, integral: float, *law, **named
 ) -> tuple:
     """One sample of the PID + DAC chain.
 
@@ -109,9 +97,10 @@ def servo_sample(
         Motor angle at the sample instant [rad].
     previous_error, integral : float
         Controller state: e_{k-1} [counts] and the integral term I_{k-1} [DAC counts].
-    sample_time, kp, kd, ki, gain_convention, integrator_limit, dac_bits, encoder_resolution,
-    travel_per_count
-        As the FMU parameters of the same names.
+    *law, **named
+        The parameters of :func:`servo_law`, by position or by name: ``sample_time, kp, kd, ki,
+        gain_convention, integrator_limit, dac_bits, encoder_resolution, travel_per_count``, as
+        the FMU parameters of the same names.
 
     Returns
     -------
@@ -119,9 +108,7 @@ def servo_sample(
         ``(encoder_counts, error, integral, dac_counts)``: y_k (int), e_k (float, counts),
         I_k (float, DAC counts) and the DAC output (int, counts).
     """
-    law = servo_law(sample_time, kp, kd, ki, gain_convention, integrator_limit, dac_bits, encoder_resolution,
-                    travel_per_count)  # fmt: skip
-    return servo_update(position_command, theta, previous_error, integral, law)
+    return servo_update(position_command, theta, previous_error, integral, servo_law(*law, **named))
 
 
 def servo_law(
