@@ -98,8 +98,7 @@ def servo_sample(
     previous_error, integral : float
         Controller state: e_{k-1} [counts] and the integral term I_{k-1} [DAC counts].
     *law, **named
-        The parameters of :func:`servo_law`, by position or by name: ``sample_time, kp, kd, ki,
-        gain_convention, integrator_limit, dac_bits, encoder_resolution, travel_per_count``, as
+        The parameters of :func:`servo_law` (:data:`LAW_PARAMETERS`), by position or by name, as
         the FMU parameters of the same names.
 
     Returns
@@ -109,6 +108,11 @@ def servo_sample(
         I_k (float, DAC counts) and the DAC output (int, counts).
     """
     return servo_update(position_command, theta, previous_error, integral, servo_law(*law, **named))
+
+
+#: the parameters of the law, in the order :func:`servo_law` takes them (the FMU's of the same names)
+LAW_PARAMETERS = ("sample_time", "kp", "kd", "ki", "gain_convention", "integrator_limit", "dac_bits",
+                  "encoder_resolution", "travel_per_count")  # fmt: skip
 
 
 def servo_law(
@@ -265,17 +269,7 @@ class ServoChain(RobotrackSlave):
         return problems
 
     def start(self):
-        self._law = servo_law(  # the parameters are fixed from here on
-            self.sample_time,
-            self.kp,
-            self.kd,
-            self.ki,
-            self.gain_convention,
-            self.integrator_limit,
-            self.dac_bits,
-            self.encoder_resolution,
-            self.travel_per_count,
-        )
+        self._law = servo_law(*(getattr(self, name) for name in LAW_PARAMETERS))  # fixed from here on
         self._next_sample = 0
         self._previous_error = 0.0
         self._integral = 0.0

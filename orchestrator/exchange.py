@@ -63,6 +63,10 @@ class _Reads:
     def n_all(self) -> int:
         return len(self.ports)
 
+    def place(self, port: Port) -> int:
+        """Where the value of ``port`` is in the stage buffer [bytes]."""
+        return self.offset + self.ports.index(port) * ctypes.sizeof(self.stage._type_)
+
 
 @dataclass
 class _Inputs:
@@ -136,33 +140,28 @@ def lay_out(system: System, models: Mapping[str, ModelInfo], recorded: Sequence[
     for (target, t), entries in by_target.items():
         vrs = (fmi2ValueReference * len(entries))(*(port.value_reference for port, _, _ in entries))
         kind = ctype(models[target], t)
-        if len(entries) == 1:  # a lone input of its type: set from its source's value in the stage
+        # the sources whose values the input takes as they are (the same C type): no conversion
+        same = [output.type == t and ctype(models[source], t) is kind for _, source, output in entries]
+        if len(entries) == 1 and same[0]:  # a lone input of its type: its source's value in the stage
             _, source, output = entries[0]
-            entry = source_reads[source, output.type]
-            if output.type == t and ctype(models[source], output.type) is kind:
-                offset = entry.offset + entry.ports.index(output) * ctypes.sizeof(kind)
-                values = (kind * 1).from_buffer(stage, offset)
-                inputs.setdefault(target, []).append(_Inputs(t, vrs, values, []))
-                continue
+            values = (kind * 1).from_buffer(stage, source_reads[source, output.type].place(output))
+            inputs.setdefault(target, []).append(_Inputs(t, vrs, values, []))
+            continue
         values = (kind * len(entries))()
         copies = []
         for i, (_, source, output) in enumerate(entries):
             entry = source_reads[source, output.type]
-            same = output.type == t and ctype(models[source], output.type) is kind  # read straight in
-            if entry.n_connected == 1 and len(drives[source, output.name]) == 1 and same:
+            if entry.n_connected == 1 and len(drives[source, output.name]) == 1 and same[i]:
                 entry.direct = (values, i)  # read straight into this input's value
             else:
                 copies.append((i, entry.stage, entry.ports.index(output)))
         inputs.setdefault(target, []).append(_Inputs(t, vrs, values, copies))
 
-    locations = {(name, port.name): (entry, entry.ports.index(port)) for name, entries in reads.items()
-                 for entry in entries for port in entry.ports}  # fmt: skip
     fields = {"names": [], "formats": [], "offsets": [], "itemsize": size}
     for k, (name, port) in enumerate(recorded):
-        entry, index = locations[name, port.name]
         fields["names"].append(f"c{k}")
         fields["formats"].append(_STAGED[models[name].fmi_version[0]][port.type])
-        fields["offsets"].append(entry.offset + index * ctypes.sizeof(ctype(models[name], port.type)))
+        fields["offsets"].append(source_reads[name, port.type].place(port))
     return Layout(reads, inputs, stage, np.dtype(fields))
 
 

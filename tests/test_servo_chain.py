@@ -14,6 +14,7 @@ KD/T = 2, encoder 1024 count/rad, 2^-16 m per count), so that every intermediate
 in floating point and the designed halves (12.5 counts, u = -31.5) are really halves.
 """
 
+import inspect
 import math
 import re
 
@@ -22,7 +23,7 @@ import pytest
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
-from fmus.servo_chain import LB_IN, MIL, ServoChain, nearest_integer, servo_sample
+from fmus.servo_chain import LAW_PARAMETERS, LB_IN, MIL, ServoChain, nearest_integer, servo_law, servo_sample
 from fmus.slave_support import SlaveFailure
 
 RTOL = 1e-12  # exact discrete sequences: rounding only
@@ -549,3 +550,9 @@ def test_state_round_trip_includes_internal_state():
     np.testing.assert_array_equal(
         _continue(fresh, 21, inputs[21:], h), first, err_msg="fresh instance, from bytes"
     )
+
+
+def test_the_slave_gives_the_law_its_parameters_in_the_order_the_law_takes_them():
+    # ServoChain.start builds servo_law(*LAW_PARAMETERS): a parameter added to the law and not to
+    # the tuple, or the two in another order, would feed the law the wrong values
+    np.testing.assert_array_equal(list(inspect.signature(servo_law).parameters), list(LAW_PARAMETERS))

@@ -77,6 +77,7 @@ from pathlib import Path
 import numpy as np
 
 from fmus import MODELS
+from fmus.slave_support import check_parameter
 from fmus.trajectory_generator import TrajectoryGenerator, scurve_durations, shaper_impulses
 
 from .. import checks
@@ -184,8 +185,8 @@ def _command_key(parameters: Mapping) -> tuple:
         values.pop("shaper_frequency", None)
         values.pop("shaper_damping", None)
     tau = values.get("smoother_time_constant")
-    valid = isinstance(tau, (int, float)) and not isinstance(tau, bool) and 0.0 <= tau < math.inf
-    if shaper == "none" and valid:
+    valid = tau is not None and not check_parameter("smoother_time_constant", tau, 0.0, inclusive=True)
+    if shaper == "none" and valid:  # the slave's own check passes it
         values["smoother_time_constant"] = 0.0
     return tuple(sorted(values.items()))
 
