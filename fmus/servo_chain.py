@@ -11,6 +11,7 @@ integer counter, never from adding up time)::
     "textbook": u_k =   kp*e_k +   (kd/T)*(e_k - e_{k-1}) + I_k,   I_k = clamp(I_{k-1} + ki*T*e_k)
     dac_k  = nint(clip(u_k, -2**(dac_bits-1), 2**(dac_bits-1) - 1))
     torque = dac_k * dac_gain * amplifier_gain * torque_constant,  held over [t_k, t_k + T)
+    measured_position = y_k * travel_per_count                  the encoder's track position [m]
 
 ``clamp`` limits the integral term to +-integrator_limit DAC counts (anti-windup), ``nint`` is
 the nearest integer with halves rounded away from zero. The "galil" convention takes ``kd`` in
@@ -175,13 +176,21 @@ class ServoChain(RobotrackSlave):
         "voltage": ("V", None),
         "current": ("A", None),
         "error_counts": ("1", None),
+        "measured_position": ("m", "in"),
     }
     # No output changes when an input is set at a communication point: the inputs are sampled
     # inside doStep only (FMI 2.0 ModelStructure: the dependencies hold "at Communication Points"
     # for co-simulation).
-    output_dependencies = {
-        name: [] for name in ("torque", "encoder_counts", "dac_counts", "voltage", "current", "error_counts")
-    }
+    output_names = (
+        "torque",
+        "encoder_counts",
+        "dac_counts",
+        "voltage",
+        "current",
+        "error_counts",
+        "measured_position",
+    )
+    output_dependencies = {name: [] for name in output_names}
     # Before the first sample the chain outputs zero: no initial output depends on anything.
     initial_dependencies = {name: [] for name in output_dependencies}
     # _law: the parameters as the law takes them (servo_law), worked out at initialization
@@ -210,6 +219,7 @@ class ServoChain(RobotrackSlave):
         self.voltage = 0.0
         self.current = 0.0
         self.error_counts = 0.0
+        self.measured_position = 0.0
         self._next_sample = 0
         self._start_time = 0.0
         self._previous_error = 0.0
@@ -246,6 +256,12 @@ class ServoChain(RobotrackSlave):
         self.output(
             Real, "error_counts", "Following error e_k = r_k - y_k at the last sample, encoder counts"
         )
+        # registered last, so that the value references of the variables before it stay as they were
+        self.output(
+            Real,
+            "measured_position",
+            "Track position the encoder reads at the last sample: encoder_counts * travel_per_count",
+        )
 
     def setup_experiment(self, start_time, stop_time, tolerance):
         self._start_time = float(start_time)
@@ -273,7 +289,7 @@ class ServoChain(RobotrackSlave):
         self._next_sample = 0
         self._previous_error = 0.0
         self._integral = 0.0
-        self.torque = self.voltage = self.current = self.error_counts = 0.0
+        self.torque = self.voltage = self.current = self.error_counts = self.measured_position = 0.0
         self.encoder_counts = self.dac_counts = 0
 
     def step(self, current_time, step_size):
@@ -306,4 +322,5 @@ class ServoChain(RobotrackSlave):
         self.voltage = self.dac_counts * self.dac_gain
         self.current = self.voltage * self.amplifier_gain
         self.torque = self.current * self.torque_constant
+        self.measured_position = self.encoder_counts * self.travel_per_count
         return True

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .metrics import CycleMetrics, move_instances
+from .metrics import CycleMetrics, measured_position, move_instances
 from .results import MM, save_figure, subplots
 
 SETTLING_VIEW = 0.3  # s after each move's commanded completion, in the second panel
@@ -29,7 +29,7 @@ def plot_cycle(cases: Sequence[tuple[str, object, CycleMetrics]], path: str | Pa
         trajectory, servo = move_instances(result)
         parameters = result.parameters[trajectory]
         t = result.time
-        measured = result[f"{servo}.encoder_counts"] * result.parameters[servo]["travel_per_count"]
+        measured = measured_position(result, servo)
         (line,) = ax_position.plot(
             t, result[f"{trajectory}.position"] * MM, "--", lw=0.8, label=f"{label}: command"
         )

@@ -3,10 +3,11 @@ recorded signals.
 
 - commanded motion time: from ``move_start`` to motion completion, the first sample from which
   the (smoothed) command stays within the completion tolerance of the target (the trajectory
-  generator's ``done`` output);
+  generator's ``done`` output, or the recorded command where a result does not hold ``done``);
 - residual vibration: the peak-to-peak (max - min) of the measured track position over a
   window (default 1 s) from motion completion; the measured position is the encoder count
-  times the travel per count, as the paper's controller sees it;
+  times the travel per count (the servo's ``measured_position``), as the paper's controller
+  sees it;
 - settling time: from motion completion until the measured position enters, and stays in
   until the end of the record, a band around the target (default +-0.1 mm: the wafer-handling
   placement class; the paper does not state one). ``None`` if it never settles in the record.
@@ -131,11 +132,27 @@ def move_instances(result) -> tuple[str, str] | None:
     return commands[0], servos[0]
 
 
+def measured_position(result, servo: str = "servo") -> np.ndarray:
+    """The track position the encoder of ``servo`` measured [m], row by row.
+
+    ServoChain's ``measured_position`` where the result holds it, else ``encoder_counts *
+    travel_per_count`` (a result without that column: an older ServoChain, a chosen ``output``):
+    the same values to the bit, as the servo computes it so.
+    """
+    column = f"{servo}.measured_position"
+    if column in result.columns:
+        return result[column]
+    return result[f"{servo}.encoder_counts"] * result.parameters[servo]["travel_per_count"]
+
+
 def result_metrics(result, trajectory: str | None = None, servo: str | None = None, **options) -> MoveMetrics:
     """:func:`move_metrics` of a co-simulation result of the robot track.
 
-    The measured position is ``<servo>.encoder_counts * travel_per_count``; the target and the
-    move start are the trajectory generator's parameters, as recorded in ``result.parameters``.
+    The measured position is :func:`measured_position`; the target and the move start are the
+    trajectory generator's parameters, as recorded in ``result.parameters``. The completion is
+    the generator's ``done`` output; a result that does not hold it (a sweep's, which records
+    fewer outputs) takes it from the recorded command by the same rule (SPEC section 4,
+    :func:`command_completion_time` at the generator's ``completion_tolerance``).
     ``trajectory`` and ``servo`` name the instances; by default :func:`move_instances` finds them.
     """
     if trajectory is None or servo is None:
@@ -144,10 +161,20 @@ def result_metrics(result, trajectory: str | None = None, servo: str | None = No
             raise ValueError("the result holds no trajectory generator and servo chain outputs")
         trajectory, servo = trajectory or found[0], servo or found[1]
     move = result.parameters[trajectory]
-    measured = result[f"{servo}.encoder_counts"] * result.parameters[servo]["travel_per_count"]
     target = move["start_position"] + move["distance"]
+    if f"{trajectory}.done" in result.columns:
+        done = result[f"{trajectory}.done"]
+    else:
+        done = command_done(
+            result.time,
+            result[f"{trajectory}.position"],
+            target,
+            move["completion_tolerance"],
+            move["move_start"],
+            move["sample_time"],
+        )
     return move_metrics(
-        result.time, result[f"{trajectory}.done"], measured, target, move["move_start"], **options
+        result.time, done, measured_position(result, servo), target, move["move_start"], **options
     )
 
 
@@ -165,10 +192,21 @@ def command_completion_time(
     ``tolerance`` [m] of ``target`` to the end of the record; None if it does not end within it.
     The one definition of the sweep's, the optimizer's and the report's completions from a command.
     """
-    time = np.asarray(time)
-    eligible = time >= move_start - TIME_TOLERANCE * sample_time
-    within = np.abs(np.asarray(position) - target) <= tolerance
-    return completion_time(time, eligible & within)
+    return completion_time(time, command_done(time, position, target, tolerance, move_start, sample_time))
+
+
+def command_done(
+    time: np.ndarray,
+    position: np.ndarray,
+    target: float,
+    tolerance: float,
+    move_start: float,
+    sample_time: float,
+) -> np.ndarray:
+    """Per sample of a command: at or after ``move_start`` and within ``tolerance`` [m] of
+    ``target``; :func:`completion_time` of it is the command's completion (SPEC section 4)."""
+    eligible = np.asarray(time) >= move_start - TIME_TOLERANCE * sample_time
+    return eligible & (np.abs(np.asarray(position) - target) <= tolerance)
 
 
 # --- a cycle of moves (orchestrator.cycles) --------------------------------------------------------
@@ -331,8 +369,8 @@ def result_cycle_metrics(
 ) -> CycleMetrics:
     """:func:`cycle_metrics` of a co-simulation result of the robot track running a cycle.
 
-    The measured position is ``<servo>.encoder_counts * travel_per_count`` (as for a single move),
-    or the column ``measured`` (``"plant.end_effector_position"``, say); the instances are found as
+    The measured position is :func:`measured_position` (as for a single move), or the column
+    ``measured`` (``"plant.end_effector_position"``, say); the instances are found as
     :func:`result_metrics` finds them.
     """
     if trajectory is None or servo is None:
@@ -344,7 +382,7 @@ def result_cycle_metrics(
     count = int(parameters["move_count"])
     sequence = (result[f"{trajectory}.cycle"].astype(np.int64) - 1) * count + result[f"{trajectory}.move"] - 1
     if measured is None:
-        position = result[f"{servo}.encoder_counts"] * result.parameters[servo]["travel_per_count"]
+        position = measured_position(result, servo)
     else:
         position = result[measured]
     return cycle_metrics(

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .metrics import DEFAULT_WINDOW, residual_vibration
+from .metrics import DEFAULT_WINDOW, measured_position, residual_vibration
 
 #: a turning point: the signal reverses by more than this fraction of the peak-to-peak
 REVERSAL = 0.1
@@ -192,7 +192,7 @@ def measured_signals(result) -> dict[str, tuple[np.ndarray, float]]:
         raise ValueError("the result holds no trajectory generator and servo chain outputs")
     _, servo = found
     travel = result.parameters[servo]["travel_per_count"]
-    signals = {ENCODER: (result[f"{servo}.encoder_counts"] * travel, travel)}
+    signals = {ENCODER: (measured_position(result, servo), travel)}
     column = end_effector_column(result)
     if column is not None:
         signals[END_EFFECTOR] = (np.asarray(result[column], dtype=float), 0.0)

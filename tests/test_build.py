@@ -75,7 +75,8 @@ def test_model_structure_lists_the_real_dependencies(fmu_paths):
     # changes no output (FMI 2.0 defines Outputs' dependencies "for Communication Points")
     servo_outputs, servo_initial = _dependencies(read_model_description(str(fmu_paths["ServoChain"])))
     assert servo_outputs == dict.fromkeys(
-        ("torque", "encoder_counts", "dac_counts", "voltage", "current", "error_counts"), []
+        ("torque", "encoder_counts", "dac_counts", "voltage", "current", "error_counts", "measured_position"),
+        [],
     )
     assert servo_initial["torque"] == []
     trajectory_outputs, trajectory_initial = _dependencies(

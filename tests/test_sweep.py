@@ -10,6 +10,7 @@ import csv
 import math
 import os
 import textwrap
+from dataclasses import replace
 
 import numpy as np
 import psutil
@@ -653,6 +654,41 @@ def test_command_completion_is_the_first_sample_after_which_the_command_stays_wi
         rtol=1e-12,
         err_msg="the sweep's (absolute) and the report's (from the move start)",
     )
+
+
+@pytest.mark.fmu
+def test_a_points_few_outputs_give_the_metrics_of_the_whole_result(build_dir):
+    # A point records the command and the servo's measured_position (Reals, read in calls a step
+    # makes anyway), not the generator's done and the encoder counts: the completion found from
+    # the command is done's sample, and measured_position is counts x travel, to the bit.
+    short = {"distance": 0.05, "max_velocity": 0.5, "max_acceleration": 2.5, "max_jerk": 500.0}
+    cases = [
+        {"shaper": "none", "smoother_time_constant": 0.0},
+        {"shaper": "smoother", "smoother_time_constant": 0.02},
+        {"smoother_time_constant": 0.05, "start_position": 0.3, "distance": -0.05},
+        {"shaper": "zv", "shaper_frequency": 122.4},
+        {"shaper": "zvd", "shaper_frequency": 100.0, "shaper_damping": 0.1, "start_position": -0.123},
+        {"smoother_time_constant": 0.01, "completion_tolerance": 1e-5, "move_start": 0.0123},
+    ]
+    experiment = Experiment(stop_time=1.2)
+    for case in cases:
+        system = default_system(**{**short, **case})
+        outputs = runner.point_outputs(system)
+        assert outputs == ("trajectory.position", "servo.measured_position"), outputs
+        whole = simulate(system, experiment, build_dir=build_dir)
+        few = simulate(system, experiment, build_dir=build_dir, output=[*outputs, "plant.position"])
+        travel = whole.parameters["servo"]["travel_per_count"]
+        np.testing.assert_array_equal(
+            few["servo.measured_position"], whole["servo.encoder_counts"] * travel, err_msg=str(case)
+        )
+        expected = result_metrics(whole, window=0.3)
+        assert expected.completion_time is not None and expected.residual_vibration is not None, case
+        assert result_metrics(few, trajectory="trajectory", servo="servo", window=0.3) == expected, case
+    # another FMU as the trajectory or the servo: its done flag, its encoder counts
+    other = default_system()
+    for name in ("trajectory", "servo"):
+        other = other.with_component(replace(other.component(name), fmu=f"other_{name}.fmu"))
+    assert runner.point_outputs(other) == ("trajectory.position", "trajectory.done", "servo.encoder_counts")
 
 
 def test_command_completions_follow_the_start_time():

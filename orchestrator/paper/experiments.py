@@ -37,6 +37,7 @@ from ..metrics import (
     DEFAULT_SETTLING_BAND,
     MoveMetrics,
     command_completion_time,
+    measured_position,
     residual_vibration,
     settling_time,
 )
@@ -247,14 +248,13 @@ def measure_move(
 ) -> MoveRun:
     """The paper's metrics of one move from a co-simulation result.
 
-    ``measured`` is ``"encoder"`` (``servo.encoder_counts`` times the travel per count) or a
+    ``measured`` is ``"encoder"`` (the servo's :func:`~orchestrator.metrics.measured_position`) or a
     column of ``result`` (e.g. ``plant.end_effector_position``). A move whose command never
     completes has no residual vibration, settling time or final positions (None); a measured
     position that never stays in the band has no settling time (None).
     """
     move = result.parameters["trajectory"]
-    travel = result.parameters["servo"]["travel_per_count"]
-    encoder = result["servo.encoder_counts"] * travel
+    encoder = measured_position(result)
     target = move["start_position"] + move["distance"]
     metrics = _move_metrics(
         result.time, result["trajectory.done"], encoder, target, move["move_start"], window, settling_band
@@ -267,6 +267,7 @@ def measure_move(
         at_completion = _value_at(result.time, signal, metrics.completion_time) - target
         later = _value_at(result.time, signal, metrics.completion_time + window)
         after = None if later is None else later - target
+    travel = result.parameters["servo"]["travel_per_count"]
     error = np.abs(result["servo.error_counts"][1:]) * travel  # row 0: before the first sample
     return MoveRun(
         plant,

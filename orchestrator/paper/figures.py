@@ -17,6 +17,7 @@ from ..loop import (
     root_locus,
     s_plane,
 )
+from ..metrics import measured_position
 from ..results import save_figure, subplots
 from ..track import (
     CRITICAL_DAMPING,
@@ -247,7 +248,7 @@ def _figure_moves(plt, data: Reproduction):
         travel = result.parameters["servo"]["travel_per_count"]
         target = motion.start + motion.distance
         colour = COLOURS.get(label)
-        measured = result["servo.encoder_counts"] * travel
+        measured = measured_position(result)
         top.plot(
             result.time,
             result["trajectory.position"] * MM,
@@ -305,12 +306,7 @@ def _figure_residual(plt, data: Reproduction):
                 continue
             move = result.parameters["trajectory"]
             target = move["start_position"] + move["distance"]
-            travel = result.parameters["servo"]["travel_per_count"]
-            signal = (
-                result["servo.encoder_counts"] * travel
-                if plant.measured == "encoder"
-                else result[plant.measured]
-            )
+            signal = measured_position(result) if plant.measured == "encoder" else result[plant.measured]
             after = (result.time >= run.metrics.completion_time) & (
                 result.time <= run.metrics.completion_time + window + 1e-9
             )

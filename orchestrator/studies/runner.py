@@ -77,6 +77,7 @@ from pathlib import Path
 import numpy as np
 
 from fmus import MODELS
+from fmus.servo_chain import TRAVEL_PER_COUNT
 from fmus.slave_support import check_parameter
 from fmus.trajectory_generator import TrajectoryGenerator, scurve_durations, shaper_impulses
 
@@ -87,6 +88,7 @@ from ..interrupt import ignore_sigint_here, ignoring_sigint
 from ..metrics import (
     command_completion_time,
     completion_time,
+    measured_position,
     residual_vibration,
     result_metrics,
     settling_time,
@@ -259,10 +261,22 @@ def _completion_from_command(result, tolerance: float, trajectory: str = "trajec
     )
 
 
-#: what a point records: the variables its metrics read (a step reads no other; every step is recorded)
-POINT_OUTPUTS = ("trajectory.position", "trajectory.done", "servo.encoder_counts")
-#: and these where the plant has them (its own residual vibrations)
+#: recorded where the plant has them (its own residual vibrations)
 POINT_OUTPUTS_IF_PRESENT = ("plant.position", "plant.end_effector_position")
+
+
+def point_outputs(system: System) -> tuple[str, ...]:
+    """What a point records, every step: what its metrics read. With the built-in FMUs only Reals,
+    read in calls a step makes anyway (a Boolean and an Integer would take two calls more): the
+    command, the completion found from it as the generator's ``done`` is (SPEC section 4), and the
+    servo's ``measured_position`` (counts x travel, the same doubles); another FMU as the
+    trajectory or the servo is read for its ``done`` or its ``encoder_counts``."""
+    fmus = {component.name: component.fmu for component in system.components}
+    outputs = ["trajectory.position"]
+    if fmus.get("trajectory") != "TrajectoryGenerator":
+        outputs.append("trajectory.done")
+    outputs.append("servo.measured_position" if fmus.get("servo") == "ServoChain" else "servo.encoder_counts")
+    return tuple(outputs)
 
 
 def point_metrics(result, window: float, extra_tolerances: Sequence[float], unshaped: Sequence) -> dict:
@@ -272,7 +286,7 @@ def point_metrics(result, window: float, extra_tolerances: Sequence[float], unsh
     primary = result_metrics(result, trajectory="trajectory", servo="servo", window=window)
     move = result.parameters["trajectory"]
     travel = result.parameters["servo"]["travel_per_count"]
-    measured = result["servo.encoder_counts"] * travel
+    measured = measured_position(result)
     target = move["start_position"] + move["distance"]
     row["final_error"] = primary.final_error
     cases = [("", primary.completion_time)]
@@ -330,7 +344,7 @@ def evaluate(task: Mapping) -> dict:
             return row
         unshaped = [None] * (1 + len(extra))
         if move is not None:
-            travel = float(system.component("servo").parameters.get("travel_per_count", _default_travel()))
+            travel = float(system.component("servo").parameters.get("travel_per_count", TRAVEL_PER_COUNT))
             tolerances = [None] + [n * travel for n in extra]
             start = float(settings["start_time"])
             unshaped = command_completions({**move, "shaper": "none"}, tolerances, start)
@@ -360,7 +374,7 @@ def evaluate(task: Mapping) -> dict:
             experiment,
             build_dir=Path(task["build_dir"]),
             progress=watchdog,
-            output=POINT_OUTPUTS,
+            output=point_outputs(system),
             output_if_present=POINT_OUTPUTS_IF_PRESENT,
         )
         row.update(point_metrics(result, task["window"], extra, unshaped))
@@ -369,12 +383,6 @@ def evaluate(task: Mapping) -> dict:
         row.update(status="error", error=_one_line(error))
     row["wall_time"] = time.perf_counter() - started
     return row
-
-
-def _default_travel() -> float:
-    from fmus.servo_chain import ServoChain
-
-    return ServoChain(instance_name="defaults").travel_per_count
 
 
 def _one_line(error: BaseException) -> str:

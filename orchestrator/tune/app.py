@@ -23,6 +23,7 @@ from bokeh.plotting import figure
 from fmus.trajectory_generator import SHAPERS
 
 from ..errors import RobotrackError, SimulationError
+from ..metrics import measured_position
 from ..results import csv_text
 from ..system import ALGORITHMS
 from ..track import INCH
@@ -278,7 +279,7 @@ class Page:
         travel = result.parameters["servo"]["travel_per_count"]
         move = result.parameters["trajectory"]
         target = move["start_position"] + move["distance"]
-        measured = result["servo.encoder_counts"] * travel
+        measured = measured_position(result)
         self.sources["command"].data = {"t": t, "y": result["trajectory.position"] / INCH}
         self.sources["measured"].data = {"t": t, "y": measured / INCH}
         effector = (
@@ -298,7 +299,7 @@ class Page:
         )
         if self.baseline is not None:
             base = self.baseline
-            base_measured = base.result["servo.encoder_counts"] * travel
+            base_measured = measured_position(base.result)
             self.sources["baseline_measured"].data = {"t": base.result.time, "y": base_measured / INCH}
             self.sources["baseline_residual"].data = _after(
                 base.result.time, base_measured, target, base.metrics.completion_time
