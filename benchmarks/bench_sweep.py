@@ -34,7 +34,8 @@ exits with status 1, after printing everything, if one differs. It flushes and l
 With ``--sweep-points M`` it then runs one sweep of M more points (tau from 0 to 0.1 s) on a
 cluster of two workers, as ``robotrack sweep`` runs it, after two warm-up points: its wall time
 and co-simulations per second, measured rather than projected (the goal: 10,000 points in under
-5 minutes), and each worker's resident set after the warm-up and after the sweep (the goal: flat).
+5 minutes), and each worker's resident set after the warm-up, after the first fifth of the points
+and at the end (the goal: flat).
 
 Run: ``python benchmarks/bench_sweep.py [--points N] [--repeat R] [--stop-time S] [--sweep-points M]``.
 """
@@ -124,31 +125,41 @@ def worker_memory(client) -> dict:
 
 
 def long_sweep(count: int, stop_time: float, build_dir: Path, folder: Path) -> None:
-    """One sweep of ``count`` points on two workers: wall time, rate, the workers' resident sets."""
+    """One sweep of ``count`` points on two workers: wall time, rate, the workers' resident sets
+    after the warm-up, after the first fifth of the points and at the end."""
     spec = spec_for(count, stop_time)
     points = design.make_points(spec, build_dir=build_dir, first_index=20_000)
     warm_up = design.make_points(spec_for(WARM_UP_POINTS, stop_time), build_dir=build_dir, first_index=90_000)
     columns = runner.table_columns([f.name for f in spec.factors], ())
+    first = max(1, count // 5)
     with runner.dask_client(2) as client:
         sweep_run(warm_up, columns, folder, 2, client)
-        before = worker_memory(client)
-        elapsed, rows = sweep_run(points, columns, folder, 2, client)
-        after = worker_memory(client)
+        memory = [worker_memory(client)]
+        elapsed, rows = 0.0, []
+        for part in (points[:first], points[first:]):  # the pause between them is not timed
+            if part:
+                took, part_rows = sweep_run(part, columns, folder, 2, client)
+                elapsed, rows = elapsed + took, rows + part_rows
+            memory.append(worker_memory(client))
     failed = sum(row["status"] != "ok" for row in rows)
     busy = sum(row["wall_time"] for row in rows) / 2  # s per worker inside evaluate
     print(f"\none sweep of {count} points on 2 workers (after {WARM_UP_POINTS} warm-up points):")
     rate = count / elapsed
     print(f"  wall time {elapsed:.1f} s ({elapsed / 60:.2f} min), {rate:.2f} co-sims/s, {failed} failed")
     print(f"  inside the points (their wall_time, summed, over 2): {busy:.1f} s ({busy / elapsed:.1%})")
-    for address, (pid, start) in sorted(before.items()):
-        done = sum(row["worker"].endswith(f":{pid}") for row in rows)
-        pid_after, end = after.get(address, (None, None))
-        if pid_after != pid:
+    for address, (pid, start) in sorted(memory[0].items()):
+        counts = [
+            sum(row["worker"].endswith(f":{pid}") for row in part) for part in (rows[:first], rows[first:])
+        ]
+        if any(m.get(address, (None,))[0] != pid for m in memory[1:]):
             print(f"  worker {pid}: {start:.1f} MB after the warm-up; not the same process at the end")
             continue
-        growth = (end - start) * 1e3 / max(done, 1)
-        memory = f"resident set {start:.1f} -> {end:.1f} MB, {growth:+.2f} kB per point"
-        print(f"  worker {pid}: {done} points, {memory}")
+        middle, end = memory[1][address][1], memory[2][address][1]
+        print(
+            f"  worker {pid}: {sum(counts)} points, resident set {start:.1f} -> {middle:.1f} MB after its "
+            f"first {counts[0]} -> {end:.1f} MB: {(middle - start) * 1e3 / max(counts[0], 1):+.2f} kB per "
+            f"point over those, {(end - middle) * 1e3 / max(counts[1], 1):+.2f} kB over the other {counts[1]}"
+        )
 
 
 def stat(samples) -> str:
