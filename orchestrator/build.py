@@ -16,7 +16,10 @@ that the slave class declares (``units``, ``output_dependencies``, ``initial_dep
   slave's import rewritten to that name), which keeps two versions of one FMU, or our FMUs and
   another vendor's, apart in one interpreter and defeats pythonfmu's stale-module trap; the GUID
   is derived from the content; the zip entries are sorted and carry a fixed timestamp.
-  Rebuilding unchanged sources gives byte-identical FMUs.
+  Rebuilding unchanged sources gives byte-identical FMUs;
+- the slave module that pythonfmu loads is one import of the slave's code (packed as
+  ``<module name>_code``): pythonfmu runs that module's text again for every instance and keeps
+  what it defines (:func:`slave_modules`).
 
 Where the built-in models live (:func:`ensure_built`, what ``robotrack run`` and every tool use):
 a build folder per user, not per working folder: ``$ROBOTRACK_BUILD_DIR`` if set, else
@@ -136,17 +139,36 @@ def module_name(source: Path) -> str:
     return f"robotrack_{Path(source).stem}_{digest}"
 
 
-def slave_modules(source: Path) -> dict[str, bytes]:
-    """The Python modules of a slave inside its FMU: module name -> source.
+_ENTRY = '''"""pythonfmu's slave module: {cls}, from {code} (orchestrator.build.slave_modules)."""
 
-    The slave under :func:`module_name`, its import of ``fmus.slave_support`` rewritten to the
-    digest-named copy of that module, which comes second (when the slave uses it).
+from {code} import {cls}  # noqa: F401
+
+# pythonfmu 0.7.0 runs this text again for every instance it creates, with this module's namespace
+# as its globals, and releases one reference to that namespace more than it takes each time (a
+# namespace that nothing else holds is freed while the module lives: measured, the second instance
+# then finds no {cls}). Each run keeps one, so that the count never falls.
+globals().setdefault("_KEPT", []).append(globals())
+'''
+
+
+def slave_modules(source: Path) -> dict[str, bytes]:
+    """The Python modules of a slave inside its FMU: module name -> source, the entry first.
+
+    The entry, under :func:`module_name` (what ``slavemodule.txt`` names), only imports the slave
+    class from the slave's code, packed as ``<module name>_code`` with its import of
+    ``fmus.slave_support`` rewritten to the digest-named copy of that module, which comes last
+    (when the slave uses it). pythonfmu 0.7.0 runs the text of the entry again for every instance
+    it creates, and what that defines is never freed (measured: the three slave classes with
+    their functions, ~130 kB per one-shot simulate of the three FMUs): an entry of one import
+    defines nothing new.
     """
     code = Path(source).read_bytes()
-    modules = {module_name(source): code}
+    name, cls = module_name(source), slave_class(source).__name__
+    entry = _ENTRY.format(cls=cls, code=f"{name}_code").encode()
+    modules = {name: entry, f"{name}_code": code}
     if _SUPPORT_IMPORT in code:
         support = support_module_name()
-        modules[module_name(source)] = code.replace(_SUPPORT_IMPORT, f"from {support} import ".encode())
+        modules[f"{name}_code"] = code.replace(_SUPPORT_IMPORT, f"from {support} import ".encode())
         modules[support] = SUPPORT.read_bytes()
     return modules
 

@@ -160,6 +160,29 @@ def test_the_build_leaves_no_module_behind(tmp_path):
     assert not any("robotrack_build_" in entry for entry in sys.path)
 
 
+@pytest.mark.fmu
+def test_a_new_instance_leaves_no_class_behind(build_dir):
+    """pythonfmu 0.7.0 runs the text of an FMU's slave module again for every instance it creates
+    and never frees what that defines (three slave classes per one-shot run, measured); the slave
+    module is one import (orchestrator.build.slave_modules): one-shot runs leave no class behind,
+    and the module outlives pythonfmu's extra release of its namespace (the second run failed)."""
+    import gc
+
+    from orchestrator import Experiment, default_system, simulate
+
+    def classes() -> int:
+        gc.collect()
+        return sum(isinstance(o, type) for o in gc.get_objects())
+
+    experiment = Experiment(stop_time=0.005)
+    for _ in range(2):
+        simulate(default_system(), experiment, build_dir=build_dir)
+    before = classes()
+    for _ in range(5):
+        simulate(default_system(), experiment, build_dir=build_dir)
+    assert classes() == before, "classes left behind by five one-shot runs"
+
+
 def test_zip_entries_are_sorted_with_a_fixed_timestamp(fmu_paths):
     with zipfile.ZipFile(fmu_paths["ServoChain"]) as archive:
         infos = archive.infolist()
