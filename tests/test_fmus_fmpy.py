@@ -79,16 +79,7 @@ def test_servo_chain_through_fmpy_equals_in_process(fmu_paths, divisions):
         str(fmu_paths["ServoChain"]), stop_time=n * h, step_size=h, output_interval=h, input=table
     )
     reference = _in_process(ServoChain, {}, {"position_command": command, "theta": theta}, h, n)
-    outputs = (
-        "torque",
-        "encoder_counts",
-        "dac_counts",
-        "voltage",
-        "current",
-        "error_counts",
-        "measured_position",
-    )
-    for name in outputs:
+    for name in ServoChain.output_names:
         np.testing.assert_allclose(result[name], reference[name], rtol=1e-12, atol=0, err_msg=name)
     # the outputs only change at the sample instants (zero-order hold)
     changes = np.flatnonzero(np.diff(result["dac_counts"]) != 0) + 1
