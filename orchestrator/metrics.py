@@ -164,8 +164,8 @@ def result_metrics(result, trajectory: str | None = None, servo: str | None = No
     target = move["start_position"] + move["distance"]
     if f"{trajectory}.done" in result.columns:
         done = result[f"{trajectory}.done"]
-    else:
-        done = command_done(
+    else:  # true from the command's completion on: completion_time gives that completion back
+        completion = command_completion_time(
             result.time,
             result[f"{trajectory}.position"],
             target,
@@ -173,6 +173,7 @@ def result_metrics(result, trajectory: str | None = None, servo: str | None = No
             move["move_start"],
             move["sample_time"],
         )
+        done = np.zeros(len(result.time), bool) if completion is None else result.time >= completion
     return move_metrics(
         result.time, done, measured_position(result, servo), target, move["move_start"], **options
     )
@@ -192,21 +193,10 @@ def command_completion_time(
     ``tolerance`` [m] of ``target`` to the end of the record; None if it does not end within it.
     The one definition of the sweep's, the optimizer's and the report's completions from a command.
     """
-    return completion_time(time, command_done(time, position, target, tolerance, move_start, sample_time))
-
-
-def command_done(
-    time: np.ndarray,
-    position: np.ndarray,
-    target: float,
-    tolerance: float,
-    move_start: float,
-    sample_time: float,
-) -> np.ndarray:
-    """Per sample of a command: at or after ``move_start`` and within ``tolerance`` [m] of
-    ``target``; :func:`completion_time` of it is the command's completion (SPEC section 4)."""
-    eligible = np.asarray(time) >= move_start - TIME_TOLERANCE * sample_time
-    return eligible & (np.abs(np.asarray(position) - target) <= tolerance)
+    time = np.asarray(time)
+    eligible = time >= move_start - TIME_TOLERANCE * sample_time
+    within = np.abs(np.asarray(position) - target) <= tolerance
+    return completion_time(time, eligible & within)
 
 
 # --- a cycle of moves (orchestrator.cycles) --------------------------------------------------------
