@@ -14,9 +14,13 @@ and identified with the Coulomb model by both methods of ``orchestrator.identifi
 
 - **output-error** (the old estimator): the logged torque held between samples, with the
   white-residual standard error that the tool reported before;
-- **reconstructed** (the new default): the servo's torque between log samples rebuilt from its law
-  (the identity at 1 kHz and for the averaging logger, where the two estimates coincide), with the
-  standard error of the residual's noise model.
+- **reconstructed**: the servo's torque between log samples rebuilt from its law (the identity at
+  1 kHz and for the averaging logger, where the estimates coincide), with the standard error of
+  the residual's noise model, without the bootstrap (``replicas=0``);
+- **bootstrap** (the default): the same, less the bias that a parametric bootstrap of the closed
+  loop measures at the fit (:mod:`orchestrator.identification.bootstrap`, 10 replicas), the bias
+  estimate's variance added to the standard error (on the paper's logger only: elsewhere the
+  default takes no bootstrap and the row repeats the fit).
 
 Figures, for a1, a2, m_f, over the seeds, in percent of the truth:
 
@@ -28,7 +32,7 @@ Figures, for a1, a2, m_f, over the seeds, in percent of the truth:
   errors; no jackknife).
 
 Run: ``python benchmarks/identification_monte_carlo.py [--seeds N] [--csv ESTIMATES.csv]``
-(about 4 minutes for 20 seeds on two cores). It flushes and leaves with ``os._exit`` (SPEC
+(about 12 minutes for 20 seeds on one core). It flushes and leaves with ``os._exit`` (SPEC
 section 6).
 """
 
@@ -61,7 +65,7 @@ from orchestrator.track import LB_IN  # noqa: E402
 
 PARAMETERS = ("inertia", "damping", "friction")
 LOGGERS = ("1 kHz", "250 Hz one-in-four", "250 Hz averaged")
-METHODS = ("output-error", "reconstructed")
+METHODS = ("output-error", "reconstructed", "bootstrap")
 
 
 def logs_of(track: tuple[float, float, float], seed: int) -> dict[str, Log]:
@@ -83,8 +87,14 @@ def estimates(track: tuple[float, float, float], seed: int) -> list[dict]:
         sampled = logger == "250 Hz one-in-four"
         logged_torque = "mean" if logger == "250 Hz averaged" else "sample"
         fits = {"output-error": identify([log], jackknife=False, method="output-error")}
-        # at 1 kHz and for the averaging logger the reconstruction is the identity: the same fit
+        # at 1 kHz and for the averaging logger the reconstruction is the identity (the same fit),
+        # and the default takes no bootstrap there
         fits["reconstructed"] = (
+            identify([log], jackknife=False, logged_torque=logged_torque, replicas=0)
+            if sampled
+            else fits["output-error"]
+        )
+        fits["bootstrap"] = (
             identify([log], jackknife=False, logged_torque=logged_torque) if sampled else fits["output-error"]
         )
         for method, fit in fits.items():
@@ -164,13 +174,14 @@ def main() -> int:
             ses = " / ".join(f"{s[p][2]:.2g}" for p in PARAMETERS)
             print(f"| {name} | {logger} | {method} | {outside} | {ses} |")
     total = len(all_rows) // len(METHODS)
-    new = [r for r in all_rows if r["method"] == "reconstructed" and r["logger"] == "250 Hz one-in-four"]
-    outside = sum(abs(r[f"{p}_error"]) > 2 * r[f"{p}_se"] for r in new for p in PARAMETERS)
-    count = len(new) * len(PARAMETERS)
-    print(
-        f"\nreconstructed, 250 Hz one-in-four, all tracks: {outside} of {count} estimates outside 2 "
-        f"standard errors (expected for a calibrated one: {0.0455 * count:.1f}); {total} logs"
-    )
+    for method in METHODS[1:]:
+        new = [r for r in all_rows if r["method"] == method and r["logger"] == "250 Hz one-in-four"]
+        outside = sum(abs(r[f"{p}_error"]) > 2 * r[f"{p}_se"] for r in new for p in PARAMETERS)
+        count = len(new) * len(PARAMETERS)
+        print(
+            f"\n{method}, 250 Hz one-in-four, all tracks: {outside} of {count} estimates outside 2 "
+            f"standard errors (expected for a calibrated one: {0.0455 * count:.1f}); {total} logs"
+        )
     if args.csv:
         with open(args.csv, "w", newline="") as handle:
             writer = csv.DictWriter(handle, fieldnames=list(all_rows[0]))

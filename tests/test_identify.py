@@ -10,7 +10,7 @@ standard errors over seeds, and what friction
 ignored, a torque gain error or wrong servo gains do.
 
 Tolerances of the recovery tests come from the reported standard error, which the coverage test
-(marked slow, about 30 s) checks over 24 seeds: a single log must be within 3 standard errors of
+(marked slow, about 80 s) checks over 24 seeds: a single log must be within 3 standard errors of
 the truth (a calibrated standard error fails that once in 370), and over the seeds the standard
 scores must have an RMS near 1 with no more estimates outside 1.96 standard errors than a binomial
 count allows. docs/identification.md has the Monte-Carlo table these numbers come from.
@@ -404,6 +404,16 @@ def test_refused_servo_settings(tmp_path, capsys, items, message):
     [
         ({"method": "pem"}, "method 'pem' is not known; allowed: reconstructed, output-error"),
         ({"logged_torque": "peak"}, "logged torque 'peak' is not known; allowed: sample, mean"),
+        ({"replicas": -1}, "replicas = -1: expected a whole number >= 0 (0: no bootstrap)"),
+        ({"replicas": 2.5}, "replicas = 2.5: expected a whole number >= 0 (0: no bootstrap)"),
+        ({"replicas": True}, "replicas = True: expected a whole number >= 0 (0: no bootstrap)"),
+        ({"replicas": 1}, "replicas = 1: the bootstrap needs at least 2 replicas for a spread (0: no "),
+        ({"seed": -3}, "seed = -3: the bootstrap's seed is a whole number >= 0"),
+        (
+            {"replicas": 4, "method": "output-error"},
+            "replicas = 4: the bootstrap replays the closed loop under the servo's law, which method "
+            "'output-error' does not use; use the reconstructed method, or replicas = 0",
+        ),
     ],
 )
 def test_refused_methods(options, message):
@@ -493,9 +503,9 @@ def test_with_every_count_known_the_reconstruction_is_the_servos_torque(issue_tr
     assert np.all(error[:, 0] < 1e-9)  # the logged samples are kept
     # the skipped samples: the servo's DAC count, or one off where the command's spline through the
     # logged samples (off by 1.6e-4 count RMS; 4 KP + 4 KD / T = 5120 DAC counts per count) rounds
-    # the other way, up to 12 off where the command's jerk switches (0.003 count); the recorder's
-    # PID restart at each move (orchestrator.identification.record) breaks the law at a few samples (measured:
-    # 73 % exact, 97.9 % within one count, 99.9 % within 20, 8 restarts)
+    # the other way, up to 12 off where the command's jerk switches (0.003 count) (measured: 73 %
+    # exact, 97.9 % within one count, all within 12; 99.9 % within 20 when the recorder restarted
+    # the servo at each move, which broke the law at a few samples)
     skipped = error[:, 1]
     assert np.mean(skipped < 1.5) > 0.97 and np.mean(skipped < 20.5) > 0.998, np.flatnonzero(skipped > 20)
 
@@ -555,6 +565,55 @@ def test_a_torque_that_does_not_follow_the_given_law_is_refused(issue_track, ser
     assert reconstruct.reconstruct_torque(_log(issue_track)).inconsistent < 0.01
 
 
+def test_a_replica_at_the_truth_is_the_fmus_closed_loop_bit_for_bit(build_dir):
+    from orchestrator.identification.bootstrap import replica
+    from orchestrator.identification.record import DEFAULT_MOVES, Logger, record, relog, uniform_plant
+
+    a1, a2, mf = TRACKS["light damping, high friction"]
+    # one move: the replica starts from the log's first sample, where the recorder's servo starts
+    plant = uniform_plant(a1, a2, mf)
+    run_ = record(DEFAULT_MOVES[:1], Logger(torque_noise=0.0, seed=2), plant=plant, build_dir=build_dir)
+    log, servo = _log(run_), reconstruct.ServoLaw()
+    spline = reconstruct.command_counts(log, servo, 4)
+    np.testing.assert_array_equal(spline[1::4], log.command * servo.encoder_resolution)
+    # the trajectory FMU's own reference at every servo sample, in the spline's layout
+    reference = np.concatenate([spline[:1], run_.servo_command[: len(spline) - 1]])
+    rng = np.random.default_rng(0)
+    start = {"start_angle": run_.start_angle, "command": reference}
+    rebuilt = reconstruct.reconstruct_torque(log)
+    copy = replica(log, _si(a1, a2, mf), servo, "sample", 0.0, rng, rebuilt, **start)
+    np.testing.assert_array_equal(copy.theta, log.theta)
+    np.testing.assert_array_equal(copy.torque, log.torque)
+    averaged = _log(relog(run_, Logger(torque_noise=0.0, average_torque=True)))
+    copy = replica(averaged, _si(a1, a2, mf), servo, "mean", 0.0, rng, None, **start)
+    # (the last sample's mean is over an interval after the log, which no model step uses)
+    np.testing.assert_array_equal(copy.torque[:-1], averaged.torque[:-1])
+    # what the bootstrap has of a real log is the spline: off the S-curve by 0.002 count RMS, which
+    # turns some roundings the other way and so a different realisation of the quantisation
+    # (measured: the counts at most one off), the same motion
+    copy = replica(log, _si(a1, a2, mf), servo, "sample", 0.0, rng, start_angle=run_.start_angle)
+    assert np.max(np.abs(copy.theta - log.theta)) * servo.encoder_resolution < 1.5
+    # noise of the given level on the logged torque, and a start angle drawn within the first count
+    noisy = [replica(log, _si(a1, a2, mf), servo, "sample", 0.01, rng) for _ in range(3)]
+    first = round(log.theta[0] * servo.encoder_resolution)
+    assert all(round(copy.theta[0] * servo.encoder_resolution) == first for copy in noisy)
+    at_rest = np.concatenate([c.torque[:20] - log.torque[:20] for c in noisy])  # the lead-in: 0 N.m
+    deviation = np.std(at_rest)
+    assert 0.005 < deviation < 0.02, deviation
+
+
+def test_the_logged_noise_comes_back_from_the_servo_law_check(issue_track):
+    from orchestrator.identification.bootstrap import logged_noise
+
+    rebuilt = reconstruct.reconstruct_torque(_log(issue_track))
+    # measured 0.01135 N.m against the 0.01124 that the recorder added (3 % of the RMS torque)
+    np.testing.assert_allclose(
+        logged_noise(rebuilt, reconstruct.ServoLaw(), math.nan), issue_track.torque_noise_std, rtol=0.1
+    )
+    # nothing rebuilt, no law to check: the fallback
+    assert logged_noise(None, reconstruct.ServoLaw(), 0.5) == 0.5
+
+
 def test_the_noise_models_response_is_the_models_own():
     # G[k, m]: the interval-k speed change per N.m added over interval m, against the simulation
     log = _open_loop_log(PAPER)
@@ -606,7 +665,7 @@ def test_recovery_on_the_papers_logger_within_its_standard_error(build_dir, name
     assert relative["inertia"] < 0.01 and relative["damping"] < 0.2, relative
 
 
-def _standard_scores(build_dir, seeds, method, white=False):
+def _standard_scores(build_dir, seeds, method, white=False, uncorrected=None):
     a1, a2, mf = TRACKS["light damping, high friction"]
     truth = _si(a1, a2, mf)
     scores, errors = [], []
@@ -615,25 +674,35 @@ def _standard_scores(build_dir, seeds, method, white=False):
         se = fit.white_standard_error if white else fit.standard_error
         scores.append([(fit.parameters[p] - truth[p]) / se[p] for p in truth])
         errors.append([fit.parameters[p] / truth[p] - 1 for p in truth])
+        if uncorrected is not None:
+            uncorrected.append([fit.bootstrap.uncorrected[p] / truth[p] - 1 for p in truth])
     return np.array(scores), np.array(errors)
 
 
 @pytest.mark.slow
 def test_the_standard_errors_cover_the_truth_over_seeds(build_dir):
-    """24 closed-loop logs of issue 13's track, the paper's logger with 3 % torque noise (about 25 s)."""
+    """24 closed-loop logs of issue 13's track, the paper's logger with 3 % torque noise (about 80 s)."""
     seeds = range(24)
-    scores, errors = _standard_scores(build_dir, seeds, "reconstructed")
+    uncorrected = []
+    scores, errors = _standard_scores(build_dir, seeds, "reconstructed", uncorrected=uncorrected)
+    uncorrected = np.array(uncorrected)
     outside = int(np.sum(np.abs(scores) > 1.96))
     rms = np.sqrt(np.mean(scores**2, axis=0))
     print(f"reconstructed: {outside} of {scores.size} estimates outside 1.96 standard errors; RMS z {rms}")
     print(f"  mean error [%]: {100 * errors.mean(axis=0)}, spread [%]: {100 * errors.std(axis=0, ddof=1)}")
+    print(f"  before the bootstrap's correction: mean error [%] {100 * uncorrected.mean(axis=0)}")
     # 95 % confidence: 3.6 of 72 expected outside; 10 or more has a binomial probability of 0.3 %.
-    # Measured: 9 (a1 4, a2 3, m_f 2 of 24): a1's mean error, -0.11 %, is one of its standard
-    # errors, a remainder of the two encoder counts per interval that no logged value determines
-    # (docs/identification.md): a1's band covers about 83 %, not 95 %
+    # Measured: 3 (a1's mean error before the bootstrap's correction, -0.08 %, is most of a1's
+    # spread from log to log: a remainder of the two encoder counts per interval that no logged
+    # value determines, docs/identification.md)
     assert outside <= 9, scores
-    assert abs(errors[:, 0].mean()) < 0.002, errors[:, 0]
-    # calibrated: the standard score's RMS over the seeds is 1 (within +-3 sampling sigmas: 0.14 each)
+    # the bootstrap measures that bias at the fit and removes it: a1's mean error -0.082 % ->
+    # -0.005 % (24 seeds: the mean's own standard error is 0.014 %)
+    assert uncorrected[:, 0].mean() < -0.0005, uncorrected[:, 0]
+    assert abs(errors[:, 0].mean()) < 0.0004, errors[:, 0]
+    # calibrated: the standard score's RMS over the seeds is 1 (within +-3 sampling sigmas: 0.14
+    # each); measured 0.58, 0.92, 0.95: a1's standard error is conservative here (its spread over
+    # the seeds is 0.07 % against a standard error of 0.12 %: docs/identification.md)
     assert np.all((rms > 0.55) & (rms < 1.45)), rms
     # issue 13: a1 within 1 %, a2 within 5 % on the mean over the seeds
     assert abs(errors[:, 0].mean()) < 0.01 and abs(errors[:, 1].mean()) < 0.05, errors.mean(axis=0)
@@ -739,10 +808,12 @@ def test_direct_measurement_on_a_synthetic_log_depends_on_the_friction_value(pap
         np.testing.assert_allclose(
             a2 - c.damping(0.855 * LB_IN), 0.195 * LB_IN / abs(c.mean_speed), rtol=1e-12
         )
-    # the paper's logger aliases here too: forward and backward differ by a factor (measured 0.0082
-    # and 0.0023 against 0.0060 averaged), as the paper's 0.032 forward and 0.019 backward did
+    # the paper's logger aliases here too: forward and backward differ by a factor, one way or the
+    # other with the realisation of the quantisation (measured 0.0007 forward and 0.0102 backward
+    # against 0.0060 averaged; 0.0082 and 0.0023 when the recorder restarted the servo at each
+    # move), as the paper's 0.032 forward and 0.019 backward did
     sampled = {d: c.damping(PAPER["friction"]) for d, c in slow(paper_logger).items()}
-    assert sampled[1] > 2 * sampled[-1], sampled
+    assert max(sampled.values()) > 2 * min(sampled.values()), sampled
 
 
 def test_identification_run_time(paper_logger):
@@ -769,6 +840,9 @@ def test_record_then_identify_on_the_command_line(build_dir, tmp_path, capsys):
     assert "robotrack identify: eq. (3) with coulomb friction, output error on the motor speed" in out
     assert f"identification log {log}: " in out and f"validation log {other}: " in out
     assert "error index EI on the motor speed (paper, Table II: 0.047 to 0.196)" in out
+    # the paper's logger: the bias the bootstrap measured, removed from what the table shows
+    bias = "  the estimator's bias at the fit, by a parametric bootstrap of the closed loop (10 replicas, "
+    assert bias in out, out
     for line in (f"{log} (identification; EI of the angle", f"{other} (validation)"):
         assert line in out, out
     assert figure.stat().st_size > 20_000 and not list(tmp_path.glob("*.part"))
@@ -795,6 +869,14 @@ def test_json_output_and_the_cli_registers_both_commands(build_dir, tmp_path, ca
     assert run(["identify", str(log), "--json", "--friction", "directional"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert set(data["estimate"]) == {"a1", "a2", "m_f", "asym"}
+    boot = data["bootstrap"]
+    assert boot["replicas"] == 10 and boot["failed"] == 0 and boot["corrected"], boot
+    for symbol in ("a1", "a2", "m_f", "asym"):  # the table's estimate is the fit less the bias
+        np.testing.assert_allclose(
+            data["estimate"][symbol]["value"], boot["uncorrected"][symbol] - boot["bias"][symbol], rtol=1e-12
+        )
+    assert run(["identify", str(log), "--json", "--replicas", "0", "--no-jackknife"]) == 0
+    assert json.loads(capsys.readouterr().out)["bootstrap"] is None
     assert data["paper_ei_range"] == [0.047, 0.196] and 0 < data["ei"][str(log)] < 1
     assert (
         data["estimate"]["a2"]["unit"] == "N.m.s/rad"

@@ -6,6 +6,8 @@
 - :mod:`.reconstruct`: the servo's torque between the samples of a decimated log (the paper's
   250 Hz logger on the 1 kHz servo), rebuilt from its law;
 - :mod:`.uncertainty`: the noise model of the residual, for honest standard errors;
+- :mod:`.bootstrap`: the estimator's bias on a decimated log, measured by replaying the closed loop
+  at the fit, and removed;
 - :mod:`.estimate`: the estimator (the method, its bias and its justification are in its
   docstring and docs/identification.md) and its figure;
 - :mod:`.command`: ``robotrack identify``;
@@ -90,6 +92,15 @@ def add_commands(subparsers) -> None:
         default="sample",
         help="what the logger takes of the servo's torque: its value at the log instant (default; a "
         "controller's data record, the paper's 250 Hz log) or the mean over the log interval",
+    )
+    parser.add_argument(
+        "--replicas",
+        type=int,
+        default=None,
+        metavar="N",
+        help="closed-loop replicas of the bootstrap that measures the estimator's bias at the fit and "
+        "removes it (reconstructed method; default: 10 where the torque is rebuilt from one servo sample "
+        "in n, else 0; 0: no correction); each costs about one more fit",
     )
     parser.add_argument(
         "--servo",

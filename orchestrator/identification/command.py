@@ -130,6 +130,7 @@ def report(fit: Fit, logs: Sequence[Log], validations: Sequence[Log], friction: 
         "logged_torque": fit.logged_torque,
         "servo": {name: getattr(fit.servo, name) for name in SERVO_PARAMETERS},
         "reconstruction": rebuilt,
+        "bootstrap": _bootstrap_report(fit),
         "noise_model": {
             "input_noise": fit.noise.input_noise,
             "angle_noise": fit.noise.angle_noise,
@@ -156,6 +157,46 @@ def report(fit: Fit, logs: Sequence[Log], validations: Sequence[Log], friction: 
         "elapsed_s": fit.elapsed,
         "optimizer": fit.message,
     }
+
+
+def _bootstrap_report(fit: Fit) -> dict | None:
+    """The bootstrap's bias correction, per estimated parameter (None: not run)."""
+    boot = fit.bootstrap
+    if boot is None:
+        return None
+    return {
+        "replicas": boot.replicas,
+        "failed": boot.failed,
+        "corrected": boot.replicas >= 2,
+        "logged_torque_noise": list(boot.noise),
+        "bias": {QUANTITIES[n][3]: float(b) for n, b in zip(fit.free, boot.bias, strict=True)},
+        "bias_standard_error": {
+            QUANTITIES[n][3]: float(v) ** 0.5 for n, v in zip(fit.free, boot.variance, strict=True)
+        },
+        "uncorrected": {QUANTITIES[n][3]: float(boot.uncorrected[n]) for n in fit.free},
+    }
+
+
+def _print_bootstrap(boot: dict) -> None:
+    if not boot["corrected"]:
+        print(
+            f"  bootstrap: {boot['failed']} of {boot['replicas'] + boot['failed']} replicas refused by the "
+            "reconstruction: no bias correction (the estimate is the fit's)"
+        )
+        return
+    parts = []
+    for symbol, bias in boot["bias"].items():
+        fit = boot["uncorrected"][symbol]
+        error = boot["bias_standard_error"][symbol]
+        scale = 100.0 / abs(fit) if fit else math.nan
+        parts.append(f"{symbol} {bias * scale:+.2g} % (+-{error * scale:.2g} %)")
+    refused = f", {boot['failed']} refused" if boot["failed"] else ""
+    noise = ", ".join(f"{v:.3g}" for v in boot["logged_torque_noise"])
+    print(
+        "  the estimator's bias at the fit, by a parametric bootstrap of the closed loop "
+        f"({boot['replicas']} replicas{refused}, logged torque noise {noise} N.m): {', '.join(parts)}; "
+        "removed from the estimate, its uncertainty added to the std. error"
+    )
 
 
 def _print_report(data: dict) -> None:
@@ -202,6 +243,8 @@ def _print_report(data: dict) -> None:
         f"interval, angle {noise['angle_noise_counts']:.3g} count; the white-residual one, for comparison, "
         "understates it"
     )
+    if data["bootstrap"] is not None:
+        _print_bootstrap(data["bootstrap"])
     a1, a2 = data["paper_identified"]["a1"], data["paper_identified"]["a2"]
     print(f"  paper (PEM, one 17.5 in backward move): a1 = {a1:g} lb.in.s^2, a2 = {a2:g} lb.in.s/rad")
     low, high = data["paper_ei_range"]
@@ -303,8 +346,9 @@ def command_identify(args) -> int:
     method = {"method": args.method, "servo": servo, "logged_torque": args.logged_torque}
     inputs = [model_input(log, **method)[0] for log in validations]  # refused before any fitting
     fit = identify(
-        logs, initial, friction=args.friction, fixed=fixed, jackknife=not args.no_jackknife, **method
-    )
+        logs, initial, friction=args.friction, fixed=fixed, jackknife=not args.no_jackknife,
+        replicas=args.replicas, **method,
+    )  # fmt: skip
     data = report(fit, logs, validations, args.friction)
     if args.plot:
         roles = [("identification", log) for log in fit.inputs] + [("validation", log) for log in inputs]

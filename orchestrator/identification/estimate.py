@@ -48,7 +48,7 @@ friction) per encoder count of change in the following error: the logged sample 
 off its interval's mean torque on issue 13's track. That is an error in the input variable, and it
 is tied to the output's own noise (the encoder count the log holds is the one that made the jump),
 which is what output-error fitting cannot absorb: on that track, over 20 starting points within an
-encoder count, the logged-torque estimate of a2 scatters from -42 % to +53 %. The reconstruction
+encoder count, the logged-torque estimate of a2 scatters from -44 % to +58 %. The reconstruction
 uses what the log and the servo's law determine:
 
 1. the command ``r`` (the log's ``command``, the servo's reference) between log samples, by a cubic
@@ -73,6 +73,19 @@ The model is then driven by each interval's mean of those n torques (sub-steppin
 the n samples changes a1 and m_f by less than 0.05 %, a2 by about 0.2 %, measured). What is left
 is the torque noise and the unknown counts of step 3: 0.15 lb.in RMS over an interval with 3 %
 torque noise on issue 13's track, against 0.8 logged.
+
+The bias that is left, and the bootstrap. The counts of step 3 are not only unknown but often
+undeterminable: the closed loop holds the track on an encoder edge, where its count flips from one
+servo sample to the next with sub-hundredth-count motions (with the exact angle at the log
+instants, about one in eight of them is still wrong). On a given track and set of moves what that
+does to the estimate has a sign: a1 -0.08 % on issue 13's track over 24 seeds, more than its spread
+from log to log. :mod:`.bootstrap` measures it (``replicas``, default 10 on such a log): the closed loop is
+replayed at the fit under the servo's law along the log's command, logged as the log was, and
+identified as it was; the replicas' mean less the fit is removed from the estimate, and the bias
+estimate's variance is added to the standard error (Efron's bootstrap bias correction). On issue
+13's track a1's mean error goes to -0.005 %, and 3 of 72 estimates lie outside 1.96 standard
+errors. It costs a closed-loop run and a fit per replica (about 2 s per estimate instead of
+0.2 s).
 
 Uncertainty. The free-run residual is not white: a torque error in one interval stays in the
 model's speed until the model stops (the track is nearly an integrator, a1 / a2 = 6 s), and the
@@ -130,6 +143,7 @@ from scipy.optimize import least_squares
 
 from ..errors import LogError
 from ..results import save_figure, subplots
+from .bootstrap import DEFAULT_REPLICAS, DEFAULT_SEED, Bootstrap, bootstrap, logged_noise
 from .logs import (
     _LOWER,
     _UPPER_ASYMMETRY,
@@ -185,6 +199,8 @@ class Fit:
     servo: ServoLaw = ServoLaw()
     inputs: tuple[Log, ...] = ()
     reconstructions: tuple[Reconstruction, ...] | None = None
+    #: the parametric bootstrap whose bias was removed from ``parameters`` (None: not corrected)
+    bootstrap: Bootstrap | None = None
 
 
 def _parameter_names(friction: str) -> tuple[str, ...]:
@@ -242,6 +258,8 @@ def identify(
     method: str = "reconstructed",
     servo: ServoLaw | None = None,
     logged_torque: str = "sample",
+    replicas: int | None = None,
+    seed: int = DEFAULT_SEED,
 ) -> Fit:
     """Estimate a1, a2, m_f (and the friction asymmetry) from one or more logs by output error.
 
@@ -267,6 +285,13 @@ def identify(
         The servo chain that made the torque (default: the paper's, :class:`ServoLaw`).
     logged_torque
         "sample" (the logger takes the torque at its instant) or "mean" (over its interval).
+    replicas
+        Closed-loop replicas of the parametric bootstrap whose bias estimate is removed from the
+        fit (:mod:`.bootstrap`; the reconstructed method only). None (the default):
+        :data:`~.bootstrap.DEFAULT_REPLICAS` where a torque was rebuilt from one servo sample in n,
+        0 (no correction) otherwise.
+    seed
+        The bootstrap's random seed (the same log and seed give the same estimate).
 
     Returns
     -------
@@ -277,6 +302,17 @@ def identify(
     if logged_torque not in LOGGED_TORQUES:
         raise LogError(f"logged torque {logged_torque!r} is not known; allowed: {', '.join(LOGGED_TORQUES)}")
     servo = (servo or ServoLaw()).check()
+    if replicas is not None and (isinstance(replicas, bool) or not isinstance(replicas, int) or replicas < 0):
+        raise LogError(f"replicas = {replicas!r}: expected a whole number >= 0 (0: no bootstrap)")
+    if replicas and method != "reconstructed":
+        raise LogError(
+            f"replicas = {replicas}: the bootstrap replays the closed loop under the servo's law, which "
+            f"method {method!r} does not use; use the reconstructed method, or replicas = 0"
+        )
+    if replicas == 1:
+        raise LogError("replicas = 1: the bootstrap needs at least 2 replicas for a spread (0: no bootstrap)")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise LogError(f"seed = {seed!r}: the bootstrap's seed is a whole number >= 0")
     names = _parameter_names(friction)
     initial = dict(DIRECT_MEASUREMENT, **(initial or {}))
     held = dict(fixed or {})
@@ -328,9 +364,31 @@ def identify(
     except np.linalg.LinAlgError:
         white = np.full(n_free, np.nan)
     noise = noise_model_covariance(inputs, estimate, jacobian, solution.fun)
-    sigma = np.sqrt(np.abs(np.diag(noise.covariance)))
+    covariance = noise.covariance
+    if replicas is None:
+        rebuilt = reconstructions is not None and any(r.decimation > 1 for r in reconstructions)
+        replicas = DEFAULT_REPLICAS if rebuilt else 0
+    boot = None
+    if replicas:
+
+        def identify_replica(copies):
+            again = identify(copies, estimate, friction, held, False, method, servo, logged_torque, 0)
+            return again.parameters
+
+        noises = [logged_noise(r, servo, noise.input_noise) for r in reconstructions]
+        boot = bootstrap(
+            logs, estimate, free, identify_replica, servo, logged_torque, noises, reconstructions,
+            replicas, seed, errors=(LogError,),
+        )  # fmt: skip
+        if boot.replicas >= 2:
+            corrected = np.array([estimate[n] for n in free]) - boot.bias
+            low = lower * np.where(np.array(free) == "inertia", scale, 1.0)  # a1 > 0, the others >= 0
+            high = np.where(np.array(free) == "asymmetry", _UPPER_ASYMMETRY * 0.999, np.inf)
+            estimate = dict(estimate, **dict(zip(free, np.clip(corrected, low, high).tolist(), strict=True)))
+            covariance = covariance + np.diag(boot.variance)
+    sigma = np.sqrt(np.abs(np.diag(covariance)))
     with np.errstate(invalid="ignore", divide="ignore"):
-        correlation = noise.covariance / np.outer(sigma, sigma)
+        correlation = covariance / np.outer(sigma, sigma)
     jack = None
     if jackknife and len(moves) >= 3:
         replicates = []
@@ -365,6 +423,7 @@ def identify(
         servo=servo,
         inputs=inputs,
         reconstructions=reconstructions,
+        bootstrap=boot,
     )
 
 

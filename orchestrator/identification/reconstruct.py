@@ -163,6 +163,21 @@ class Reconstruction:
     residual: np.ndarray
     inconsistent: float
     samples: np.ndarray  # (intervals, decimation): the servo's torque at each of its samples [N.m]
+    #: the integral term I_k at each log instant [DAC counts] (zeros where nothing was rebuilt)
+    integral: np.ndarray | None = None
+
+
+def command_counts(log: Log, servo: ServoLaw, n: int) -> np.ndarray:
+    """The servo's reference [counts] at every servo sample from ``t_0 - T`` to the last log instant.
+
+    A cubic spline through the logged commands (exact at the log instants): element ``j + 1`` is
+    the reference of servo sample ``j``, at ``t_0 + j T``.
+    """
+    r_log = log.command * servo.encoder_resolution
+    grid = np.arange(n * (len(log.time) - 1) + 1)
+    r = CubicSpline(grid[::n], r_log)(np.arange(-1, n * (len(log.time) - 1) + 1))
+    r[1::n] = r_log
+    return r
 
 
 def decimation_of(log: Log, servo: ServoLaw) -> int:
@@ -224,10 +239,8 @@ def reconstruct_torque(
     y = np.round(y)
     p_gain, d_gain, i_gain = servo.gains()
     u = log.torque / servo.torque_per_count  # DAC counts
-    r_log = log.command * res
-    grid = np.arange(n * (count - 1) + 1)
-    r = CubicSpline(grid[::n], r_log)(np.arange(-1, n * (count - 1) + 1))  # r[j + 1]: the servo sample j
-    r[1::n] = r_log
+    r = command_counts(log, servo, n)  # r[j + 1]: the servo sample j
+    r_log = r[1::n]
     e = r_log - y
     # the tracker: I_k = u_k - P e_k - D (e_k - e_(k-1)) is the slowly varying integral term, and
     # e_(k-1) = e_k - (r_k - r_(k-1)) + dy_k with dy_k the whole counts of the encoder's last step
@@ -290,4 +303,4 @@ def reconstruct_torque(
     torque = np.append(samples.mean(axis=1), log.torque[-1])
     moving = np.abs(step) > 0
     inconsistent = float(np.mean(np.abs(residual[moving]) > CONSISTENCY_TOLERANCE)) if moving.any() else 0.0
-    return Reconstruction(torque, n, dy, residual, inconsistent, samples)
+    return Reconstruction(torque, n, dy, residual, inconsistent, samples, integral)

@@ -2,11 +2,14 @@
 
 What it does (``robotrack record``): the default system (S-curve -> PID + DAC + amplifier ->
 rigid track, SPEC section 6) runs a sequence of moves, forward and backward, short and long, at
-several speeds, through :func:`orchestrator.simulate` (on a simulator kept loaded from one move
-to the next: :func:`orchestrator.simulators.run_kept`, the same rows). Each move is one run; the
-next run starts where the last one ended (the plant's ``theta_start`` / ``omega_start``, the
-trajectory's ``start_position``, and a time axis that continues). What is recorded is what a
-motion controller's data logger sees at its sample instants ``t_k``:
+several speeds, through :func:`orchestrator.simulate` (on a simulator kept loaded:
+:func:`orchestrator.simulators.run_kept`, the same rows) as one co-simulation: a cycle of the
+trajectory generator (:mod:`orchestrator.cycles`), each move beginning when the last one's
+command has settled on its target and its dwell is over. A sequence longer than the generator's
+:data:`~fmus.trajectory_generator.MAX_MOVES` moves runs as several such runs, each starting where
+the last one ended (the plant's ``theta_start`` / ``omega_start``, the trajectory's
+``start_position``, and a time axis that continues). What is recorded is what a motion
+controller's data logger sees at its sample instants ``t_k``:
 
 - the motor angle as the encoder reports it, ``y_k / encoder_resolution`` (quantised to
   1/636.62 rad: the encoder count at ``t_k``);
@@ -54,10 +57,10 @@ In the result rows of the master, row ``j`` (time ``t_j``) holds the servo's sam
 sample taken at t, held), so a log sample at ``t_k`` is row ``k + 1``'s ``servo.torque`` and
 ``servo.encoder_counts``, and row ``k``'s ``plant.theta`` (the true angle).
 
-One consequence of chaining the moves: the servo's state (integral, previous error) starts from
-zero at each move, as it does in every run; the derivative term then sees the residual
-error of the last move as a step, a short torque pulse at the start of the move. It is real torque
-that the plant receives and the log records, so the log stays a consistent input-output record.
+The servo's state (integral, previous error) runs on from one move to the next, as a controller
+that logs a sequence of moves keeps it (before 2026-12-18 each move was a run of its own, and the
+servo restarted at each: the derivative term saw the last move's residual error as a step). Only
+between runs of :data:`~fmus.trajectory_generator.MAX_MOVES` moves does it start from zero again.
 
 Units: SI (s, N.m, rad, m, m/s). The CSV has the columns ``time``, ``torque``, ``theta``,
 ``command``.
@@ -74,9 +77,10 @@ from types import MappingProxyType
 import numpy as np
 
 from fmus.servo_chain import ENCODER_RESOLUTION, SAMPLE_TIME, TRAVEL_PER_COUNT
-from fmus.trajectory_generator import scurve_durations
+from fmus.trajectory_generator import MAX_MOVES, scurve_durations
 
 from .. import checks
+from ..cycles import Cycle, CycleMove, with_cycle
 from ..moves import Move
 from ..results import csv_text, write_text
 from ..simulators import run_kept
@@ -85,6 +89,7 @@ from ..track import FIGURE_4_FRICTION, INCH, LB_IN, PAPER
 from .reconstruct import SERVO_PARAMETERS
 
 CONTROLLER_SAMPLE_TIME = SAMPLE_TIME  # s, the servo's T (SPEC section 2)
+SETTLE = 0.2  # s per move allowed for the command to settle on its target after its S-curve
 #: the log's column names, as :mod:`orchestrator.identification` reads them by default
 COLUMNS = ("time", "torque", "theta", "command")
 
@@ -299,37 +304,58 @@ def record(
     torques, counts, thetas, commands, starts = [], [], [], [], []
     start_step, position, theta, omega = 0, 0.0, float(start_angle), 0.0
     used_plant, used_servo = {}, {}
-    for i, move in enumerate(moves):
-        lead = round(lead_in / sample_time) if i == 0 else 0
-        n_steps = lead + max(
-            1, math.ceil(move_duration(move, max_acceleration, max_jerk) / sample_time - 1e-9)
+    # one co-simulation per MAX_MOVES moves (a cycle of the trajectory generator): the servo runs
+    # on from one move to the next, as a controller that logs a sequence of moves does
+    for first in range(0, len(moves), MAX_MOVES):
+        chunk = moves[first : first + MAX_MOVES]
+        lead = round(lead_in / sample_time) if first == 0 else 0
+        targets = position + np.cumsum([move.distance for move in chunk])
+        cycle = Cycle(
+            tuple(CycleMove(float(x), m.dwell, m.max_velocity) for x, m in zip(targets, chunk, strict=True)),
+            start_position=position,
         )
-        system = base.with_parameters(
+        system = with_cycle(base, cycle).with_parameters(
             {
-                "trajectory.distance": move.distance,
-                "trajectory.max_velocity": move.max_velocity,
-                "trajectory.start_position": position,
                 "trajectory.move_start": (start_step + lead) * sample_time,
                 "plant.theta_start": theta,
                 "plant.omega_start": omega,
             }
         )
-        experiment = Experiment(
-            start_time=start_step * sample_time,
-            stop_time=(start_step + n_steps) * sample_time,
-            step_size=sample_time,
+        # each move begins when the last one's command has settled on its target and its dwell is
+        # over (the generator's completion rule): run long enough for that, then end the chunk
+        # where the next move would have begun
+        budget = lead + sum(
+            math.ceil((move_duration(m, max_acceleration, max_jerk) + SETTLE) / sample_time) for m in chunk
         )
-        result = run_kept(system, experiment, build_dir=build_dir)
-        starts.append(start_step)
+        result = run_kept(
+            system,
+            Experiment(start_step * sample_time, (start_step + budget) * sample_time, sample_time),
+            build_dir=build_dir,
+        )
+        completed = np.asarray(result["trajectory.completed_moves"])
+        if completed[-1] < len(chunk):
+            raise ScenarioError(
+                f"record: moves {first + 1} to {first + len(chunk)} did not complete within "
+                f"{budget * sample_time:g} s (the command settles within one encoder count of each target)"
+            )
+        # row j holds the generator's sample at t_j: the last move is complete from the first row
+        # that counts it, and the chunk ends where a next move's profile would begin, after the dwell
+        done_row = int(np.argmax(completed >= len(chunk)))
+        n_steps = min(done_row + math.ceil(chunk[-1].dwell / sample_time - 1e-9), len(completed) - 1)
+        move_rows = np.asarray(result["trajectory.move"])
+        starts.append(start_step)  # the first move's run begins with the lead-in
+        starts += [start_step + int(np.argmax(move_rows == i)) for i in range(2, len(chunk) + 1)]
         # row j + 1 holds the servo's sample at t_j; row j the plant's angle at t_j
-        torques.append(result["servo.torque"][1:])
-        counts.append(result["servo.encoder_counts"][1:])
-        thetas.append(result["plant.theta"][:-1])
+        torques.append(result["servo.torque"][1 : n_steps + 1])
+        counts.append(result["servo.encoder_counts"][1 : n_steps + 1])
+        thetas.append(result["plant.theta"][:n_steps])
         # e_k = r_k - y_k: the reference the servo used, in counts (SPEC section 3)
-        commands.append(result["servo.error_counts"][1:] + result["servo.encoder_counts"][1:])
+        commands.append(
+            result["servo.error_counts"][1 : n_steps + 1] + result["servo.encoder_counts"][1 : n_steps + 1]
+        )
         start_step += n_steps
-        position += move.distance
-        theta, omega = float(result["plant.theta"][-1]), float(result["plant.omega"][-1])
+        position = float(targets[-1])
+        theta, omega = float(result["plant.theta"][n_steps]), float(result["plant.omega"][n_steps])
         used_plant = {
             k: float(v)
             for k, v in result.parameters["plant"].items()
