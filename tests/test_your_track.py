@@ -7,7 +7,7 @@ identify --scenario-out``, optimises the shaper on that scenario with ``robotrac
 the true track through the FMUs. The check: the true track's residual vibration is within the
 optimiser's prediction, the worst case over its plant variants, on the encoder and on the
 plant's continuous position. It can fail: the same shaper on a track outside the identified box
-(a1 30 % off, some 350 standard errors) vibrates more than the prediction, and the test shows
+(a1 30 % off, some 200 standard errors) vibrates more than the prediction, and the test shows
 that too. The other tests: the scenario file (what it holds, that it loads and runs, its
 refusals), the log's header of servo parameters, the identified uncertainty in the optimiser.
 """
@@ -136,8 +136,9 @@ def test_from_a_log_to_a_tuned_shaper_on_the_true_track(identified, tmp_path, ca
     shaper10 = {f"trajectory.{k}": v for k, v in optimum10.candidate.values().items()}
     assert optimum10.worst_vibration > 0 and optimum10.worst_plant_vibration > 0, optimum10
     truth10 = system.with_parameters({**{f"plant.{k}": v for k, v in TRUTH.items()}, **shaper10})
+    true10 = _residuals(truth10, tolerance_counts=10)
     np.testing.assert_array_less(
-        _residuals(truth10, tolerance_counts=10),
+        true10,
         [optimum10.worst_vibration * (1 + 1e-9), optimum10.worst_plant_vibration * (1 + 1e-9)],
         err_msg=f"within 10 counts, {optimum10.candidate.label()}: the true track within the worst case",
     )
@@ -147,6 +148,21 @@ def test_from_a_log_to_a_tuned_shaper_on_the_true_track(identified, tmp_path, ca
     # the check can fail: a track outside the identified box (a1 30 % heavier) breaks the prediction
     heavier = true_track.with_parameters({"plant.inertia": 1.3 * TRUTH["inertia"]})
     outside, outside_position = _residuals(heavier)
+    # what docs/your-track.md, section 7, quotes (pytest -s shows it)
+    names = ("inertia", "damping", "coulomb_friction")
+    found = ", ".join(
+        f"{n} {100 * (plant[n] / TRUTH[n] - 1):+.2f} % ({(plant[n] - TRUTH[n]) / errors[n]:+.1f} s.e.)"
+        for n in names
+    )
+    print(f"identified: {found}; box +-{', +-'.join(f'{100 * w:.2g} %' for w in widths.values())}")
+    print(
+        f"optimum {optimum.candidate.label()}: predicted {optimum.worst_vibration * 1e3:.4f} / "
+        f"{optimum.worst_plant_vibration * 1e3:.4f} mm, true {encoder * 1e3:.4f} / {position * 1e3:.4f} mm, "
+        f"unshaped {unshaped * 1e3:.4f} mm; within 10 counts {optimum10.candidate.label()}: predicted "
+        f"{optimum10.worst_vibration * 1e3:.4f} / {optimum10.worst_plant_vibration * 1e3:.4f} mm, true "
+        f"{true10[0] * 1e3:.4f} / {true10[1] * 1e3:.4f} mm; "
+        f"outside the box {outside * 1e3:.4f} / {outside_position * 1e3:.4f} mm"
+    )
     assert outside > optimum.worst_vibration or outside_position > optimum.worst_plant_vibration, (
         outside,
         outside_position,

@@ -127,10 +127,10 @@ def scenario_text(
         lines.append(f"#   correlation: {', '.join(pairs)}")
     boot = fit.bootstrap
     if boot is not None and boot.replicas >= 2:
-        lines.append(
-            "#   less the bias a parametric bootstrap of the closed loop measured "
-            f"({boot.replicas} replicas; its uncertainty is in the std. errors)"
-        )
+        lines += [
+            "#   (less the bias that a parametric bootstrap of the closed loop measured,",
+            f"#   {boot.replicas} replicas; its uncertainty is in the std. errors)",
+        ]
     lines += [f"#   EI on the motor speed {fit.ei[log.name]:.4f} ({log.name})" for log in logs]
     lines += [
         "#   (paper, section 4: a1 = 0.028 lb.in.s^2, a2 = 0.0057 lb.in.s/rad, m_f = 0.66 lb.in; Table II EI",
