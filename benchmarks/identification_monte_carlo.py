@@ -32,7 +32,7 @@ Figures, for a1, a2, m_f, over the seeds, in percent of the truth:
   errors; no jackknife).
 
 Run: ``python benchmarks/identification_monte_carlo.py [--seeds N] [--csv ESTIMATES.csv]``
-(about 12 minutes for 20 seeds on one core). It flushes and leaves with ``os._exit`` (SPEC
+(about 6 minutes for 20 seeds, in one process). It flushes and leaves with ``os._exit`` (SPEC
 section 6).
 """
 

@@ -276,3 +276,24 @@ def test_record_command_writes_a_log_that_identify_reads(build_dir, tmp_path, ca
     np.testing.assert_array_equal(a.theta, b.theta)
     np.testing.assert_array_equal(a.command, b.command)
     assert not list(tmp_path.glob("*.part"))
+
+
+def test_a_sequence_runs_as_one_co_simulation_and_a_longer_one_in_runs_of_max_moves(build_dir):
+    from fmus.trajectory_generator import MAX_MOVES
+
+    # (that the servo runs on from move to move within a run: tests/test_identify.py, the
+    # bootstrap's replica against the recorder bit for bit)
+    moves = tuple(Move((-1) ** i * 0.02, 0.1, 0.05) for i in range(MAX_MOVES + 2))
+    logged = record(moves, Logger(log_interval=1e-3, torque_noise=0.0), build_dir=build_dir)
+    assert len(logged.move_starts) == len(moves)
+    np.testing.assert_array_equal(np.diff(logged.move_starts) > 0, True, err_msg="moves in order")
+    travel = 0.57755e-3 * INCH
+    position = logged.servo_theta * RESOLUTION * travel
+    ends = [*logged.move_starts[1:], len(position) - 1]
+    targets = np.cumsum([m.distance for m in moves])
+    np.testing.assert_allclose(position[ends], targets, atol=5 * travel)
+    # within a run the reference goes on from one move's target into the next move's S-curve
+    # without a step; the 17th move begins a new run of the generator, from rest on its target
+    reference = logged.servo_command
+    steps = np.abs(np.diff(reference)) * travel
+    assert np.max(steps) < 0.1 * 1e-3 + 1e-12, "the command moves at most 0.1 m/s x 1 ms a sample"

@@ -51,8 +51,8 @@ DEFAULT_REPLICAS = 10
 #: the bias-correcting seed: the same log gives the same estimate
 DEFAULT_SEED = 0
 #: log intervals before a motion that the command's cubic spline still reaches (its ringing falls
-#: by about 0.27 per interval: 0.5 % of the first step four intervals before)
-SPLINE_REACH = 4
+#: by about 0.27 per interval: 3e-5 of the first step eight intervals before)
+SPLINE_REACH = 8
 
 
 @dataclass(frozen=True)
@@ -115,7 +115,7 @@ def _first_integral(
     n = reconstruction.decimation
     accrued = np.concatenate([[0.0], np.cumsum(servo.gains()[2] * n * 0.5 * (error[1:] + error[:-1]))])
     moved = np.flatnonzero((counts != counts[0]) | (reference != reference[0]))  # the command or the track
-    # the command's spline rings into the last few intervals before the motion: leave 4 out
+    # the command's spline rings into the last few intervals before the motion: leave them out
     window = int(min(moved[0] - SPLINE_REACH if moved.size else len(counts), 8 * TRACKER_MEMORY))
     window = max(window, 1)
     return float(np.mean(reconstruction.integral[:window] - accrued[:window]))

@@ -83,7 +83,7 @@ from log to log. :mod:`.bootstrap` measures it (``replicas``, default 10 on such
 replayed at the fit under the servo's law along the log's command, logged as the log was, and
 identified as it was; the replicas' mean less the fit is removed from the estimate, and the bias
 estimate's variance is added to the standard error (Efron's bootstrap bias correction). On issue
-13's track a1's mean error goes to -0.005 %, and 3 of 72 estimates lie outside 1.96 standard
+13's track a1's mean error goes to -0.010 %, and 2 of 72 estimates lie outside 1.96 standard
 errors. It costs a closed-loop run and a fit per replica (about 2 s per estimate instead of
 0.2 s).
 
