@@ -5,10 +5,11 @@ known (:mod:`.reconstruct`, step 3): the track often sits on an encoder edge, wh
 flips from one servo sample to the next with sub-hundredth-count motions, so that even the exact
 angle at the log instants leaves about one in eight of those counts undetermined. The torque
 rebuilt from them is then off by about 0.1 N.m per servo sample, and what that error does to the
-estimate is not only noise: on a given track and set of moves it shifts a1 by a fraction of its
-standard error with one sign over all seeds (docs/identification.md). That shift is a property of
-the closed loop (the plant, the servo's law, the command) and of the logger, all of which the
-identification knows after the fit: so it is measured by replaying the closed loop.
+estimate is not only noise: on a given track and set of moves it shifts a1 with one sign over all
+seeds (-0.08 % on issue 13's track, more than a1's spread from log to log:
+docs/identification.md). That shift is a property of the closed loop (the plant, the servo's law,
+the command) and of the logger, all of which the identification knows after the fit: so it is
+measured by replaying the closed loop.
 
 Method (Efron's bootstrap bias correction, parametric): ``B`` replicas of each log are simulated
 at the servo's rate, the servo's law (:func:`fmus.servo_chain.servo_update`) on the fitted plant
@@ -62,7 +63,8 @@ class Bootstrap:
     ``bias``: the replicas' mean estimate less the fit, removed from the estimate; ``spread``: the
     replicas' standard deviation; ``replicas``: how many were identified; ``failed``: how many were
     refused (a replica whose log the reconstruction refuses is left out, and said); ``noise``: the
-    logged torque's noise standard deviation the replicas were given, per log [N.m].
+    logged torque's noise standard deviation the replicas were given, per log [N.m];
+    ``uncorrected``: the fit the replicas were made at (the estimate before the correction).
     """
 
     bias: np.ndarray
@@ -106,9 +108,9 @@ def _first_integral(
     Each rebuilt value carries the sample's torque noise (hundreds of DAC counts at 3 %), and the
     integral holds it for the whole run: so the replica starts from their mean over the samples
     before the command or the track first moves (the last :data:`SPLINE_REACH` left out; at most
-    :data:`~.reconstruct.TRACKER_MEMORY` x 8),
-    each less what the integral accrued since the first (the trapezoid of ``I e`` over the servo
-    samples: nothing, on a track at rest on a constant command).
+    :data:`~.reconstruct.TRACKER_MEMORY` x 8), each less what the integral accrued since the first
+    (the trapezoid of ``I e`` over the servo samples: nothing, on a track at rest on a constant
+    command).
     """
     counts = np.round(log.theta * servo.encoder_resolution)
     error = reference - counts
@@ -138,12 +140,11 @@ def replica(
     count, a uniform sub-count offset within it, the speed of the log's first interval; the servo's
     state before that sample is the one the log implies (the integral term rebuilt over the samples
     before the track first moves, and the encoder's last step, where there is one, else a servo
-    at rest). The replica has the
-    log's instants and command; its torque is the sample at each instant (``"sample"``) or the
-    mean over each interval (``"mean"``), plus white noise of ``noise`` N.m. ``start_angle`` [rad]
-    replaces the drawn start (it must read the log's first count), ``command``
-    [counts] the reference at every servo sample (:func:`.reconstruct.command_counts`' layout) the
-    spline.
+    at rest). The replica has the log's instants and command; its torque is the sample at each
+    instant (``"sample"``) or the mean over each interval (``"mean"``), plus white noise of
+    ``noise`` N.m. ``start_angle`` [rad] replaces the drawn start (it must read the log's first
+    count), ``command`` [counts] the spline: the reference at every servo sample, in
+    :func:`.reconstruct.command_counts`' layout.
     """
     n = decimation_of(log, servo)
     res = servo.encoder_resolution
