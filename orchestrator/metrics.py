@@ -165,17 +165,27 @@ def result_metrics(result, trajectory: str | None = None, servo: str | None = No
     if f"{trajectory}.done" in result.columns:
         done = result[f"{trajectory}.done"]
     else:  # true from the command's completion on: completion_time gives that completion back
-        completion = command_completion_time(
-            result.time,
-            result[f"{trajectory}.position"],
-            target,
-            move["completion_tolerance"],
-            move["move_start"],
-            move["sample_time"],
-        )
+        completion = result_command_completion(result, trajectory=trajectory)
         done = np.zeros(len(result.time), bool) if completion is None else result.time >= completion
     return move_metrics(
         result.time, done, measured_position(result, servo), target, move["move_start"], **options
+    )
+
+
+def result_command_completion(result, tolerance: float | None = None, trajectory: str = "trajectory"):
+    """:func:`command_completion_time` of the command a result recorded (absolute, s; None: never).
+
+    The target, move start and sample time are the trajectory generator's parameters in
+    ``result.parameters``; ``tolerance`` [m] defaults to the generator's ``completion_tolerance``.
+    """
+    move = result.parameters[trajectory]
+    return command_completion_time(
+        result.time,
+        result[f"{trajectory}.position"],
+        move["start_position"] + move["distance"],
+        move["completion_tolerance"] if tolerance is None else tolerance,
+        move["move_start"],
+        move["sample_time"],
     )
 
 

@@ -16,7 +16,7 @@ import numpy as np
 import psutil
 import pytest
 
-from orchestrator import Experiment, ScenarioError, default_system, errors, simulate
+from orchestrator import Experiment, ScenarioError, default_system, errors, metrics, simulate
 from orchestrator.build import build_fmu
 from orchestrator.cli import main
 from orchestrator.metrics import move_metrics, residual_vibration, result_metrics
@@ -649,7 +649,7 @@ def test_command_completion_is_the_first_sample_after_which_the_command_stays_wi
     move = {"start_position": 0.0, "distance": target, "move_start": move_start, "sample_time": 1e-3}
     command = Result(rows, parameters={"trajectory": move})
     np.testing.assert_allclose(
-        [runner._completion_from_command(command, 1e-4), experiments.command_completion(command, 1e-4)],
+        [metrics.result_command_completion(command, 1e-4), experiments.command_completion(command, 1e-4)],
         [0.5, 0.5 - move_start],
         rtol=1e-12,
         err_msg="the sweep's (absolute) and the report's (from the move start)",

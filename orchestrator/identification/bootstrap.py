@@ -43,6 +43,7 @@ from .reconstruct import (
     TRACKER_MEMORY,
     Reconstruction,
     ServoLaw,
+    accrued_integral,
     command_counts,
     decimation_of,
 )
@@ -113,9 +114,7 @@ def _first_integral(
     command).
     """
     counts = np.round(log.theta * servo.encoder_resolution)
-    error = reference - counts
-    n = reconstruction.decimation
-    accrued = np.concatenate([[0.0], np.cumsum(servo.gains()[2] * n * 0.5 * (error[1:] + error[:-1]))])
+    accrued = accrued_integral(reference - counts, servo.gains()[2], reconstruction.decimation)
     moved = np.flatnonzero((counts != counts[0]) | (reference != reference[0]))  # the command or the track
     # the command's spline rings into the last few intervals before the motion: leave them out
     window = int(min(moved[0] - SPLINE_REACH if moved.size else len(counts), 8 * TRACKER_MEMORY))

@@ -371,8 +371,10 @@ def identify(
     boot = None
     if replicas:
 
-        def identify_replica(copies):
-            again = identify(copies, estimate, friction, held, False, method, servo, logged_torque, 0)
+        def identify_replica(copies):  # as the logs were identified, from the estimate, no bootstrap
+            options = {"friction": friction, "fixed": held, "method": method, "servo": servo}
+            options |= {"logged_torque": logged_torque, "jackknife": False, "replicas": 0}
+            again = identify(copies, estimate, **options)
             return again.parameters
 
         noises = [logged_noise(r, servo, noise.input_noise) for r in reconstructions]

@@ -167,6 +167,13 @@ class Reconstruction:
     integral: np.ndarray | None = None
 
 
+def accrued_integral(error: np.ndarray, i_gain: float, n: int) -> np.ndarray:
+    """What the integral term gains from the first log sample to each [DAC counts]: the trapezoid of
+    ``I e`` over the ``n`` servo samples of each interval, ``error`` the following error at the log
+    instants [counts]."""
+    return np.concatenate([[0.0], np.cumsum(i_gain * n * 0.5 * (error[1:] + error[:-1]))])
+
+
 def command_counts(log: Log, servo: ServoLaw, n: int) -> np.ndarray:
     """The servo's reference [counts] at every servo sample from ``t_0 - T`` to the last log instant.
 
@@ -255,7 +262,7 @@ def reconstruct_torque(
     integral[0] = w[0] + d_gain * dy[0]
     # the integral less its increments, constant while the law holds: its mean over the last
     # TRACKER_MEMORY samples that kept the law predicts the next one (less noisy than one sample)
-    accrued = np.concatenate([[0.0], np.cumsum(i_gain * n * 0.5 * (e[1:] + e[:-1]))])
+    accrued = accrued_integral(e, i_gain, n)
     recent = [integral[0]]
     broken = 0
     for k in range(1, count):

@@ -36,9 +36,9 @@ from ..master import Result
 from ..metrics import (
     DEFAULT_SETTLING_BAND,
     MoveMetrics,
-    command_completion_time,
     measured_position,
     residual_vibration,
+    result_command_completion,
     settling_time,
 )
 from ..metrics import move_metrics as _move_metrics
@@ -638,14 +638,6 @@ def _command(
 
 def command_completion(command: Result, tolerance: float) -> float | None:
     """Move time of a recorded command for a completion tolerance [m] (SPEC section 4), from
-    the move start: :func:`orchestrator.command_completion_time`."""
-    move = command.parameters["trajectory"]
-    completion = command_completion_time(
-        command.time,
-        command["trajectory.position"],
-        move["start_position"] + move["distance"],
-        tolerance,
-        move["move_start"],
-        move["sample_time"],
-    )
-    return None if completion is None else completion - move["move_start"]
+    the move start: :func:`orchestrator.metrics.result_command_completion`."""
+    completion = result_command_completion(command, tolerance)
+    return None if completion is None else completion - command.parameters["trajectory"]["move_start"]

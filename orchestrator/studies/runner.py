@@ -90,6 +90,7 @@ from ..metrics import (
     completion_time,
     measured_position,
     residual_vibration,
+    result_command_completion,
     result_metrics,
     settling_time,
 )
@@ -248,19 +249,6 @@ def _replay_completions(parameters, tolerances, start_time, horizon) -> list[flo
     ]
 
 
-def _completion_from_command(result, tolerance: float, trajectory: str = "trajectory") -> float | None:
-    """Motion completion for a position tolerance [m], from the recorded command (absolute, s)."""
-    move = result.parameters[trajectory]
-    return command_completion_time(
-        result.time,
-        result[f"{trajectory}.position"],
-        move["start_position"] + move["distance"],
-        tolerance,
-        move["move_start"],
-        move["sample_time"],
-    )
-
-
 #: recorded where the plant has them (its own residual vibrations)
 POINT_OUTPUTS_IF_PRESENT = ("plant.position", "plant.end_effector_position")
 
@@ -290,7 +278,7 @@ def point_metrics(result, window: float, extra_tolerances: Sequence[float], unsh
     target = move["start_position"] + move["distance"]
     row["final_error"] = primary.final_error
     cases = [("", primary.completion_time)]
-    cases += [(f"_tol{n:g}", _completion_from_command(result, n * travel)) for n in extra_tolerances]
+    cases += [(f"_tol{n:g}", result_command_completion(result, n * travel)) for n in extra_tolerances]
     for (suffix, completion), raw in zip(cases, unshaped, strict=True):
         values = dict.fromkeys(_PER_TOLERANCE)
         values["completion_time"] = completion
