@@ -62,6 +62,10 @@ try:
     from orchestrator import Simulator
 except ImportError:  # the commit before it: every case through simulate()
     Simulator = None
+try:
+    from orchestrator import stepper
+except ImportError:  # the commits before the macro-step loop in C
+    stepper = None
 
 HERE = Path(__file__).resolve().parent
 SHORT_STEPS = 10  # N0: the short run that carries the fixed cost of a run
@@ -98,8 +102,17 @@ def experiment(n_steps: int, algorithm: str = "gauss-seidel", every: int = 1) ->
 class Runner:
     """Runs one system with one setting: a reused Simulator, or simulate() when there is none."""
 
-    def __init__(self, system: System, algorithm: str, every: int, build_dir: Path, fmi_version: int = 2):
+    def __init__(
+        self,
+        system: System,
+        algorithm: str,
+        every: int,
+        build_dir: Path,
+        fmi_version: int = 2,
+        python_loop: bool = False,
+    ):
         self.system, self.algorithm, self.every, self.build_dir = system, algorithm, every, build_dir
+        self.python_loop = python_loop  # the master's Python loop even where the C loop is built
         options = {} if fmi_version == 2 else {"fmi_version": fmi_version}  # older commits: FMI 2.0 only
         self.simulator = None if Simulator is None else Simulator(system, build_dir=build_dir, **options)
 
@@ -107,7 +120,13 @@ class Runner:
         settings = experiment(n_steps, self.algorithm, self.every)
         if self.simulator is None:
             return simulate(self.system, settings, build_dir=self.build_dir)
-        return self.simulator.run(experiment=settings)
+        if not self.python_loop:
+            return self.simulator.run(experiment=settings)
+        stepper.ENABLED = False
+        try:
+            return self.simulator.run(experiment=settings)
+        finally:
+            stepper.ENABLED = True
 
 
 def child(*args: str) -> dict:
@@ -160,6 +179,13 @@ def main() -> int:
     print(f"affinity:  {pinned}")
     mode = "simulate() (no Simulator in this commit)" if Simulator is None else "a reused Simulator"
     print(f"master:    the robot track and the trivial ring through {mode}")
+    c_loop = stepper is not None and stepper.available()
+    if stepper is None:
+        print("loop:      the Python loop (no orchestrator.stepper in this commit)")
+    else:
+        loop = "the C loop (orchestrator._steps)" if c_loop else "the Python loop: the C loop is not built"
+        also = "; and the robot track through the Python loop, for the comparison" if c_loop else ""
+        print(f"loop:      {loop}{also}")
 
     parameters = common.slave_parameters(default_system())
     with tempfile.TemporaryDirectory(prefix="robotrack_bench_") as tmp:
@@ -179,8 +205,12 @@ def main() -> int:
             ensure_built3(build_dir, sorted({c.fmu for c in default_system().components}))
             systems["robot track, FMI 3.0"], versions["robot track, FMI 3.0"] = default_system(), 3
             print("           and their FMI 3.0 twins with orchestrator.build3 (PythonFMU3), same folder")
+        python_loop = "robot track, Python loop"
+        if c_loop:
+            systems[python_loop], versions[python_loop] = default_system(), 2
         cases = [(kind, label) for kind in systems for label, _, _ in SETTINGS]
-        runners = {(kind, label): Runner(systems[kind], algorithm, every, build_dir, versions[kind])
+        runners = {(kind, label): Runner(systems[kind], algorithm, every, build_dir, versions[kind],
+                                         python_loop=kind == python_loop)
                    for kind in systems for label, algorithm, every in SETTINGS}  # fmt: skip
         robot = default_system()
 
@@ -197,6 +227,8 @@ def main() -> int:
                     sample["result"] = result
                 if case == ("robot track, FMI 3.0", SETTINGS[0][0]):
                     sample["result3"] = result
+                if case == (python_loop, SETTINGS[0][0]):
+                    sample["result_python"] = result
             for steps in (SHORT_STEPS, n):  # one-shot simulate(): extract, load, instantiate, free
                 start = perf_counter()
                 simulate(robot, experiment(steps), build_dir=build_dir)
@@ -279,6 +311,21 @@ def main() -> int:
                        for c in samples[-1]["result"].columns)  # fmt: skip
             print(f"   the FMI 3.0 rows of the last round {'equal' if same else 'DIFFER FROM'} the FMI 2.0 "
                   "rows bit for bit")  # fmt: skip
+
+        if c_loop:
+            print()
+            print(
+                "   the C loop against the Python loop (orchestrator.stepper): the robot track, same rounds"
+            )
+            print(f"   {'settings':<40}{'C loop µs':>14}{'Python loop µs':>16}{'C / Python':>22}")
+            for label, _, _ in SETTINGS:
+                fast, slow = per_step["robot track", label], per_step[python_loop, label]
+                print(f"   {label:<40}{fast.median * 1e6:>14.2f}{slow.median * 1e6:>16.2f}"
+                      f"{ratio(fast, slow):>22}")  # fmt: skip
+            same = samples[-1]["result"].rows.tobytes() == samples[-1]["result_python"].rows.tobytes()
+            print(
+                f"   the two loops' rows of the last round {'are' if same else 'are NOT'} equal bit for bit"
+            )
 
         print()
         print(

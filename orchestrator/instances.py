@@ -180,7 +180,9 @@ class Instance2:
                     destination = reads.stage
                 else:
                     target, index = reads.direct
-                    destination = ctypes.byref(target, index * ctypes.sizeof(target._type_))
+                    destination = ctypes.c_void_p(
+                        ctypes.addressof(target) + index * ctypes.sizeof(target._type_)
+                    )
                 n = ctypes.c_size_t(reads.n_connected)
                 self.plain.append((getter, (component, reads.vrs, n, destination, *self._counted(n))))
             n = ctypes.c_size_t(reads.n_all)
@@ -273,7 +275,10 @@ class Instance3(Instance2):
     def _step_call(self, component, now: ctypes.c_double):
         self.event, self.terminate, self.early = ctypes.c_bool(), ctypes.c_bool(), ctypes.c_bool()
         self.reached = ctypes.c_double()
-        pointers = (ctypes.byref(x) for x in (self.event, self.terminate, self.early, self.reached))
+        pointers = (
+            ctypes.c_void_p(ctypes.addressof(x))
+            for x in (self.event, self.terminate, self.early, self.reached)
+        )
         return (self.raw.fmi3DoStep, (component, now, self.size, ctypes.c_bool(True), *pointers))
 
 

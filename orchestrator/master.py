@@ -90,6 +90,7 @@ from .fmilog import ROUTER as _ROUTER
 from .instances import Instance2, load_instance
 from .interrupt import CHECK_EVERY, deferred, interrupted, requested
 from .results import CsvStream
+from .stepper import compile_calls
 from .system import (
     Component,
     Experiment,
@@ -197,6 +198,7 @@ class Simulator:
         self._instances: dict[str, Instance2] = {}
         self._closed = False
         self._calls = (0, 0)  # FMI calls of a macro step in the last run: without and with recording
+        self._loop, self._tables = "", ()  # the last run's loop ("C" or "Python") and its C tables
         _ROUTER.register()
         try:
             with deferred():  # Ctrl-C waits until the libraries are loaded (orchestrator.interrupt)
@@ -375,10 +377,39 @@ class Simulator:
                     t = t + instance.size.value
                 return instance.failure(status, function.__name__, t)
 
+            fast = (compile_calls(plain), compile_calls(recording)) if uniform else (None, None)
+            self._tables = tuple(table for table in fast if table is not None)
+            self._loop = "C" if self._tables else "Python"  # which loop made the run's macro steps
+
+            def in_c(calls, table, first, last, record):  # steps first <= k < last in C, or False
+                if table is None:
+                    return False
+                try:
+                    if record:
+                        failure = table.run(now, start, h, first, last, *rows.slot())
+                    else:
+                        failure = table.run(now, start, h, first, last)
+                finally:
+                    if record:
+                        rows.advance(table.reached - first)
+                if failure is not None:
+                    step, index, status = failure
+                    raise failed(status, *calls[index], step)
+                return True
+
             if uniform and every == 1:  # every macro step recorded: one loop, nothing to decide
                 for first in range(0, n, CHECK_EVERY):
                     if requested():  # Ctrl-C: stop between two macro steps (orchestrator.interrupt)
                         raise interrupted()
+                    if fast[1] is not None:
+                        k, end = first, min(n, first + CHECK_EVERY)
+                        while k < end:  # in pieces that fit in the rows' block (a streamed run)
+                            last = min(end, k + rows.room())
+                            in_c(recording, fast[1], k, last, True)
+                            k = last
+                        if progress is not None and end % 1000 == 0:
+                            progress(end, n)
+                        continue
                     for step in range(first, min(n, first + CHECK_EVERY)):
                         now.value = start + step * h
                         for function, arguments in recording:
@@ -401,7 +432,9 @@ class Simulator:
                     end = min(end, (k // 1000 + 1) * 1000)
                 recorded = end % every == 0
                 last = end - 1 if recorded else end
-                if uniform:
+                if uniform and in_c(plain, fast[0], k, last, False):
+                    pass
+                elif uniform:
                     for step in range(k, last):
                         now.value = start + step * h
                         for function, arguments in plain:
@@ -413,7 +446,9 @@ class Simulator:
                         for function, arguments in due(step, False):
                             if status := function(*arguments):
                                 raise failed(status, function, arguments, step)
-                if recorded:
+                if recorded and uniform and in_c(recording, fast[1], end - 1, end, True):
+                    k = end - 1
+                elif recorded:
                     k = end - 1
                     now.value = start + k * h
                     for function, arguments in recording if uniform else due(k, True):
@@ -482,10 +517,28 @@ class _Rows:
         self.row.value += self.size.value
         self.count += 1
         if self.count == len(self.block) and self.writer is not None:
-            self.writer.write(self.rows())
-            self.flushed += self.count
-            self.count = 0
-            self.row.value = self.block.ctypes.data
+            self._flush()
+
+    def slot(self) -> tuple[int, int, int]:
+        """Where the C loop copies rows from and to: the stage, the next row, the row's size."""
+        return self.stage.value, self.row.value, self.size.value
+
+    def room(self) -> int:
+        """The rows that fit in the block before it is full."""
+        return len(self.block) - self.count
+
+    def advance(self, count: int) -> None:
+        """Count ``count`` rows that the C loop wrote from the next row on."""
+        self.row.value += count * self.size.value
+        self.count += count
+        if self.count == len(self.block) and self.writer is not None:
+            self._flush()
+
+    def _flush(self) -> None:
+        self.writer.write(self.rows())
+        self.flushed += self.count
+        self.count = 0
+        self.row.value = self.block.ctypes.data
 
     def last_time(self) -> float | None:
         """The time of the last row recorded, or None."""

@@ -1,0 +1,134 @@
+/* The master's macro-step loop in C: the planned FMI calls of a run of macro steps, made without
+ * a Python operation between them.
+ *
+ * The master plans each macro step once as a list of calls (orchestrator.exchange.planner);
+ * orchestrator.stepper turns that list into a table of `entry` (below) and calls `run`, which
+ * makes the same calls in the same order, with the same arguments, as the Python loop of
+ * orchestrator.master, and copies the stage buffer into the next row after each recorded step.
+ * The time of step k is computed as in Python, start + k * h in doubles (built with
+ * -ffp-contract=off: no fused multiply-add), so both loops pass the same bits to every FMU.
+ *
+ * As ctypes does: a call into a library loaded with ctypes.PyDLL (a pythonfmu FMU, which runs
+ * Python) keeps the GIL and is checked for a Python exception afterwards; a call into any other
+ * library releases the GIL around the call.
+ *
+ * run(table, count, now, start, h, first, last, stage, rows, row_size, reached) makes the `count`
+ * calls of `table` for each macro step first <= k < last; `now` is the address of the double that
+ * the doStep entries read as their current time, set before each step. If `rows` is not 0, the
+ * `row_size` bytes at `stage` are copied to rows + (k - first) * row_size after each step.
+ * It returns None when every call returned fmi2OK / fmi3OK, else (k, index, status) of the first
+ * call that did not, where index is its place in the table; no further call is made. Either way,
+ * and when a call leaves a Python exception (raised), the first step not made in full is written
+ * to the Py_ssize_t at `reached`.
+ */
+
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <stdbool.h>
+#include <stdint.h>
+#include <string.h>
+
+enum kind {
+    GET_SET_2 = 1, /* fmi2{Get,Set}<Type>(c, vrs, nvr, values) */
+    GET_SET_3 = 2, /* fmi3{Get,Set}<Type>(instance, vrs, nvr, values, nValues) */
+    DO_STEP_2 = 3, /* fmi2DoStep(c, *time, *size, flag) */
+    DO_STEP_3 = 4, /* fmi3DoStep(instance, *time, *size, flag, event, terminate, early, reached) */
+    COPY = 5       /* memcpy(target, source, bytes): a value from an output to an input buffer */
+};
+
+/* One planned call; laid out as orchestrator.stepper.Entry. */
+typedef struct {
+    int64_t kind;
+    int64_t keep_gil;
+    void *function;
+    uintptr_t a[8];
+} entry;
+
+typedef int (*get_set_2)(void *, const void *, size_t, void *);
+typedef int (*get_set_3)(void *, const void *, size_t, void *, size_t);
+typedef int (*do_step_2)(void *, double, double, int);
+typedef int (*do_step_3)(void *, double, double, bool, void *, void *, void *, void *);
+
+static int call(const entry *e)
+{
+    const uintptr_t *a = e->a;
+    switch (e->kind) {
+    case GET_SET_2:
+        return ((get_set_2)e->function)((void *)a[0], (const void *)a[1], (size_t)a[2], (void *)a[3]);
+    case GET_SET_3:
+        return ((get_set_3)e->function)((void *)a[0], (const void *)a[1], (size_t)a[2], (void *)a[3],
+                                        (size_t)a[4]);
+    case DO_STEP_2:
+        return ((do_step_2)e->function)((void *)a[0], *(const double *)a[1], *(const double *)a[2],
+                                        (int)a[3]);
+    case DO_STEP_3:
+        return ((do_step_3)e->function)((void *)a[0], *(const double *)a[1], *(const double *)a[2],
+                                        a[3] != 0, (void *)a[4], (void *)a[5], (void *)a[6], (void *)a[7]);
+    default:
+        return -1;
+    }
+}
+
+static PyObject *run(PyObject *self, PyObject *args)
+{
+    unsigned long long table, now, stage, rows, reached_at;
+    Py_ssize_t count, first, last, row_size;
+    double start, h;
+    if (!PyArg_ParseTuple(args, "KnKddnnKKnK", &table, &count, &now, &start, &h, &first, &last, &stage,
+                          &rows, &row_size, &reached_at))
+        return NULL;
+    const entry *entries = (const entry *)(uintptr_t)table;
+    double *time = (double *)(uintptr_t)now;
+    char *row = (char *)(uintptr_t)rows;
+    Py_ssize_t *reached = (Py_ssize_t *)(uintptr_t)reached_at;
+    *reached = first;
+    for (Py_ssize_t k = first; k < last; k++) {
+        *time = start + (double)k * h;
+        for (Py_ssize_t i = 0; i < count; i++) {
+            const entry *e = &entries[i];
+            int status;
+            if (e->kind == COPY) {
+                memcpy((void *)e->a[0], (const void *)e->a[1], (size_t)e->a[2]);
+                continue;
+            }
+            if (e->keep_gil) {
+                status = call(e);
+                if (PyErr_Occurred()) {
+                    *reached = k;
+                    return NULL;
+                }
+            } else {
+                Py_BEGIN_ALLOW_THREADS status = call(e);
+                Py_END_ALLOW_THREADS
+            }
+            if (status != 0) {
+                *reached = k;
+                return Py_BuildValue("nni", k, i, status);
+            }
+        }
+        if (row != NULL) {
+            memcpy(row, (const void *)(uintptr_t)stage, (size_t)row_size);
+            row += row_size;
+        }
+        *reached = k + 1;
+    }
+    Py_RETURN_NONE;
+}
+
+static PyMethodDef methods[] = {
+    {"run", run, METH_VARARGS, "Make the planned calls of the macro steps first <= k < last."},
+    {NULL, NULL, 0, NULL}};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_steps",
+                                    "The master's macro-step loop in C (orchestrator.stepper).", -1,
+                                    methods};
+
+PyMODINIT_FUNC PyInit__steps(void)
+{
+    PyObject *m = PyModule_Create(&module);
+    if (m != NULL && PyModule_AddIntConstant(m, "ENTRY_SIZE", (long)sizeof(entry)) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}

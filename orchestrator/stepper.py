@@ -1,0 +1,150 @@
+"""The macro-step loop in C: the planned calls of a run of macro steps, without Python between them.
+
+A planned macro step (:func:`orchestrator.exchange.planner`) is a list of ``(function,
+arguments)``: the FMU library's functions, called through ctypes with arguments built once per
+run. :func:`compile_calls` turns such a list into a :class:`Calls` table of C structures (the
+function's address, what kind of call it is, its arguments as addresses and integers), which
+:meth:`Calls.run` hands to ``orchestrator._steps.run``: the same calls, in the same order, with
+the same arguments and the same time ``start + k * h``, as the Python loop of
+:mod:`orchestrator.master` makes, and the stage buffer copied into the next row after each
+recorded step. What the Python loop pays per call (the loop itself and ctypes' dispatch, about
+0.3 µs a call here) is gone; what the FMUs do inside the calls is not changed.
+
+The C loop is used where it is built (``pip install`` compiles ``orchestrator/_steps.c``; a
+machine without a C compiler gets the Python loop, with the same results) and where every call
+of the plan is one it knows: ``fmi2``/``fmi3`` ``Get``/``Set`` of a value type, ``fmi2DoStep``,
+``fmi3DoStep`` and a copy between two buffers of the same C type. Any other plan runs in Python.
+``ROBOTRACK_PYTHON_LOOP=1`` in the environment, or :data:`ENABLED` set to False, chooses the
+Python loop everywhere (to compare the two, or to debug).
+
+As ctypes does, a call into a library loaded with ``ctypes.PyDLL`` (a pythonfmu FMU, which runs
+Python) keeps the GIL and raises a Python exception left by the call; any other releases the GIL
+around the call.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+from collections.abc import Sequence
+
+from .exchange import copy_value
+
+try:
+    from . import _steps
+except ImportError:  # not built: the Python loop
+    _steps = None
+
+#: use the C loop where it is built (see the module docstring)
+ENABLED = os.environ.get("ROBOTRACK_PYTHON_LOOP", "") in ("", "0")
+
+_GET_SET_2, _GET_SET_3, _DO_STEP_2, _DO_STEP_3, _COPY = 1, 2, 3, 4, 5
+#: fmi2Get/Set<Type> take 4 arguments, fmi3Get/Set<Type> 5 (nValues last)
+_GET_SET = {("fmi2", 4): _GET_SET_2, ("fmi3", 5): _GET_SET_3}
+_SCALAR_ARGUMENTS = (ctypes.c_size_t, ctypes.c_int, ctypes.c_bool)
+
+
+class Entry(ctypes.Structure):
+    """One planned call, as ``entry`` in ``_steps.c``."""
+
+    _fields_ = [
+        ("kind", ctypes.c_int64),
+        ("keep_gil", ctypes.c_int64),
+        ("function", ctypes.c_void_p),
+        ("a", ctypes.c_size_t * 8),
+    ]
+
+
+def available() -> bool:
+    """Whether the C loop is built (for this layout of :class:`Entry`) and enabled."""
+    return _steps is not None and ENABLED and _steps.ENTRY_SIZE == ctypes.sizeof(Entry)
+
+
+class Calls:
+    """A planned macro step as a C table; :meth:`run` makes its calls for a run of steps."""
+
+    def __init__(self, calls: Sequence, table: ctypes.Array):
+        self.calls = list(calls)  # keeps every buffer and argument the table points into alive
+        self.table = table
+        self._address = ctypes.addressof(table)
+        self._reached = ctypes.c_ssize_t()
+        self._reached_address = ctypes.addressof(self._reached)
+
+    def run(
+        self, now: ctypes.c_double, start: float, h: float, first: int, last: int, stage=0, rows=0, size=0
+    ):
+        """Make the calls for each macro step ``first <= k < last``; copy ``size`` bytes from
+        ``stage`` to the next of ``rows`` after each step when ``rows`` is not 0.
+
+        Returns None, or ``(k, index, status)`` of the first call that did not return OK
+        (``index`` into :attr:`calls`; no call is made after it). A Python exception left by a
+        call is raised. Either way :attr:`reached` is the first step not made in full.
+        """
+        self._reached.value = first
+        return _steps.run(
+            self._address,
+            len(self.calls),
+            ctypes.addressof(now),
+            start,
+            h,
+            first,
+            last,
+            stage,
+            rows,
+            size,
+            self._reached_address,
+        )
+
+    @property
+    def reached(self) -> int:
+        """The step at which the last :meth:`run` stopped (``last`` when it made them all)."""
+        return self._reached.value
+
+
+def _word(argument) -> int | None:
+    """An argument of a planned call as the C loop passes it, or None if it is not one it knows."""
+    if isinstance(argument, ctypes.c_void_p):
+        return argument.value or 0
+    if isinstance(argument, ctypes.Array):
+        return ctypes.addressof(argument)
+    if isinstance(argument, ctypes.c_double):  # the time and the step size: read at each call
+        return ctypes.addressof(argument)
+    if isinstance(argument, _SCALAR_ARGUMENTS):
+        return int(argument.value)
+    return None
+
+
+def compile_calls(calls: Sequence) -> Calls | None:
+    """The :class:`Calls` of a planned macro step, or None where the Python loop must run it."""
+    if not available():
+        return None
+    table = (Entry * max(1, len(calls)))()
+    for entry, (function, arguments) in zip(table, calls, strict=False):
+        if function is copy_value:
+            target, i, source, j = arguments
+            if target._type_ is not source._type_:
+                return None  # a conversion: Python's assignment does it
+            size = ctypes.sizeof(target._type_)
+            entry.kind = _COPY
+            entry.a[0] = ctypes.addressof(target) + i * size
+            entry.a[1] = ctypes.addressof(source) + j * size
+            entry.a[2] = size
+            continue
+        name = getattr(function, "__name__", "")
+        if name in ("fmi2DoStep", "fmi3DoStep"):
+            kind = _DO_STEP_2 if name == "fmi2DoStep" else _DO_STEP_3
+            if len(arguments) != (4 if kind == _DO_STEP_2 else 8):
+                return None
+        elif name[4:7] in ("Get", "Set") and (name[:4], len(arguments)) in _GET_SET:
+            kind = _GET_SET[name[:4], len(arguments)]
+        else:
+            return None
+        words = [_word(argument) for argument in arguments]
+        if None in words or not isinstance(function, ctypes._CFuncPtr):
+            return None
+        entry.kind = kind
+        entry.keep_gil = bool(function._flags_ & ctypes._FUNCFLAG_PYTHONAPI)
+        entry.function = ctypes.cast(function, ctypes.c_void_p).value
+        for k, word in enumerate(words):
+            entry.a[k] = word
+    return Calls(calls, table)
