@@ -39,8 +39,10 @@ What a macro step does (docs/performance.md; the buffers and plans are laid out 
 (one ``fmi2Get<Type>`` per instance and type; a lone connected output that drives a lone input
 is read straight into that input's buffer) and, at the output interval only, everything recorded
 or connected, into one buffer that is copied into the rows at once. The FMI functions of the
-step are called through ctypes with no per-call conversion (their arguments are ctypes objects
-built once per run); a pythonfmu FMU, which runs Python, is called without releasing the GIL
+step are planned once per run as calls with ctypes arguments built once; a run of macro steps is
+made by the C loop of :mod:`orchestrator.stepper` where it is built (the same calls, arguments
+and times, with no Python between them), else by the Python loop below, through ctypes with no
+per-call conversion. A pythonfmu FMU, which runs Python, is called without releasing the GIL
 that it would take back at once.
 
 Initialization: every instance is instantiated (or reset), enters initialization mode and gets

@@ -54,6 +54,18 @@ def test_the_c_loop_is_built_and_runs_the_built_in_system(build_dir):
         assert simulator._loop == "C"
 
 
+def test_both_loops_give_the_same_bits_on_the_fmi3_twins(build_dir, monkeypatch):
+    """FMI 3.0's calls (fmi3Get/Set<Type> with nValues, fmi3DoStep with its four pointers)."""
+
+    def run():
+        with Simulator(default_system(**SHORT), EXPERIMENT, fmi_version=3) as simulator:
+            return simulator.run().rows, simulator._loop
+
+    (c, c_loop), (python, python_loop) = _loops(monkeypatch, run)
+    assert (c_loop, python_loop) == ("C" if stepper._steps is not None else "Python", "Python")
+    assert c.tobytes() == python.tobytes() and len(c) == 301
+
+
 @pytest.mark.parametrize(
     "experiment, output",
     [
