@@ -236,6 +236,7 @@ class Simulator:
             if self._closed:
                 return
             self._closed = True
+            self._tables = ()  # they point into the instances' buffers
             try:
                 for instance in self._instances.values():
                     instance.free()

@@ -20,6 +20,13 @@ Python loop everywhere (to compare the two, or to debug).
 As ctypes does, a call into a library loaded with ``ctypes.PyDLL`` (a pythonfmu FMU, which runs
 Python) keeps the GIL and raises a Python exception left by the call; any other releases the GIL
 around the call.
+
+Ctrl-C: the master runs the C loop in pieces of at most
+:data:`orchestrator.interrupt.CHECK_EVERY` steps and looks at the interrupt flag between two
+pieces, where the Python loop looked at it. Without :func:`orchestrator.interrupt.stopping_on_sigint`
+(the command line's), a KeyboardInterrupt can only be raised in an FMU's own Python during the C
+loop (pythonfmu reports it as a failed call), where the Python loop could also raise it between
+two calls: wrap a long run in ``stopping_on_sigint()`` to stop it cleanly.
 """
 
 from __future__ import annotations
@@ -39,9 +46,22 @@ except ImportError:  # not built: the Python loop
 ENABLED = os.environ.get("ROBOTRACK_PYTHON_LOOP", "") in ("", "0")
 
 _GET_SET_2, _GET_SET_3, _DO_STEP_2, _DO_STEP_3, _COPY = 1, 2, 3, 4, 5
-#: fmi2Get/Set<Type> take 4 arguments, fmi3Get/Set<Type> 5 (nValues last)
-_GET_SET = {("fmi2", 4): _GET_SET_2, ("fmi3", 5): _GET_SET_3}
-_SCALAR_ARGUMENTS = (ctypes.c_size_t, ctypes.c_int, ctypes.c_bool)
+_POINTER, _BUFFER, _SIZE = ctypes.c_void_p, (ctypes.Array, ctypes.c_void_p), ctypes.c_size_t
+#: the value types whose fmi<N>Get<Type> and fmi<N>Set<Type> the master calls in a macro step
+_TYPES = {"fmi2": ("Real", "Integer", "Boolean"), "fmi3": ("Float64", "Int32", "Boolean")}
+#: (prefix, function) -> (kind, the ctypes class of each argument): what the C loop passes as
+#: ctypes passes it (c_double: the address of the time or the step size, read at each call)
+_SIGNATURES = {
+    ("fmi2", "Get"): (_GET_SET_2, (_POINTER, ctypes.Array, _SIZE, _BUFFER)),
+    ("fmi2", "Set"): (_GET_SET_2, (_POINTER, ctypes.Array, _SIZE, _BUFFER)),
+    ("fmi3", "Get"): (_GET_SET_3, (_POINTER, ctypes.Array, _SIZE, _BUFFER, _SIZE)),
+    ("fmi3", "Set"): (_GET_SET_3, (_POINTER, ctypes.Array, _SIZE, _BUFFER, _SIZE)),
+    ("fmi2", "DoStep"): (_DO_STEP_2, (_POINTER, ctypes.c_double, ctypes.c_double, ctypes.c_int)),
+    ("fmi3", "DoStep"): (
+        _DO_STEP_3,
+        (_POINTER, ctypes.c_double, ctypes.c_double, ctypes.c_bool, _POINTER, _POINTER, _POINTER, _POINTER),
+    ),
+}
 
 
 class Entry(ctypes.Structure):
@@ -101,17 +121,13 @@ class Calls:
         return self._reached.value
 
 
-def _word(argument) -> int | None:
-    """An argument of a planned call as the C loop passes it, or None if it is not one it knows."""
+def _word(argument) -> int:
+    """An argument of a planned call as the C loop passes it (its class checked by the caller)."""
     if isinstance(argument, ctypes.c_void_p):
         return argument.value or 0
-    if isinstance(argument, ctypes.Array):
+    if isinstance(argument, (ctypes.Array, ctypes.c_double)):
         return ctypes.addressof(argument)
-    if isinstance(argument, ctypes.c_double):  # the time and the step size: read at each call
-        return ctypes.addressof(argument)
-    if isinstance(argument, _SCALAR_ARGUMENTS):
-        return int(argument.value)
-    return None
+    return int(argument.value)  # c_size_t, c_int, c_bool: by value
 
 
 def compile_calls(calls: Sequence) -> Calls | None:
@@ -130,21 +146,18 @@ def compile_calls(calls: Sequence) -> Calls | None:
             entry.a[1] = ctypes.addressof(source) + j * size
             entry.a[2] = size
             continue
-        name = getattr(function, "__name__", "")
-        if name in ("fmi2DoStep", "fmi3DoStep"):
-            kind = _DO_STEP_2 if name == "fmi2DoStep" else _DO_STEP_3
-            if len(arguments) != (4 if kind == _DO_STEP_2 else 8):
-                return None
-        elif name[4:7] in ("Get", "Set") and (name[:4], len(arguments)) in _GET_SET:
-            kind = _GET_SET[name[:4], len(arguments)]
-        else:
+        if not isinstance(function, ctypes._CFuncPtr) or function.__name__[:4] not in _TYPES:
             return None
-        words = [_word(argument) for argument in arguments]
-        if None in words or not isinstance(function, ctypes._CFuncPtr):
+        name = function.__name__
+        operation = "DoStep" if name[4:] == "DoStep" else name[4:7] if name[7:] in _TYPES[name[:4]] else ""
+        kind, classes = _SIGNATURES.get((name[:4], operation), (None, ()))
+        if kind is None or len(arguments) != len(classes):
+            return None
+        if not all(isinstance(a, c) for a, c in zip(arguments, classes, strict=True)):
             return None
         entry.kind = kind
         entry.keep_gil = bool(function._flags_ & ctypes._FUNCFLAG_PYTHONAPI)
         entry.function = ctypes.cast(function, ctypes.c_void_p).value
-        for k, word in enumerate(words):
-            entry.a[k] = word
+        for k, argument in enumerate(arguments):
+            entry.a[k] = _word(argument)
     return Calls(calls, table)

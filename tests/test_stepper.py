@@ -175,6 +175,17 @@ def test_a_plan_the_c_loop_does_not_know_runs_in_python():
     assert stepper.compile_calls([(copy_value, (reals, 0, integers, 1))]) is None  # a conversion
     assert stepper.compile_calls([(lambda: 0, ())]) is None
     assert stepper.compile_calls([(copy_value, (reals, 0, reals, 1)), (print, ("x",))]) is None
+    step = ctypes.CDLL(None).memcmp  # never called: a C function under an FMI name, for the checks
+    step.__name__ = "fmi2DoStep"
+    size, flag = ctypes.c_double(1e-3), ctypes.c_int(1)
+    assert stepper.compile_calls([(step, (ctypes.c_void_p(), ctypes.c_double(), size, flag))]) is not None
+    assert stepper.compile_calls([(step, (ctypes.c_void_p(), 0.0, size, flag))]) is None  # by value
+    assert stepper.compile_calls([(step, (ctypes.c_void_p(), ctypes.c_double(), size))]) is None
+    step.__name__ = "fmi2GetReal"
+    assert stepper.compile_calls([(step, (ctypes.c_void_p(), reals, ctypes.c_size_t(2), reals))]) is not None
+    assert stepper.compile_calls([(step, (ctypes.c_void_p(), reals, 2, reals))]) is None
+    step.__name__ = "fmi2GetRealOutputDerivatives"
+    assert stepper.compile_calls([(step, (ctypes.c_void_p(), reals, ctypes.c_size_t(2), reals))]) is None
     table = stepper.compile_calls([(copy_value, (reals, 0, reals, 1))])
     reals[1] = 2.5
     now = ctypes.c_double()
