@@ -126,7 +126,10 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_steps",
 PyMODINIT_FUNC PyInit__steps(void)
 {
     PyObject *m = PyModule_Create(&module);
-    if (m != NULL && PyModule_AddIntConstant(m, "ENTRY_SIZE", (long)sizeof(entry)) < 0) {
+    /* VERSION: orchestrator.stepper runs this loop only if it is the one it was written for (an
+     * editable install does not rebuild the extension when this file changes) */
+    if (m != NULL && (PyModule_AddIntConstant(m, "ENTRY_SIZE", (long)sizeof(entry)) < 0 ||
+                      PyModule_AddIntConstant(m, "VERSION", 1) < 0)) {
         Py_DECREF(m);
         return NULL;
     }

@@ -15,7 +15,10 @@ machine without a C compiler gets the Python loop, with the same results) and wh
 of the plan is one it knows: ``fmi2``/``fmi3`` ``Get``/``Set`` of a value type, ``fmi2DoStep``,
 ``fmi3DoStep`` and a copy between two buffers of the same C type. Any other plan runs in Python.
 ``ROBOTRACK_PYTHON_LOOP=1`` in the environment, or :data:`ENABLED` set to False, chooses the
-Python loop everywhere (to compare the two, or to debug).
+Python loop everywhere (to compare the two, or to debug). An extension built from another
+version of ``_steps.c`` (an editable install does not rebuild it when the file changes) is not
+used: the Python loop runs, and a :class:`StaleExtensionWarning` says so once, with the command
+that rebuilds it.
 
 As ctypes does, a call into a library loaded with ``ctypes.PyDLL`` (a pythonfmu FMU, which runs
 Python) keeps the GIL and raises a Python exception left by the call; any other releases the GIL
@@ -33,6 +36,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import warnings
 from collections.abc import Sequence
 
 from .exchange import copy_value
@@ -75,9 +79,39 @@ class Entry(ctypes.Structure):
     ]
 
 
+#: the version of ``_steps.c`` this module drives (its ``VERSION``)
+VERSION = 1
+
+
+class StaleExtensionWarning(RuntimeWarning):
+    """The built ``orchestrator._steps`` is not the one of ``orchestrator/_steps.c``."""
+
+
+def _built() -> bool:
+    """Whether ``orchestrator._steps`` is built from this version of ``_steps.c``; said once if not."""
+    global _said
+    if _steps is None:
+        return False
+    if getattr(_steps, "VERSION", None) == VERSION and _steps.ENTRY_SIZE == ctypes.sizeof(Entry):
+        return True
+    if not _said:
+        _said = True
+        warnings.warn(
+            f"orchestrator._steps ({_steps.__file__}) was built from another version of "
+            "orchestrator/_steps.c: the master runs its Python loop (the same results, slower); "
+            "rebuild it with 'pip install -e .' (or 'pip install .') in the project's folder",
+            StaleExtensionWarning,
+            stacklevel=3,
+        )
+    return False
+
+
+_said = False
+
+
 def available() -> bool:
-    """Whether the C loop is built (for this layout of :class:`Entry`) and enabled."""
-    return _steps is not None and ENABLED and _steps.ENTRY_SIZE == ctypes.sizeof(Entry)
+    """Whether the C loop is built (from this version of ``_steps.c``) and enabled."""
+    return ENABLED and _built()
 
 
 class Calls:

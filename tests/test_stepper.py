@@ -192,3 +192,16 @@ def test_a_plan_the_c_loop_does_not_know_runs_in_python():
     assert table.run(now, 0.25, 0.125, 3, 5) is None
     assert (reals[0], now.value, table.reached) == (2.5, 0.25 + 4 * 0.125, 5)
     np.testing.assert_array_equal(list(reals), [2.5, 2.5])
+
+
+def test_an_extension_of_another_version_is_not_used_and_says_so(monkeypatch):
+    """An editable install keeps the built extension when _steps.c changes: it must not be run."""
+    import types
+
+    stale = types.SimpleNamespace(__file__="_steps.so", ENTRY_SIZE=ctypes.sizeof(stepper.Entry), VERSION=0)
+    monkeypatch.setattr(stepper, "_steps", stale)
+    monkeypatch.setattr(stepper, "_said", False)
+    with pytest.warns(stepper.StaleExtensionWarning, match=r"another version .*pip install -e \."):
+        assert not stepper.available()
+    assert not stepper.available()  # said once
+    assert stepper.compile_calls([]) is None
