@@ -200,7 +200,7 @@ class Simulator:
         self._instances: dict[str, Instance2] = {}
         self._closed = False
         self._calls = (0, 0)  # FMI calls of a macro step in the last run: without and with recording
-        self._loop, self._tables = "", ()  # the last run's loop ("C" or "Python") and its C tables
+        self._tables = ()  # the C loop's tables of the last run (none: the Python loop ran it)
         _ROUTER.register()
         try:
             with deferred():  # Ctrl-C waits until the libraries are loaded (orchestrator.interrupt)
@@ -223,6 +223,11 @@ class Simulator:
     def columns(self) -> tuple[str, ...]:
         """The columns of every result: ``time``, then the recorded variables."""
         return self._dtype.names
+
+    @property
+    def _loop(self) -> str:
+        """Which loop made the last run's macro steps: "C" or "Python"."""
+        return "C" if self._tables else "Python"
 
     def __enter__(self) -> Simulator:
         return self
@@ -380,13 +385,13 @@ class Simulator:
                     t = t + instance.size.value
                 return instance.failure(status, function.__name__, t)
 
-            fast = (compile_calls(plain), compile_calls(recording)) if uniform else (None, None)
-            self._tables = tuple(table for table in fast if table is not None)
-            self._loop = "C" if self._tables else "Python"  # which loop made the run's macro steps
+            # the C loop's tables of the plain and the recorded step (None: the Python loop runs it)
+            fast_plain, fast_recording = (
+                (compile_calls(plain), compile_calls(recording)) if uniform else (None, None)
+            )
+            self._tables = tuple(table for table in (fast_plain, fast_recording) if table is not None)
 
-            def in_c(calls, table, first, last, record):  # steps first <= k < last in C, or False
-                if table is None:
-                    return False
+            def in_c(table, first, last, record):  # the macro steps first <= k < last in C
                 try:
                     if record:
                         failure = table.run(now, start, h, first, last, *rows.slot())
@@ -397,18 +402,17 @@ class Simulator:
                         rows.advance(table.reached - first)
                 if failure is not None:
                     step, index, status = failure
-                    raise failed(status, *calls[index], step)
-                return True
+                    raise failed(status, *table.calls[index], step)
 
             if uniform and every == 1:  # every macro step recorded: one loop, nothing to decide
                 for first in range(0, n, CHECK_EVERY):
                     if requested():  # Ctrl-C: stop between two macro steps (orchestrator.interrupt)
                         raise interrupted()
-                    if fast[1] is not None:
+                    if fast_recording is not None:
                         k, end = first, min(n, first + CHECK_EVERY)
                         while k < end:  # in pieces that fit in the rows' block (a streamed run)
                             last = min(end, k + rows.room())
-                            in_c(recording, fast[1], k, last, True)
+                            in_c(fast_recording, k, last, True)
                             k = last
                         if progress is not None and end % 1000 == 0:
                             progress(end, n)
@@ -435,8 +439,8 @@ class Simulator:
                     end = min(end, (k // 1000 + 1) * 1000)
                 recorded = end % every == 0
                 last = end - 1 if recorded else end
-                if uniform and in_c(plain, fast[0], k, last, False):
-                    pass
+                if fast_plain is not None:
+                    in_c(fast_plain, k, last, False)
                 elif uniform:
                     for step in range(k, last):
                         now.value = start + step * h
@@ -449,8 +453,9 @@ class Simulator:
                         for function, arguments in due(step, False):
                             if status := function(*arguments):
                                 raise failed(status, function, arguments, step)
-                if recorded and uniform and in_c(recording, fast[1], end - 1, end, True):
+                if recorded and fast_recording is not None:
                     k = end - 1
+                    in_c(fast_recording, k, end, True)
                 elif recorded:
                     k = end - 1
                     now.value = start + k * h

@@ -87,6 +87,9 @@ class StaleExtensionWarning(RuntimeWarning):
     """The built ``orchestrator._steps`` is not the one of ``orchestrator/_steps.c``."""
 
 
+_said = False  # the StaleExtensionWarning was given
+
+
 def _built() -> bool:
     """Whether ``orchestrator._steps`` is built from this version of ``_steps.c``; said once if not."""
     global _said
@@ -104,9 +107,6 @@ def _built() -> bool:
             stacklevel=3,
         )
     return False
-
-
-_said = False
 
 
 def available() -> bool:
