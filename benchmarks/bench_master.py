@@ -13,6 +13,10 @@ In one run, pinned to one CPU (``--cpu``; child processes inherit it), at h = 1 
      (``Simulator(..., fmi_version=3)``, :mod:`orchestrator.build3`: the same slave code behind
      PythonFMU3's binary and the facade of ``fmus/fmi3/facade.py``), timed in the same rounds,
      interleaved with the FMI 2.0 runs, so that their ratio is measured side by side;
+   - **robot track, PythonFMU's plain binary**: the same system and settings on FMUs built
+     without robotrack's loader (``CC=false``: the binary is PythonFMU's own, as before the
+     loader), timed in the same rounds, so that the loader's cost of a call is measured side by
+     side (``orchestrator.loader``: each FMI call goes through one forwarding function);
    - **trivial ring**: three ``TrivialSlave`` FMUs (``benchmarks/trivial_slave.py``, which copy
      their input to their output) in a ring, run the same way: the floor of three pythonfmu
      doSteps with their inputs and outputs, no physics;
@@ -66,6 +70,10 @@ try:
     from orchestrator import stepper
 except ImportError:  # the commits before the macro-step loop in C
     stepper = None
+try:
+    from orchestrator import loader
+except ImportError:  # the commits before the FMUs' own loader
+    loader = None
 
 HERE = Path(__file__).resolve().parent
 SHORT_STEPS = 10  # N0: the short run that carries the fixed cost of a run
@@ -208,6 +216,21 @@ def main() -> int:
         python_loop = "robot track, Python loop"
         if c_loop:
             systems[python_loop], versions[python_loop] = default_system(), 2
+        plain = "robot track, PythonFMU's plain binary"
+        if loader is not None:
+            from orchestrator.build import build_all
+
+            compiler, os.environ["CC"] = os.environ.get("CC"), "false"  # no loader: PythonFMU's binary
+            try:
+                plain_paths = build_all(tmp / "plain")
+            finally:
+                os.environ.pop("CC") if compiler is None else os.environ.__setitem__("CC", compiler)
+            system = default_system()
+            for c in system.components:
+                system = system.with_component(Component(c.name, plain_paths[c.fmu], c.parameters))
+            systems[plain], versions[plain] = system, 2
+            print("           and the same FMUs with PythonFMU's plain binary (built with CC=false), for the "
+                  "loader's cost")  # fmt: skip
         cases = [(kind, label) for kind in systems for label, _, _ in SETTINGS]
         runners = {(kind, label): Runner(systems[kind], algorithm, every, build_dir, versions[kind],
                                          python_loop=kind == python_loop)
@@ -229,6 +252,8 @@ def main() -> int:
                     sample["result3"] = result
                 if case == (python_loop, SETTINGS[0][0]):
                     sample["result_python"] = result
+                if case == (plain, SETTINGS[0][0]):
+                    sample["result_plain"] = result
             for steps in (SHORT_STEPS, n):  # one-shot simulate(): extract, load, instantiate, free
                 start = perf_counter()
                 simulate(robot, experiment(steps), build_dir=build_dir)
@@ -326,6 +351,18 @@ def main() -> int:
             print(
                 f"   the two loops' rows of the last round {'are' if same else 'are NOT'} equal bit for bit"
             )
+
+        if loader is not None:
+            print()
+            print("   robotrack's loader against PythonFMU's plain binary (orchestrator.loader): the robot")
+            print("   track, same rounds")
+            print(f"   {'settings':<40}{'loader µs':>14}{'plain µs':>16}{'loader / plain':>22}")
+            for label, _, _ in SETTINGS:
+                fast, slow = per_step["robot track", label], per_step[plain, label]
+                print(f"   {label:<40}{fast.median * 1e6:>14.2f}{slow.median * 1e6:>16.2f}"
+                      f"{ratio(fast, slow):>22}")  # fmt: skip
+            same = samples[-1]["result"].rows.tobytes() == samples[-1]["result_plain"].rows.tobytes()
+            print(f"   the rows of the last round {'are' if same else 'are NOT'} equal bit for bit")
 
         print()
         print(

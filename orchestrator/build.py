@@ -58,7 +58,7 @@ from pythonfmu import Fmi2Slave, FmuBuilder
 
 from fmus import FMU_DIR, MODELS
 
-from . import __version__
+from . import __version__, loader
 from .errors import BuildError
 from .results import replacing
 
@@ -131,11 +131,13 @@ def support_module_name() -> str:
 def module_name(source: Path) -> str:
     """The unique module name of a slave inside its FMU: stem plus a digest of what built it.
 
-    The digest covers the slave source, the shared slave module, this build module and the
-    pythonfmu version, so an FMU whose module name matches is up to date (see
-    :func:`ensure_built`).
+    The digest covers the slave source, the shared slave module, this build module, the FMUs'
+    loader (``fmus/loader.c`` and the FMI headers it is compiled with) and the pythonfmu version,
+    so an FMU whose module name matches is up to date (see :func:`ensure_built`).
     """
-    digest = _digest(Path(source).read_bytes(), SUPPORT.read_bytes(), Path(__file__).read_bytes())
+    digest = _digest(
+        Path(source).read_bytes(), SUPPORT.read_bytes(), Path(__file__).read_bytes(), loader.source_digest()
+    )
     return f"robotrack_{Path(source).stem}_{digest}"
 
 
@@ -281,9 +283,9 @@ def keep_built(
     paths = {}
     for name in MODELS if names is None else names:
         target = stored(name)
-        if not built_as(target, module(name)):
+        if not _current(target, module(name)):
             with _exclusive(out_dir / f".{target.parent.name}.lock"):
-                if not built_as(target, module(name)):  # another process may have built it meanwhile
+                if not _current(target, module(name)):  # another process may have built it meanwhile
                     build(name, target)
                     _prune(out_dir, target.parent)
                     if on_build is not None:
@@ -292,6 +294,17 @@ def keep_built(
             os.utime(target.parent)
         paths[name] = target
     return paths
+
+
+def _current(fmu: Path, module: str) -> bool:
+    """True if ``fmu`` is built as ``module`` and has the binary this machine would give it now:
+    an FMU that got PythonFMU's plain binary for want of a C compiler is built again once the
+    loader compiles (:mod:`orchestrator.loader`)."""
+    if not built_as(fmu, module):
+        return False
+    if loader.binary_kind(fmu) == loader.LOADER:
+        return True
+    return loader.loader_binary(2)[0] is None
 
 
 def _prune(out_dir: Path, keep: Path) -> None:
@@ -363,6 +376,7 @@ def _write_reproducible(raw: Path, target: Path, cls: type[Fmi2Slave]) -> None:
         entries = {info.filename: archive.read(info) for info in archive.infolist() if not info.is_dir()}
     root = ET.fromstring(entries.pop("modelDescription.xml"))
     _complete_model_description(root, cls)
+    loader.install(entries, root.find("CoSimulation").get("modelIdentifier"), 2)
     content = hashlib.sha256()
     for filename in sorted(entries):
         content.update(filename.encode() + b"\0" + hashlib.sha256(entries[filename]).digest())

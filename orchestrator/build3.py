@@ -41,6 +41,7 @@ import pythonfmu3
 
 from fmus import FMU_DIR, MODELS
 
+from . import loader
 from .build import (
     _BUILD_LOCK,
     UNITS,
@@ -153,8 +154,12 @@ def _complete(fmu: Path, cls) -> None:
         entries = {i.filename: archive.read(i) for i in archive.infolist() if not i.is_dir()}
     root = ET.fromstring(entries.pop("modelDescription.xml"))
     root.attrib.pop("generationDateAndTime", None)
+    root.set("description", cls.description)
+    cosim = root.find("CoSimulation")
     # the facade saves the core's complete state (fmus/fmi3/facade.py): say so
-    root.find("CoSimulation").attrib.update(canGetAndSetFMUState="true", canSerializeFMUState="true")
+    cosim.attrib.update(canGetAndSetFMUState="true", canSerializeFMUState="true")
+    _default_experiment(root, cls)
+    loader.install(entries, cosim.get("modelIdentifier"), 3)
     defaults = cls(instance_name="build")
     variables = {v.get("name"): v for v in root.find("ModelVariables")}
     for name, variable in variables.items():
@@ -179,6 +184,29 @@ def _complete(fmu: Path, cls) -> None:
     ET.ElementTree(root).write(buffer, encoding="UTF-8", xml_declaration=True)
     entries["modelDescription.xml"] = buffer.getvalue() + b"\n"
     write_zip(entries, fmu)
+
+
+def _default_experiment(root: ET.Element, cls) -> None:
+    """The core's DefaultExperiment (start, stop, step, as the FMI 2.0 FMU's), which PythonFMU3
+    does not write for a value set in the slave's ``__init__``; in the schema's place, after
+    ``LogCategories`` (or the unit and type definitions)."""
+    experiment = cls.default_experiment
+    if experiment is None or root.find("DefaultExperiment") is not None:
+        return
+    attributes = {
+        key: repr(float(value))
+        for key, value in (
+            ("startTime", experiment.start_time),
+            ("stopTime", experiment.stop_time),
+            ("stepSize", experiment.step_size),
+        )  # fmt: skip
+        if value is not None
+    }
+    element = ET.Element("DefaultExperiment", attributes)
+    kinds = ("CoSimulation", "UnitDefinitions", "TypeDefinitions", "LogCategories")
+    before = [i for i, child in enumerate(root) if child.tag in kinds]
+    element.tail = root[before[-1]].tail
+    root.insert(before[-1] + 1, element)
 
 
 def build_all(out_dir: Path) -> dict[str, Path]:

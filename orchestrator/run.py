@@ -17,7 +17,7 @@ from pathlib import Path
 
 from fmus.compliant_track_plant import ARM_FREQUENCY, BELT_FREQUENCY
 
-from . import checks
+from . import checks, loader
 from .build import build_all, default_build_dir
 from .catalogue import builder, is_builtin
 from .errors import Interrupted, SimulationError, UsageError
@@ -193,7 +193,12 @@ def command_build(args) -> int:
             f"built: {', '.join(built) or 'none (all up to date)'}; the build folder: {default_build_dir()}"
         )
     for name, path in paths.items():
-        print(f"{name:22s} {path}")
+        print(f"{name:22s} {path}  {loader.describe(loader.binary_kind(path))}")
+    if any(loader.binary_kind(path) == loader.PLAIN for path in paths.values()):
+        print(
+            f"the loader was not built: {loader.loader_binary(int(args.fmi_version))[1]}; these FMUs load in "
+            "a Python host only, elsewhere with LD_PRELOAD=libpython3.X.so.1.0 (docs/third-party.md)"
+        )
     return 0
 
 

@@ -32,11 +32,13 @@ def cells(build_dir, tmp_path_factory) -> list[dict]:
 def test_every_importer_at_every_step_is_our_loop_sample_for_sample(cells):
     checked = [c for c in cells if c["counts"] is not None and not c["importer"].startswith("for scale")]
     importers = {c["importer"] for c in checked}
-    assert len(importers) == 10, sorted(importers)
+    assert len(importers) == 11, sorted(importers)
     assert {c["step"] for c in checked} == {"T/10", "T/3", "T", "2T", "5T", "variable"}
     for c in checked:
         assert c["counts"] == 0, f"{c['importer']} at {c['step']}: {c['counts']} counts from robotrack"
-        assert c["position_m"] < 1e-6 * COUNT, f"{c['importer']} at {c['step']}: {c['position_m']} m"
+        # Ecos's command line prints six decimals (of metres): half a micrometre is its resolution
+        printed = 0.5e-6 if c["importer"].startswith("Ecos command line") else 1e-6 * COUNT
+        assert c["position_m"] <= printed, f"{c['importer']} at {c['step']}: {c['position_m']} m"
 
 
 def test_the_matrix_can_tell_two_loops_apart(cells):

@@ -61,6 +61,52 @@ def test_every_fmi3_twin_validates_with_no_finding_and_says_it_saves_its_state(t
         assert description.coSimulation.canSerializeFMUstate, model
 
 
+def test_every_fmi3_twin_has_the_fmi2_fmus_default_experiment_and_description(twins, fmu_paths):
+    """PythonFMU3 writes neither for values set in the slave's __init__ (the facade's): the build
+    adds them, so that ``fmpy simulate`` of the FMI 3.0 TrajectoryGenerator with its defaults runs
+    the whole 2 s move, as the FMI 2.0 one does, not the 1 s of fmpy's fallback."""
+    from fmpy import read_model_description, simulate_fmu
+
+    for model, path in twins.items():
+        three, two = read_model_description(str(path)), read_model_description(str(fmu_paths[model]))
+        assert three.description == two.description and three.description, model
+        for field in ("startTime", "stopTime", "stepSize"):
+            assert getattr(three.defaultExperiment, field) == getattr(two.defaultExperiment, field), model
+    assert read_model_description(str(twins["TrajectoryGenerator"])).defaultExperiment.stopTime == "2.0"
+    del simulate_fmu  # run in a child below: PythonFMU3 FMUs may abort a process at exit
+    script = (
+        "import os, sys; from fmpy import simulate_fmu; "
+        f"r = simulate_fmu({str(twins['TrajectoryGenerator'])!r}); "
+        "print(len(r), r['time'][-1], r['done'][-1]); sys.stdout.flush(); os._exit(0)"
+    )
+    process = child("-c", script)
+    rows, last, done = process.stdout.split()
+    assert int(rows) >= 1000 and float(last) == 2.0 and done == "True", process.stdout + process.stderr
+
+
+def test_an_fmi3_fmu_without_the_loader_refuses_a_start_time_it_cannot_know(tmp_path):
+    """PythonFMU3's plain binary (no C compiler at build time) drops the start time: the first step
+    at 0.5 s is refused, saying so, where it would have sampled on a grid from 0 (134 counts off)."""
+    plain = tmp_path / "plain"
+    environment = dict(os.environ, CC="false")
+    process = subprocess.run(
+        [sys.executable, "-c", f"from orchestrator.build3 import build_all; build_all({str(plain)!r})"],
+        capture_output=True, text=True, timeout=300, env=environment,
+    )  # fmt: skip
+    assert process.returncode == 0, process.stderr
+    output = tmp_path / "plain.json"
+    process = subprocess.run([sys.executable, str(HOST), "plain-start", str(output)], capture_output=True,
+                             text=True, timeout=300, env=dict(os.environ, PLAIN_FMI3=str(plain)))  # fmt: skip
+    assert output.exists(), f"no result (exit code {process.returncode}):\n{process.stderr}"
+    found = json.loads(output.read_text())
+    assert found["outcome"] == "refused" and found["call"] == "fmi3DoStep" and found["time"] == 0.5, found
+    assert (
+        "the first doStep starts at t = 0.5 s, not at the start time the FMU was initialized with, 0.0 s. "
+        "An FMU with PythonFMU3's plain binary (built without a C compiler)" in found["text"]
+    ), found["text"]
+    assert found["from 0"] == 101, "from t = 0 the same FMUs run"
+
+
 def test_the_fmi3_twins_are_kept_in_the_build_folder_and_rebuilt_only_when_stale(twins, build_dir):
     assert all(path.parent.parent == build_dir and path.parent.name.startswith("robotrack3_")
                for path in twins.values()), twins  # fmt: skip

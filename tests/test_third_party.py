@@ -394,13 +394,80 @@ def test_c_host_runs_the_loop_like_our_master_and_exits_cleanly(c_host, referenc
     assert process.returncode == 0, f"the C host did not exit cleanly: {process.returncode}\n{process.stderr}"
 
 
-def test_c_host_without_libpython_preloaded_says_which_symbol_is_missing(c_host, tmp_path):
+def test_c_host_without_libpython_preloaded_runs_the_loop_like_our_master(c_host, references, tmp_path):
+    """The FMUs' loader (fmus/loader.c) finds the Python that built them: no LD_PRELOAD, no variable."""
     config = c_host_config(SYSTEM, Experiment(stop_time=STOP, step_size=T), tmp_path)
-    env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
+    output = tmp_path / "c_host.csv"
+    env = {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "ROBOTRACK_LIBPYTHON")}
+    process = subprocess.run([str(c_host), str(config), str(output), "--exit-normally"],
+                             capture_output=True, text=True, timeout=60, env=env)  # fmt: skip
+    assert output.exists(), f"the C host wrote nothing (exit {process.returncode}): {process.stderr}"
+    rows = np.genfromtxt(output, delimiter=",", names=True, deletechars="")
+    for column in rows.dtype.names:
+        np.testing.assert_array_equal(rows[column], references["gauss-seidel"][column], err_msg=column)
+    # the loader started the Python itself and never finalizes it: the host returns from main and
+    # exits with 0 (before the loader, this host needed _exit after its results)
+    assert process.returncode == 0, f"the C host did not exit cleanly: {process.returncode}\n{process.stderr}"
+
+
+NO_PYTHON = "no Python to run this FMU (a robotrack pythonfmu FMU needs a Python 3 shared library). Tried: "
+HOW_TO_POINT = (
+    "To point the FMU at a Python 3 (3.11 or newer, with its standard library), set ROBOTRACK_LIBPYTHON to "
+    "its shared library in the host's environment"
+)
+
+
+def test_c_host_with_the_variable_naming_a_missing_library_gets_the_message_and_no_crash(c_host, tmp_path):
+    config = c_host_config(SYSTEM, Experiment(stop_time=STOP, step_size=T), tmp_path)
+    missing = tmp_path / "nowhere" / "libpython3.11.so.1.0"
+    env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"} | {"ROBOTRACK_LIBPYTHON": str(missing)}
     process = subprocess.run([str(c_host), str(config), str(tmp_path / "x.csv")],
                              capture_output=True, text=True, timeout=60, env=env)  # fmt: skip
-    assert process.returncode == 2
-    assert "undefined symbol: _Py" in process.stderr, process.stderr
+    # the host checks fmi2Instantiate's NULL: its own exit status 2, not a signal
+    assert process.returncode == 2, (process.returncode, process.stderr)
+    message = process.stderr.splitlines()[0]
+    expected = (
+        f"[trajectory] status 3: trajectory: {NO_PYTHON}{missing} ($ROBOTRACK_LIBPYTHON): {missing}: cannot "
+        "open shared object file: No such file or directory; when ROBOTRACK_LIBPYTHON is set, no other "
+        f"library is tried. {HOW_TO_POINT}"
+    )
+    assert message.startswith(expected), message
+    assert process.stderr.splitlines()[1] == "fmi2_host: trajectory: fmi2Instantiate returned NULL"
+    assert not (tmp_path / "x.csv").exists()
+
+
+def _python_libraries_on_the_loaders_path() -> list[str]:
+    """The real files of the libpython3.X.so.1.0 (X = 11..14) that the ld.so cache names."""
+    listing = subprocess.run(["ldconfig", "-p"], capture_output=True, text=True).stdout
+    names = {f"libpython3.{x}.so.1.0" for x in range(11, 15)}
+    return sorted({os.path.realpath(line.split("=>")[-1].strip()) for line in listing.splitlines()
+                   if line.split() and line.split()[0] in names})  # fmt: skip
+
+
+def test_c_host_with_no_python_anywhere_gets_the_message_listing_every_attempt(c_host, tmp_path):
+    """No variable, the recorded library absent, the system's libpython hidden (a mount namespace
+    binds /dev/null over each): the message lists each attempt, the host exits with its status."""
+    if subprocess.run(["unshare", "-r", "-m", "true"], capture_output=True).returncode != 0:
+        pytest.skip("unshare -r -m (a user and mount namespace) is not allowed here: cannot hide libpython")
+    config = c_host_config(SYSTEM, Experiment(stop_time=STOP, step_size=T), tmp_path)
+    for record in tmp_path.glob("*/resources/libpython.txt"):
+        record.write_text("/nonexistent/lib/libpython3.11.so.1.0\n")
+    hidden = _python_libraries_on_the_loaders_path()
+    mounts = " && ".join(f"mount --bind /dev/null {path}" for path in hidden) or "true"
+    env = {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "ROBOTRACK_LIBPYTHON",
+                                                            "LD_LIBRARY_PATH")}  # fmt: skip
+    script = f'{mounts} && exec "$0" "$@"'
+    command = ["unshare", "-r", "-m", "sh", "-c", script, str(c_host), str(config), str(tmp_path / "x.csv")]
+    process = subprocess.run(command, capture_output=True, text=True, timeout=60, env=env)
+    assert process.returncode == 2, (process.returncode, process.stderr)
+    message = process.stderr.splitlines()[0]
+    recorded = (
+        "/nonexistent/lib/libpython3.11.so.1.0 (the Python that built the FMU, resources/libpython.txt)"
+    )
+    assert message.startswith(f"[trajectory] status 3: trajectory: {NO_PYTHON}{recorded}: "), message
+    for version in ("3.14", "3.13", "3.12", "3.11"):
+        assert f"libpython{version}.so.1.0 (on the loader's path): " in message, (version, message)
+    assert message.endswith("(Debian and Ubuntu: apt-get install libpython3.11)."), message
     assert not (tmp_path / "x.csv").exists()
 
 

@@ -17,10 +17,12 @@ core's complete state instead, as the FMI 2.0 FMU does (``fmus/slave_support.py`
 facade's ``time``: a restore continues bit for bit.
 
 Start time. PythonFMU3 0.3.4 never calls ``setup_experiment`` (its ``fmi3EnterInitializationMode``
-drops the ``startTime``): the core always starts at t = 0, and a run of the FMI 3.0 FMUs must
-start at 0 too (the trajectory generator would sample its S-curve from 0, and the servo its
-instants on a grid from 0). The facade's ``setup_experiment`` is there for a PythonFMU3 that
-passes it on.
+drops the ``startTime``). The FMU's binary, robotrack's loader (``fmus/loader.c``), sets the
+independent variable ``time`` (value reference 0) to the start time just before it forwards
+``fmi3EnterInitializationMode``, and the facade hands that time to the core as its start time: a
+run of the FMI 3.0 FMUs from any start time is the FMI 2.0 one. An FMU built without a C compiler
+has PythonFMU3's plain binary, which sets nothing: its core starts at 0, and a first ``doStep`` at
+another time is refused with a message that says so (never a run on the wrong sample grid).
 
 ``orchestrator.interop.fmi3`` writes the FMU's script: a subclass of this facade and of
 ``pythonfmu3.Fmi3Slave`` that names the core class, the model name and the unit definitions.
@@ -58,7 +60,8 @@ class Fmi3Facade:
                 stop_time=experiment.stop_time,
                 step_size=experiment.step_size,
             )
-        self.time = 0.0  # the independent variable that FMI 3.0 requires
+        self.time = 0.0  # the independent variable that FMI 3.0 requires; the start time at entry
+        self._start_time = None  # the start time the core was given (enter_initialization_mode)
         self.register_variable(
             Float64(
                 "time",
@@ -104,12 +107,25 @@ class Fmi3Facade:
         self._core.setup_experiment(start_time, None, None)
 
     def enter_initialization_mode(self):
+        # the start time: "time" as the loader set it just before (fmus/loader.c), else 0
+        self._start_time = float(self.time)
+        self._core.setup_experiment(self._start_time, None, None)
         self._core.enter_initialization_mode()
 
     def exit_initialization_mode(self):
         self._core.exit_initialization_mode()
 
     def do_step(self, current_time, step_size):
+        if self._start_time is not None:
+            start, self._start_time = self._start_time, None  # checked at the first step only
+            if current_time != start:
+                self._core.fail(
+                    f"the first doStep starts at t = {current_time!r} s, not at the start time the FMU "
+                    f"was initialized with, {start!r} s. An FMU with PythonFMU3's plain binary (built "
+                    "without a C compiler) does not receive fmi3EnterInitializationMode's startTime "
+                    "and starts at 0: start the run at 0, or rebuild the FMU where a C compiler is "
+                    "present (robotrack build)"
+                )
         done = bool(self._core.do_step(current_time, step_size))
         if done:
             self.time = current_time + step_size

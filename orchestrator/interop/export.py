@@ -493,8 +493,10 @@ def _copy(source: Path, target: Path) -> None:
 _CROSSCHECK_README = """{model}: {description}
 
 Exported by robotrack {version} with PythonFMU. At run time the FMU needs a Python 3 with its
-standard library (a non-Python host on Linux: LD_PRELOAD the libpython3.X.so.1.0; on Windows:
-python3X.dll on PATH).
+standard library and shared library. On Linux its binary finds one in any host: the interpreter
+already in the process, else $ROBOTRACK_LIBPYTHON, else the Python that built it
+(resources/libpython.txt), else libpython3.X.so.1.0 on the loader's path. On Windows:
+python3X.dll on PATH.
 
 Reference: the closed loop TrajectoryGenerator -> ServoChain -> TrackPlant at the FMUs' start
 values, stepped Gauss-Seidel (servo, plant, trajectory) at StepSize by robotrack's master.

@@ -18,7 +18,8 @@ for sample), "-" where the importer cannot take that step. The table is printed 
 Third-party importers run in child processes (``run_tool.py``), our master and the reference in
 this one, which leaves with ``os._exit`` (SPEC section 6). Needs: libcosimpy, ecospy with tbb
 (``LD_LIBRARY_PATH`` is set for its child), fmu-manipulation-toolbox, pythonfmu3, a C compiler
-and a shared libpython for the C host.
+for the C host. Neither the C host nor Ecos's command line gets LD_PRELOAD: the FMUs' loader
+finds the Python.
 """
 
 from __future__ import annotations
@@ -29,7 +30,6 @@ import os
 import shutil
 import subprocess
 import sys
-import sysconfig
 import tempfile
 import time
 import warnings
@@ -159,8 +159,8 @@ def run_c_host(executable: Path, folder: Path, points: np.ndarray) -> dict:
     config = folder / "c_host.cfg"
     config.write_text("\n".join(lines) + "\n")
     output = folder / "c_host.csv"
-    libpython = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("INSTSONAME")
-    env = dict(os.environ, LD_PRELOAD=str(libpython))
+    # nothing preloaded: the FMUs' loader finds the Python (fmus/loader.c)
+    env = {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "ROBOTRACK_LIBPYTHON")}
     start = time.perf_counter()
     process = subprocess.run([str(executable), str(config), str(output)], capture_output=True, text=True,
                              timeout=600, env=env)  # fmt: skip
@@ -182,6 +182,7 @@ IMPORTERS = [
     ("libcosim from the SSP", "libcosim-ssp", JACOBI, "ssp"),
     ("libcosim from code", "libcosim-code", JACOBI, "default"),
     ("Ecos from the SSP", "ecos-ssp", JACOBI, "ssp"),
+    ("Ecos command line (C++ host, no LD_PRELOAD)", "ecos-cli", JACOBI, "ssp"),
     ("FMU container under fmpy", "fmpy-container", GAUSS_SEIDEL, "container"),
     ("FMI 3.0 FMUs, our master", "robotrack-fmi3", GAUSS_SEIDEL, "fmi3"),
 ]
@@ -229,7 +230,7 @@ def matrix(stop_time: float, folder: Path) -> list[dict]:
         cell(label, algorithm, "variable", {"counts": None})
     host = c_host(folder)
     if host is not None:
-        label = "C host (FMI C API)"
+        label = "C host (FMI C API), no LD_PRELOAD"
         for column, step in STEPS.items():
             n = round(stop_time / step)
             run = run_c_host(host, folder, np.arange(n + 1) * step)

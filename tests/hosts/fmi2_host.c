@@ -7,8 +7,8 @@
  *
  * Built by the test with the system compiler against the FMI 2.0 headers that fmpy ships:
  *     cc -I <fmpy>/c-code fmi2_host.c -ldl -o fmi2_host
- * Run with libpython preloaded (pythonfmu's binaries do not link it):
- *     LD_PRELOAD=libpython3.X.so.1.0 ./fmi2_host CONFIG OUTPUT.csv [--exit-normally]
+ * Run as any C host runs (robotrack's FMUs find their Python themselves, fmus/loader.c):
+ *     ./fmi2_host CONFIG OUTPUT.csv [--exit-normally]
  *
  * CONFIG, one item a line (names without spaces; values in C's strtod/strtol syntax):
  *     fmu NAME UNZIPDIR MODEL_IDENTIFIER GUID

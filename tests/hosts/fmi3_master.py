@@ -12,6 +12,8 @@ JOB:
 - ``errors``: a bad parameter of an FMI 3.0 FMU, alone and within a simulator that runs again
   afterwards; OUTPUT.json holds the error's text and fields, and whether the next run's rows are
   those of a fresh run;
+- ``plain-start``: FMI 3.0 FMUs with PythonFMU3's plain binary (no loader: ``$PLAIN_FMI3``) from
+  a start time of 0.5 s; OUTPUT.json holds the refusal;
 - ``state``: FMU state get/set and serialise/deserialise on each FMI 3.0 FMU through fmpy's
   FMU3Slave; OUTPUT.json says, per model and way, whether the continuation after the restore is
   the original continuation bit for bit.
@@ -70,6 +72,10 @@ def cases(fmi3: bool) -> dict:
         "multi-rate at T/10, recorded every T": (
             multirate, Experiment(stop_time=0.3, step_size=T / 10, output_interval=T), version, None),
         "a step of 2T": (default_system(), Experiment(stop_time=0.3, step_size=2 * T), version, None),
+        # PythonFMU3 drops fmi3EnterInitializationMode's startTime: the loader passes it on
+        "a start at 0.5 s": (default_system(), Experiment(start_time=0.5, stop_time=1.0), version, None),
+        "a start at 1e6 s": (
+            default_system(), Experiment(start_time=1e6, stop_time=1e6 + 0.2), version, None),
         "one simulator, three runs": (
             default_system(), short, version, [{"servo.kd": 0.96}, {"servo.kd": 1.92}, {"servo.kd": 0.96}]),
     }  # fmt: skip
@@ -116,6 +122,28 @@ def errors(output: str) -> dict:
             for c in fresh.dtype.names
         )
     )
+    with open(output, "w") as file:
+        json.dump(found, file)
+
+
+def plain_start(output: str) -> None:
+    """The FMI 3.0 servo with PythonFMU3's plain binary (folder ``$PLAIN_FMI3``, built without a C
+    compiler), from t = 0.5 s: refused at the first step, never run on the grid from 0."""
+    from orchestrator import SimulationError
+
+    folder = Path(os.environ["PLAIN_FMI3"])
+    system = default_system()
+    for name in ("servo", "trajectory"):
+        component = system.component(name)
+        system = system.with_component(Component(name, folder / f"{component.fmu}.fmu", component.parameters))
+    found = {}
+    try:
+        simulate(system, Experiment(start_time=0.5, stop_time=0.6), fmi_version=2)
+        found["outcome"] = "ran"
+    except SimulationError as error:
+        found = {"outcome": "refused", "text": str(error), "component": error.component, "call": error.call,
+                 "time": error.time}  # fmt: skip
+    found["from 0"] = len(simulate(system, Experiment(stop_time=0.1)).time)
     with open(output, "w") as file:
         json.dump(found, file)
 
@@ -177,7 +205,7 @@ def state(output: str) -> None:
 
 if __name__ == "__main__":
     job, out = sys.argv[1], sys.argv[2]
-    {"runs": runs, "errors": errors, "state": state}[job](out)
+    {"runs": runs, "errors": errors, "state": state, "plain-start": plain_start}[job](out)
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(0)

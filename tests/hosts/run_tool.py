@@ -16,6 +16,12 @@ TOOL and SOURCE:
   folder written by ``orchestrator.interop.fmi3.build_all`` (fmpy's FMU3Slave underneath);
 - ``ecos-ssp``: Ecos (``ecospy``, a C++ co-simulation engine) on an .ssp file, initialised with
   the one parameter set name that ``robotrack export ssp`` gives every component;
+- ``ecos-cli``: the Ecos command-line engine (the ``ecos`` program of the ecospy wheel, a C++
+  host with no Python in it), run as a user runs it on an .ssp file: ``ecos simulate --path
+  SOURCE --stopTime S --stepSize H --parameterSet parameters``, in the environment this process
+  was given (no LD_PRELOAD unless the caller sets one); its CSV (six decimals) is read back (the
+  time as the iteration number times H), ``text`` keeps its cells as printed, and ``exit`` and
+  ``log`` say how the program ended and what it printed;
 - ``fmpy-fmu``: each FMU of the default system alone under ``fmpy.simulate_fmu`` (open loop),
   fed the inputs that our Gauss-Seidel master gave it at the same step (SOURCE ``default``):
   the trajectory with none, the servo with the command and the angle at each communication
@@ -34,6 +40,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -200,6 +207,51 @@ def ecos_ssp(source: str, stop_time: float, step_size: float) -> dict:
     return result
 
 
+def ecos_program(folder: Path) -> Path:
+    """The Ecos command-line program of the installed ecospy wheel, copied into ``folder`` with its
+    run bit (the wheel installs it without one)."""
+    import ecospy
+
+    program = Path(folder) / "ecos"
+    shutil.copyfile(Path(ecospy.__file__).parent / "binaries" / "ecos", program)
+    program.chmod(0o755)
+    return program
+
+
+def ecos_cli(source: str, stop_time: float, step_size: float) -> dict:
+    import csv
+    import subprocess
+    import tempfile
+
+    from orchestrator.interop.export import PARAMETER_SET
+
+    with tempfile.TemporaryDirectory(prefix="robotrack_ecos_cli_") as tmp:
+        ssp = Path(tmp) / "track.ssp"
+        shutil.copyfile(source, ssp)
+        command = [str(ecos_program(Path(tmp))), "simulate", "--path", str(ssp), "--stopTime",
+                   repr(stop_time), "--stepSize", repr(step_size), "--parameterSet", PARAMETER_SET,
+                   "--logLevel", "debug"]  # fmt: skip
+        process = subprocess.run(command, capture_output=True, text=True, timeout=600, cwd=tmp)
+        rows = []
+        if (Path(tmp) / "track.csv").exists():
+            with open(Path(tmp) / "track.csv", newline="") as file:
+                rows = [[cell.strip() for cell in row] for row in csv.reader(file)]
+    result = {"exit": process.returncode, "log": process.stdout + process.stderr, "rows": len(rows) - 1}
+    if rows:
+        header = rows[0]
+        index = {column: header.index(f"{column.replace('.', '::')}[{kind}]")
+                 for column, kind in (("trajectory.position", "REAL"), ("servo.encoder_counts", "INT"),
+                                      ("servo.torque", "REAL"), ("plant.position", "REAL"))}  # fmt: skip
+        body = rows[2:]  # from t_1: the row of t = 0 is the initial values
+        # the CSV prints Ecos's time with six significant digits: t_k is its iteration k times h
+        result["time"] = [int(row[header.index("iterations")]) * step_size for row in body]
+        for column, i in index.items():
+            kind = int if column == "servo.encoder_counts" else float
+            result[column] = [kind(row[i]) for row in body]
+        result["text"] = {column: [row[i] for row in rows[1:]] for column, i in index.items()}
+    return result
+
+
 def fmpy_fmu(source: str, stop_time: float, step_size: float) -> dict:
     import warnings
 
@@ -253,6 +305,7 @@ TOOLS = {
     "fmpy-container": fmpy_container,
     "robotrack-fmi3": robotrack_fmi3,
     "ecos-ssp": ecos_ssp,
+    "ecos-cli": ecos_cli,
     "fmpy-fmu": fmpy_fmu,
 }
 

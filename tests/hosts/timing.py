@@ -27,7 +27,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from test_third_party import c_host_config, differences, libpython  # noqa: E402
+from test_third_party import c_host_config, differences  # noqa: E402
 
 from orchestrator import Experiment, default_system, simulate  # noqa: E402
 from orchestrator.build import ensure_built  # noqa: E402
@@ -103,8 +103,8 @@ def main() -> None:
                         str(HERE / "fmi2_host.c"), "-ldl", "-o", str(host)], check=True)  # fmt: skip
         config = c_host_config(system, Experiment(stop_time=stop, step_size=T), folder)
         start = time.perf_counter()
-        subprocess.run([str(host), str(config), str(folder / "c.csv")], check=True, capture_output=True,
-                       env=dict(os.environ, LD_PRELOAD=libpython()))  # fmt: skip
+        subprocess.run([str(host), str(config), str(folder / "c.csv")], check=True,
+                       capture_output=True)  # fmt: skip
         elapsed = time.perf_counter() - start  # the whole process: start-up included
         c = np.genfromtxt(folder / "c.csv", delimiter=",", names=True, deletechars="")
         as_dict = {"time": c["time"][1:].tolist(), **{n: c[n][1:].tolist() for n in c.dtype.names}}
