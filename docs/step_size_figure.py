@@ -2,11 +2,22 @@
 
     python docs/step_size_figure.py [OUT.png]
 
-Runs the default system (original PID, no smoother, servo at T = 1 ms) in robotrack's
-Gauss-Seidel and Jacobi masters at h = T, 2T, 5T, prints the paper's metrics for each, and
-draws the measured track position, the following error and the torque (default
-docs/step_size.png). At h > T the servo takes all the samples of a step with the inputs of its
-start: the feedback is sampled every h, the loop's delay grows and it rings.
+1. **The torque over a step, chosen by measurement.** At h > T the servo takes several samples
+   per step with its inputs held, so every sample after the first sees the same error: the
+   derivative term acts in the first only. Which torque should drive the plant over the step?
+   The candidates, each run in the independent loop of ``tests/reference_loop.py`` (the PID,
+   DAC and encoder written from SPEC section 3, the project's plant and S-curve functions):
+   the torque of the step's **last** sample (the servo's output before), the **mean** of what
+   the samples applied over the step (their impulse divided by h: the servo's output now), the
+   torque of its **first** sample; and, outside the FMU's contract (its inputs are held:
+   ``canInterpolateInputs="false"``), the mean with the inputs **extrapolated** from the last two
+   communication points. Each is compared with the h = T loop of the same master (Gauss-Seidel
+   and Jacobi) at KD 0.96, 1.92 (the paper's retuned) and 5.0: the residual vibration, the final
+   error, and the effect of doubling KD on the residual vibration.
+2. **The FMUs at h = T, 2T, 5T**: the default system (original PID, no smoother, servo at T =
+   1 ms) in robotrack's Gauss-Seidel and Jacobi masters, the paper's metrics of each, and the
+   measured track position, the following error and the torque drawn (default
+   docs/step_size.png).
 """
 
 import sys
@@ -19,17 +30,108 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))  # the independent loop
+
+from reference_loop import TRAVEL, reference_loop  # noqa: E402
+
 from orchestrator import Experiment, default_system, simulate  # noqa: E402
-from orchestrator.metrics import result_metrics  # noqa: E402
+from orchestrator.metrics import command_completion_time, move_metrics, result_metrics  # noqa: E402
 from orchestrator.results import save_figure  # noqa: E402
 
 T = 1e-3
 STEPS = {"h = T = 1 ms": T, "h = 2T = 2 ms": 2 * T, "h = 5T = 5 ms": 5 * T}
 MM, INCH = 1e3, 0.0254
+GAINS = (0.96, 1.92, 5.0)  # s: the paper's original and retuned KD, and a stiffer one
+CANDIDATES = ("last", "mean", "first", "extrapolated")
+
+
+def extrapolated_loop(points, move, kd, algorithm):
+    """The mean candidate with each sample's inputs extrapolated linearly from the last two
+    communication points (not what the FMU may do: its inputs are held)."""
+    from reference_loop import TORQUE_PER_COUNT, nint
+
+    from fmus.track_plant import DEFAULT_DAMPING, DEFAULT_FRICTION, DEFAULT_INERTIA, step_rigid_track
+    from fmus.trajectory_generator import scurve_durations, scurve_state
+
+    durations = scurve_durations(move["distance"], move["max_velocity"], move["max_acceleration"],
+                                 move["max_jerk"])  # fmt: skip
+
+    def command(t):
+        return scurve_state(np.floor(t / T + 1e-9) * T, move["distance"], *durations, move["max_jerk"])[0]
+
+    theta = omega = error = integral = 0.0
+    counts = dac = k = 0
+    output, before = 0.0, None
+    measured, commands = [0.0], [command(points[0])]
+    for t, end in zip(points[:-1], points[1:], strict=True):
+        held, now = output, (command(t), theta)
+        impulse, since = 0.0, t
+        while k * T < end - 1e-9 * T:
+            fraction = 0.0 if before is None else (k * T - t) / (t - before[2])
+            r = now[0] + (0.0 if before is None else (now[0] - before[0]) * fraction)
+            y = nint((now[1] + (0.0 if before is None else (now[1] - before[1]) * fraction)) * 636.62)
+            e = r / TRAVEL - y
+            integral = max(-32767.0, min(32767.0, integral + 1.5 / 2 * e))
+            u = 4 * 320.0 * e + 4 * kd / T * (e - error) + integral
+            impulse += dac * (max(k * T, t) - since)
+            since, error, counts = max(k * T, t), e, y
+            dac = nint(max(-32768.0, min(32767.0, u)))
+            k += 1
+        impulse += dac * (end - since)
+        before = (*now, t)
+        output = impulse / (end - t) * TORQUE_PER_COUNT
+        applied = output if algorithm == "gauss-seidel" else held
+        theta, omega = step_rigid_track(theta, omega, applied, end - t, DEFAULT_INERTIA, DEFAULT_DAMPING,
+                                        DEFAULT_FRICTION, DEFAULT_FRICTION)  # fmt: skip
+        measured.append(counts * TRAVEL)
+        commands.append(command(end))
+    return np.asarray(measured), np.asarray(commands)
+
+
+def loop_metrics(h: float, algorithm: str, kd: float, candidate: str):
+    """The metrics of the independent loop's 2 s move at step h with a torque candidate."""
+    move = default_system().component("trajectory").parameters
+    points = np.arange(round(2.0 / h) + 1) * h
+    if candidate == "extrapolated":
+        measured, command = extrapolated_loop(points, move, kd, algorithm)
+    else:
+        loop = reference_loop(points, move, kd=kd, algorithm=algorithm, torque=candidate)
+        measured, command = loop["servo.encoder_counts"] * TRAVEL, loop["trajectory.position"]
+    target = move["distance"]
+    completion = command_completion_time(points, command, target, TRAVEL, 0.0, T)
+    done = points >= (np.inf if completion is None else completion)
+    return move_metrics(points, done, measured, target)
+
+
+def candidates_table() -> None:
+    print("1. the torque over a step: each candidate against the h = T loop (the independent loop)")
+    print()
+    header = "| master | h | torque | " + " | ".join(f"residual [mm], KD {kd}" for kd in GAINS)
+    print(header + " | final error [mm], KD 0.96 / 1.92 / 5.0 | KD x2 on the residual |")
+    print("|---|---|---|" + "---|" * len(GAINS) + "---|---|")
+
+    def row(algorithm, label, candidate, h):
+        rule = "mean" if h == T else candidate  # at h = T all candidates are one
+        metrics = [loop_metrics(h, algorithm, kd, rule) for kd in GAINS]
+        residual = [m.residual_vibration for m in metrics]
+        cells = ["-" if r is None else f"{r * MM:.3f}" for r in residual]
+        errors = " / ".join(f"{m.final_error * MM:+.4f}" for m in metrics)
+        effect = "-" if None in residual[:2] else f"{100 * (residual[1] / residual[0] - 1):+.0f} %"
+        print(f"| {algorithm} | {label} | {candidate} | " + " | ".join(cells) + f" | {errors} | {effect} |")
+
+    for algorithm in ("gauss-seidel", "jacobi"):
+        row(algorithm, "T", "(any: one sample a step)", T)
+        for label, h in (("2T", 2 * T), ("5T", 5 * T)):
+            for candidate in CANDIDATES:
+                row(algorithm, label, candidate, h)
+    print()
 
 
 def main(path: Path) -> None:
+    candidates_table()
     runs = {}
+    print("2. the FMUs (the servo's torque output: the mean over the step)")
+    print()
     print(
         "| step | master | residual vibration [mm] | settling [s] | peak overshoot [mm] | final error [mm] |"
     )
@@ -61,17 +163,22 @@ def main(path: Path) -> None:
     axes[0].plot(reference.time, reference["trajectory.position"] / INCH, "k:", label="command")
     axes[0].set_ylabel("track position [in]")
     axes[1].set_ylabel("command - measured [mm]")
-    axes[2].set_ylabel("motor torque [N.m]\n(+-1.66: the DAC's limit)")
+    axes[2].set_ylabel("motor torque [N.m]\n(mean over each step)")
     axes[2].set_xlabel("time [s]")
     axes[0].set_title("17.5 in move, original PID, servo at T = 1 ms: Gauss-Seidel master at h = T, 2T, 5T")
     inset = axes[0].inset_axes([0.55, 0.12, 0.42, 0.45])
+    target = default_system().component("trajectory").parameters["distance"]
+    late = []
     for (_, algorithm), result in runs.items():
         if algorithm == "gauss-seidel":
-            inset.plot(result.time, result["plant.position"] / INCH, drawstyle="steps-post")
-    inset.axhline(17.5, color="k", linestyle=":", linewidth=0.8)
+            deviation = (result["plant.position"] - target) * MM
+            inset.plot(result.time, deviation, drawstyle="steps-post")
+            late.append(deviation[result.time >= 0.8])
+    inset.axhline(0.0, color="k", linestyle=":", linewidth=0.8)
     inset.set_xlim(0.8, 2.0)
-    inset.set_ylim(16.9, 18.1)
-    inset.set_title("after the move [in]", fontsize=8)
+    low, high = min(d.min() for d in late), max(d.max() for d in late)
+    inset.set_ylim(low - 0.1 * (high - low), high + 0.1 * (high - low))
+    inset.set_title("after the move: position - target [mm]", fontsize=8)
     inset.tick_params(labelsize=7)
     for axis in axes:
         axis.grid(alpha=0.3)

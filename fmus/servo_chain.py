@@ -20,14 +20,27 @@ corresponds to ``kd = KD_reg * sample_time``.
 
 Co-simulation semantics (SPEC section 6), for any communication step h, fixed or variable, on
 the sample grid or off it: a ``doStep`` from ``t`` to ``t + h`` takes, in order, every sample
-instant ``t_k`` in ``[t, t + h)`` (within 1e-9 sample times), each with the inputs as they were
-set before the ``doStep`` (held: ``canInterpolateInputs="false"``); the outputs are those of
-the last sample taken, held until the next one (a zero-order hold). A step without a sample
-instant leaves everything as it was. For ``h = T/n`` (``n`` whole) this is one sample per
-``T``, taken in the step that starts on its instant: the sampled-data loop. For ``h > T`` the
-inputs are the same for every sample of the step, so the loop's feedback is sampled every
-``h``: the slave says so once in its log. Setting an input never changes an output before the
-next ``doStep`` (no direct feedthrough at communication points).
+instant ``t_k`` in ``[t, t + h)`` (two instants within :func:`~fmus.slave_support.instant_tolerance`
+are one: 1e-9 sample times, or a few units in the last place of t at large times), each with the
+inputs as they were set before the ``doStep`` (held: ``canInterpolateInputs="false"``). The
+measured outputs (``encoder_counts``, ``error_counts``, ``measured_position``) and ``dac_counts``
+are those of the last sample taken. The drive outputs are what the servo applied over the step,
+its mean: the DAC held each sample's count from its instant to the next, the count in effect at
+``t`` until the step's first instant, so::
+
+    mean_dac = (sum over the step's segments of dac * duration) / h
+    voltage = mean_dac * dac_gain,  current = voltage * amplifier_gain,  torque = current * torque_constant
+
+the impulse the servo delivered, divided by h: exactly the last sample's values whenever one
+count was in effect over the whole step (every step of h = T/n on the grid, a step without a
+sample instant). For ``h > T`` the inputs are the same for every sample of the step, so the
+loop's feedback is sampled every ``h`` and each sample after the first sees no change of the
+error: the last sample alone would carry no derivative term (the loop would turn PI, and KD
+would change nothing); the mean carries each sample's part, the first's derivative included,
+so every term of the law acts at every step size (docs/third-party.md has the measurement that
+chose it). The slave says once in its log that the feedback is then sampled every ``h``.
+Setting an input never changes an output before the next ``doStep`` (no direct feedthrough at
+communication points).
 
 Failure: a non-finite input at a sample instant, or a bad parameter at the end of
 initialization, is logged and returned as fmi2Fatal, with the Real outputs set to NaN and every
@@ -42,10 +55,9 @@ import math
 from pythonfmu import DefaultExperiment, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
 
-from fmus.slave_support import LB_IN, MIL, RobotrackSlave, check_choice, check_parameter
+from fmus.slave_support import LB_IN, MIL, RobotrackSlave, check_choice, check_parameter, instant_tolerance
 
 GAIN_CONVENTIONS = ("galil", "textbook")
-_TIME_TOLERANCE = 1e-9  # fraction of the sample time within which two instants are equal
 
 # The chain of the paper's track (SPEC section 2), the slave's defaults and the analysis' (one place).
 SAMPLE_TIME = 1e-3  # s: not in the paper; the usual default of this class of controller
@@ -155,8 +167,9 @@ class ServoChain(RobotrackSlave):
     description = (
         "Sampled PID + DAC + current amplifier + encoder (Galil-type controller). Any communication "
         "step: a doStep from t to t+h takes every sample instant k*sample_time in [t, t+h) in order "
-        "with the inputs held as set before it; the outputs are those of the last sample, held "
-        "between samples (for h > sample_time the feedback is then sampled every h)"
+        "with the inputs held as set before it; the measured outputs are those of the last sample, "
+        "torque, current and voltage the mean of what the samples applied over the step (for "
+        "h > sample_time the feedback is then sampled every h)"
     )
 
     units = {
@@ -248,11 +261,16 @@ class ServoChain(RobotrackSlave):
         self.parameter(Real, "travel_per_count", "Track travel per encoder count (paper: 0.57755 mil)")
         self.input(Real, "position_command", "Commanded track position, sampled at each sample instant")
         self.input(Real, "theta", "Motor angle, sampled (encoder) at each sample instant")
-        self.output(Real, "torque", "Motor torque of the last sample, held until the next")
+        self.output(
+            Real,
+            "torque",
+            "Motor torque the servo applied over the last communication step, its mean (the impulse "
+            "divided by the step): the last sample's torque whenever no sample changed it within the step",
+        )
         self.output(Integer, "encoder_counts", "Encoder reading y_k at the last sample")
         self.output(Integer, "dac_counts", "DAC output u_k after clipping and rounding, at the last sample")
-        self.output(Real, "voltage", "DAC output voltage of the last sample")
-        self.output(Real, "current", "Amplifier output current of the last sample")
+        self.output(Real, "voltage", "DAC output voltage over the last communication step, its mean")
+        self.output(Real, "current", "Amplifier output current over the last communication step, its mean")
         self.output(
             Real, "error_counts", "Following error e_k = r_k - y_k at the last sample, encoder counts"
         )
@@ -294,32 +312,47 @@ class ServoChain(RobotrackSlave):
 
     def step(self, current_time, step_size):
         T = self.sample_time
-        end = current_time + step_size - _TIME_TOLERANCE * T
+        end = current_time + step_size
+        tolerance = instant_tolerance(T, current_time, end)
         instant = self._start_time + self._next_sample * T
-        if instant >= end:
-            return True  # no sample instant in [t, t + h): the outputs hold
-        if not (math.isfinite(self.position_command) and math.isfinite(self.theta)):
-            self.fail(
-                f"input position_command = {self.position_command!r} m, theta = {self.theta!r} rad "
-                f"at t = {current_time!r} s: inputs must be finite numbers"
-            )
-        if not self._told_macro_step and step_size > T * (1.0 + _TIME_TOLERANCE):
-            self._told_macro_step = True
-            self.log(
-                f"{self.instance_name}: communication step {step_size!r} s > sample_time {T!r} s: each step "
-                "takes every sample instant in it with the inputs held, so the loop's feedback is sampled "
-                "every communication step, not every sample (said once per instance)",
-                Fmi2Status.warning,
-            )
-        while instant < end:
-            counts, error, integral, dac = servo_update(
-                self.position_command, self.theta, self._previous_error, self._integral, self._law
-            )
-            self._next_sample += 1
-            self._previous_error, self._integral = error, integral
-            self.encoder_counts, self.error_counts, self.dac_counts = counts, error, dac
-            instant = self._start_time + self._next_sample * T
-        self.voltage = self.dac_counts * self.dac_gain
+        held = self.dac_counts  # the count in effect when the step begins
+        if instant >= end - tolerance:
+            mean = held  # no sample instant in [t, t + h): the DAC held its count over the step
+        else:
+            if not (math.isfinite(self.position_command) and math.isfinite(self.theta)):
+                self.fail(
+                    f"input position_command = {self.position_command!r} m, theta = {self.theta!r} rad "
+                    f"at t = {current_time!r} s: inputs must be finite numbers"
+                )
+            if not self._told_macro_step and step_size > T + tolerance:
+                self._told_macro_step = True
+                self.log(
+                    f"{self.instance_name}: communication step {step_size!r} s > sample_time {T!r} s: each "
+                    "step takes every sample instant in it with the inputs held, so the loop's feedback is "
+                    "sampled every communication step, not every sample; torque, current and voltage are "
+                    "the mean of what the samples applied over the step (said once per instance)",
+                    Fmi2Status.warning,
+                )
+            # the step's segments: the count in effect from `since`, up to each sample instant
+            impulse, since, seen, differ = 0.0, current_time, None, False  # impulse: DAC count-seconds
+            while instant < end - tolerance:
+                counts, error, integral, dac = servo_update(
+                    self.position_command, self.theta, self._previous_error, self._integral, self._law
+                )
+                begin = instant if instant > current_time else current_time
+                if begin - since > tolerance:  # the count before this instant applied for a while
+                    impulse += held * (begin - since)
+                    differ = differ or (seen is not None and seen != held)
+                    seen = held
+                since, held = begin, dac
+                self._next_sample += 1
+                self._previous_error, self._integral = error, integral
+                self.encoder_counts, self.error_counts, self.dac_counts = counts, error, dac
+                instant = self._start_time + self._next_sample * T
+            impulse += held * (end - since)  # the last sample's count, to the end of the step
+            differ = differ or (seen is not None and seen != held)
+            mean = impulse / step_size if differ else held  # one count throughout: exactly it
+        self.voltage = mean * self.dac_gain
         self.current = self.voltage * self.amplifier_gain
         self.torque = self.current * self.torque_constant
         self.measured_position = self.encoder_counts * self.travel_per_count

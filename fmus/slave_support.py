@@ -56,6 +56,20 @@ class SlaveFailure(RuntimeError):
     """A slave cannot go on; pythonfmu returns it to the master as fmi2Fatal."""
 
 
+def instant_tolerance(sample_time: float, *times: float) -> float:
+    """How close two instants must be to be one: 1e-9 of a sample time, or 64 units in the last
+    place of the largest of ``times``, whichever is more.
+
+    A master's time ``t = start + k*h`` and a sample instant ``start + n*T`` each carry a few
+    units of rounding in the last place, which grow with |t|: an absolute tolerance alone (1e-9 T
+    is 1e-12 s at T = 1 ms) is below one unit in the last place from t ~ 4,000 s on, and the
+    sampling would then miss or repeat an instant (measured: a run from one day was 52 counts
+    off). 64 units stay far below a sample time up to t ~ 1e9 T.
+    """
+    largest = max(abs(t) for t in times) if times else 0.0
+    return max(1e-9 * sample_time, 64.0 * math.ulp(largest))
+
+
 def check_parameter(name: str, value: float, minimum: float, inclusive: bool, below: float = math.inf) -> str:
     """Return an error message if ``value`` is not a finite number in range, else ''.
 

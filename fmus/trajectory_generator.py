@@ -68,7 +68,8 @@ command never leaves the tolerance band again once inside it.
 
 Co-simulation semantics (SPEC section 6), for any communication step, fixed or variable, on the
 sample grid or off it: after a ``doStep`` to ``t + h`` the outputs are the sample of the last
-sample instant at or before ``t + h`` (within 1e-9 sample times), every instant in between taken
+sample instant at or before ``t + h`` (within 1e-9 sample times, or a few units in the last place
+of t at large times: ``fmus.slave_support.instant_tolerance``), every instant in between taken
 in order (the smoother is a recursion). The single move reads no input, so its value at
 ``t + h`` is known at the end of the step: at ``h = T`` the servo, stepped first, reads the
 command of the instant at which it samples (a cycle's in-position check reads one, below).
@@ -121,7 +122,7 @@ import math
 from pythonfmu import Boolean, DefaultExperiment, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
 
-from fmus.slave_support import INCH, MIL, RobotrackSlave, check_choice, check_parameter
+from fmus.slave_support import INCH, MIL, RobotrackSlave, check_choice, check_parameter, instant_tolerance
 
 ENCODER_COUNT = 0.57755 * MIL  # track travel per encoder count [m] (SPEC section 2)
 _TIME_TOLERANCE = 1e-9  # fraction of the sample time within which two instants are equal
@@ -301,9 +302,9 @@ def shaped_sample(
         j = sample - delay
         if j < 0:
             p, v, a = 0.0, 0.0, 0.0
-        else:
-            t = start_time + j * sample_time
-            p, v, a = scurve_state(t - move_start, distance, *durations, max_jerk)
+        else:  # the time into the move from integers: no rounding of a large start time in it
+            into = (start_time - move_start) + j * sample_time
+            p, v, a = scurve_state(into, distance, *durations, max_jerk)
         deviation += weight * (p - distance)
         velocity += weight * v
         acceleration += weight * a
@@ -597,7 +598,9 @@ class TrajectoryGenerator(RobotrackSlave):
 
     def _take_sample(self):
         """Sample the S-curve at sample index self._sample and shape it (smoother or impulse train)."""
-        t = self._start_time + self._sample * self.sample_time
+        # the time into the move, from the sample counter: (start - move_start) is exact when the two
+        # are close, so a run that starts at a large time samples the S-curve as one from 0 does
+        into = (self._start_time - self.move_start) + self._sample * self.sample_time
         if self._taps:
             self._filtered = list(
                 shaped_sample(
@@ -613,7 +616,7 @@ class TrajectoryGenerator(RobotrackSlave):
             )
             self.position = self.start_position + (self.distance + self._filtered[0])
         else:
-            p, v, a = scurve_state(t - self.move_start, self.distance, *self._durations, self.max_jerk)
+            p, v, a = scurve_state(into, self.distance, *self._durations, self.max_jerk)
             raw = (p - self.distance, v, a)
             tau = 0.0 if self.shaper == "none" else self.smoother_time_constant
             if tau == 0.0:
@@ -629,7 +632,7 @@ class TrajectoryGenerator(RobotrackSlave):
                 ]
                 self.position = self.start_position + (self.distance + self._filtered[0])
         self.velocity, self.acceleration = self._filtered[1], self._filtered[2]
-        if not self.done and t >= self.move_start - _TIME_TOLERANCE * self.sample_time:
+        if not self.done and into >= -_TIME_TOLERANCE * self.sample_time:
             self.done = abs(self._filtered[0]) <= self.completion_tolerance
         self.move_complete = self.done
         self.completed_moves = int(self.done)
@@ -729,8 +732,9 @@ class TrajectoryGenerator(RobotrackSlave):
     def step(self, current_time, step_size):
         T = self.sample_time
         end = current_time + step_size
+        tolerance = instant_tolerance(T, current_time, end)
         # Advance to the last sample instant at or before the end of the step.
-        last = math.floor((end - self._start_time) / T + _TIME_TOLERANCE)
+        last = math.floor((end - self._start_time + tolerance) / T)
         if self.move_count == 0:
             while self._sample < last:
                 self._sample += 1
@@ -751,7 +755,7 @@ class TrajectoryGenerator(RobotrackSlave):
         # In time order: the check of each sample instant in [t, t + h), the samples in (t, t + h].
         while True:
             if self._checked <= self._sample:
-                if self._start_time + self._sample * T >= end - _TIME_TOLERANCE * T:
+                if self._start_time + self._sample * T >= end - tolerance:
                     break
                 self._check(self._sample)
                 self._checked = self._sample + 1

@@ -98,6 +98,12 @@ RULES = {
     "robotrack reproduce --scenario results/mytrack.toml --out results/mytrack_report": Rule(
         "slow", "about 70 s on 2 cores; tests/test_your_track.py runs the same report, quick"
     ),
+    "LD_LIBRARY_PATH=.venv/lib ./ecos simulate --path track.ssp --stopTime 2 --stepSize 0.001 --parameterSet "
+    "parameters": Rule(
+        "quick",
+        "the copy of the project has no .venv: the harness puts the venv's lib/ on LD_LIBRARY_PATH",
+        "./ecos simulate --path track.ssp --stopTime 2 --stepSize 0.001 --parameterSet parameters",
+    ),
     "robotrack optimize --rank-by plant": Rule(
         "quick", "about 4 min", "robotrack optimize --rank-by plant --quick --refinements 0"
     ),

@@ -235,3 +235,36 @@ def test_metrics_and_plots_find_the_move_by_its_outputs_not_by_its_instance_name
     assert (
         plot_moves([("renamed", renamed, result_metrics(renamed))], tmp_path / "m.png").stat().st_size > 1000
     )
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_kd_changes_the_loop_at_every_communication_step(build_dir, algorithm):
+    """The derivative term acts at every step the master chooses: at h = 2T and 5T the rows of
+    KD 0.96, 1.92 (the paper's) and 5.0 all differ, as at T/3 and T (before the servo's torque
+    was the mean over a step, the three were byte-identical at 2 ms: the loop had turned PI)."""
+    import warnings
+
+    from orchestrator.system import StepSizeWarning
+
+    for h in (T / 3, T, 2 * T, 5 * T):
+        rows = {}
+        for kd in (0.96, 1.92, 5.0):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", StepSizeWarning)
+                result = simulate(default_system().with_parameters({"servo.kd": kd}),
+                                  Experiment(stop_time=0.6, step_size=h, algorithm=algorithm))  # fmt: skip
+            rows[kd] = result["plant.position"].tobytes(), result["servo.torque"].tobytes()
+        assert len(set(rows.values())) == 3, f"h = {h}: KD changes nothing"
+
+
+def test_a_run_from_a_large_start_time_is_the_run_from_zero(build_dir):
+    """The samples are counted, not compared with an absolute tolerance: from one day and from
+    1e6 s (the move starting with the run), every value of every row is the run from 0's."""
+    base = simulate(default_system(), Experiment(stop_time=2.0))
+    for start in (86400.0, 1e6):
+        system = default_system().with_parameters({"trajectory.move_start": start})
+        late = simulate(system, Experiment(start_time=start, stop_time=start + 2.0))
+        np.testing.assert_array_equal(late.time, start + np.arange(2001) * T, err_msg="the time grid")
+        for column in base.columns:
+            if column != "time":
+                np.testing.assert_array_equal(late[column], base[column], err_msg=f"from {start} s: {column}")

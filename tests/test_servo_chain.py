@@ -406,6 +406,82 @@ def test_a_long_step_equals_as_many_samples_with_the_same_inputs_and_says_so_onc
     np.testing.assert_array_equal([m.msg for m in many.log_queue if "communication step" in m.msg], [])
 
 
+def _torque_of(s: ServoChain, dac: float) -> float:
+    return dac * s.dac_gain * s.amplifier_gain * s.torque_constant
+
+
+def test_the_torque_over_a_step_is_the_mean_of_what_the_samples_applied():
+    """A step from 0.5 T to 3 T holds the instants T and 2T: the count of the sample at 0 applies
+    over [0.5T, T), the first sample's over [T, 2T), the second's over [2T, 3T); the torque,
+    current and voltage are their mean over the step; the measured outputs the last sample's."""
+    s = make_servo()
+    s.position_command, s.theta = 3.0 * s.travel_per_count, 0.0
+    s.do_step(0.0, 0.5e-3)  # the sample at 0
+    first = s.dac_counts
+    np.testing.assert_array_equal(
+        s.torque, _torque_of(s, first), err_msg="one count over the step: exactly it"
+    )
+    s.position_command, s.theta = 7.0 * s.travel_per_count, 0.0
+    probe = make_servo()  # the same samples, one step each, to read each sample's count
+    probe.position_command, probe.theta = 3.0 * s.travel_per_count, 0.0
+    probe.do_step(0.0, 1e-3)
+    probe.position_command, probe.theta = 7.0 * s.travel_per_count, 0.0
+    counts = []
+    for k in (1, 2):
+        probe.do_step(k * 1e-3, 1e-3)
+        counts.append(probe.dac_counts)
+    assert len({first, *counts}) == 3, (first, counts)  # three different counts: the mean is not one of them
+    s.do_step(0.5e-3, 2.5e-3)
+    mean = (first * 0.5e-3 + counts[0] * 1e-3 + counts[1] * 1e-3) / 2.5e-3
+    np.testing.assert_allclose(s.voltage, mean * s.dac_gain, rtol=RTOL, err_msg="voltage")
+    np.testing.assert_allclose(s.current, mean * s.dac_gain * s.amplifier_gain, rtol=RTOL, err_msg="current")
+    np.testing.assert_allclose(s.torque, _torque_of(s, mean), rtol=RTOL, err_msg="torque: the mean")
+    np.testing.assert_array_equal((s.dac_counts, s.encoder_counts), (counts[1], probe.encoder_counts))
+    s.do_step(3e-3, 0.5e-3)  # a step with the instant 3T at its start: that sample's count alone
+    np.testing.assert_array_equal(s.torque, _torque_of(s, s.dac_counts), err_msg="the count of 3T, exactly")
+
+
+@pytest.mark.parametrize("n", [2, 5])
+def test_at_a_step_of_several_samples_every_term_of_the_law_acts(n):
+    """With the inputs held, the samples after the first see no change of the error: their
+    derivative term is zero. The torque (the mean) still carries the first sample's: KD changes
+    it (the last sample's torque alone did not: the loop turned PI at h = 2T)."""
+    torques = {}
+    for kd in (0.96, 1.92, 5.0):
+        s = make_servo(kd=kd)
+        s.position_command, s.theta = 2.0 * s.travel_per_count, 0.0
+        s.do_step(0.0, n * 1e-3)
+        s.position_command = 5.0 * s.travel_per_count
+        s.do_step(n * 1e-3, n * 1e-3)
+        torques[kd] = s.torque
+    assert len(set(torques.values())) == 3, torques
+
+
+def test_the_samples_are_counted_right_at_large_times():
+    """t = start + k*h carries rounding that grows with |t|: a tolerance of 1e-9 T alone is below
+    one unit in the last place from ~4,000 s (T = 1 ms), ~400 s (T = 0.1 ms) on. Every step of
+    h = T takes one sample, from one day, from 1e6 s and, at T = 0.1 ms, from 3,600 s."""
+    for start, T, n in ((86400.0, 1e-3, 2000), (1e6, 1e-3, 2000), (3600.0, 1e-4, 5000), (1e7, 1e-3, 200)):
+        s = ServoChain(instance_name="servo")
+        s.sample_time = T
+        s.setup_experiment(start, None, None)
+        s.exit_initialization_mode()
+        for k in range(n):
+            s.do_step(start + k * T, T)
+            assert s._next_sample == k + 1, (
+                f"from {start} s at T = {T} s: {s._next_sample} samples after step {k}"
+            )
+
+
+@pytest.mark.slow
+def test_ten_million_steps_take_ten_million_samples():
+    s = make_servo()
+    T = s.sample_time
+    for k in range(10_000_000):
+        s.do_step(k * T, T)
+    np.testing.assert_array_equal(s._next_sample, 10_000_000, err_msg="one sample per step to 10,000 s")
+
+
 def test_setting_an_input_changes_no_output_before_the_next_step():
     # no direct feedthrough at communication points (the declared, empty, output dependencies)
     s = make_servo()
