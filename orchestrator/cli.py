@@ -186,15 +186,33 @@ def main(argv: list[str] | None = None) -> int:
             os.environ[BUILD_DIR_VARIABLE] = previous
 
 
+def _release() -> None:
+    """What the exit hooks that ``os._exit`` skips would do: close the simulators kept for the
+    command's runs (:mod:`orchestrator.simulators`) and delete every FMU extracted for it into the
+    temporary folder (:func:`orchestrator.master.delete_extracted`). Modules the command did not
+    import have nothing to release."""
+    simulators = sys.modules.get(f"{__package__}.simulators")
+    if simulators is not None:
+        simulators.close_all()
+    master = sys.modules.get(f"{__package__}.master")
+    if master is not None:
+        master.delete_extracted()
+
+
 def console() -> None:
     """The ``robotrack`` console script: :func:`main`, then a hard exit.
 
     pythonfmu's binary can crash during interpreter finalisation, after every result is
     written (SPEC section 6; seen here once in about 25 runs as a heap-corruption abort).
-    Output is flushed and the process leaves with ``os._exit``, skipping the finalisation,
-    so that the exit code is the command's own.
+    The kept simulators are closed and the extracted FMUs deleted (:func:`_release`), output is
+    flushed and the process leaves with ``os._exit``, skipping the finalisation, so that the
+    exit code is the command's own.
     """
     code = main()
+    try:
+        _release()
+    except Exception as error:  # the command's work is done and said: its exit code stands
+        print(f"robotrack: warning: the command's FMUs were not all released: {error}", file=sys.stderr)
     try:
         sys.stdout.flush()
     except BrokenPipeError:

@@ -207,9 +207,8 @@ class Simulator:
                 for component in system.components:
                     path = self._paths[component.name]
                     if path not in self._extracted:
-                        self._extracted[path] = extract(
-                            str(path), unzipdir=tempfile.mkdtemp(prefix="robotrack_fmu_")
-                        )
+                        self._extracted[path] = _extraction_folder()  # deleted by close()
+                        extract(str(path), unzipdir=self._extracted[path])
                     self._instances[component.name] = self._load(component)
         except BaseException:
             self.close()
@@ -247,7 +246,7 @@ class Simulator:
                     instance.free()
             finally:
                 for folder in self._extracted.values():
-                    shutil.rmtree(folder, ignore_errors=True)
+                    _delete_folder(folder)
 
     def run(
         self,
@@ -471,6 +470,38 @@ class Simulator:
         finally:
             for instance in instances.values():
                 instance.finish()
+
+
+#: the folders of the FMUs extracted by the simulators of this process, until deleted
+_FOLDERS: set[str] = set()
+_FOLDERS_LOCK = threading.Lock()
+
+
+def _extraction_folder() -> str:
+    """A new folder in the temporary folder for one extracted FMU, known to :func:`delete_extracted`."""
+    folder = tempfile.mkdtemp(prefix="robotrack_fmu_")
+    with _FOLDERS_LOCK:
+        _FOLDERS.add(folder)
+    return folder
+
+
+def _delete_folder(folder: str) -> None:
+    shutil.rmtree(folder, ignore_errors=True)
+    with _FOLDERS_LOCK:
+        _FOLDERS.discard(folder)
+
+
+def delete_extracted() -> None:
+    """Delete the extracted FMUs of every simulator of this process not closed yet.
+
+    For a process about to leave without its exit hooks (the command line's ``os._exit``,
+    :func:`orchestrator.cli.console`): such a simulator cannot run again. Its libraries stay loaded
+    until the process ends.
+    """
+    with _FOLDERS_LOCK:
+        folders = list(_FOLDERS)
+    for folder in folders:
+        _delete_folder(folder)
 
 
 def _memory() -> int | None:

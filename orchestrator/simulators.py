@@ -10,9 +10,9 @@ runs it with the system's parameter values: the rows are those of :func:`simulat
 the values of the parameters both set, so every value a run needs is the run's own.
 
 A kept simulator holds its FMUs' libraries and its extracted folder until :func:`close_kept`
-(this thread's) or the end of the process. The FMU files are read when a simulator is made: a
-file rebuilt or replaced afterwards is not seen by a simulator already kept (a new built-in
-model is a new file of the build folder: a new shape).
+(this thread's) or :func:`close_all` (every thread's, at the end of the process). The FMU files
+are read when a simulator is made: a file rebuilt or replaced afterwards is not seen by a
+simulator already kept (a new built-in model is a new file of the build folder: a new shape).
 """
 
 from __future__ import annotations
@@ -102,7 +102,9 @@ def _close(simulator: Simulator) -> None:
 
 
 @atexit.register
-def _close_all() -> None:
+def close_all() -> None:
+    """Close the simulators every thread keeps: at the end of the process (an exit hook, and
+    :func:`orchestrator.cli.console` before its hard exit, which skips the hooks)."""
     with _ALL_LOCK:
         remaining = list(_ALL)
         _ALL.clear()

@@ -297,3 +297,93 @@ def test_a_reader_that_stops_early_ends_the_command_quietly_with_the_sigpipe_sta
         stderr = process.stderr.read().decode()
     assert process.wait(timeout=120) == 141, stderr
     assert "Traceback" not in stderr and "error" not in stderr, stderr
+
+
+# --- the temporary folder after a command ----------------------------------------------------------
+
+QUICK_CYCLE = """\
+[components.trajectory.parameters]
+shaper = "none"
+
+[cycle]
+completion_rule = "in_position"
+moves = [{ target = 0.03, dwell = 0.02 }, { target = 0.0, dwell = 0.02 }]
+"""
+QUICK_SWEEP = """\
+[sweep]
+scenario = "cycle.toml"
+
+[experiment]
+stop_time = "auto"
+
+[metrics]
+window = 0.2
+
+[factors."trajectory.smoother_time_constant"]
+values = [0.0, 0.02]
+"""
+#: robotrack reproduce on a configuration shorter than the tests' QUICK (one motion, no cycle):
+#: the same code, which keeps the simulators of its experiments
+QUICK_REPRODUCE = """\
+import dataclasses
+from orchestrator.paper import experiments, report
+quick = experiments.QUICK
+report.FULL = dataclasses.replace(
+    quick, motions=quick.motions[:1], repeat_distances=quick.repeat_distances[:1],
+    breakaway_spacing=quick.track_length, tolerances=(1,), locus_points=20, compliant=False, cycle=None,
+)
+"""
+
+
+#: every command that keeps simulators (orchestrator.simulators.run_kept), with quick options, and
+#: what its child process runs before the command
+KEEPING = {
+    "record": ("record --move 0.05:0.2:0.1 --out log.csv", ""),
+    "sweep of a cycle": ("sweep sweep.toml --workers 0 --out sweep.csv", ""),
+    "optimize on a cycle": (
+        "optimize --scenario cycle.toml --quick --uncertainty 0 --refinements 0 --workers 0 --out optimize",
+        "",
+    ),
+    "reproduce": ("reproduce --out report --optimizer off", QUICK_REPRODUCE),
+}
+
+
+@pytest.mark.parametrize(
+    ("argv", "prelude"), [(a.split(), p) for a, p in KEEPING.values()], ids=list(KEEPING)
+)
+def test_a_command_that_keeps_simulators_leaves_no_extracted_fmu_in_the_temporary_folder(
+    build_dir, tmp_path, argv, prelude
+):
+    """The console script leaves with os._exit (past pythonfmu's exit-time crash), which skips the
+    atexit hook of orchestrator.simulators: the kept simulators are closed before it. Each command
+    runs as a user runs it, in a child process, with TMPDIR an empty folder of its own."""
+    import os
+    import subprocess
+    import sys
+
+    (tmp_path / "cycle.toml").write_text(QUICK_CYCLE)
+    (tmp_path / "sweep.toml").write_text(QUICK_SWEEP)
+    temporary = tmp_path / "tmp"
+    temporary.mkdir()
+    env = dict(os.environ, ROBOTRACK_BUILD_DIR=str(build_dir), TMPDIR=str(temporary), MPLBACKEND="Agg")
+    script = prelude + "from orchestrator.cli import console\nconsole()\n"
+    done = subprocess.run([sys.executable, "-c", script, *argv], cwd=tmp_path, env=env, capture_output=True,
+                          text=True, timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert sorted(p.name for p in temporary.iterdir()) == [], f"left in TMPDIR by robotrack {argv[0]}"
+
+
+def test_the_extracted_fmus_of_a_simulator_left_open_are_deleted_before_the_hard_exit(build_dir):
+    """A simulator that no one closed (a tool's, an API user's) has its folders deleted by the
+    console script's release all the same."""
+    from orchestrator import Experiment, Simulator, default_system
+    from orchestrator.cli import _release
+
+    simulator = Simulator(default_system(), Experiment(stop_time=0.01))
+    try:
+        folders = [Path(folder) for folder in simulator._extracted.values()]
+        assert len(folders) == 3 and all((folder / "modelDescription.xml").is_file() for folder in folders)
+        _release()
+        assert [folder for folder in folders if folder.exists()] == []
+    finally:
+        simulator.close()
