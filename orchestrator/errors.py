@@ -32,11 +32,14 @@ class SimulationError(RobotrackError, RuntimeError):
     """An FMI call returned a status other than OK (or the master could not go on).
 
     ``result`` holds the rows computed before the failure (an ``orchestrator.master.Result``).
+    ``time`` is None for a failure before any FMI call (an FMU's library that cannot be loaded):
+    the message alone says what failed.
     """
 
-    def __init__(self, message: str, component: str, call: str, time: float, status: str, log=()):
+    def __init__(self, message: str, component: str, call: str, time: float | None, status: str, log=()):
         details = "".join(f"\n  {component} logged: {line}" for line in log)
-        super().__init__(f"{component}: {call} at t = {time!r} s returned {status}: {message}{details}")
+        where = "" if time is None else f"{call} at t = {time!r} s returned {status}: "
+        super().__init__(f"{component}: {where}{message}{details}")
         self.component, self.call, self.time, self.status = component, call, time, status
         self.log = list(log)
         self.result = None

@@ -27,6 +27,7 @@ and so is the rule after a fatal status: no further call, ``FreeInstance`` inclu
 from __future__ import annotations
 
 import ctypes
+import os
 import threading
 from collections.abc import Mapping
 from pathlib import Path
@@ -68,7 +69,7 @@ class Instance2:
         self.multiple, self.step = 1, 0.0  # step multiple and communication step of the run
         self._callbacks()
         with _LOAD_LOCK:  # fmpy changes the process's working directory while it loads a library
-            self.fmu = self._load(info, unzip_dir, component.name)
+            self.fmu = _load_library(self._load, info, unzip_dir, component.name)
         # The same library again (no second load), its functions without argument types. A
         # pythonfmu FMU (resources/slavemodule.txt) runs Python: it is called holding the GIL.
         python = (Path(unzip_dir) / "resources" / "slavemodule.txt").is_file()
@@ -280,6 +281,28 @@ class Instance3(Instance2):
             for x in (self.event, self.terminate, self.early, self.reached)
         )
         return (self.raw.fmi3DoStep, (component, now, self.size, ctypes.c_bool(True), *pointers))
+
+
+def _load_library(load, info: ModelInfo, unzip_dir: str, name: str):
+    """``load(info, unzip_dir, name)``: fmpy's slave, which loads the FMU's library, in the working
+    folder the call was made in; a library that does not load is a :class:`SimulationError` that
+    names the FMU and says what the loader said.
+
+    fmpy changes into the library's folder to load it and raises before changing back when the
+    loader refuses it; that folder is deleted with the extracted FMU, and the process would be
+    left in a folder that no longer exists (every relative path failing from then on).
+    """
+    folder = os.getcwd()
+    try:
+        return load(info, unzip_dir, name)
+    except Exception as error:  # fmpy raises a plain Exception: no library file, or the loader's refusal
+        loader = error.__context__ if isinstance(error.__context__, OSError) else error
+        reason = str(loader).replace(os.path.join(unzip_dir, ""), "")  # paths inside the FMU
+        raise SimulationError(
+            f"the binary of {info.path} cannot be loaded: {reason}", name, "load", None, "not loaded"
+        ) from None
+    finally:
+        os.chdir(folder)
 
 
 def load_instance(component: Component, info: ModelInfo, unzip_dir: str) -> Instance2:

@@ -1,13 +1,18 @@
 """The master's failure paths: every non-OK status becomes an exception that names the component,
 the call and the time; the rows computed before the failure are kept; nothing is left behind."""
 
+import os
+import tempfile
+import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
+from fmpy import platform, sharedLibraryExtension
 
 from orchestrator import Component, Connection, Experiment, SimulationError, default_system, simulate
 from orchestrator.build import build_fmu
+from orchestrator.cli import main
 
 SHORT = {"distance": 0.05, "max_velocity": 0.5, "max_acceleration": 2.5, "max_jerk": 500.0}
 
@@ -110,4 +115,48 @@ def test_each_instance_gets_its_own_log_messages(build_dir, instance):
     assert error.component == instance
     assert any(f"{instance}: parameter {parameter} = -1.0 is out of range" in line for line in error.log), (
         error.log
+    )
+
+
+@pytest.fixture(scope="module")
+def unloadable(fmu_paths, tmp_path_factory) -> Path:
+    """A copy of the built TrackPlant whose binary is garbage: the loader refuses it."""
+    path = tmp_path_factory.mktemp("unloadable") / "Unloadable.fmu"
+    with zipfile.ZipFile(fmu_paths["TrackPlant"]) as source, zipfile.ZipFile(path, "w") as target:
+        for item in source.infolist():
+            garbage = item.filename.endswith(sharedLibraryExtension)
+            target.writestr(item, b"not a shared library\n" * 64 if garbage else source.read(item))
+    return path
+
+
+def test_a_binary_that_cannot_load_is_a_simulation_error_in_the_working_folder_it_was_in(
+    build_dir, unloadable, tmp_path, monkeypatch
+):
+    """fmpy changes into the binary's folder to load it and raises before changing back; the
+    folder is then deleted with the extracted FMU: the process must be back where it was."""
+    monkeypatch.chdir(tmp_path)
+    temporary = tmp_path / "tmp"
+    temporary.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temporary))
+    system = default_system(**SHORT).with_component(Component("plant", unloadable))
+    with pytest.raises(SimulationError) as raised:
+        simulate(system, Experiment(stop_time=0.01))
+    assert os.getcwd() == str(tmp_path)
+    library = f"binaries/{platform}/TrackPlant{sharedLibraryExtension}"
+    assert str(raised.value) == (
+        f"plant: the binary of {unloadable} cannot be loaded: {library}: invalid ELF header"
+    )
+    assert raised.value.component == "plant"
+    assert sorted(temporary.iterdir()) == [], "the extracted FMUs are deleted"
+    Path("relative.txt").write_text("a relative write works")
+
+
+def test_the_command_line_says_which_binary_cannot_load_in_one_line(build_dir, unloadable, tmp_path, capsys):
+    scenario = tmp_path / "unloadable.toml"
+    scenario.write_text(f'[experiment]\nstop_time = 0.01\n\n[components.plant]\nfmu = "{unloadable}"\n')
+    assert main(["run", str(scenario), "--out-dir", str(tmp_path / "results")]) == 1
+    err = capsys.readouterr().err
+    assert err == (
+        f"robotrack run: simulation failed: plant: the binary of {unloadable} cannot be loaded: "
+        f"binaries/{platform}/TrackPlant{sharedLibraryExtension}: invalid ELF header\n"
     )
