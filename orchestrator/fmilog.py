@@ -15,6 +15,7 @@ router's one FMI 3.0 callback and a key for its environment, routed the same way
 from __future__ import annotations
 
 import ctypes
+import re
 import threading
 from collections import deque
 
@@ -30,6 +31,34 @@ from fmpy.logging import addLoggerProxy
 
 #: fmi2Status by value
 STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+
+#: pythonfmu's (and PythonFMU3's) message for a Python exception raised in a slave: the C++ call
+#: that met it, then the exception's repr, or "unknown error" when it has no value
+_PYTHON_EXCEPTION = re.compile(r"\[(\w+)\] Fatal py exception encountered: \[(\w+)\] \w+\n?(.*)", re.DOTALL)
+
+
+def readable(log) -> list[str]:
+    """An instance's log messages as a user reads them.
+
+    pythonfmu reports a Python exception raised in a slave as "Fatal py exception encountered:
+    [exitInitializationMode] PyObject_CallMethod", a line break and the exception's repr (or
+    "unknown error"): the message becomes the exception (``[Fatal] RuntimeError('...')``). One that
+    names no exception is left out when the FMU logged anything else (the slave's own message of
+    why it failed, as robotrack's slaves log it), and otherwise says only where it was raised.
+    """
+    lines = list(log)
+    kept = []
+    for line in lines:
+        match = _PYTHON_EXCEPTION.fullmatch(line)
+        if match is None:
+            kept.append(line)
+            continue
+        label, call, raised = match.group(1), match.group(2), match.group(3).strip()
+        if raised and raised != "unknown error":
+            kept.append(f"[{label}] {raised}")
+        elif len(lines) == 1:
+            kept.append(f"[{label}] a Python exception in the slave's {call}, with no message")
+    return kept
 
 
 class LogRouter:

@@ -39,6 +39,7 @@ from .errors import SimulationError
 from .exchange import Layout, copy_value, ctype
 from .fmilog import ROUTER as _ROUTER
 from .fmilog import STATUS as _STATUS
+from .fmilog import readable
 from .system import Component, ModelInfo
 
 _LOAD_LOCK = threading.Lock()
@@ -107,7 +108,7 @@ class Instance2:
         self.failed = True
         self.fatal = self.fatal or status >= 4
         label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
-        return SimulationError("the FMU did not return OK", self.name, call, time, label, self.log)
+        return SimulationError("the FMU did not return OK", self.name, call, time, label, readable(self.log))
 
     def start(self, start_time: float, stop_time: float) -> None:
         """Instantiate the instance, or reset it if it has run."""
@@ -125,7 +126,7 @@ class Instance2:
                 self._instantiate()
             except Exception as error:  # fmpy raises a plain Exception for a NULL instance
                 raise SimulationError(
-                    str(error), self.name, f"{self.prefix}Instantiate", start_time, "NULL", self.log
+                    str(error), self.name, f"{self.prefix}Instantiate", start_time, "NULL", readable(self.log)
                 ) from None
             self.instantiated = True
         self.used = True

@@ -144,6 +144,25 @@ def test_simulation_failure_is_exit_code_1_and_keeps_nothing_half_written(build_
     assert not output.exists()
 
 
+def test_a_refused_parameter_shows_our_line_and_the_fmus_message_only(build_dir, tmp_path, capsys):
+    """pythonfmu's report of the slave's exception (its call and "unknown error") is not shown."""
+    argv = [
+        "run",
+        "--set",
+        "plant.inertia=-1",
+        "--stop-time",
+        "0.1",
+        "--output-file",
+        str(tmp_path / "x.csv"),
+    ]
+    assert main(argv) == 1
+    assert capsys.readouterr().err == (
+        "robotrack run: simulation failed: plant: fmi2ExitInitializationMode at t = 0.0 s returned Fatal: "
+        "the FMU did not return OK\n"
+        "  plant logged: [Error] plant: parameter inertia = -1.0 is out of range: it must be > 0.0\n"
+    )
+
+
 def test_build_command_fmi3(tmp_path, capsys):
     from fmpy import read_model_description
     from fmpy.validation import validate_fmu

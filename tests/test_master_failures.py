@@ -28,7 +28,10 @@ def _system(faulty, **parameters):
 
 @pytest.mark.parametrize(
     ("mode", "status", "logged"),
-    [(0, "Discard", "refusing the step at t = 0.05 s on purpose"), (1, "Fatal", "failing on purpose")],
+    [
+        (0, "Discard", "[Error] refusing the step at t = 0.05 s on purpose"),
+        (1, "Fatal", "[Fatal] RuntimeError('failing on purpose')"),  # what the slave raised
+    ],
 )
 def test_a_failure_mid_run_names_component_call_time_and_keeps_the_rows(
     build_dir, faulty, mode, status, logged
@@ -38,7 +41,7 @@ def test_a_failure_mid_run_names_component_call_time_and_keeps_the_rows(
     error = raised.value
     assert (error.component, error.call, error.time, error.status) == ("faulty", "fmi2DoStep", 0.05, status)
     assert str(error).startswith(f"faulty: fmi2DoStep at t = 0.05 s returned {status}")
-    assert any(logged in line for line in error.log), error.log
+    assert error.log == [logged], "the FMU's own message, without pythonfmu's report around it"
     rows = error.result.rows
     # the rows recorded before the failing step: t = 0, 1 ms, ..., 50 ms
     np.testing.assert_array_equal(rows["time"], np.arange(51) * 1e-3)
@@ -160,3 +163,33 @@ def test_the_command_line_says_which_binary_cannot_load_in_one_line(build_dir, u
         f"robotrack run: simulation failed: plant: the binary of {unloadable} cannot be loaded: "
         f"binaries/{platform}/TrackPlant{sharedLibraryExtension}: invalid ELF header\n"
     )
+
+
+#: pythonfmu 0.7.0's report of a Python exception in a slave, as logged here
+REPORT = "[Fatal] Fatal py exception encountered: [{call}] {function}\n{raised}"
+REFUSAL = "[Error] plant: parameter inertia = -1.0 is out of range: it must be > 0.0"  # our slave's
+
+
+@pytest.mark.parametrize(
+    ("log", "shown"),
+    [
+        ([REFUSAL, REPORT.format(call="exitInitializationMode", function="PyObject_CallMethod",
+                                 raised="unknown error")], [REFUSAL]),
+        ([REPORT.format(call="doStep", function="PyObject_CallMethod", raised="unknown error")],
+         ["[Fatal] a Python exception in the slave's doStep, with no message"]),
+        ([REPORT.format(call="ctor", function="PyImport_ImportModule", raised="ModuleNotFoundError('x')")],
+         ["[Fatal] ModuleNotFoundError('x')"]),
+        (["[Warning] any other message\nover two lines"], ["[Warning] any other message\nover two lines"]),
+    ],
+)  # fmt: skip
+def test_pythonfmus_report_of_a_python_exception_is_reduced_to_the_exception(log, shown):
+    from orchestrator.fmilog import readable
+
+    assert readable(log) == shown
+
+
+def test_the_fmi3_twins_show_the_fmus_message_without_pythonfmu3s_report(build_dir):
+    system = default_system().with_parameters({"plant.inertia": -1.0})
+    with pytest.raises(SimulationError) as raised:
+        simulate(system, Experiment(stop_time=0.01), fmi_version=3)
+    assert raised.value.log == [REFUSAL]
