@@ -433,9 +433,22 @@ def test_the_reconstruction_refuses_a_log_off_the_servo_grid_or_not_in_counts():
     )
     with pytest.raises(LogError) as error:
         reconstruct.reconstruct_torque(replace(with_command, theta=log.theta))
-    assert "rad is " in str(error.value) and "encoder counts at 636.62 count/rad, not a whole count" in str(
+    assert "rad is " in str(error.value) and "count/rad (tolerance 1e-06 count): not a whole count" in str(
         error.value
     )
+    # an angle written with 8 decimals: 6509.0000030 counts, which looks whole at 4 decimals
+    theta = counts.copy()
+    theta[20] = 10.22430964
+    with pytest.raises(LogError) as error:
+        reconstruct.reconstruct_torque(replace(with_command, theta=theta))
+    assert str(error.value) == (
+        "log grid, line 22: the angle 10.22430964 rad is 3.02e-06 count above the whole count 6509 at "
+        "636.62 count/rad (tolerance 1e-06 count): not a whole count; the reconstructed method needs the "
+        "encoder's counts (--counts-per-rad)"
+    )
+    theta[20] = 0.0010914217959607907  # 0.6948 counts
+    with pytest.raises(LogError, match=r"is 0.305 count below the whole count 1 at 636.62 count/rad"):
+        reconstruct.reconstruct_torque(replace(with_command, theta=theta))
 
 
 def test_a_refused_log_is_a_clear_error_and_exit_code_2(tmp_path, capsys):

@@ -35,6 +35,7 @@ SERVO_PARAMETERS = (
     "kp", "kd", "ki", "gain_convention", "sample_time", "dac_gain", "amplifier_gain", "torque_constant",
     "encoder_resolution", "dac_bits", "integrator_limit",
 )  # fmt: skip
+WHOLE_COUNT_TOLERANCE = 1e-6  # count: a logged angle farther than this from a whole count is refused
 CONSISTENCY_TOLERANCE = 0.25  # |residual| of the servo-law check above this: the sample breaks the law
 TRACKER_MEMORY = 8  # log samples whose integral term predicts the next one
 MAX_INCONSISTENT = 0.05  # more than this fraction of breaking moving samples: the law or the log is wrong
@@ -234,14 +235,17 @@ def reconstruct_torque(
         )
     res = servo.encoder_resolution
     y = log.theta * res
-    off = np.flatnonzero(np.abs(y - np.round(y)) > 1e-6)
+    off = np.flatnonzero(np.abs(y - np.round(y)) > WHOLE_COUNT_TOLERANCE)
     if off.size:
         k = int(off[0])
         line = log.first_line + k
+        whole = round(float(y[k]))
+        offset = float(y[k]) - whole
         raise LogError(
-            f"log {log.name}, line {line}: the angle {float(log.theta[k])!r} rad is {y[k]:.4f} encoder "
-            f"counts at {res:g} count/rad, not a whole count; the reconstructed method needs the encoder's "
-            "counts (--counts-per-rad)"
+            f"log {log.name}, line {line}: the angle {float(log.theta[k])!r} rad is {abs(offset):.3g} count "
+            f"{'above' if offset > 0 else 'below'} the whole count {whole} at {res:g} count/rad (tolerance "
+            f"{WHOLE_COUNT_TOLERANCE:g} count): not a whole count; the reconstructed method needs the "
+            "encoder's counts (--counts-per-rad)"
         )
     y = np.round(y)
     p_gain, d_gain, i_gain = servo.gains()
