@@ -293,3 +293,50 @@ def test_documented_example_runs(index, copies, doc_commands, request, build_dir
     if skipped and len(skipped) == len(outcomes):
         how, link, why = skipped[0]
         pytest.skip(f"{link}: {'slow, runs with -m slow' if how == 'slow' else 'not run'} ({why})")
+
+
+def ran(example: Example, copies: dict, slow: bool) -> Path:
+    """The copy of the project in which ``example`` and its document's earlier examples have run."""
+    state = copies[example.document]
+    same = [e for e in ALL if e.document == example.document]
+    while state["next"] <= same.index(example):
+        execute(same[state["next"]], state["folder"], slow)
+        state["next"] += 1
+    return state["folder"]
+
+
+def test_the_documented_fmpy_command_steps_at_its_output_interval(copies, request, build_dir):
+    """docs/third-party.md: fmpy 0.3.32 steps a co-simulation FMU at its output interval, and
+    ``--step-size`` (its Model Exchange solver's) leaves the step at 2 ms. The documented command's
+    rows are its steps; the servo, run alike, says when its step exceeds its sample time."""
+    import numpy as np
+
+    document = ROOT / "docs" / "third-party.md"
+    (example,) = [e for e in ALL if e.document == document and e.text.startswith("fmpy simulate")]
+    folder = ran(example, copies, slow_selected(request.config))
+    words = shlex.split(example.text)
+    interval = float(words[words.index("--output-interval") + 1])
+    assert interval == 1e-3, "the servo's sample time, for the sampled-data loop"
+
+    def times(path: Path) -> np.ndarray:
+        return np.loadtxt(path, delimiter=",", skiprows=1, usecols=0, ndmin=1)  # the time column
+
+    time = times(folder / words[words.index("--output-file") + 1])
+    # the document's "2001 rows, 1 ms apart": the FMU's 2 s DefaultExperiment
+    np.testing.assert_allclose(
+        time, np.arange(2001) * interval, rtol=0, atol=1e-12, err_msg="the rows' times"
+    )
+    servo = str(Path(words[2]).with_name("ServoChain.fmu"))  # built beside the documented FMU
+    # the FMU's own word on its step, and what --step-size does instead: the run stays at 2 ms
+    said = "communication step 0.002 s > sample_time 0.001 s"
+    for options, spacing, warned in (
+        (["--output-interval", str(interval)], interval, False),
+        (["--step-size", str(interval)], 2e-3, True),
+    ):
+        output = folder / "servo_step.csv"
+        command = ["fmpy", "simulate", servo, *options, "--debug-logging", "--output-file"]
+        done = subprocess.run([*command, str(output)], cwd=folder, env=environment(), capture_output=True,
+                              text=True, timeout=TIMEOUT)  # fmt: skip
+        assert done.returncode == 0, done.stderr[-3000:]
+        np.testing.assert_allclose(np.diff(times(output)), spacing, rtol=1e-9, err_msg=" ".join(options))
+        assert (said in done.stdout + done.stderr) == warned, (options, done.stdout[-2000:])
