@@ -381,7 +381,9 @@ class Simulator:
                 instance = owner[id(arguments)]
                 t = start + k * h
                 if function.__name__[4:].startswith("Get"):  # fmi2Get..., fmi3Get...
-                    t = t + instance.size.value
+                    # the outputs' time: the end of the instance's last step, which began at the
+                    # macro step k0 <= k (k0 < k: a slow instance that did not step in this one)
+                    t = start + (k - k % instance.multiple) * h + instance.size.value
                 return instance.failure(status, function.__name__, t)
 
             # the C loop's tables of the plain and the recorded step (None: the Python loop runs it)

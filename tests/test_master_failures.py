@@ -49,6 +49,22 @@ def test_a_failure_mid_run_names_component_call_time_and_keeps_the_rows(
     assert rows["plant.theta"][-1] > 0.0
 
 
+def test_a_failing_get_of_an_instance_that_did_not_step_is_at_the_time_of_its_outputs(build_dir, faulty):
+    """Multi-rate: faulty steps every 3 macro steps (3 ms). It steps from 27 to 30 ms at macro
+    step 27 (its outputs read after it); in macro step 28 it does not step, and the read of its
+    held outputs, those at 30 ms, fails: at 30 ms, not 28 ms + its step."""
+    component = Component("faulty", faulty, {"fail_time": 0.03, "mode": 3}, step_multiple=3)
+    system = default_system(**SHORT).with_component(component)
+    with pytest.raises(SimulationError) as raised:
+        simulate(system, Experiment(stop_time=0.1))
+    error = raised.value
+    assert (error.component, error.call, error.status) == ("faulty", "fmi2GetReal", "Fatal")
+    assert error.log == ["[Fatal] RuntimeError('failing a get on purpose')"]
+    np.testing.assert_allclose(error.time, 0.03, rtol=1e-12, err_msg="the time of the outputs read")
+    # the rows before the failing macro step: t = 0, 1 ms, ..., 28 ms
+    np.testing.assert_array_equal(error.result.rows["time"], np.arange(29) * 1e-3)
+
+
 def test_a_bad_parameter_fails_at_initialization_with_the_fmus_message(build_dir):
     system = default_system().with_parameters({"plant.inertia": -1.0})
     with pytest.raises(SimulationError) as raised:

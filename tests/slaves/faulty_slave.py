@@ -2,8 +2,10 @@
 
 ``mode`` chooses the failure: 0 returns False from do_step (fmi2Discard), 1 raises (pythonfmu
 turns that into fmi2Fatal), 2 steps on but its output ``y`` becomes NaN (a broken upstream
-component, for what our FMUs do with a non-finite input). pythonfmu 0.7.0 has no way to return
-fmi2Warning or fmi2Error: a logged warning leaves the status OK.
+component, for what our FMUs do with a non-finite input), 3 fails the second fmi2GetReal after
+the step that reaches fail_time (the first reads that step's outputs; for a slow instance of a
+multi-rate run, the second comes in a macro step in which it does not step). pythonfmu 0.7.0
+has no way to return fmi2Warning or fmi2Error: a logged warning leaves the status OK.
 """
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
@@ -25,6 +27,7 @@ class FaultySlave(Fmi2Slave):
         self.u = 0.0
         self.steps = 0.0
         self.y = 0.0
+        self._late_reads = None  # mode 3: the reads since the step that reached fail_time
         self.register_variable(
             Real(
                 "fail_time",
@@ -38,7 +41,7 @@ class FaultySlave(Fmi2Slave):
                 "mode",
                 causality=Fmi2Causality.parameter,
                 variability=Fmi2Variability.fixed,
-                description="0: discard, 1: raise (fatal), 2: output NaN",
+                description="0: discard, 1: raise (fatal), 2: output NaN, 3: a late get fails",
             )  # fmt: skip
         )
         self.register_variable(Real("u", causality=Fmi2Causality.input, description="An input to connect"))
@@ -54,5 +57,14 @@ class FaultySlave(Fmi2Slave):
                 raise RuntimeError("failing on purpose")
             if self.mode == 2:
                 self.y = float("nan")
+        if self.mode == 3 and self._late_reads is None and current_time + step_size >= self.fail_time - 1e-12:
+            self._late_reads = 0
         self.steps += 1
         return True
+
+    def get_real(self, vrs):
+        if self._late_reads is not None:
+            self._late_reads += 1
+            if self._late_reads > 1:
+                raise RuntimeError("failing a get on purpose")
+        return super().get_real(vrs)
