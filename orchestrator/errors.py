@@ -86,6 +86,11 @@ class StepSizeWarning(UserWarning):
     """The communication step is not a whole fraction of a sampled component's sample time."""
 
 
+class FMUWarning(UserWarning):
+    """An FMU returned fmi2Warning (fmi3Warning): the call was done and the run went on, as FMI
+    allows (FMI 2.0, 2.1.3); the FMU's log messages say what was not quite right."""
+
+
 class InitializationWarning(UserWarning):
     """The initial values could not be exchanged in dependency order (an algebraic loop)."""
 

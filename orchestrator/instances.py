@@ -29,13 +29,14 @@ from __future__ import annotations
 import ctypes
 import os
 import threading
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 
 from fmpy.fmi2 import FMU2Slave, fmi2True, fmi2ValueReference
 from fmpy.fmi3 import FMU3Slave, fmi3IntermediateUpdateCallback, fmi3ValueReference
 
-from .errors import SimulationError
+from .errors import FMUWarning, SimulationError
 from .exchange import Layout, copy_value, ctype
 from .fmilog import ROUTER as _ROUTER
 from .fmilog import STATUS as _STATUS
@@ -78,6 +79,7 @@ class Instance2:
         self.raw = library(self.fmu.dll._name, handle=self.fmu.dll._handle)
         self.functions = {}  # FMI function name -> fmpy's typed ctypes function, resolved on first use
         self.instantiated = self.initialized = self.failed = self.fatal = False
+        self.warned = False  # a call returned a warning in this run (said once)
         self.used = False  # run since it was instantiated or reset: reset before the next run
         self.pre = self.stepping = self.plain = self.full = ()
 
@@ -91,17 +93,30 @@ class Instance2:
         )
 
     def call(self, name: str, time: float, *args):
-        """Call ``<prefix><name>`` of this instance; any status but OK raises SimulationError.
+        """Call ``<prefix><name>`` of this instance; any status but OK and Warning raises
+        SimulationError (:meth:`check`).
 
         The function is the one fmpy loaded and typed (``fmu.dll``), called without fmpy's
-        per-call wrapper: the status is checked here, warnings included.
+        per-call wrapper: the status is checked here.
         """
         function = self.functions.get(name)
         if function is None:
             function = self.functions[name] = getattr(self.fmu.dll, self.prefix + name)
         status = function(self.fmu.component, *args)
         if status != 0:
-            raise self.failure(status, self.prefix + name, time)
+            self.check(status, self.prefix + name, time)
+
+    def check(self, status: int, call: str, time: float) -> None:
+        """What a call that returned ``status`` (not OK) leads to: a SimulationError; but a warning
+        means the call was done (FMI 2.0, 2.1.3; FMI 3.0, 2.2.3): the run goes on, and the first
+        warning of the run is said, with the FMU's log (an :class:`FMUWarning`)."""
+        if status != 1:
+            raise self.failure(status, call, time)
+        if not self.warned:
+            self.warned = True
+            details = "".join(f"\n  {self.name} logged: {line}" for line in readable(self.log))
+            message = f"{self.name}: {call} at t = {time!r} s returned Warning: the call was done and the run"
+            warnings.warn(f"{message} goes on (said once per run){details}", FMUWarning, stacklevel=3)
 
     def failure(self, status: int, call: str, time: float) -> SimulationError:
         """Mark the instance failed (fatal for a fatal status) and return the error to raise."""
@@ -130,7 +145,7 @@ class Instance2:
                 ) from None
             self.instantiated = True
         self.used = True
-        self.initialized = self.failed = False
+        self.initialized = self.failed = self.warned = False
 
     def _instantiate(self) -> None:
         self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
@@ -200,7 +215,7 @@ class Instance2:
         """Run planned calls outside the macro step loop (initialization), checking each."""
         for function, arguments in calls:
             if status := function(*arguments):
-                raise self.failure(status, function.__name__, time)
+                self.check(status, function.__name__, time)
 
     def write_inputs(self, time: float):
         self.execute(self.pre, time)

@@ -66,8 +66,10 @@ FMI 2.0 unless ``fmi_version=3`` asks for their FMI 3.0 twins.
 
 Every FMI call is checked: a status other than OK becomes a :class:`SimulationError` naming the
 component, the call, the time and the FMU's last log messages. A failure mid-run keeps the rows
-computed so far (``error.result``). FMUs are freed in every case (by :func:`simulate`, or by
-:meth:`Simulator.close`).
+computed so far (``error.result``). A warning (fmi2Warning, fmi3Warning) is not a failure: the
+call was done (FMI 2.0, 2.1.3), the run goes on, and the first one of each instance in a run is
+said as an :class:`orchestrator.errors.FMUWarning` with the FMU's log messages. FMUs are freed
+in every case (by :func:`simulate`, or by :meth:`Simulator.close`).
 """
 
 from __future__ import annotations
@@ -377,14 +379,14 @@ class Simulator:
                         instance.size.value = instance.step if fits else (n - k) * h
                 return plan(chosen, record)
 
-            def failed(status, function, arguments, k):
+            def check(status, function, arguments, k):  # a call that did not return OK, at step k
                 instance = owner[id(arguments)]
                 t = start + k * h
                 if function.__name__[4:].startswith("Get"):  # fmi2Get..., fmi3Get...
                     # the outputs' time: the end of the instance's last step, which began at the
                     # macro step k0 <= k (k0 < k: a slow instance that did not step in this one)
                     t = start + (k - k % instance.multiple) * h + instance.size.value
-                return instance.failure(status, function.__name__, t)
+                instance.check(status, function.__name__, t)  # raises, but for a warning
 
             # the C loop's tables of the plain and the recorded step (None: the Python loop runs it)
             fast_plain, fast_recording = (
@@ -393,17 +395,25 @@ class Simulator:
             self._tables = tuple(table for table in (fast_plain, fast_recording) if table is not None)
 
             def in_c(table, first, last, record):  # the macro steps first <= k < last in C
-                try:
+                while first < last:
+                    try:
+                        if record:
+                            failure = table.run(now, start, h, first, last, *rows.slot())
+                        else:
+                            failure = table.run(now, start, h, first, last)
+                    finally:
+                        if record:
+                            rows.advance(table.reached - first)
+                    if failure is None:
+                        return
+                    step, index, status = failure  # the C loop stopped at the call that did not return OK
+                    check(status, *table.calls[index], step)
+                    for function, arguments in table.calls[index + 1 :]:  # a warning: the step's rest
+                        if status := function(*arguments):
+                            check(status, function, arguments, step)
                     if record:
-                        failure = table.run(now, start, h, first, last, *rows.slot())
-                    else:
-                        failure = table.run(now, start, h, first, last)
-                finally:
-                    if record:
-                        rows.advance(table.reached - first)
-                if failure is not None:
-                    step, index, status = failure
-                    raise failed(status, *table.calls[index], step)
+                        rows.record()
+                    first = step + 1
 
             if uniform and every == 1:  # every macro step recorded: one loop, nothing to decide
                 for first in range(0, n, CHECK_EVERY):
@@ -422,7 +432,7 @@ class Simulator:
                         now.value = start + step * h
                         for function, arguments in recording:
                             if status := function(*arguments):
-                                raise failed(status, function, arguments, step)
+                                check(status, function, arguments, step)
                         rows.record()
                         if progress is not None and (step + 1) % 1000 == 0:
                             progress(step + 1, n)
@@ -447,13 +457,13 @@ class Simulator:
                         now.value = start + step * h
                         for function, arguments in plain:
                             if status := function(*arguments):
-                                raise failed(status, function, arguments, step)
+                                check(status, function, arguments, step)
                 else:
                     for step in range(k, last):
                         now.value = start + step * h
                         for function, arguments in due(step, False):
                             if status := function(*arguments):
-                                raise failed(status, function, arguments, step)
+                                check(status, function, arguments, step)
                 if recorded and fast_recording is not None:
                     k = end - 1
                     in_c(fast_recording, k, end, True)
@@ -462,7 +472,7 @@ class Simulator:
                     now.value = start + k * h
                     for function, arguments in recording if uniform else due(k, True):
                         if status := function(*arguments):
-                            raise failed(status, function, arguments, k)
+                            check(status, function, arguments, k)
                     rows.record()
                 if progress is not None and end % 1000 == 0:
                     progress(end, n)

@@ -10,9 +10,19 @@ import numpy as np
 import pytest
 from fmpy import platform, sharedLibraryExtension
 
-from orchestrator import Component, Connection, Experiment, SimulationError, default_system, simulate
+from orchestrator import (
+    Component,
+    Connection,
+    Experiment,
+    SimulationError,
+    Simulator,
+    default_system,
+    simulate,
+    stepper,
+)
 from orchestrator.build import build_fmu
 from orchestrator.cli import main
+from orchestrator.errors import FMUWarning
 
 SHORT = {"distance": 0.05, "max_velocity": 0.5, "max_acceleration": 2.5, "max_jerk": 500.0}
 
@@ -209,3 +219,57 @@ def test_the_fmi3_twins_show_the_fmus_message_without_pythonfmu3s_report(build_d
     with pytest.raises(SimulationError) as raised:
         simulate(system, Experiment(stop_time=0.01), fmi_version=3)
     assert raised.value.log == [REFUSAL]
+
+
+#: another vendor's FMU, built with plain PythonFMU3 (pythonfmu 0.7.0 cannot return fmi2Warning: its
+#: do_step's result is True or False); it counts its steps and warns from t = 0.05 s on
+WARNING_VENDOR = """
+from pythonfmu3 import Fmi3Causality, Fmi3Slave, Fmi3Status, Fmi3StepResult, Float64
+
+
+class WarningVendor(Fmi3Slave):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.time = 0.0
+        self.steps = 0.0
+        self.register_variable(Float64("time", causality=Fmi3Causality.independent))
+        self.register_variable(Float64("steps", causality=Fmi3Causality.output))
+
+    def do_step(self, current_time, step_size):
+        self.steps += 1
+        if current_time >= 0.05 - 1e-12:
+            self.log(f"the step from t = {current_time!r} s is not quite right", Fmi3Status.warning)
+            return Fmi3StepResult(status=Fmi3Status.warning)
+        return True
+"""
+
+
+@pytest.fixture(scope="module")
+def warning_vendor(tmp_path_factory) -> Path:
+    from pythonfmu3 import FmuBuilder
+
+    folder = tmp_path_factory.mktemp("warning_vendor")
+    source = folder / "warning_vendor.py"
+    source.write_text(WARNING_VENDOR)
+    return Path(FmuBuilder.build_FMU(source, dest=folder / "out"))
+
+
+@pytest.mark.parametrize("loop", ["C", "Python"])
+def test_a_warning_from_a_third_party_do_step_is_said_once_and_the_run_goes_on(
+    build_dir, warning_vendor, monkeypatch, loop
+):
+    """FMI 2.0 (2.1.3) and 3.0: a call that returns a warning was done; the master says it and
+    goes on. Both loops: the C loop hands the rest of the macro step to Python and goes on."""
+    monkeypatch.setattr(stepper, "ENABLED", loop == "C")
+    system = default_system(**SHORT).with_component(Component("vendor", warning_vendor))
+    with pytest.warns(FMUWarning) as said, Simulator(system, Experiment(stop_time=0.1)) as simulator:
+        result = simulator.run()
+        assert simulator._loop == (loop if stepper._steps is not None else "Python")
+    assert [str(w.message) for w in said] == [
+        "vendor: fmi3DoStep at t = 0.05 s returned Warning: the call was done and the run goes on (said "
+        "once per run)\n  vendor logged: [Warning] the step from t = 0.05 s is not quite right"
+    ]
+    np.testing.assert_array_equal(result["vendor.steps"], np.arange(101), err_msg="every step was made")
+    alone = simulate(default_system(**SHORT), Experiment(stop_time=0.1))
+    for column in alone.columns:
+        np.testing.assert_array_equal(result[column], alone[column], err_msg=column)
