@@ -108,7 +108,7 @@ class Instance2:
 
     def check(self, status: int, call: str, time: float) -> None:
         """What a call that returned ``status`` (not OK) leads to: a SimulationError; but a warning
-        means the call was done (FMI 2.0, 2.1.3; FMI 3.0, 2.2.3): the run goes on, and the first
+        means the call was done (FMI 2.0, 2.1.3; the same in FMI 3.0): the run goes on, and the first
         warning of the run is said, with the FMU's log (an :class:`FMUWarning`)."""
         if status != 1:
             raise self.failure(status, call, time)
