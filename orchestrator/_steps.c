@@ -123,13 +123,21 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_steps",
                                     "The master's macro-step loop in C (orchestrator.stepper).", -1,
                                     methods};
 
+/* SOURCE_DIGEST: the SHA-256 of this file, which setup.py computes and defines at build time;
+ * orchestrator.stepper runs this loop only if it is that of the _steps.c beside it (an editable
+ * install does not rebuild the extension when this file changes) */
+#ifndef STEPS_SOURCE_DIGEST
+#define STEPS_SOURCE_DIGEST unknown /* built without setup.py: taken for no source */
+#endif
+#define STRING(x) #x
+#define EXPANDED_STRING(x) STRING(x)
+
 PyMODINIT_FUNC PyInit__steps(void)
 {
     PyObject *m = PyModule_Create(&module);
-    /* VERSION: orchestrator.stepper runs this loop only if it is the one it was written for (an
-     * editable install does not rebuild the extension when this file changes) */
+    const char *digest = EXPANDED_STRING(STEPS_SOURCE_DIGEST);
     if (m != NULL && (PyModule_AddIntConstant(m, "ENTRY_SIZE", (long)sizeof(entry)) < 0 ||
-                      PyModule_AddIntConstant(m, "VERSION", 1) < 0)) {
+                      PyModule_AddStringConstant(m, "SOURCE_DIGEST", digest) < 0)) {
         Py_DECREF(m);
         return NULL;
     }

@@ -18,7 +18,8 @@ of the plan is one it knows: ``fmi2``/``fmi3`` ``Get``/``Set`` of a value type, 
 Python loop everywhere (to compare the two, or to debug). An extension built from another
 version of ``_steps.c`` (an editable install does not rebuild it when the file changes) is not
 used: the Python loop runs, and a :class:`StaleExtensionWarning` says so once, with the command
-that rebuilds it.
+that rebuilds it. Which version it was built from is the SHA-256 of the source, which setup.py
+compiles into it and this module compares with the file's (:data:`SOURCE`).
 
 As ctypes does, a call into a library loaded with ``ctypes.PyDLL`` (a pythonfmu FMU, which runs
 Python) keeps the GIL and raises a Python exception left by the call; any other releases the GIL
@@ -35,9 +36,12 @@ two calls: wrap a long run in ``stopping_on_sigint()`` to stop it cleanly.
 from __future__ import annotations
 
 import ctypes
+import functools
+import hashlib
 import os
 import warnings
 from collections.abc import Sequence
+from pathlib import Path
 
 from .exchange import copy_value
 
@@ -79,8 +83,9 @@ class Entry(ctypes.Structure):
     ]
 
 
-#: the version of ``_steps.c`` this module drives (its ``VERSION``)
-VERSION = 1
+#: the C loop's source: beside this module in a source tree (an editable install); a plain
+#: install may leave it out
+SOURCE = Path(__file__).with_name("_steps.c")
 
 
 class StaleExtensionWarning(RuntimeWarning):
@@ -90,12 +95,24 @@ class StaleExtensionWarning(RuntimeWarning):
 _said = False  # the StaleExtensionWarning was given
 
 
+@functools.lru_cache(maxsize=4)
+def _digest(source: Path) -> str | None:
+    """The SHA-256 of ``source``, as setup.py compiles it into the extension; None without it."""
+    try:
+        return hashlib.sha256(source.read_bytes()).hexdigest()
+    except OSError:
+        return None
+
+
 def _built() -> bool:
-    """Whether ``orchestrator._steps`` is built from this version of ``_steps.c``; said once if not."""
+    """Whether ``orchestrator._steps`` is built from the ``_steps.c`` beside this module (where
+    there is none, the one it was installed with), for this module's entry; said once if not."""
     global _said
     if _steps is None:
         return False
-    if getattr(_steps, "VERSION", None) == VERSION and _steps.ENTRY_SIZE == ctypes.sizeof(Entry):
+    digest = _digest(SOURCE)
+    same = digest is None or getattr(_steps, "SOURCE_DIGEST", None) == digest
+    if same and _steps.ENTRY_SIZE == ctypes.sizeof(Entry):
         return True
     if not _said:
         _said = True

@@ -3,6 +3,7 @@ loop gives, to the bit: rows, streamed files, errors and the rows they keep, pro
 the loop that runs where it is built."""
 
 import ctypes
+import hashlib
 import shutil
 import sysconfig
 from dataclasses import replace
@@ -194,14 +195,42 @@ def test_a_plan_the_c_loop_does_not_know_runs_in_python():
     np.testing.assert_array_equal(list(reals), [2.5, 2.5])
 
 
-def test_an_extension_of_another_version_is_not_used_and_says_so(monkeypatch):
-    """An editable install keeps the built extension when _steps.c changes: it must not be run."""
-    import types
+SOURCE = Path(stepper.__file__).with_name("_steps.c")
 
-    stale = types.SimpleNamespace(__file__="_steps.so", ENTRY_SIZE=ctypes.sizeof(stepper.Entry), VERSION=0)
-    monkeypatch.setattr(stepper, "_steps", stale)
+
+def test_the_extension_carries_the_digest_of_the_source_it_was_built_from():
+    """setup.py compiles the SHA-256 of _steps.c into the extension; stepper compares it with the
+    file's: no number to keep in step by hand."""
+    if stepper._steps is None:
+        pytest.skip("orchestrator._steps is not built")
+    assert stepper._steps.SOURCE_DIGEST == hashlib.sha256(SOURCE.read_bytes()).hexdigest()
+    assert stepper.SOURCE == SOURCE and stepper.available()
+
+
+def test_an_extension_of_another_version_is_not_used_and_says_so(monkeypatch, tmp_path):
+    """An editable install keeps the built extension when _steps.c changes: it must not be run."""
+    if stepper._steps is None:
+        pytest.skip("orchestrator._steps is not built")
+    edited = tmp_path / "_steps.c"
+    edited.write_bytes(SOURCE.read_bytes() + b"/* an edit, not compiled yet */\n")
+    monkeypatch.setattr(stepper, "SOURCE", edited)
     monkeypatch.setattr(stepper, "_said", False)
     with pytest.warns(stepper.StaleExtensionWarning, match=r"another version .*pip install -e \."):
         assert not stepper.available()
     assert not stepper.available()  # said once
     assert stepper.compile_calls([]) is None
+
+
+def test_an_extension_without_its_source_beside_it_is_the_one_it_was_installed_with(monkeypatch, tmp_path):
+    """A plain install may leave out _steps.c: nothing to compare, the extension built with it runs."""
+    if stepper._steps is None:
+        pytest.skip("orchestrator._steps is not built")
+    monkeypatch.setattr(stepper, "SOURCE", tmp_path / "_steps.c")
+    assert stepper.available()
+    import types
+
+    unknown = types.SimpleNamespace(__file__="_steps.so", ENTRY_SIZE=ctypes.sizeof(stepper.Entry) + 8)
+    monkeypatch.setattr(stepper, "_steps", unknown)  # an entry of another layout is never run
+    monkeypatch.setattr(stepper, "_said", False)
+    with pytest.warns(stepper.StaleExtensionWarning):
+        assert not stepper.available()
