@@ -27,17 +27,20 @@ and so is the rule after a fatal status: no further call, ``FreeInstance`` inclu
 from __future__ import annotations
 
 import ctypes
+import os
 import threading
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 
 from fmpy.fmi2 import FMU2Slave, fmi2True, fmi2ValueReference
 from fmpy.fmi3 import FMU3Slave, fmi3IntermediateUpdateCallback, fmi3ValueReference
 
-from .errors import SimulationError
+from .errors import FMUWarning, SimulationError
 from .exchange import Layout, copy_value, ctype
 from .fmilog import ROUTER as _ROUTER
 from .fmilog import STATUS as _STATUS
+from .fmilog import readable
 from .system import Component, ModelInfo
 
 _LOAD_LOCK = threading.Lock()
@@ -68,7 +71,7 @@ class Instance2:
         self.multiple, self.step = 1, 0.0  # step multiple and communication step of the run
         self._callbacks()
         with _LOAD_LOCK:  # fmpy changes the process's working directory while it loads a library
-            self.fmu = self._load(info, unzip_dir, component.name)
+            self.fmu = _load_library(self._load, info, unzip_dir, component.name)
         # The same library again (no second load), its functions without argument types. A
         # pythonfmu FMU (resources/slavemodule.txt) runs Python: it is called holding the GIL.
         python = (Path(unzip_dir) / "resources" / "slavemodule.txt").is_file()
@@ -76,6 +79,7 @@ class Instance2:
         self.raw = library(self.fmu.dll._name, handle=self.fmu.dll._handle)
         self.functions = {}  # FMI function name -> fmpy's typed ctypes function, resolved on first use
         self.instantiated = self.initialized = self.failed = self.fatal = False
+        self.warned = False  # a call returned a warning in this run (said once)
         self.used = False  # run since it was instantiated or reset: reset before the next run
         self.pre = self.stepping = self.plain = self.full = ()
 
@@ -89,24 +93,37 @@ class Instance2:
         )
 
     def call(self, name: str, time: float, *args):
-        """Call ``<prefix><name>`` of this instance; any status but OK raises SimulationError.
+        """Call ``<prefix><name>`` of this instance; any status but OK and Warning raises
+        SimulationError (:meth:`check`).
 
         The function is the one fmpy loaded and typed (``fmu.dll``), called without fmpy's
-        per-call wrapper: the status is checked here, warnings included.
+        per-call wrapper: the status is checked here.
         """
         function = self.functions.get(name)
         if function is None:
             function = self.functions[name] = getattr(self.fmu.dll, self.prefix + name)
         status = function(self.fmu.component, *args)
         if status != 0:
-            raise self.failure(status, self.prefix + name, time)
+            self.check(status, self.prefix + name, time)
+
+    def check(self, status: int, call: str, time: float) -> None:
+        """What a call that returned ``status`` (not OK) leads to: a SimulationError; but a warning
+        means the call was done (FMI 2.0, 2.1.3; the same in FMI 3.0): the run goes on, and the first
+        warning of the run is said, with the FMU's log (an :class:`FMUWarning`)."""
+        if status != 1:
+            raise self.failure(status, call, time)
+        if not self.warned:
+            self.warned = True
+            details = "".join(f"\n  {self.name} logged: {line}" for line in readable(self.log))
+            message = f"{self.name}: {call} at t = {time!r} s returned Warning: the call was done and the run"
+            warnings.warn(f"{message} goes on (said once per run){details}", FMUWarning, stacklevel=3)
 
     def failure(self, status: int, call: str, time: float) -> SimulationError:
         """Mark the instance failed (fatal for a fatal status) and return the error to raise."""
         self.failed = True
         self.fatal = self.fatal or status >= 4
         label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
-        return SimulationError("the FMU did not return OK", self.name, call, time, label, self.log)
+        return SimulationError("the FMU did not return OK", self.name, call, time, label, readable(self.log))
 
     def start(self, start_time: float, stop_time: float) -> None:
         """Instantiate the instance, or reset it if it has run."""
@@ -124,11 +141,11 @@ class Instance2:
                 self._instantiate()
             except Exception as error:  # fmpy raises a plain Exception for a NULL instance
                 raise SimulationError(
-                    str(error), self.name, f"{self.prefix}Instantiate", start_time, "NULL", self.log
+                    str(error), self.name, f"{self.prefix}Instantiate", start_time, "NULL", readable(self.log)
                 ) from None
             self.instantiated = True
         self.used = True
-        self.initialized = self.failed = False
+        self.initialized = self.failed = self.warned = False
 
     def _instantiate(self) -> None:
         self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
@@ -198,7 +215,7 @@ class Instance2:
         """Run planned calls outside the macro step loop (initialization), checking each."""
         for function, arguments in calls:
             if status := function(*arguments):
-                raise self.failure(status, function.__name__, time)
+                self.check(status, function.__name__, time)
 
     def write_inputs(self, time: float):
         self.execute(self.pre, time)
@@ -280,6 +297,28 @@ class Instance3(Instance2):
             for x in (self.event, self.terminate, self.early, self.reached)
         )
         return (self.raw.fmi3DoStep, (component, now, self.size, ctypes.c_bool(True), *pointers))
+
+
+def _load_library(load, info: ModelInfo, unzip_dir: str, name: str):
+    """``load(info, unzip_dir, name)``: fmpy's slave, which loads the FMU's library, in the working
+    folder the call was made in; a library that does not load is a :class:`SimulationError` that
+    names the FMU and says what the loader said.
+
+    fmpy changes into the library's folder to load it and raises before changing back when the
+    loader refuses it; that folder is deleted with the extracted FMU, and the process would be
+    left in a folder that no longer exists (every relative path failing from then on).
+    """
+    folder = os.getcwd()
+    try:
+        return load(info, unzip_dir, name)
+    except Exception as error:  # fmpy raises a plain Exception: no library file, or the loader's refusal
+        loader = error.__context__ if isinstance(error.__context__, OSError) else error
+        reason = str(loader).replace(os.path.join(unzip_dir, ""), "")  # paths inside the FMU
+        raise SimulationError(
+            f"the binary of {info.path} cannot be loaded: {reason}", name, "load", None, "not loaded"
+        ) from None
+    finally:
+        os.chdir(folder)
 
 
 def load_instance(component: Component, info: ModelInfo, unzip_dir: str) -> Instance2:
