@@ -192,8 +192,8 @@ def _balance(a: list) -> tuple:
         for i in range(n):
             c = sum(abs(b[j][i]) for j in range(n) if j != i)
             r = sum(abs(b[i][j]) for j in range(n) if j != i)
-            if c == 0.0 or r == 0.0:
-                continue
+            if c == 0.0 or r == 0.0 or not math.isfinite(c + r):
+                continue  # an overflowed entry (extreme parameters): scaling by 2 would never end
             f, total = 1.0, c + r
             while c < r / 2.0:
                 f, c = f * 2.0, c * 4.0
@@ -318,11 +318,21 @@ def _system(track: CompliantTrack) -> _System:
     return _System(track)
 
 
+#: the most cells a step may take (2 per 1 ms step with the defaults): beyond, the parameters are
+#: out of any physical range (a mode of 1e9 1/s), and the step would never end
+MAX_CELLS = 1_000_000
+
+
 @functools.lru_cache(maxsize=32)
 def _propagators(track: CompliantTrack, h: float) -> tuple:
     """(cells, delta, Phi_slip, Gamma_slip, Phi_stick) for steps of h: exact over one cell."""
     system = _system(track)
     cells = max(1, math.ceil(h * system.rate_bound))
+    if cells > MAX_CELLS:
+        raise ValueError(
+            f"the model's fastest mode ({system.rate_bound!r} 1/s) needs more than {MAX_CELLS} cells in a "
+            f"step of {h!r} s: its parameters are out of any physical range"
+        )
     delta = h / cells
     augmented = [row + [g] for row, g in zip(system.slip, system.slip_input, strict=True)] + [[0.0] * 7]
     slip = matrix_exponential([[v * delta for v in row] for row in augmented])
@@ -707,6 +717,11 @@ class CompliantTrackPlant(RobotrackSlave):
             state = step_compliant_track(state, self.torque, step_size, self._track())
         except RuntimeError as error:
             self.fail(f"at t = {current_time!r} s: {error}; a smaller communication step resolves the events")
+        if not all(math.isfinite(x) for x in state):
+            self.fail(
+                f"at t = {current_time!r} s: the state is no longer finite ({', '.join(map(repr, state))}): "
+                "the parameters overflow the model's matrices"
+            )
         (
             self.theta,
             self.omega,

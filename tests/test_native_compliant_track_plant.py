@@ -370,8 +370,22 @@ def test_a_non_finite_torque_fails_with_the_same_message(fmu_pair, torque):
         ),
         # a step this long makes h * nu infinite: the cell count cannot be an int
         ({}, [T, 1e308], "at t = 0.001 s: OverflowError: cannot convert float infinity to integer"),
+        # parameters that overflowed one entry of A hung the balancing (both twins) before its
+        # non-finite skip; now the cell count refuses them
+        (
+            {"belt_stiffness": 1e308},
+            [T],
+            "at t = 0.0 s: OverflowError: cannot convert float infinity to integer",
+        ),
+        # a mode of 1e298 1/s would take 1e295 cells a step: refused at MAX_CELLS
+        (
+            {"motor_inertia": 1e-300},
+            [T],
+            "at t = 0.0 s: ValueError: the model's fastest mode (9.815581809003035e+298 1/s) needs more than "
+            "1000000 cells in a step of 0.001 s: its parameters are out of any physical range",
+        ),
     ],
-    ids=["arm_damping=1e308", "h=1e308"],
+    ids=["arm_damping=1e308", "h=1e308", "belt_stiffness=1e308", "motor_inertia=1e-300"],
 )
 def test_an_exception_in_the_physics_fails_with_the_same_message(fmu_pair, parameters, steps, expected):
     torques = [0.3] * len(steps)

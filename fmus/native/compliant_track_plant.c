@@ -48,6 +48,7 @@
 #define TAYLOR_TERMS 20      /* _TAYLOR_TERMS: series terms in a cell, nu * t <= 1 */
 #define BISECTIONS 80        /* _BISECTIONS: halvings of a cell in the event search */
 #define MAX_EVENTS 10000     /* _MAX_EVENTS: mode changes allowed in one step */
+#define MAX_CELLS 1000000     /* MAX_CELLS: beyond, the parameters are out of any physical range */
 #define PROPAGATOR_CACHE 32  /* functools.lru_cache(maxsize=32) of _propagators */
 
 /* Mirrors CompliantTrack: the parameters, SI. */
@@ -108,7 +109,7 @@ typedef struct {
 /* A Python exception raised in the physics: its type and its str(). */
 typedef struct {
     const char *type; /* NULL: none */
-    char text[160];
+    char text[512];
 } Raised;
 
 /* Python's raise: the exception's type and message, for RobotrackSlave.do_step's words. */
@@ -180,7 +181,7 @@ static void balance(int n, double b[][DIM], double d[DIM]) {
             for (int j = 0; j < n; j++) {
                 if (j != i) r += fabs(b[i][j]);
             }
-            if (c == 0.0 || r == 0.0) continue;
+            if (c == 0.0 || r == 0.0 || !isfinite(c + r)) continue; /* an overflowed entry */
             double f = 1.0, total = c + r;
             while (c < r / 2.0) f = f * 2.0, c = c * 4.0;
             while (c > r * 2.0) f = f / 2.0, c = c / 4.0;
@@ -369,6 +370,15 @@ static int propagators(const System *system, double h, Propagators *entry, Raise
     double cells;
     if (!python_ceil(h * system->rate_bound, &cells, raised)) return 0;
     cells = cells > 1.0 ? cells : 1.0; /* max(1, ...) */
+    if (cells > MAX_CELLS) {
+        char rate[64], step[64], text[512];
+        snprintf(text, sizeof text,
+                 "the model's fastest mode (%s 1/s) needs more than %d cells in a step of %s s: its parameters "
+                 "are out of any physical range",
+                 repr_float(system->rate_bound, rate, sizeof rate), MAX_CELLS, repr_float(h, step, sizeof step));
+        raise_error(raised, "ValueError", text);
+        return 0;
+    }
     double delta = h / cells;
     double augmented[DIM][DIM], slip[DIM][DIM], stick[DIM][DIM], stick_in[DIM][DIM];
     for (int i = 0; i < N; i++) {
@@ -711,6 +721,18 @@ static ModelStatus step(void *model, Context *context, double current_time, doub
         } else {
             model_fail(context, "at t = %s s: %s: %s", t, raised.type, raised.text);
         }
+        return MODEL_FAILED;
+    }
+    int finite = 1;
+    for (int i = 0; i < N; i++) finite = finite && isfinite(state[i]);
+    if (!finite) {
+        char values[N][64];
+        for (int i = 0; i < N; i++) repr_float(state[i], values[i], sizeof values[i]);
+        model_fail(context,
+                   "at t = %s s: the state is no longer finite (%s, %s, %s, %s, %s, %s): the parameters "
+                   "overflow the model's matrices",
+                   repr_float(current_time, t, sizeof t), values[0], values[1], values[2], values[3], values[4],
+                   values[5]);
         return MODEL_FAILED;
     }
     v->theta = state[0], v->omega = state[1], v->load_position = state[2], v->load_velocity = state[3];
