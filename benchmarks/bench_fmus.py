@@ -46,7 +46,7 @@ from fmpy.fmi2 import (
 from fmus.servo_chain import servo_sample
 from fmus.track_plant import step_rigid_track
 from fmus.trajectory_generator import scurve_durations, scurve_state
-from orchestrator.system import default_system, model_info
+from orchestrator.system.description import default_system, model_info
 
 _CTYPES = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}
 

@@ -60,7 +60,7 @@ import numpy as np
 
 from orchestrator import Experiment, default_system, simulate
 from orchestrator.interop.export import write_ssp
-from orchestrator.system import Component, Connection, System
+from orchestrator.system.description import Component, Connection, System
 
 try:
     from orchestrator import Simulator

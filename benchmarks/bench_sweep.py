@@ -58,7 +58,7 @@ from orchestrator.build import ensure_built
 from orchestrator.master import Simulator, simulate
 from orchestrator.metrics import result_metrics
 from orchestrator.studies import design, runner
-from orchestrator.system import Experiment, default_system
+from orchestrator.system.description import Experiment, default_system
 
 CASES = ("plain loop", "one Simulator", "sweep, no Dask", "Dask, 1 worker", "Dask, 2 workers")
 WARM_UP_POINTS = 2  # per cluster: the workers' imports, before the timed points

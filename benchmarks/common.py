@@ -13,7 +13,7 @@ which is the order (servo -> plant -> trajectory) and the arithmetic of the Gaus
 master at ``h = T``. The trajectory's smoother is written out here (it lives in the slave's
 ``_take_sample``, not in a function), so the benchmarks check every time that this loop and
 the FMUs agree (:func:`agreement`): a change to a slave that is not made here shows up there.
-The parameter values are the default system's (:func:`orchestrator.system.default_system`)
+The parameter values are the default system's (:func:`orchestrator.system.description.default_system`)
 over the slaves' own defaults, read from the slave classes run in-process.
 """
 
@@ -41,7 +41,7 @@ from fmus.track_plant import TrackPlant, step_rigid_track
 from fmus.trajectory_generator import TrajectoryGenerator, scurve_durations, scurve_state
 from orchestrator import __version__ as robotrack_version
 from orchestrator.build import build_fmu, ensure_built
-from orchestrator.system import System
+from orchestrator.system.description import System
 
 #: the orchestrator package measured (the installed one, or another tree on PYTHONPATH)
 PACKAGE = Path(orchestrator.__file__).resolve().parent

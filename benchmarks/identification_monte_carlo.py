@@ -61,7 +61,7 @@ from orchestrator.identification.record import (  # noqa: E402
     relog,
     uniform_plant,
 )
-from orchestrator.track import LB_IN  # noqa: E402
+from orchestrator.system.track import LB_IN  # noqa: E402
 
 PARAMETERS = ("inertia", "damping", "friction")
 LOGGERS = ("1 kHz", "250 Hz one-in-four", "250 Hz averaged")

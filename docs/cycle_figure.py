@@ -15,8 +15,8 @@ from pathlib import Path
 
 from orchestrator import load_scenario, simulate
 from orchestrator.cycle_plots import plot_cycle
-from orchestrator.cycles import command_schedule
 from orchestrator.metrics import result_cycle_metrics, throughput_loss
+from orchestrator.system.cycles import command_schedule
 
 SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "wafer_cycle.toml"
 CASES = {

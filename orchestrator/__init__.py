@@ -15,12 +15,12 @@ __version__ = "0.1.0"
 
 #: public name -> the module that defines it
 _EXPORTS = {
-    "Component": "system",
-    "Connection": "system",
-    "Experiment": "system",
-    "System": "system",
-    "default_system": "system",
-    "load_scenario": "system",
+    "Component": "system.description",
+    "Connection": "system.description",
+    "Experiment": "system.description",
+    "System": "system.description",
+    "default_system": "system.description",
+    "load_scenario": "system.scenario",
     "Result": "master",
     "Simulator": "master",
     "simulate": "master",

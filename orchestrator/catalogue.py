@@ -1,10 +1,11 @@
 """The catalogue: what FMU file a component's ``fmu`` names.
 
-A component names a built-in model (``"TrackPlant"``, see :data:`orchestrator.system.BUILTIN_MODELS`)
-or a path to an ``.fmu``. :func:`resolve_fmus` turns every name of a system into a file: a path as
-it is, a built-in model as the FMU that :mod:`orchestrator.build` keeps up to date in the build
-folder (built there when missing or stale), FMI 2.0 by default or its FMI 3.0 twin
-(``fmi_version=3``, :mod:`orchestrator.build3`). The master takes the files; it builds nothing.
+A component names a built-in model (``"TrackPlant"``, see
+:data:`orchestrator.system.description.BUILTIN_MODELS`) or a path to an ``.fmu``.
+:func:`resolve_fmus` turns every name of a system into a file: a path as it is, a built-in model
+as the FMU that :mod:`orchestrator.build` keeps up to date in the build folder (built there when
+missing or stale), FMI 2.0 by default or its FMI 3.0 twin (``fmi_version=3``,
+:mod:`orchestrator.build3`). The master takes the files; it builds nothing.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .build import ensure_built
-from .system import BUILTIN_MODELS, ScenarioError, System
+from .system.description import BUILTIN_MODELS, ScenarioError, System
 
 
 def is_builtin(fmu) -> bool:

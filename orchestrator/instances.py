@@ -41,7 +41,7 @@ from .exchange import Layout, copy_value, ctype
 from .fmilog import ROUTER as _ROUTER
 from .fmilog import STATUS as _STATUS
 from .fmilog import readable
-from .system import Component, ModelInfo
+from .system.description import Component, ModelInfo
 
 _LOAD_LOCK = threading.Lock()
 #: a NULL intermediateUpdate callback (robotrack asks for no intermediate update)

@@ -6,7 +6,7 @@ Coupling schemes (one macro step from ``t = start + k*h``, ``k`` an integer coun
   takes the newest outputs of its sources, including those computed earlier in the same macro
   step. The order is given, or derived from the connection graph, the outputs' declared
   dependencies and which components sample their inputs
-  (:func:`orchestrator.system.gauss_seidel_order`). For the robot track,
+  (:func:`orchestrator.system.description.gauss_seidel_order`). For the robot track,
   servo -> plant -> trajectory at ``h = T`` reproduces the sampled-data loop exactly: the
   servo samples the plant and the command at ``t_k`` and its torque drives the plant over
   ``[t_k, t_k + T)``. A cycle with an in-position check, where the generator samples the
@@ -95,7 +95,7 @@ from .instances import Instance2, load_instance
 from .interrupt import CHECK_EVERY, deferred, interrupted, requested
 from .results import CsvStream
 from .stepper import compile_calls
-from .system import (
+from .system.description import (
     Component,
     Experiment,
     StepSizeWarning,

@@ -12,7 +12,7 @@ recorded signals.
   until the end of the record, a band around the target (default +-0.1 mm: the wafer-handling
   placement class; the paper does not state one). ``None`` if it never settles in the record.
 
-A cycle of moves (:mod:`orchestrator.cycles`): the same per move, from the move's start and up
+A cycle of moves (:mod:`orchestrator.system.cycles`): the same per move, from the move's start and up
 to the next move's, with its in-position time (:class:`MoveInCycle`), each cycle's time and the
 throughput (:class:`CycleMetrics`), and the throughput loss of a shaper (:func:`throughput_loss`).
 
@@ -209,7 +209,7 @@ def command_completion_time(
     return completion_time(time, eligible & within)
 
 
-# --- a cycle of moves (orchestrator.cycles) --------------------------------------------------------
+# --- a cycle of moves (orchestrator.system.cycles) -------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -301,7 +301,7 @@ def cycle_metrics(
     ``result.parameters[trajectory]``, the cycle's with ``move_start``, ``sample_time`` and
     ``completion_tolerance``). Exact when the record holds every sample instant (``h = T/n``).
     """
-    from .cycles import cycle_of  # the cycle's description imports the system, which this need not
+    from .system.cycles import cycle_of  # the cycle's description imports the system, which this need not
 
     cycle = cycle_of(parameters)
     count, per_cycle = cycle.move_count, len(cycle.moves)

@@ -25,8 +25,9 @@ from .master import simulate
 from .metrics import MoveMetrics, move_instances, result_metrics
 from .plots import plot_comparison, plot_moves
 from .results import MM, OutputFiles, write_csv
-from .system import Component, Experiment, default_system, load_scenario, parse_assignments
-from .track import TABLE_III
+from .system.description import Component, Experiment, default_system, parse_assignments
+from .system.scenario import load_scenario
+from .system.track import TABLE_III
 from .vibration import ENCODER, END_EFFECTOR, decompose, measured_signals
 
 DEFAULT_OUTPUT = Path("results")
@@ -430,13 +431,13 @@ def _run_comparison(system, experiment, args, build_dir: Fmus, out_dir) -> int:
     return 0
 
 
-# --- a cycle of moves (orchestrator.cycles) ----------------------------------------------------------
+# --- a cycle of moves (orchestrator.system.cycles) ---------------------------------------------------
 
 
 def _cycle_instance(system) -> str | None:
     """The instance of ``system`` that runs a cycle of moves (a built-in TrajectoryGenerator with
     ``move_count >= 1``), or None."""
-    from .cycles import is_cycle
+    from .system.cycles import is_cycle
 
     for component in system.components:
         if component.fmu == "TrajectoryGenerator" and is_cycle(component.parameters):
@@ -460,7 +461,7 @@ def _shaping(parameters) -> str:
 def describe_cycle(metrics, parameters) -> list[str]:
     """The printed summary of a cycle's metrics: its last cycle move by move, every cycle's time,
     the throughput."""
-    from .cycles import cycle_of
+    from .system.cycles import cycle_of
 
     cycle = cycle_of(parameters)
 
@@ -517,7 +518,7 @@ def _run_cycle(system, experiment, label, output, plot, build_dir: Fmus) -> int:
     same cycle unshaped (``shaper = "none"``), for the throughput loss of the shaper."""
     from .cycle_plots import plot_cycle
     from .metrics import result_cycle_metrics, throughput_loss
-    from .track import PAPER
+    from .system.track import PAPER
 
     trajectory = _cycle_instance(system)
     parameters = system.component(trajectory).parameters

@@ -25,7 +25,7 @@ from pathlib import Path
 
 from .catalogue import resolve_fmus
 from .master import Result, Simulator
-from .system import Experiment, System, model_info
+from .system.description import Experiment, System, model_info
 
 #: simulators kept per thread (a sweep's base case and its plant variants are a few shapes)
 KEPT_PER_THREAD = 4

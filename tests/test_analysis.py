@@ -30,9 +30,8 @@ import pytest
 import scipy.linalg
 
 from orchestrator import loop as linear
-from orchestrator import track
 from orchestrator.paper import analysis
-from orchestrator.system import Component
+from orchestrator.system.description import Component, track
 
 LB_IN = 0.1129848290276167
 A1 = 0.028 * LB_IN  # SPEC section 2, identified

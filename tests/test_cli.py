@@ -11,7 +11,7 @@ from fmpy.util import read_csv
 
 import orchestrator.master
 from orchestrator.cli import main
-from orchestrator.system import parse_value
+from orchestrator.system.description import parse_value
 
 
 def test_default_comparison_prints_the_three_cases_on_both_plants_and_writes_csv_and_plot(
@@ -35,7 +35,7 @@ def test_default_comparison_prints_the_three_cases_on_both_plants_and_writes_csv
         assert out.count(f"\n  {measured}") == 3, measured
     # every residual vibration is taken apart: its band, then the approach and the rest
     assert out.count("      band ") == 9 and out.count("      approach ") == 9
-    # the paper's Table III, track 1, beside the end-effector (paper's figures, from orchestrator.track)
+    # the paper's Table III, track 1, beside the end-effector (the paper's figures: orchestrator.system.track)
     for paper in ("laser: 1.35 mm)", "laser: 1.02 mm)", "laser: 0.71 mm)"):
         assert paper in out
     names = [f"comparison_{plant}_{case}.csv" for case in ("original", "new_pid", "smoother")
@@ -209,7 +209,7 @@ SCENARIOS = __import__("pathlib").Path(__file__).resolve().parent.parent / "scen
 def test_shipped_scenarios_load_and_validate(build_dir, name, tmp_path):
     from orchestrator import load_scenario
     from orchestrator.catalogue import resolve_fmus
-    from orchestrator.system import model_info, validate
+    from orchestrator.system.description import model_info, validate
 
     path = SCENARIOS / name
     if name == "fmi3_plant.toml":  # names ../fmi3/TrackPlant.fmu, which robotrack build writes

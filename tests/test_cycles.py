@@ -1,5 +1,5 @@
 """A cycle of moves as one co-simulation: exactness against an independent sampled-data loop, the
-cycle's description (orchestrator.cycles), its metrics and throughput, and ``robotrack run``."""
+cycle's description (orchestrator.system.cycles), its metrics and throughput, and ``robotrack run``."""
 
 import math
 import warnings
@@ -18,7 +18,8 @@ from fmus.track_plant import (
 )
 from fmus.trajectory_generator import indexed, sampled_taps, shaper_impulses
 from orchestrator import Experiment, ScenarioError, load_scenario, simulate
-from orchestrator.cycles import (
+from orchestrator.metrics import cycle_metrics, result_cycle_metrics, throughput_loss
+from orchestrator.system.cycles import (
     MEASUREMENT,
     Cycle,
     CycleMove,
@@ -28,7 +29,6 @@ from orchestrator.cycles import (
     cycle_stop_time,
     cycle_system,
 )
-from orchestrator.metrics import cycle_metrics, result_cycle_metrics, throughput_loss
 
 T = 1e-3
 LB_IN = 0.1129848290276167

@@ -23,7 +23,7 @@ from fmus import MODELS
 from orchestrator import Component, Connection, Experiment, ScenarioError, Simulator, default_system, simulate
 from orchestrator.build3 import ensure_built as ensure_built3
 from orchestrator.cli import main
-from orchestrator.system import model_info, validate
+from orchestrator.system.description import model_info, validate
 
 HOST = Path(__file__).parent / "hosts" / "fmi3_master.py"
 _spec = importlib.util.spec_from_file_location("fmi3_master_host", HOST)

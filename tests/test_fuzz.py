@@ -22,15 +22,15 @@ from orchestrator.catalogue import resolve_fmus
 from orchestrator.errors import RobotrackError
 from orchestrator.identification.logs import read_log
 from orchestrator.studies.design import load_sweep, make_points
-from orchestrator.system import (
+from orchestrator.system.description import (
     check_experiment,
     default_system,
     gauss_seidel_order,
-    load_scenario,
     model_info,
     parse_assignments,
     validate,
 )
+from orchestrator.system.scenario import load_scenario
 
 FUZZ = settings(
     max_examples=150,

@@ -38,7 +38,7 @@ from orchestrator.identification.model import (
     speed_error_index,
 )
 from orchestrator.identification.record import TRACKS
-from orchestrator.track import LB_IN
+from orchestrator.system.track import LB_IN
 
 PAPER = {"inertia": 0.028 * LB_IN, "damping": 0.0057 * LB_IN, "friction": 0.66 * LB_IN}
 #: the open-loop logs below are made by the model itself, not by a servo: nothing to reconstruct
@@ -788,7 +788,7 @@ def test_a_torque_gain_error_scales_the_estimate_and_shows_only_in_validation(bu
 
 
 def test_figure_4_friction_with_the_directional_model(build_dir):
-    from orchestrator.track import FIGURE_4_FRICTION
+    from orchestrator.system.track import FIGURE_4_FRICTION
 
     recording = _recording(build_dir, *SETS["paper"], uniform=False, seed=1)
     log = _log(recording)

@@ -97,7 +97,7 @@ def test_the_tool_packages_that_describe_commands_import_nothing_heavy():
         names = imports(f"orchestrator.{tool}", path)
         assert names <= {
             "orchestrator.commands",
-            "orchestrator.track",
+            "orchestrator.system.track",
             "fmus.servo_chain",
             "fmus.slave_support",
         }, (

@@ -13,7 +13,7 @@ from fmus.track_plant import DEFAULT_DAMPING, DEFAULT_FRICTION, DEFAULT_INERTIA,
 from fmus.trajectory_generator import scurve_durations, scurve_state
 from orchestrator import Experiment, ScenarioError, SimulationError, System, default_system, simulate
 from orchestrator.build import build_fmu
-from orchestrator.system import Component, Connection
+from orchestrator.system.description import Component, Connection
 
 T = 1e-3
 LB_IN = 0.1129848290276167
@@ -244,7 +244,7 @@ def test_kd_changes_the_loop_at_every_communication_step(build_dir, algorithm):
     was the mean over a step, the three were byte-identical at 2 ms: the loop had turned PI)."""
     import warnings
 
-    from orchestrator.system import StepSizeWarning
+    from orchestrator.system.description import StepSizeWarning
 
     for h in (T / 3, T, 2 * T, 5 * T):
         rows = {}

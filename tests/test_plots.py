@@ -16,8 +16,8 @@ from matplotlib.patches import Patch
 from orchestrator import Experiment, default_system, simulate
 from orchestrator.metrics import result_metrics
 from orchestrator.plots import comparison_figure, moves_figure, plot_comparison
-from orchestrator.system import Component
-from orchestrator.track import TABLE_III
+from orchestrator.system.description import Component
+from orchestrator.system.track import TABLE_III
 
 UNIT = re.compile(r"\[[^\]]+\]")
 CASES = (("original", 0.96, 0.0), ("new PID (KD x2)", 1.92, 0.0), ("smoother 0.05 s", 0.96, 0.05))

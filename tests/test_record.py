@@ -24,9 +24,9 @@ from orchestrator.identification.record import (
     record,
     relog,
 )
-from orchestrator.moves import Move
-from orchestrator.system import ScenarioError
-from orchestrator.track import FIGURE_4_FRICTION, INCH, LB_IN
+from orchestrator.system.description import ScenarioError
+from orchestrator.system.moves import Move
+from orchestrator.system.track import FIGURE_4_FRICTION, INCH, LB_IN
 
 TORQUE_PER_COUNT = 0.0003 * (10 / 7) * (16.8 / 16 * LB_IN)  # N.m per DAC count (SPEC section 3)
 RESOLUTION = 636.62  # count/rad

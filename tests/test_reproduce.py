@@ -19,7 +19,6 @@ from orchestrator import loop
 from orchestrator.cli import main
 from orchestrator.master import Result
 from orchestrator.metrics import DEFAULT_WINDOW
-from orchestrator.moves import Move
 from orchestrator.paper import (
     analysis,
     experiments,
@@ -29,6 +28,7 @@ from orchestrator.paper import (
     text,
 )
 from orchestrator.paper import report as paper_report
+from orchestrator.system.moves import Move
 
 T = 1e-3
 INCH = 0.0254
@@ -132,7 +132,7 @@ def test_smoother_tail_formula():
 
 
 def test_the_figure_4_friction_is_defined_once_from_the_papers_figures():
-    from orchestrator.track import FIGURE_4_FRICTION
+    from orchestrator.system.track import FIGURE_4_FRICTION
 
     profile = experiments.friction_profile()
     for name, value in FIGURE_4_FRICTION.items():  # the identification log's and the report's
@@ -559,8 +559,8 @@ def test_the_cycle_rows_of_table_5_hold_the_cycle_runs_numbers(report):
 
 def test_the_wafer_cycle_scenario_is_the_reports_cycle(build_dir):
     from orchestrator import load_scenario
-    from orchestrator.cycles import cycle_of
     from orchestrator.paper.cycle_experiments import WAFER_CYCLE
+    from orchestrator.system.cycles import cycle_of
 
     system, _ = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "wafer_cycle.toml")
     scenario = cycle_of({"move_count": 0, **system.component("trajectory").parameters})

@@ -92,7 +92,7 @@ def test_both_loops_give_the_same_bits_on_the_fmi3_twins(build_dir, monkeypatch)
         "h = 3T",
     ],
 )
-@pytest.mark.filterwarnings("ignore::orchestrator.system.StepSizeWarning")  # h = 3T, said
+@pytest.mark.filterwarnings("ignore::orchestrator.system.description.StepSizeWarning")  # h = 3T, said
 def test_both_loops_give_the_same_bits(build_dir, monkeypatch, experiment, output):
     system = default_system(**SHORT)
 

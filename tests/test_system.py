@@ -6,7 +6,8 @@ from pathlib import Path
 import pytest
 
 from orchestrator import Component, Connection, Experiment, ScenarioError, System, default_system, simulate
-from orchestrator.system import gauss_seidel_order, load_scenario, model_info
+from orchestrator.system.description import gauss_seidel_order, model_info
+from orchestrator.system.scenario import load_scenario
 
 
 def _check(system, experiment=Experiment(stop_time=0.01)):

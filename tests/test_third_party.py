@@ -48,7 +48,7 @@ from orchestrator import Component, Experiment, System, default_system, simulate
 from orchestrator.build import build_fmu, module_name
 from orchestrator.cli import main
 from orchestrator.interop.export import PARAMETER_SET, write_container, write_osp, write_ssp
-from orchestrator.system import StepSizeWarning, gauss_seidel_order, model_info
+from orchestrator.system.description import StepSizeWarning, gauss_seidel_order, model_info
 
 HOSTS = Path(__file__).parent / "hosts"
 RUN_TOOL = HOSTS / "run_tool.py"

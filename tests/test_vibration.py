@@ -8,7 +8,7 @@ import pytest
 
 from orchestrator import Experiment, default_system, simulate
 from orchestrator.metrics import residual_vibration, result_metrics
-from orchestrator.system import Component
+from orchestrator.system.description import Component
 from orchestrator.vibration import ENCODER, END_EFFECTOR, decompose, measured_signals, turning_points
 
 T = 1e-3  # s, the servo's sample time: the records' grid

@@ -24,12 +24,13 @@ import pytest
 
 from orchestrator.errors import LogError, ScenarioError, SweepError
 from orchestrator.identification.logs import log_settings, read_log
-from orchestrator.identified import COVERAGE, read_identification
 from orchestrator.master import simulate
 from orchestrator.metrics import command_completion_time, residual_vibration, result_metrics
 from orchestrator.studies import shaping
 from orchestrator.studies.optimize import optimize, plant_uncertainty
-from orchestrator.system import Experiment, load_scenario
+from orchestrator.system.description import Experiment
+from orchestrator.system.identified import COVERAGE, read_identification
+from orchestrator.system.scenario import load_scenario
 
 #: the hidden truth: TrackPlant's parameters (SI) and the servo's KD, none of them the default
 #: (the paper's a1 3.16e-3 kg.m^2, a2 6.44e-4 N.m.s/rad, m_f 7.46e-2 N.m, KD 0.96 s)

@@ -14,7 +14,7 @@ from fmus.servo_chain import ENCODER_RESOLUTION
 from .. import checks
 from ..errors import LogError
 from ..results import write_csv
-from ..track import LB_IN
+from ..system.track import LB_IN
 from .estimate import Fit, _parameter_names, check_values, identify, model_input, plot_fit
 from .logs import (
     PAPER_EI_RANGE,

@@ -15,7 +15,7 @@ import numpy as np
 from fmus.servo_chain import ENCODER_RESOLUTION
 
 from ..errors import LogError
-from ..track import FIGURE_4_FRICTION, LB_IN, PAPER
+from ..system.track import FIGURE_4_FRICTION, LB_IN, PAPER
 from . import FRICTION_MODELS, LOGGED_TORQUES, METHODS  # noqa: F401 (re-exported)
 
 #: the estimated quantities: SI unit, paper unit, SI per paper unit, symbol

@@ -11,7 +11,7 @@ import numpy as np
 
 from fmus.track_plant import step_rigid_track
 
-from ..track import damping_from_constant_speed
+from ..system.track import damping_from_constant_speed
 from .logs import CRUISE_TOLERANCE, CRUISE_WINDOW, MIN_CRUISE_TIME, Log, find_moves, interval_speed
 
 # --- the model and the error index ------------------------------------------------------------
@@ -77,7 +77,7 @@ def direct_damping(mean_torque: float, speed: float, friction: float) -> float:
     At constant speed eq. (3) leaves ``a2 * omega = M_m - m_f * sign(omega)``; ``mean_torque`` is
     the motor torque averaged over the constant-speed phase (same sign as the speed), ``speed``
     the speed there. Any unit system: lb.in and rad/s give lb.in.s/rad.
-    (:func:`orchestrator.track.damping_from_constant_speed` on the magnitudes.)
+    (:func:`orchestrator.system.track.damping_from_constant_speed` on the magnitudes.)
     """
     return damping_from_constant_speed(abs(mean_torque), friction, abs(speed))
 

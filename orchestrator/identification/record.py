@@ -4,7 +4,7 @@ What it does (``robotrack record``): the default system (S-curve -> PID + DAC + 
 rigid track, SPEC section 6) runs a sequence of moves, forward and backward, short and long, at
 several speeds, through :func:`orchestrator.simulate` (on a simulator kept loaded:
 :func:`orchestrator.simulators.run_kept`, the same rows) as one co-simulation: a cycle of the
-trajectory generator (:mod:`orchestrator.cycles`), each move beginning when the last one's
+trajectory generator (:mod:`orchestrator.system.cycles`), each move beginning when the last one's
 command has settled on its target and its dwell is over. A sequence longer than the generator's
 :data:`~fmus.trajectory_generator.MAX_MOVES` moves runs as several such runs, each starting where
 the last one ended (the plant's ``theta_start`` / ``omega_start``, the trajectory's
@@ -44,7 +44,7 @@ the identifier's default method rebuilds the skipped samples from the servo's la
 command (:func:`orchestrator.identification.reconstruct.reconstruct_torque`).
 
 The plant's friction follows the paper's Figure 4 rather than eq. (3)
-(:data:`orchestrator.track.FIGURE_4_FRICTION`, which the report uses too): it depends on the
+(:data:`orchestrator.system.track.FIGURE_4_FRICTION`, which the report uses too): it depends on the
 direction (``friction_asymmetry``: 0.56 lb.in forward, 0.76 backward on average, so
 (0.76 - 0.56) / (0.76 + 0.56) = 0.15) and varies along the track (``friction_ripple``: the
 paper's peak 0.855 lb.in against the 0.76 lb.in backward average is +12 %; the period of the
@@ -80,12 +80,12 @@ from fmus.servo_chain import ENCODER_RESOLUTION, SAMPLE_TIME, TRAVEL_PER_COUNT
 from fmus.trajectory_generator import MAX_MOVES, scurve_durations
 
 from .. import checks
-from ..cycles import Cycle, CycleMove, with_cycle
-from ..moves import Move
 from ..results import csv_text, write_text
 from ..simulators import run_kept
-from ..system import Experiment, ScenarioError, Value, default_system, parse_assignments
-from ..track import FIGURE_4_FRICTION, INCH, LB_IN, PAPER
+from ..system.cycles import Cycle, CycleMove, with_cycle
+from ..system.description import Experiment, ScenarioError, Value, default_system, parse_assignments
+from ..system.moves import Move
+from ..system.track import FIGURE_4_FRICTION, INCH, LB_IN, PAPER
 from .reconstruct import SERVO_PARAMETERS
 
 CONTROLLER_SAMPLE_TIME = SAMPLE_TIME  # s, the servo's T (SPEC section 2)

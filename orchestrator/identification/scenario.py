@@ -13,7 +13,7 @@ parameters of the FMUs (SI), so that ``robotrack run``, ``sweep``, ``optimize``,
   convention, sample time, DAC, amplifier, torque constant and encoder), from ``--servo``, else
   the log's header (``# servo.kp = 320.0`` lines, which ``robotrack record`` writes), else the
   paper's;
-- ``[identification]`` (:mod:`orchestrator.identified`): the provenance (tool and version, date,
+- ``[identification]`` (:mod:`orchestrator.system.identified`): the provenance (tool and version, date,
   method, friction model, each log's path, SHA-256, samples, rate and EI) and the standard errors
   (the noise model's, SI), which ``robotrack optimize`` turns into its plant variants.
 
@@ -31,8 +31,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from .. import __version__
-from ..identified import PLANT_PARAMETERS, TABLE
 from ..results import write_text
+from ..system.identified import PLANT_PARAMETERS, TABLE
 from .estimate import Fit
 from .logs import QUANTITIES, Log
 from .reconstruct import SERVO_PARAMETERS

@@ -57,7 +57,7 @@ from ..build import write_zip
 from ..catalogue import resolve_fmus
 from ..master import simulate
 from ..results import replacing, write_text
-from ..system import (
+from ..system.description import (
     Experiment,
     ModelInfo,
     ScenarioError,
@@ -65,12 +65,12 @@ from ..system import (
     System,
     default_system,
     gauss_seidel_order,
-    load_scenario,
     model_info,
     parse_assignments,
     step_warnings,
     validate,
 )
+from ..system.scenario import load_scenario
 
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"

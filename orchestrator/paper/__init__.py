@@ -23,7 +23,7 @@ It runs what the paper did, on this project's FMUs, and writes ``DIR/report.md``
    the paper's own metrics (:mod:`.sections_optimizer`).
 
 Every model number in the report is computed while the report is made; the paper's numbers come
-from :mod:`orchestrator.track`. The sections are :mod:`.sections_model`,
+from :mod:`orchestrator.system.track`. The sections are :mod:`.sections_model`,
 :mod:`.sections_experiments` and :mod:`.sections_optimizer`; :mod:`.report` renders and writes
 them. This module holds only what the command line needs, so that ``robotrack --help`` imports
 nothing heavy.

@@ -14,7 +14,7 @@
 - the constant-speed test: a slow move (5000 counts/s in the paper), the motor torque averaged
   over a stretch at constant speed (10000 to 12000 counts), minus the static friction, over the
   speed, gives ``a2`` (eq. 3 with ``theta'' = 0``,
-  :func:`orchestrator.track.damping_from_constant_speed`).
+  :func:`orchestrator.system.track.damping_from_constant_speed`).
 
 The loop's linear model (poles, damping, root locus) is :mod:`orchestrator.loop`.
 
@@ -34,8 +34,8 @@ import numpy as np
 from ..loop import DEFAULT_CHAIN, Chain, chain_from_system, system_parameters
 from ..master import Result
 from ..simulators import run_kept
-from ..system import Component, Experiment, System, default_system
-from ..track import GRAVITY_IN, INCH, PAPER, TABLE_I, TableI
+from ..system.description import Component, Experiment, System, default_system
+from ..system.track import GRAVITY_IN, INCH, PAPER, TABLE_I, TableI
 
 BREAKAWAY_OFFSET = 10000.0  # counts between the command and the track in the breakaway test
 

@@ -11,7 +11,7 @@ section 5's optimum) runs twice:
 
 - under the **command** rule (SPEC section 4: a move is complete when its command is within one
   encoder count of the target), the paper's "theoretically": the command alone decides, computed
-  in-process by :func:`orchestrator.cycles.command_schedule`;
+  in-process by :func:`orchestrator.system.cycles.command_schedule`;
 - under the **in-position** rule (the measured position within +-0.1 mm for 20 ms, as a motion
   controller checks it), the paper's "actual" completion: co-simulated, the controller's state
   running on from move to move.
@@ -28,13 +28,13 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from ..cycles import Cycle, CycleMove, command_schedule, cycle_stop_time, cycle_system
 from ..master import Result
 from ..metrics import CycleMetrics, result_cycle_metrics, throughput_loss
 from ..simulators import run_kept
 from ..studies.shaping import Candidate
-from ..system import Experiment
-from ..track import INCH, PAPER
+from ..system.cycles import Cycle, CycleMove, command_schedule, cycle_stop_time, cycle_system
+from ..system.description import Experiment
+from ..system.track import INCH, PAPER
 
 #: the stations of the 17.5 in track [in]: load port A, the aligner, three process chambers, load port B
 STATIONS = {"load port A": 0.0, "aligner": 3.5, "chamber 1": 7.0, "chamber 2": 10.5, "chamber 3": 14.0,

@@ -23,7 +23,6 @@ import numpy as np
 from fmus.trajectory_generator import scurve_durations
 
 from ..build import default_build_dir
-from ..cycles import Cycle
 from ..errors import SweepError
 from ..loop import (
     ORIGINAL,
@@ -42,12 +41,13 @@ from ..metrics import (
     settling_time,
 )
 from ..metrics import move_metrics as _move_metrics
-from ..moves import Move
 from ..simulators import run_kept
 from ..studies import shaping
 from ..studies.optimize import optimize
-from ..system import BUILTIN_MODELS, Component, Experiment, System, default_system
-from ..track import (
+from ..system.cycles import Cycle
+from ..system.description import BUILTIN_MODELS, Component, Experiment, System, default_system
+from ..system.moves import Move
+from ..system.track import (
     FIGURE_4_FRICTION,
     INCH,
     LB_IN,
@@ -108,7 +108,7 @@ def friction_profile() -> dict[str, float]:
 
     The static and Coulomb friction are the paper's average of 0.56 lb.in forward and 0.76
     backward, 0.66 lb.in; the direction and location dependence is
-    :data:`orchestrator.track.FIGURE_4_FRICTION` (asymmetry ``(b - f)/(b + f)`` = 0.15, a
+    :data:`orchestrator.system.track.FIGURE_4_FRICTION` (asymmetry ``(b - f)/(b + f)`` = 0.15, a
     ripple of 0.12 for the paper's 0.855 lb.in backward peak, an assumed period of 5 in), the
     same as the identification log's (:mod:`orchestrator.record`).
     """

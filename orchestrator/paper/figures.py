@@ -19,7 +19,7 @@ from ..loop import (
 )
 from ..metrics import measured_position
 from ..results import save_figure, subplots
-from ..track import (
+from ..system.track import (
     CRITICAL_DAMPING,
     INCH,
     LB_IN,

@@ -25,9 +25,10 @@ from fmus.servo_chain import DEFAULT_GAINS
 
 from .. import __version__
 from ..errors import UsageError
-from ..identified import Identification, read_identification
-from ..system import Component, load_scenario
-from ..track import LB_IN, PAPER
+from ..system.description import Component
+from ..system.identified import Identification, read_identification
+from ..system.scenario import load_scenario
+from ..system.track import LB_IN, PAPER
 from .experiments import MM, Case, Configuration, Reproduction
 from .text import Block, Table, difference, fmt, improvement
 

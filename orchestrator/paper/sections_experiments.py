@@ -11,7 +11,7 @@ from ..loop import (
     ORIGINAL,
     derivative_gain,
 )
-from ..track import (
+from ..system.track import (
     CRITICAL_DAMPING,
     INCH,
     PAPER,

@@ -23,9 +23,9 @@ from ..loop import (
     quantization_noise,
     sample_time_for_damping,
 )
-from ..moves import Move
-from ..system import default_system
-from ..track import (
+from ..system.description import default_system
+from ..system.moves import Move
+from ..system.track import (
     CRITICAL_DAMPING,
     GRAVITY_IN,
     INCH,

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..track import (
+from ..system.track import (
     LB_IN,
 )
 

@@ -14,7 +14,7 @@ commands (their defaults), so that ``robotrack --help`` imports nothing heavy.
 import os
 
 from ..commands import lazy
-from ..track import PAPER
+from ..system.track import PAPER
 
 DEFAULT_POINT_TIMEOUT = 300.0  # s of wall time per point before it is recorded as failed
 #: the paper's accepted commanded motion time increase for tau = 0.05 s, % ("a typical track motion")

@@ -1,7 +1,7 @@
 """Sweeps and the optimal shaper on a cycle of moves: the throughput, not one move.
 
 A sweep or ``robotrack optimize`` whose base scenario runs a cycle (a ``[cycle]`` table,
-:mod:`orchestrator.cycles`) measures each point on the whole cycle (:data:`CYCLE_METRICS`, SI):
+:mod:`orchestrator.system.cycles`) measures each point on the whole cycle (:data:`CYCLE_METRICS`, SI):
 
 - ``cycle_time``: the last complete cycle's time, and ``moves_per_hour`` from it;
 - ``motion_time``, ``in_position_time``: the means over the last cycle's moves (commanded motion,
@@ -13,7 +13,7 @@ A sweep or ``robotrack optimize`` whose base scenario runs a cycle (a ``[cycle]`
 - ``completion_time``: when the last move completed.
 
 With ``stop_time = "auto"`` a point runs to the command-rule schedule of its cycle plus an
-allowance for the in-position check (:func:`orchestrator.cycles.cycle_stop_time`), and once more
+allowance for the in-position check (:func:`orchestrator.system.cycles.cycle_stop_time`), and once more
 with four times the allowance if its cycle did not complete; a cycle that still does not
 complete, or does not within a given stop time, is a failed point with that message.
 
@@ -34,12 +34,12 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from ..cycles import cycle_stop_time, is_cycle
 from ..errors import SweepError
 from ..metrics import DEFAULT_WINDOW, result_cycle_metrics, throughput_loss
 from ..results import MM
 from ..simulators import run_kept
-from ..system import Experiment, System
+from ..system.cycles import cycle_stop_time, is_cycle
+from ..system.description import Experiment, System
 from . import DEFAULT_POINT_TIMEOUT, shaping
 
 #: the metric columns of a point whose base runs a cycle
@@ -362,7 +362,7 @@ def optimize_cycle(
     co-simulation goes to ``table`` (resumable); ``bound`` [m] on the worst-case residual vibration,
     measured over ``window`` [s] from each command's completion.
     """
-    from ..cycles import cycle_of
+    from ..system.cycles import cycle_of
     from .design import SweepSpec, base_case, make_points
     from .optimize import OPTIMIZE_FACTORS, _readable_table, plant_uncertainty
     from .runner import dask_client, default_workers, run_points

@@ -12,7 +12,7 @@ Sweep specification (TOML)::
     [sweep]
     design = "grid"            # "grid" (full factorial), "random", or "lhs" (Latin hypercube)
     scenario = "../compliant_original.toml"   # optional base scenario (relative to this file);
-                               # default: the default system of orchestrator.system.default_system()
+                               # default: orchestrator.system.description.default_system()
     # points = 64              # random / lhs only: how many points (a grid refuses it)
     # seed = 0                 # random / lhs only: the same seed gives the same points (resume!)
 
@@ -67,7 +67,8 @@ from ..build import default_build_dir, module_name
 from ..catalogue import resolve_fmus
 from ..errors import ScenarioError
 from ..metrics import DEFAULT_WINDOW
-from ..system import Experiment, System, default_system, load_scenario, model_info, read_toml, validate
+from ..system.description import Experiment, System, default_system, model_info, read_toml, validate
+from ..system.scenario import load_scenario
 from . import DEFAULT_POINT_TIMEOUT
 
 DESIGNS = ("grid", "random", "lhs")

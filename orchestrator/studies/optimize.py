@@ -19,9 +19,9 @@ from pathlib import Path
 
 from .. import checks
 from ..errors import SweepError, UsageError
-from ..identified import COVERAGE, read_identification
 from ..results import MM
-from ..system import load_scenario
+from ..system.identified import COVERAGE, read_identification
+from ..system.scenario import load_scenario
 from . import DEFAULT_POINT_TIMEOUT, shaping
 from .cycles import optimize_cycle, runs_a_cycle
 from .design import Factor, SweepSpec, base_case, make_points

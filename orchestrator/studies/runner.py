@@ -96,7 +96,8 @@ from ..metrics import (
 )
 from ..results import MM
 from ..simulators import close_kept, run_kept
-from ..system import Experiment, System, default_system, load_scenario
+from ..system.description import Experiment, System, default_system
+from ..system.scenario import load_scenario
 from . import DEFAULT_POINT_TIMEOUT, default_workers
 from .cycles import CYCLE_METRICS, evaluate_cycle, runs_a_cycle  # noqa: F401 (CYCLE_METRICS: the table's)
 from .design import Point, SweepSpec, base_case, load_sweep, make_points

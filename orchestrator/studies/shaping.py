@@ -42,8 +42,8 @@ from fmus.trajectory_generator import (
 )
 
 from .. import loop as linear
-from ..system import System, default_system
-from ..track import PAPER
+from ..system.description import System, default_system
+from ..system.track import PAPER
 from . import DEFAULT_EXTRA_TOLERANCES, DEFAULT_MAX_INCREASE, DEFAULT_UNCERTAINTY, RANK_BY  # noqa: F401
 
 __all__ = [

@@ -103,7 +103,7 @@ def factor_units(spec: SweepSpec, build_dir: Path | None = None) -> dict[str, st
     for a dimensionless one (unit "1") or one without a unit (an Integer, String or Boolean), and
     :data:`RELATIVE` for a relative factor."""
     from ..catalogue import resolve_fmus
-    from ..system import model_info
+    from ..system.description import model_info
     from .design import base_case
 
     system, _ = base_case(spec)

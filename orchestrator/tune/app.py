@@ -25,8 +25,8 @@ from fmus.trajectory_generator import SHAPERS
 from ..errors import RobotrackError, SimulationError
 from ..metrics import measured_position
 from ..results import csv_text
-from ..system import ALGORITHMS
-from ..track import INCH
+from ..system.description import ALGORITHMS
+from ..system.track import INCH
 from .model import PLANTS, Evaluation, Evaluator, Settings, scenario_toml
 
 MM = 1e3

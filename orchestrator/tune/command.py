@@ -9,7 +9,8 @@ from dataclasses import replace
 from pathlib import Path
 
 from ..errors import ScenarioError, UsageError
-from ..system import default_system, load_scenario
+from ..system.description import default_system
+from ..system.scenario import load_scenario
 from .model import PLANTS, Settings
 
 _SERVO = ("kp", "kd", "ki", "gain_convention")

@@ -25,8 +25,8 @@ from ..errors import RobotrackError
 from ..loop import chain_from_system, closed_loop
 from ..master import Result, Simulator, simulate
 from ..metrics import MoveMetrics, residual_vibration, result_metrics
-from ..system import ALGORITHMS, Component, Experiment, System, default_system
-from ..track import INCH, PAPER
+from ..system.description import ALGORITHMS, Component, Experiment, System, default_system
+from ..system.track import INCH, PAPER
 
 PLANTS = {"rigid": "TrackPlant", "compliant": "CompliantTrackPlant"}
 #: the record after the move: the residual-vibration window (1 s) and a margin

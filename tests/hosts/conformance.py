@@ -132,7 +132,7 @@ def run_c_host(executable: Path, folder: Path, points: np.ndarray) -> dict:
 
     from orchestrator import default_system
     from orchestrator.catalogue import resolve_fmus
-    from orchestrator.system import gauss_seidel_order, model_info
+    from orchestrator.system.description import gauss_seidel_order, model_info
 
     system = default_system()
     paths = resolve_fmus(system)

@@ -109,7 +109,7 @@ def libcosim_code(source: str, stop_time: float, step_size: float) -> dict:
 
     from orchestrator import default_system, load_scenario
     from orchestrator.catalogue import resolve_fmus
-    from orchestrator.system import model_info
+    from orchestrator.system.description import model_info
 
     system = default_system() if source == "default" else load_scenario(source)[0]
     paths = resolve_fmus(system)

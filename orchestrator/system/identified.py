@@ -18,7 +18,7 @@ from and how sure they are::
     damping = 2.6e-5                  # plant.damping (a2) [N.m.s/rad]
     coulomb_friction = 4.6e-4         # plant.coulomb_friction (m_f) [N.m]
 
-The scenario loader (:func:`orchestrator.system.load_scenario`) accepts the table and leaves it
+The scenario loader (:func:`orchestrator.system.scenario.load_scenario`) accepts the table and leaves it
 alone: it describes the parameters, it sets none. :func:`read_identification` reads it for the
 tools that use the uncertainty (``robotrack optimize`` takes the plant variants from it).
 Standard errors are named by the TrackPlant parameter they belong to; the static friction
@@ -33,8 +33,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
 
-from .errors import ScenarioError
-from .system import read_toml
+from ..errors import ScenarioError
+from .description import read_toml
 
 TABLE = "identification"
 #: the TrackPlant parameters an identification estimates, by the identifier's name for them

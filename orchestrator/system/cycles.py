@@ -43,8 +43,8 @@ from fmus.trajectory_generator import (
     indexed,
 )
 
-from .errors import ScenarioError
-from .system import Connection, System, Value, default_system
+from ..errors import ScenarioError
+from .description import Connection, System, Value, default_system
 
 #: the connection that the in-position check needs (from the plant's encoder-side position)
 MEASUREMENT = Connection("plant.position", "trajectory.measured_position")
