@@ -223,7 +223,7 @@ def main() -> int:
 
     with tempfile.TemporaryDirectory(prefix="robotrack_bench_") as tmp:
         paths = common.build(Path(tmp) / "fmus")
-        print(f"FMUs:      built into {Path(tmp) / 'fmus'} with orchestrator.build")
+        print(f"FMUs:      built into {Path(tmp) / 'fmus'} with orchestrator.builder.build")
         driven = {}
         try:
             for model in order:

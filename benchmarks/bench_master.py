@@ -10,13 +10,13 @@ In one run, pinned to one CPU (``--cpu``; child processes inherit it), at h = 1 
      round times a run of N steps and one of N0 = 10, and the cost per step is
      ``(W(N) - median W(N0)) / (N - N0)``;
    - **robot track, FMI 3.0**: the same system and settings on the FMI 3.0 twins of the FMUs
-     (``Simulator(..., fmi_version=3)``, :mod:`orchestrator.build3`: the same slave code behind
+     (``Simulator(..., fmi_version=3)``, :mod:`orchestrator.builder.build3`: the same slave code behind
      PythonFMU3's binary and the facade of ``fmus/fmi3/facade.py``), timed in the same rounds,
      interleaved with the FMI 2.0 runs, so that their ratio is measured side by side;
    - **robot track, PythonFMU's plain binary**: the same system and settings on FMUs built
      without robotrack's loader (``CC=false``: the binary is PythonFMU's own, as before the
      loader), timed in the same rounds, so that the loader's cost of a call is measured side by
-     side (``orchestrator.loader``: each FMI call goes through one forwarding function);
+     side (``orchestrator.builder.loader``: each FMI call goes through one forwarding function);
    - **trivial ring**: three ``TrivialSlave`` FMUs (``benchmarks/trivial_slave.py``, which copy
      their input to their output) in a ring, run the same way: the floor of three pythonfmu
      doSteps with their inputs and outputs, no physics;
@@ -71,7 +71,7 @@ try:
 except ImportError:  # the commits before the macro-step loop in C
     stepper = None
 try:
-    from orchestrator import loader
+    from orchestrator.builder import loader
 except ImportError:  # the commits before the FMUs' own loader
     loader = None
 
@@ -203,22 +203,24 @@ def main() -> int:
         paths = common.build(build_dir)
         ssp = write_ssp(default_system(), experiment(n), tmp / "track.ssp", step_size=h, build_dir=build_dir)
         print(
-            f"FMUs:      built into {build_dir} with orchestrator.build; SSP {ssp.name} for Ecos and libcosim"
+            f"FMUs:      built into {build_dir} with orchestrator.builder.build; "
+            f"SSP {ssp.name} for Ecos and libcosim"
         )
         systems = {"robot track": default_system(), "trivial ring": trivial_ring(paths[common.TRIVIAL_MODEL])}
         versions = {"robot track": 2, "trivial ring": 2}
         if fmi3:
-            from orchestrator.build3 import ensure_built as ensure_built3
+            from orchestrator.builder.build3 import ensure_built as ensure_built3
 
             ensure_built3(build_dir, sorted({c.fmu for c in default_system().components}))
             systems["robot track, FMI 3.0"], versions["robot track, FMI 3.0"] = default_system(), 3
-            print("           and their FMI 3.0 twins with orchestrator.build3 (PythonFMU3), same folder")
+            print("           and their FMI 3.0 twins with orchestrator.builder.build3 (PythonFMU3), "
+                  "same folder")  # fmt: skip
         python_loop = "robot track, Python loop"
         if c_loop:
             systems[python_loop], versions[python_loop] = default_system(), 2
         plain = "robot track, PythonFMU's plain binary"
         if loader is not None:
-            from orchestrator.build import build_all
+            from orchestrator.builder.build import build_all
 
             compiler, os.environ["CC"] = os.environ.get("CC"), "false"  # no loader: PythonFMU's binary
             try:
@@ -354,8 +356,8 @@ def main() -> int:
 
         if loader is not None:
             print()
-            print("   robotrack's loader against PythonFMU's plain binary (orchestrator.loader): the robot")
-            print("   track, same rounds")
+            print("   robotrack's loader against PythonFMU's plain binary (orchestrator.builder.loader): the")
+            print("   robot track, same rounds")
             print(f"   {'settings':<40}{'loader µs':>14}{'plain µs':>16}{'loader / plain':>22}")
             for label, _, _ in SETTINGS:
                 fast, slow = per_step["robot track", label], per_step[plain, label]

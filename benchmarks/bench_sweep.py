@@ -54,7 +54,7 @@ from pathlib import Path
 import common
 import numpy as np
 
-from orchestrator.build import ensure_built
+from orchestrator.builder.build import ensure_built
 from orchestrator.master import Simulator, simulate
 from orchestrator.metrics import result_metrics
 from orchestrator.studies import design, runner
@@ -199,7 +199,7 @@ def main() -> int:
         print(line)
     versions = ", ".join(f"{name} {metadata.version(name)}" for name in ("dask", "distributed"))
     print(f"dask:      {versions}")
-    print(f"FMUs:      built into {build_dir} with orchestrator.build")
+    print(f"FMUs:      built into {build_dir} with orchestrator.builder.build")
     print(
         f"run:       {args.points} points (tau 0-0.1 s, the 17.5 in move, {args.stop_time:g} s simulated, "
         f"h = 1 ms) per case, {args.repeat} timed rounds after one warm-up round"

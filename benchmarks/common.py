@@ -40,7 +40,7 @@ from fmus.servo_chain import ServoChain, servo_sample
 from fmus.track_plant import TrackPlant, step_rigid_track
 from fmus.trajectory_generator import TrajectoryGenerator, scurve_durations, scurve_state
 from orchestrator import __version__ as robotrack_version
-from orchestrator.build import build_fmu, ensure_built
+from orchestrator.builder.build import build_fmu, ensure_built
 from orchestrator.system.description import System
 
 #: the orchestrator package measured (the installed one, or another tree on PYTHONPATH)

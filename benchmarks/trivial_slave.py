@@ -25,7 +25,7 @@ class TrivialSlave(Fmi2Slave):
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=2.0, step_size=1e-3)
     description = "Benchmark FMU that copies its input to its output at each step (no physics)"
 
-    # Read by the build (orchestrator.build) to write modelDescription.xml.
+    # Read by the build (orchestrator.builder.build) to write modelDescription.xml.
     units = {"u": ("1", None), "y": ("1", None)}
     # y is set in do_step only: it depends on the state, not on u at the same instant.
     output_dependencies = {"y": []}

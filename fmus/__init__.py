@@ -2,7 +2,7 @@
 
 Each file holds the physics as plain functions, used both by the slave's ``do_step`` and by the
 analysis code, and one pythonfmu ``Fmi2Slave`` class. ``robotrack build`` packs each file into an
-FMI 2.0 co-simulation FMU (``orchestrator.build``).
+FMI 2.0 co-simulation FMU (``orchestrator.builder.build``).
 
 Each file is self-contained on purpose: inside an FMU it is the only module of ours, under a
 name that carries a digest of its source (so that versions never collide in one interpreter).

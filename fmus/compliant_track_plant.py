@@ -509,7 +509,7 @@ class CompliantTrackPlant(RobotrackSlave):
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=2.0, step_size=1e-3)
     description = "Robot track with a compliant belt and arm (three masses), exact integration"
 
-    # Read by the build (orchestrator.build) to write modelDescription.xml.
+    # Read by the build (orchestrator.builder.build) to write modelDescription.xml.
     units = {
         "motor_inertia": ("kg.m2", "lb.in.s2"),
         "platform_mass": ("kg", None),

@@ -34,7 +34,7 @@
  * to the slave first, as the value of the independent variable "time" (value reference 0), which
  * the slave (fmus/fmi3/facade.py) takes as the start time while it is being initialized.
  *
- * Built by orchestrator.build with the system's C compiler against the FMI headers of the
+ * Built by orchestrator.builder.build with the system's C compiler against the FMI headers of the
  * installed fmpy package (fmpy/c-code), once per FMI version:
  *     cc -shared -fPIC -O2 -fvisibility=hidden -DROBOTRACK_FMI_VERSION=2 -I <fmpy>/c-code loader.c -ldl
  * It uses no Python header and has no Python symbol: every Python function it calls is looked up

@@ -1,7 +1,7 @@
 """What every robotrack slave shares: parameter checks, registration, FMU state, and failure.
 
 Inside an FMU this module is packed beside the slave module under a name that carries a digest
-of its source (``robotrack_slave_support_<digest>``, written by ``orchestrator.build``), so two
+of its source (``robotrack_slave_support_<digest>``, written by ``orchestrator.builder.build``), so two
 versions of it never meet in one interpreter; in this package it is ``fmus.slave_support``.
 
 The life of a slave (:class:`RobotrackSlave`):

@@ -153,7 +153,7 @@ class TrackPlant(RobotrackSlave):
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=2.0, step_size=1e-3)
     description = "Rigid robot track driven by a DC motor (Tao et al., eq. 3), exact integration"
 
-    # Read by the build (orchestrator.build) to write modelDescription.xml.
+    # Read by the build (orchestrator.builder.build) to write modelDescription.xml.
     units = {
         "inertia": ("kg.m2", "lb.in.s2"),
         "damping": ("N.m.s/rad", "lb.in.s/rad"),

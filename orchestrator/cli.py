@@ -11,7 +11,7 @@
 acceleration smoother (tau = 0.05 s), on the rigid track and on the compliant plant. Values are
 SI at every port; the summary shows the paper's units (mm, in) beside them.
 
-The built-in FMUs are kept in one build folder per user (:func:`orchestrator.build.default_build_dir`:
+The built-in FMUs are kept in one build folder per user (:func:`orchestrator.builder.build.default_build_dir`:
 ``$ROBOTRACK_BUILD_DIR``, else the user cache, ``~/.cache/robotrack/fmus`` on Linux); ``--build-dir``
 (before any command, or after ``run``) names another one for this command.
 """
@@ -30,7 +30,7 @@ from .commands import lazy
 from .errors import BuildError, Interrupted, RobotrackError, SimulationError, exit_code
 from .interrupt import stopping_on_sigint
 
-#: orchestrator.build.BUILD_DIR_VARIABLE (not imported: robotrack --help imports nothing heavy)
+#: orchestrator.builder.build.BUILD_DIR_VARIABLE (not imported: robotrack --help imports nothing heavy)
 BUILD_DIR_VARIABLE = "ROBOTRACK_BUILD_DIR"
 
 #: the tool packages: each one's ``add_commands(subparsers)`` adds its sub-commands, whose handlers

@@ -47,7 +47,7 @@ from fmus.servo_chain import (
 )
 from fmus.track_plant import DEFAULT_DAMPING, DEFAULT_INERTIA
 
-from .catalogue import resolve_fmus
+from .builder.catalogue import resolve_fmus
 from .system.description import System, model_info, parameter_values
 
 # --- the servo chain as the analysis sees it -----------------------------------------------------

@@ -87,7 +87,7 @@ from pathlib import Path
 import numpy as np
 from fmpy import extract
 
-from .catalogue import check_fmi_version, resolve_fmus
+from .builder.catalogue import check_fmi_version, resolve_fmus
 from .errors import InitializationWarning, Interrupted, ScenarioError, SimulationError
 from .exchange import NUMPY, copy_value, lay_out, planner, recorded_ports
 from .fmilog import ROUTER as _ROUTER
@@ -152,13 +152,13 @@ class Simulator:
         experiment).
     build_dir
         Where built-in models are built (default ``$ROBOTRACK_BUILD_DIR``, else the user cache,
-        ``~/.cache/robotrack/fmus``: :func:`orchestrator.build.default_build_dir`).
+        ``~/.cache/robotrack/fmus``: :func:`orchestrator.builder.build.default_build_dir`).
     output
         The recorded variables, ``"instance.variable"`` names in column order (fmpy's
         ``output``); default: every output of every instance.
     fmi_version
         The FMI version of the built-in models (2, the default, or 3: their FMI 3.0 twins,
-        :mod:`orchestrator.build3`). A component that names an .fmu file runs that file, of
+        :mod:`orchestrator.builder.build3`). A component that names an .fmu file runs that file, of
         either version: a system may mix FMI 2.0 and FMI 3.0 FMUs.
 
     The constructor extracts the FMUs and loads their libraries; the first :meth:`run`
@@ -641,7 +641,7 @@ def simulate(
         What to run and how (validated before any FMU is instantiated).
     build_dir
         Where built-in models are built (default ``$ROBOTRACK_BUILD_DIR``, else the user cache,
-        ``~/.cache/robotrack/fmus``: :func:`orchestrator.build.default_build_dir`).
+        ``~/.cache/robotrack/fmus``: :func:`orchestrator.builder.build.default_build_dir`).
     progress
         Called as ``progress(done_steps, total_steps)`` every 1000 macro steps.
     output

@@ -17,9 +17,10 @@ from pathlib import Path
 
 from fmus.compliant_track_plant import ARM_FREQUENCY, BELT_FREQUENCY
 
-from . import checks, loader
-from .build import build_all, default_build_dir
-from .catalogue import builder, is_builtin
+from . import checks
+from .builder import loader
+from .builder.build import build_all, default_build_dir
+from .builder.catalogue import builder, is_builtin
 from .errors import Interrupted, SimulationError, UsageError
 from .master import simulate
 from .metrics import MoveMetrics, move_instances, result_metrics
@@ -181,7 +182,7 @@ def _ensure_fmus(systems, fmus: Fmus) -> None:
 def command_build(args) -> int:
     out = checks.output_folder(args.out, "--out")
     if args.fmi_version == "3" and args.out:
-        from .build3 import build_all as build_all_fmi3  # needs pythonfmu3, only for this
+        from .builder.build3 import build_all as build_all_fmi3  # needs pythonfmu3, only for this
 
         paths = build_all_fmi3(out)
     elif args.out:

@@ -23,7 +23,7 @@ from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from .catalogue import resolve_fmus
+from .builder.catalogue import resolve_fmus
 from .master import Result, Simulator
 from .system.description import Experiment, System, model_info
 

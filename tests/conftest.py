@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.build import ensure_built
+from orchestrator.builder.build import ensure_built
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -10,7 +10,7 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from fmus import SOURCES
-from orchestrator.build import BuildError, build_fmu, ensure_built, is_current, module_name
+from orchestrator.builder.build import BuildError, build_fmu, ensure_built, is_current, module_name
 
 THREE = ("TrackPlant", "ServoChain", "TrajectoryGenerator")
 
@@ -164,7 +164,7 @@ def test_the_build_leaves_no_module_behind(tmp_path):
 def test_a_new_instance_leaves_no_class_behind(build_dir):
     """pythonfmu 0.7.0 runs the text of an FMU's slave module again for every instance it creates
     and never frees what that defines (three slave classes per one-shot run, measured); the slave
-    module is one import (orchestrator.build.slave_modules): one-shot runs leave no class behind,
+    module is one import (orchestrator.builder.build.slave_modules): one-shot runs leave no class behind,
     and the module outlives pythonfmu's extra release of its namespace (the second run failed)."""
     import gc
 
@@ -221,7 +221,7 @@ def test_build_refuses_a_real_without_unit(tmp_path):
 
 @pytest.mark.parametrize("name", THREE)
 def test_start_values_in_the_model_description_are_the_slaves_defaults_exactly(fmu_paths, name):
-    from orchestrator.build import slave_class
+    from orchestrator.builder.build import slave_class
 
     defaults = slave_class(SOURCES[name])(instance_name="defaults")
     for v in read_model_description(str(fmu_paths[name])).modelVariables:
@@ -253,7 +253,7 @@ def test_a_zip_that_fails_mid_write_leaves_nothing_behind(tmp_path, monkeypatch)
     temporary name and renames it: a failure keeps the old file and leaves no part file."""
     import zipfile
 
-    from orchestrator.build import write_zip
+    from orchestrator.builder.build import write_zip
 
     target = write_zip({"a.txt": b"old"}, tmp_path / "x.zip")
     calls = []

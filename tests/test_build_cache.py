@@ -14,7 +14,7 @@ import pytest
 from fmpy.validation import validate_fmu
 
 from fmus import MODELS, SOURCES
-from orchestrator import build
+from orchestrator.builder import build
 from orchestrator.cli import BUILD_DIR_VARIABLE, main
 
 
@@ -70,7 +70,7 @@ CHILD = textwrap.dedent(
     """
     import sys, time
     from pathlib import Path
-    from orchestrator import build
+    from orchestrator.builder import build
 
     folder, go = Path(sys.argv[1]), Path(sys.argv[2])
     original = build.build_fmu

@@ -208,12 +208,12 @@ SCENARIOS = __import__("pathlib").Path(__file__).resolve().parent.parent / "scen
 @pytest.mark.parametrize("name", sorted(p.name for p in SCENARIOS.glob("*.toml")))
 def test_shipped_scenarios_load_and_validate(build_dir, name, tmp_path):
     from orchestrator import load_scenario
-    from orchestrator.catalogue import resolve_fmus
+    from orchestrator.builder.catalogue import resolve_fmus
     from orchestrator.system.description import model_info, validate
 
     path = SCENARIOS / name
     if name == "fmi3_plant.toml":  # names ../fmi3/TrackPlant.fmu, which robotrack build writes
-        from orchestrator.build3 import build_fmi3
+        from orchestrator.builder.build3 import build_fmi3
 
         (tmp_path / "scenarios").mkdir()
         path = Path(shutil.copy(path, tmp_path / "scenarios"))

@@ -49,7 +49,7 @@ from fmus.compliant_track_plant import (
 )
 from fmus.slave_support import SlaveFailure
 from fmus.track_plant import DEFAULT_DAMPING, DEFAULT_INERTIA, DEFAULT_LEAD, step_rigid_track
-from orchestrator.build import build_fmu
+from orchestrator.builder.build import build_fmu
 
 LB_IN = 0.1129848290276167  # N.m per lb.in (SPEC section 2)
 T = 1e-3

@@ -1,4 +1,4 @@
-"""robotrack's master on FMI 3.0 FMUs (the twins of orchestrator.build3), alone and mixed with FMI 2.0.
+"""robotrack's master on FMI 3.0 FMUs (orchestrator.builder.build3's twins), alone and mixed with FMI 2.0.
 
 The FMI 3.0 FMUs (PythonFMU3) can abort a process at exit (SPEC section 6), so every run that
 loads them is in a child process that leaves with ``os._exit``: the ``robotrack`` command itself,
@@ -21,7 +21,7 @@ import pytest
 
 from fmus import MODELS
 from orchestrator import Component, Connection, Experiment, ScenarioError, Simulator, default_system, simulate
-from orchestrator.build3 import ensure_built as ensure_built3
+from orchestrator.builder.build3 import ensure_built as ensure_built3
 from orchestrator.cli import main
 from orchestrator.system.description import model_info, validate
 
@@ -90,7 +90,8 @@ def test_an_fmi3_fmu_without_the_loader_refuses_a_start_time_it_cannot_know(tmp_
     plain = tmp_path / "plain"
     environment = dict(os.environ, CC="false")
     process = subprocess.run(
-        [sys.executable, "-c", f"from orchestrator.build3 import build_all; build_all({str(plain)!r})"],
+        [sys.executable, "-c",
+         f"from orchestrator.builder.build3 import build_all; build_all({str(plain)!r})"],
         capture_output=True, text=True, timeout=300, env=environment,
     )  # fmt: skip
     assert process.returncode == 0, process.stderr

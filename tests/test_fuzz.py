@@ -18,7 +18,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from orchestrator.catalogue import resolve_fmus
+from orchestrator.builder.catalogue import resolve_fmus
 from orchestrator.errors import RobotrackError
 from orchestrator.identification.logs import read_log
 from orchestrator.studies.design import load_sweep, make_points

@@ -1,4 +1,4 @@
-"""The FMUs' own loader (fmus/loader.c, orchestrator/loader.py): they load in any FMI host.
+"""The FMUs' own loader (fmus/loader.c, orchestrator/builder/loader.py): they load in any FMI host.
 
 PythonFMU's binary needs Python's symbols in the process before it loads; the loader, which is
 the FMU's binary, finds a Python itself (SPEC section 6). Checked here with real hosts, each in a
@@ -25,9 +25,9 @@ from fmpy import extract, read_model_description
 
 from fmus import MODELS
 from orchestrator import Experiment, default_system, simulate
-from orchestrator import loader as fmu_loader
-from orchestrator.build import build_fmu
-from orchestrator.build3 import ensure_built as ensure_built_fmi3
+from orchestrator.builder import loader as fmu_loader
+from orchestrator.builder.build import build_fmu
+from orchestrator.builder.build3 import ensure_built as ensure_built_fmi3
 from orchestrator.interop.export import write_ssp
 
 HOSTS = Path(__file__).parent / "hosts"

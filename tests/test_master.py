@@ -12,7 +12,7 @@ import pytest
 from fmus.track_plant import DEFAULT_DAMPING, DEFAULT_FRICTION, DEFAULT_INERTIA, step_rigid_track
 from fmus.trajectory_generator import scurve_durations, scurve_state
 from orchestrator import Experiment, ScenarioError, SimulationError, System, default_system, simulate
-from orchestrator.build import build_fmu
+from orchestrator.builder.build import build_fmu
 from orchestrator.system.description import Component, Connection
 
 T = 1e-3

@@ -20,7 +20,7 @@ from orchestrator import (
     simulate,
     stepper,
 )
-from orchestrator.build import build_fmu
+from orchestrator.builder.build import build_fmu
 from orchestrator.cli import main
 from orchestrator.errors import FMUWarning
 

@@ -21,7 +21,7 @@ from orchestrator import (
 )
 from orchestrator import instances as instances_module
 from orchestrator import master as master_module
-from orchestrator.build import build_fmu
+from orchestrator.builder.build import build_fmu
 from orchestrator.results import write_csv
 
 T = 1e-3

@@ -14,7 +14,7 @@ import pytest
 
 from orchestrator import Component, Experiment, SimulationError, Simulator, default_system, simulate, stepper
 from orchestrator import master as master_module
-from orchestrator.build import build_fmu
+from orchestrator.builder.build import build_fmu
 from orchestrator.exchange import copy_value
 
 T = 1e-3

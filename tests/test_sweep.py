@@ -17,7 +17,7 @@ import psutil
 import pytest
 
 from orchestrator import Experiment, ScenarioError, default_system, errors, metrics, simulate
-from orchestrator.build import build_fmu
+from orchestrator.builder.build import build_fmu
 from orchestrator.cli import main
 from orchestrator.metrics import move_metrics, residual_vibration, result_metrics
 from orchestrator.paper import experiments

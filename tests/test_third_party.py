@@ -45,7 +45,7 @@ from pyssp_standard.standard import ModelicaStandard
 
 from fmus import MODELS
 from orchestrator import Component, Experiment, System, default_system, simulate
-from orchestrator.build import build_fmu, module_name
+from orchestrator.builder.build import build_fmu, module_name
 from orchestrator.cli import main
 from orchestrator.interop.export import PARAMETER_SET, write_container, write_osp, write_ssp
 from orchestrator.system.description import StepSizeWarning, gauss_seidel_order, model_info
@@ -351,7 +351,7 @@ def libpython() -> str:
 
 def c_host_config(system, experiment: Experiment, folder: Path) -> Path:
     """The host's configuration: the extracted FMUs, start values, connections, what to record."""
-    from orchestrator.catalogue import resolve_fmus
+    from orchestrator.builder.catalogue import resolve_fmus
 
     paths = resolve_fmus(system)
     models = {name: model_info(path) for name, path in paths.items()}

@@ -3,7 +3,7 @@
 - :mod:`.export`: SSP 1.0 packages, libcosim's OSP files, the closed loop as one FMU (FMU
   container), the FMI Cross-Check layout (``robotrack export ...``);
 - :mod:`.fmi3`: the models as plain FMI 3.0 FMU files (``robotrack build --fmi-version 3 --out``),
-  built by the core (:mod:`orchestrator.build3`); SSP packages of FMI 3.0 FMUs
+  built by the core (:mod:`orchestrator.builder.build3`); SSP packages of FMI 3.0 FMUs
   (``robotrack export ssp --fmi-version 3``).
 
 docs/third-party.md says, tool by tool, how to import the FMUs and what was measured.

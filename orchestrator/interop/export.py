@@ -53,8 +53,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__, checks
-from ..build import write_zip
-from ..catalogue import resolve_fmus
+from ..builder.build import write_zip
+from ..builder.catalogue import resolve_fmus
 from ..master import simulate
 from ..results import replacing, write_text
 from ..system.description import (

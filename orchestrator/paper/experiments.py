@@ -22,7 +22,7 @@ import numpy as np
 
 from fmus.trajectory_generator import scurve_durations
 
-from ..build import default_build_dir
+from ..builder.build import default_build_dir
 from ..errors import SweepError
 from ..loop import (
     ORIGINAL,

@@ -63,8 +63,8 @@ import numpy as np
 
 from fmus import MODELS
 
-from ..build import default_build_dir, module_name
-from ..catalogue import resolve_fmus
+from ..builder.build import default_build_dir, module_name
+from ..builder.catalogue import resolve_fmus
 from ..errors import ScenarioError
 from ..metrics import DEFAULT_WINDOW
 from ..system.description import Experiment, System, default_system, model_info, read_toml, validate

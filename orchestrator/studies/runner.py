@@ -24,7 +24,7 @@ finish; when every point is done it is rewritten sorted by the point index. A po
 its ``point_id``, a digest of everything that determines its result, and nothing else (not its
 index: two points with the same content are one point, computed once): the parameter values,
 the base scenario's text, the experiment, the metric settings and the
-build identity of every FMU (:func:`orchestrator.build.module_name`: the slave's source, the
+build identity of every FMU (:func:`orchestrator.builder.build.module_name`: the slave's source, the
 build module, the pythonfmu version). Run again after an interruption, a sweep reads
 the table, keeps the finished points (a half-written last line is dropped) and computes only the
 others; a table written by another sweep, or by other FMU sources, is refused rather than
@@ -82,7 +82,7 @@ from fmus.slave_support import check_parameter
 from fmus.trajectory_generator import TrajectoryGenerator, scurve_durations, shaper_impulses
 
 from .. import checks
-from ..build import ensure_built
+from ..builder.build import ensure_built
 from ..errors import SweepError, UsageError
 from ..interrupt import ignore_sigint_here, ignoring_sigint
 from ..metrics import (

@@ -102,7 +102,7 @@ def factor_units(spec: SweepSpec, build_dir: Path | None = None) -> dict[str, st
     """Each factor's unit: its (first) parameter's unit in the FMU's model description (SI), None
     for a dimensionless one (unit "1") or one without a unit (an Integer, String or Boolean), and
     :data:`RELATIVE` for a relative factor."""
-    from ..catalogue import resolve_fmus
+    from ..builder.catalogue import resolve_fmus
     from ..system.description import model_info
     from .design import base_case
 

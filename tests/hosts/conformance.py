@@ -131,7 +131,7 @@ def run_c_host(executable: Path, folder: Path, points: np.ndarray) -> dict:
     from fmpy import extract
 
     from orchestrator import default_system
-    from orchestrator.catalogue import resolve_fmus
+    from orchestrator.builder.catalogue import resolve_fmus
     from orchestrator.system.description import gauss_seidel_order, model_info
 
     system = default_system()

@@ -90,7 +90,7 @@ def run_fmpy(case, faulty, ssp):
     import numpy as np
     from fmpy import simulate_fmu
 
-    from orchestrator.catalogue import resolve_fmus
+    from orchestrator.builder.catalogue import resolve_fmus
 
     the_system = system(case, faulty)
     name = "plant" if case in ("nan-input", "bad-parameter") else "faulty"
@@ -219,7 +219,7 @@ def describe(case: str, run: dict) -> str:
 
 def measure(folder: Path) -> list[dict]:
     from orchestrator import Experiment
-    from orchestrator.build import build_fmu
+    from orchestrator.builder.build import build_fmu
     from orchestrator.interop.export import write_ssp
 
     faulty = build_fmu(SLAVE, folder / "faulty")

@@ -35,7 +35,7 @@ T = 1e-3  # s, the servo's sample time
 
 def twin(model: str) -> Path:
     """The FMI 3.0 FMU of a built-in model, in the build folder (built where needed)."""
-    from orchestrator.build3 import ensure_built
+    from orchestrator.builder.build3 import ensure_built
 
     return ensure_built(None, [model])[model]
 

@@ -108,7 +108,7 @@ def libcosim_code(source: str, stop_time: float, step_size: float) -> dict:
     from libcosimpy.CosimSlave import CosimLocalSlave
 
     from orchestrator import default_system, load_scenario
-    from orchestrator.catalogue import resolve_fmus
+    from orchestrator.builder.catalogue import resolve_fmus
     from orchestrator.system.description import model_info
 
     system = default_system() if source == "default" else load_scenario(source)[0]
@@ -259,7 +259,7 @@ def fmpy_fmu(source: str, stop_time: float, step_size: float) -> dict:
     from fmpy import simulate_fmu
 
     from orchestrator import Experiment, default_system, simulate
-    from orchestrator.catalogue import resolve_fmus
+    from orchestrator.builder.catalogue import resolve_fmus
 
     system = default_system() if source == "default" else None
     with warnings.catch_warnings():

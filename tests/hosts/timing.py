@@ -30,7 +30,7 @@ sys.path.insert(0, str(HERE.parent))
 from test_third_party import c_host_config, differences  # noqa: E402
 
 from orchestrator import Experiment, default_system, simulate  # noqa: E402
-from orchestrator.build import ensure_built  # noqa: E402
+from orchestrator.builder.build import ensure_built  # noqa: E402
 from orchestrator.interop.export import write_container, write_osp, write_ssp  # noqa: E402
 
 T = 1e-3

@@ -58,9 +58,10 @@ from pythonfmu import Fmi2Slave, FmuBuilder
 
 from fmus import FMU_DIR, MODELS
 
-from . import __version__, loader
-from .errors import BuildError
-from .results import replacing
+from .. import __version__
+from ..errors import BuildError
+from ..results import replacing
+from . import loader
 
 #: the environment variable that names the build folder (the user cache by default)
 BUILD_DIR_VARIABLE = "ROBOTRACK_BUILD_DIR"
@@ -141,7 +142,7 @@ def module_name(source: Path) -> str:
     return f"robotrack_{Path(source).stem}_{digest}"
 
 
-_ENTRY = '''"""pythonfmu's slave module: {cls}, from {code} (orchestrator.build.slave_modules)."""
+_ENTRY = '''"""pythonfmu's slave module: {cls}, from {code} (orchestrator.builder.build.slave_modules)."""
 
 from {code} import {cls}  # noqa: F401
 
@@ -299,7 +300,7 @@ def keep_built(
 def _current(fmu: Path, module: str) -> bool:
     """True if ``fmu`` is built as ``module`` and has the binary this machine would give it now:
     an FMU that got PythonFMU's plain binary for want of a C compiler is built again once the
-    loader compiles (:mod:`orchestrator.loader`)."""
+    loader compiles (:mod:`orchestrator.builder.loader`)."""
     if not built_as(fmu, module):
         return False
     if loader.binary_kind(fmu) == loader.LOADER:

@@ -3,17 +3,17 @@
 A component names a built-in model (``"TrackPlant"``, see
 :data:`orchestrator.system.description.BUILTIN_MODELS`) or a path to an ``.fmu``.
 :func:`resolve_fmus` turns every name of a system into a file: a path as it is, a built-in model
-as the FMU that :mod:`orchestrator.build` keeps up to date in the build folder (built there when
+as the FMU that :mod:`orchestrator.builder.build` keeps up to date in the build folder (built there when
 missing or stale), FMI 2.0 by default or its FMI 3.0 twin (``fmi_version=3``,
-:mod:`orchestrator.build3`). The master takes the files; it builds nothing.
+:mod:`orchestrator.builder.build3`). The master takes the files; it builds nothing.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
+from ..system.description import BUILTIN_MODELS, ScenarioError, System
 from .build import ensure_built
-from .system.description import BUILTIN_MODELS, ScenarioError, System
 
 
 def is_builtin(fmu) -> bool:
@@ -35,8 +35,8 @@ def check_fmi_version(fmi_version) -> int:
 
 
 def builder(fmi_version: int = 2):
-    """The ``ensure_built`` of the FMI version: :func:`orchestrator.build.ensure_built` or
-    :func:`orchestrator.build3.ensure_built`."""
+    """The ``ensure_built`` of the FMI version: :func:`orchestrator.builder.build.ensure_built` or
+    :func:`orchestrator.builder.build3.ensure_built`."""
     if check_fmi_version(fmi_version) == 3:
         from .build3 import ensure_built as ensure_built3  # pythonfmu3, only when asked for
 
@@ -47,7 +47,7 @@ def builder(fmi_version: int = 2):
 def resolve_fmus(system: System, build_dir: Path | None = None, fmi_version: int = 2) -> dict[str, Path]:
     """Map each component to its FMU file, building the built-in models where needed.
 
-    ``build_dir`` defaults to :func:`orchestrator.build.default_build_dir`; ``fmi_version`` (2 or
+    ``build_dir`` defaults to :func:`orchestrator.builder.build.default_build_dir`; ``fmi_version`` (2 or
     3) is the version of the built-in models (a path is taken as it is, of either version).
     """
     builtin = sorted({c.fmu for c in system.components if is_builtin(c.fmu)})

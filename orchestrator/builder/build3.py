@@ -5,7 +5,7 @@ Each FMI 3.0 FMU runs the code of the FMI 2.0 one: its script is a subclass of
 ``fmus/<model>.py``, packed into the FMU unchanged as a project file (with pythonfmu, the core's
 base class). One implementation of each equation, two FMI versions. The variables keep their
 names, causalities, variabilities, descriptions and SI units (``UnitDefinitions`` with the
-base-unit exponents of :mod:`orchestrator.build`); FMU state get/set and serialisation are
+base-unit exponents of :mod:`orchestrator.builder.build`); FMU state get/set and serialisation are
 complete (the core's whole state, as in the FMI 2.0 FMU).
 
 Module names: the packed core keeps the FMI 2.0 FMU's digest name
@@ -14,7 +14,7 @@ FMI 3.0 FMU of one version can share a process), the facade and the script carry
 their own (SPEC section 6, the module-name trap).
 
 Where they live: :func:`ensure_built` keeps them in the build folder as
-:func:`orchestrator.build.ensure_built` does the FMI 2.0 ones, each at
+:func:`orchestrator.builder.build.ensure_built` does the FMI 2.0 ones, each at
 ``<folder>/<script module name>/<Model>.fmu`` (``robotrack3_track_plant_<digest>``), so the two
 versions of a model sit side by side and a changed source is a new folder.
 
@@ -41,6 +41,7 @@ import pythonfmu3
 
 from fmus import FMU_DIR, MODELS
 
+from ..errors import BuildError
 from . import loader
 from .build import (
     _BUILD_LOCK,
@@ -53,12 +54,11 @@ from .build import (
     slave_modules,
     write_zip,
 )
-from .errors import BuildError
 
 FACADE = FMU_DIR / "fmi3" / "facade.py"
 _TOKEN_NAMESPACE = uuid.UUID("0b7c4f5e-3a91-4d2e-8f60-9e1d2c3b4a59")  # robotrack's FMI 3.0 tokens
 
-_SCRIPT = '''"""{model} as an FMI 3.0 co-simulation FMU: written by orchestrator.build3, do not edit.
+_SCRIPT = '''"""{model} as an FMI 3.0 co-simulation FMU: written by orchestrator.builder.build3, do not edit.
 
 The FMI 2.0 slave class {model} (fmus/{stem}.py, packed as {core}.py) behind the FMI 3.0
 facade of fmus/fmi3/facade.py (packed as {facade}.py).
@@ -142,7 +142,7 @@ def build_fmi3(model: str, out_dir: Path) -> Path:
 
 
 def _complete(fmu: Path, cls) -> None:
-    """Pin what PythonFMU3 leaves loose, as :mod:`orchestrator.build` does for FMI 2.0.
+    """Pin what PythonFMU3 leaves loose, as :mod:`orchestrator.builder.build` does for FMI 2.0.
 
     Start values as ``repr`` of the core's defaults (PythonFMU3 writes 16 significant digits,
     which do not always read back to the same double), the outputs' real dependencies and the
@@ -230,7 +230,7 @@ def ensure_built(
     on_build: Callable[[str, Path], None] | None = None,
 ) -> dict[str, Path]:
     """The FMI 3.0 FMUs of the named models (default: all) in the build folder, built where
-    missing; name -> FMU path. As :func:`orchestrator.build.ensure_built`, whose folder it shares."""
+    missing; name -> FMU path. As :func:`orchestrator.builder.build.ensure_built`, whose folder it shares."""
     out_dir = default_build_dir() if out_dir is None else Path(out_dir)
 
     def build(name: str, target: Path) -> None:
