@@ -6,7 +6,7 @@ pythonfmu FMU pays per step under fmpy), one run of ``--stop-time`` at h = 1 ms 
 
 - **set+doStep+get**: the step as a master does it through fmpy's ``FMU2Slave``: one
   ``fmi2SetReal`` of all the inputs, ``fmi2DoStep``, one ``fmi2Get<Type>`` per output type
-  (value-reference and value arrays allocated once, as in ``orchestrator.master``);
+  (value-reference and value arrays allocated once, as in ``orchestrator.engine.master``);
 - **doStep alone**: the time inside the ``fmi2DoStep`` calls of that same loop, timed around
   each call, the cost of an empty ``perf_counter`` pair (measured here) subtracted;
 - **direct physics**: the slave's physics function called in a Python loop on the same inputs,

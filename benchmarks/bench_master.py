@@ -67,7 +67,7 @@ try:
 except ImportError:  # the commit before it: every case through simulate()
     Simulator = None
 try:
-    from orchestrator import stepper
+    from orchestrator.engine import stepper
 except ImportError:  # the commits before the macro-step loop in C
     stepper = None
 try:
@@ -189,9 +189,13 @@ def main() -> int:
     print(f"master:    the robot track and the trivial ring through {mode}")
     c_loop = stepper is not None and stepper.available()
     if stepper is None:
-        print("loop:      the Python loop (no orchestrator.stepper in this commit)")
+        print("loop:      the Python loop (no orchestrator.engine.stepper in this commit)")
     else:
-        loop = "the C loop (orchestrator._steps)" if c_loop else "the Python loop: the C loop is not built"
+        loop = (
+            "the C loop (orchestrator.engine._steps)"
+            if c_loop
+            else "the Python loop: the C loop is not built"
+        )
         also = "; and the robot track through the Python loop, for the comparison" if c_loop else ""
         print(f"loop:      {loop}{also}")
 
@@ -341,9 +345,8 @@ def main() -> int:
 
         if c_loop:
             print()
-            print(
-                "   the C loop against the Python loop (orchestrator.stepper): the robot track, same rounds"
-            )
+            print("   the C loop against the Python loop (orchestrator.engine.stepper): the robot track, "
+                  "same rounds")  # fmt: skip
             print(f"   {'settings':<40}{'C loop µs':>14}{'Python loop µs':>16}{'C / Python':>22}")
             for label, _, _ in SETTINGS:
                 fast, slow = per_step["robot track", label], per_step[python_loop, label]

@@ -6,7 +6,7 @@
 The names below are imported when first used (PEP 562), so that ``import orchestrator`` (and the
 command line's ``--help``) does not load numpy and fmpy.
 
-Many runs of one system: a ``Simulator`` loads the FMUs once (see ``orchestrator.master``).
+Many runs of one system: a ``Simulator`` loads the FMUs once (see ``orchestrator.engine.master``).
 """
 
 import importlib
@@ -21,9 +21,9 @@ _EXPORTS = {
     "System": "system.description",
     "default_system": "system.description",
     "load_scenario": "system.scenario",
-    "Result": "master",
-    "Simulator": "master",
-    "simulate": "master",
+    "Result": "engine.master",
+    "Simulator": "engine.master",
+    "simulate": "engine.master",
     "ScenarioError": "errors",
     "SimulationError": "errors",
     "RobotrackError": "errors",

@@ -27,8 +27,8 @@ from pathlib import Path
 
 from . import __version__
 from .commands import lazy
+from .engine.interrupt import stopping_on_sigint
 from .errors import BuildError, Interrupted, RobotrackError, SimulationError, exit_code
-from .interrupt import stopping_on_sigint
 
 #: orchestrator.builder.build.BUILD_DIR_VARIABLE (not imported: robotrack --help imports nothing heavy)
 BUILD_DIR_VARIABLE = "ROBOTRACK_BUILD_DIR"
@@ -188,13 +188,13 @@ def main(argv: list[str] | None = None) -> int:
 
 def _release() -> None:
     """What the exit hooks that ``os._exit`` skips would do: close the simulators kept for the
-    command's runs (:mod:`orchestrator.simulators`) and delete every FMU extracted for it into the
-    temporary folder (:func:`orchestrator.master.delete_extracted`). Modules the command did not
+    command's runs (:mod:`orchestrator.engine.simulators`) and delete every FMU extracted for it into the
+    temporary folder (:func:`orchestrator.engine.master.delete_extracted`). Modules the command did not
     import have nothing to release."""
-    simulators = sys.modules.get(f"{__package__}.simulators")
+    simulators = sys.modules.get(f"{__package__}.engine.simulators")
     if simulators is not None:
         simulators.close_all()
-    master = sys.modules.get(f"{__package__}.master")
+    master = sys.modules.get(f"{__package__}.engine.master")
     if master is not None:
         master.delete_extracted()
 

@@ -31,7 +31,7 @@ class BuildError(RobotrackError, RuntimeError):
 class SimulationError(RobotrackError, RuntimeError):
     """An FMI call returned a status other than OK (or the master could not go on).
 
-    ``result`` holds the rows computed before the failure (an ``orchestrator.master.Result``).
+    ``result`` holds the rows computed before the failure (an ``orchestrator.engine.master.Result``).
     ``time`` is None for a failure before any FMI call (an FMU's library that cannot be loaded):
     the message alone says what failed.
     """
@@ -65,11 +65,11 @@ class SweepError(RobotrackError, RuntimeError):
 
 
 class Interrupted(KeyboardInterrupt):
-    """Ctrl-C stopped the work at a clean point (:mod:`orchestrator.interrupt`).
+    """Ctrl-C stopped the work at a clean point (:mod:`orchestrator.engine.interrupt`).
 
     A KeyboardInterrupt, so that ``except Exception`` (a sweep's "a failing point is recorded")
     never takes it for a failure. ``time`` is the simulated time of the last row computed (None
-    outside a run), ``result`` the rows computed until then (an ``orchestrator.master.Result``),
+    outside a run), ``result`` the rows computed until then (an ``orchestrator.engine.master.Result``),
     ``kept`` what the command kept, for its last line ("the 1234 rows in run.csv").
     """
 

@@ -256,7 +256,7 @@ def plot_moves(cases: Sequence[tuple[str, object, object]], path: str | Path, ti
 def moves_figure(cases: Sequence[tuple[str, object, object]], title: str = ""):
     """The figure of one or more moves of the robot track (a matplotlib Figure).
 
-    ``cases`` holds ``(label, result, metrics)``: a :class:`orchestrator.master.Result` and its
+    ``cases`` holds ``(label, result, metrics)``: a :class:`orchestrator.engine.master.Result` and its
     :class:`orchestrator.metrics.MoveMetrics`. The top row: the position, the arrival, the
     following error (command minus encoder, and minus the end-effector where the plant has one),
     the motor torque. Below, one row per measured position, one panel per case: its residual

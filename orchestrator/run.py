@@ -21,8 +21,8 @@ from . import checks
 from .builder import loader
 from .builder.build import build_all, default_build_dir
 from .builder.catalogue import builder, is_builtin
+from .engine.master import simulate
 from .errors import Interrupted, SimulationError, UsageError
-from .master import simulate
 from .metrics import MoveMetrics, move_instances, result_metrics
 from .plots import plot_comparison, plot_moves
 from .results import MM, OutputFiles, write_csv

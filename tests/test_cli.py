@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from fmpy.util import read_csv
 
-import orchestrator.master
+import orchestrator.engine.master
 from orchestrator.cli import main
 from orchestrator.system.description import parse_value
 
@@ -198,7 +198,7 @@ def test_parse_value(text, value):
 
 
 def test_the_api_example_in_the_docs_runs(build_dir):
-    failures, tried = doctest.testmod(orchestrator.master, raise_on_error=False)
+    failures, tried = doctest.testmod(orchestrator.engine.master, raise_on_error=False)
     assert tried >= 3 and failures == 0
 
 
@@ -354,7 +354,7 @@ report.FULL = dataclasses.replace(
 """
 
 
-#: every command that keeps simulators (orchestrator.simulators.run_kept), with quick options, and
+#: every command that keeps simulators (orchestrator.engine.simulators.run_kept), with quick options, and
 #: what its child process runs before the command
 KEEPING = {
     "record": ("record --move 0.05:0.2:0.1 --out log.csv", ""),
@@ -374,7 +374,7 @@ def test_a_command_that_keeps_simulators_leaves_no_extracted_fmu_in_the_temporar
     build_dir, tmp_path, argv, prelude
 ):
     """The console script leaves with os._exit (past pythonfmu's exit-time crash), which skips the
-    atexit hook of orchestrator.simulators: the kept simulators are closed before it. Each command
+    atexit hook of orchestrator.engine.simulators: the kept simulators are closed before it. Each command
     runs as a user runs it, in a child process, with TMPDIR an empty folder of its own."""
     import os
     import subprocess

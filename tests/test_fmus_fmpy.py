@@ -11,7 +11,7 @@ from fmpy.fmi2 import (
 from fmus.servo_chain import ServoChain
 from fmus.track_plant import TrackPlant
 from fmus.trajectory_generator import TrajectoryGenerator
-from orchestrator.master import _ROUTER
+from orchestrator.engine.master import _ROUTER
 
 T = 1e-3
 

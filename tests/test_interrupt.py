@@ -3,7 +3,7 @@
 The commands run as a user runs them, ``robotrack ...`` in a child process that gets SIGINT at
 a random moment (a seeded generator: the same moments every run). A library user's
 ``simulate()`` keeps Python's KeyboardInterrupt unless it opts in
-(:func:`orchestrator.interrupt.stopping_on_sigint`); both are tested in-process on the real FMUs.
+(:func:`orchestrator.engine.interrupt.stopping_on_sigint`); both are tested in-process on the real FMUs.
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ import numpy as np
 import pytest
 
 from orchestrator import Experiment, Simulator, default_system, simulate
+from orchestrator.engine.interrupt import stopping_on_sigint
 from orchestrator.errors import Interrupted
-from orchestrator.interrupt import stopping_on_sigint
 
 ROOT = Path(__file__).resolve().parent.parent
 ROBOTRACK = str(Path(sys.executable).with_name("robotrack"))

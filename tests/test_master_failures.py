@@ -18,10 +18,10 @@ from orchestrator import (
     Simulator,
     default_system,
     simulate,
-    stepper,
 )
 from orchestrator.builder.build import build_fmu
 from orchestrator.cli import main
+from orchestrator.engine import stepper
 from orchestrator.errors import FMUWarning
 
 SHORT = {"distance": 0.05, "max_velocity": 0.5, "max_acceleration": 2.5, "max_jerk": 500.0}
@@ -209,7 +209,7 @@ REFUSAL = "[Error] plant: parameter inertia = -1.0 is out of range: it must be >
     ],
 )  # fmt: skip
 def test_pythonfmus_report_of_a_python_exception_is_reduced_to_the_exception(log, shown):
-    from orchestrator.fmilog import readable
+    from orchestrator.engine.fmilog import readable
 
     assert readable(log) == shown
 

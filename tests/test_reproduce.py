@@ -17,7 +17,7 @@ import pytest
 
 from orchestrator import loop
 from orchestrator.cli import main
-from orchestrator.master import Result
+from orchestrator.engine.master import Result
 from orchestrator.metrics import DEFAULT_WINDOW
 from orchestrator.paper import (
     analysis,

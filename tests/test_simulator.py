@@ -19,9 +19,9 @@ from orchestrator import (
     default_system,
     simulate,
 )
-from orchestrator import instances as instances_module
-from orchestrator import master as master_module
 from orchestrator.builder.build import build_fmu
+from orchestrator.engine import instances as instances_module
+from orchestrator.engine import master as master_module
 from orchestrator.results import write_csv
 
 T = 1e-3
@@ -280,7 +280,7 @@ def test_kept_simulators_give_what_simulate_gives_and_are_bounded(build_dir):
     """run_kept (the sweeps' and the optimizer's runs) keeps one simulator per system shape: the
     rows of simulate() for every system, also for two of one shape where only one sets a value
     (kd set to 1.92, then left at the FMU's start: different shapes, never the stale 1.92)."""
-    from orchestrator import simulators
+    from orchestrator.engine import simulators
 
     base = default_system(**SHORT)
     servo = base.component("servo")
@@ -311,7 +311,7 @@ def test_kept_simulators_record_what_they_are_asked_and_the_optional_outputs_the
     """A sweep point records only what its metrics read (run_kept(output=, output_if_present=)):
     the named columns, then those of the optional ones the system's FMUs have, with the bits of
     the same columns of a run that records everything."""
-    from orchestrator import simulators
+    from orchestrator.engine import simulators
 
     wanted = ("trajectory.position", "servo.encoder_counts")
     optional = ("plant.position", "plant.end_effector_position")

@@ -1,4 +1,4 @@
-"""The macro-step loop in C (orchestrator.stepper, orchestrator/_steps.c) gives what the Python
+"""The macro-step loop in C (orchestrator.engine.stepper, orchestrator/engine/_steps.c) gives what the Python
 loop gives, to the bit: rows, streamed files, errors and the rows they keep, progress; and it is
 the loop that runs where it is built."""
 
@@ -12,10 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator import Component, Experiment, SimulationError, Simulator, default_system, simulate, stepper
-from orchestrator import master as master_module
+from orchestrator import Component, Experiment, SimulationError, Simulator, default_system, simulate
 from orchestrator.builder.build import build_fmu
-from orchestrator.exchange import copy_value
+from orchestrator.engine import master as master_module
+from orchestrator.engine import stepper
+from orchestrator.engine.exchange import copy_value
 
 T = 1e-3
 SHORT = {"distance": 0.05, "max_velocity": 0.5, "max_acceleration": 2.5, "max_jerk": 500.0}
@@ -43,9 +44,9 @@ def faulty(tmp_path_factory) -> Path:
 
 def test_the_c_loop_is_built_and_runs_the_built_in_system(build_dir):
     if stepper._steps is None and not _compiler():
-        pytest.skip("orchestrator._steps is not built: no C compiler here (the Python loop runs)")
+        pytest.skip("orchestrator.engine._steps is not built: no C compiler here (the Python loop runs)")
     assert stepper._steps is not None, (
-        "orchestrator/_steps.c was not built by pip install, with a C compiler here"
+        "orchestrator/engine/_steps.c was not built by pip install, with a C compiler here"
     )
     assert stepper.available()
     with Simulator(default_system(**SHORT), EXPERIMENT) as simulator:
@@ -156,7 +157,7 @@ def test_calls_into_a_library_that_releases_the_gil_give_the_same_bits(build_dir
     """A compiled FMU is called releasing the GIL (ctypes.CDLL); pythonfmu takes it back in each
     call, so its FMUs can be called that way too: the C loop's other branch, on real FMUs."""
     if stepper._steps is None:
-        pytest.skip("orchestrator._steps is not built")
+        pytest.skip("orchestrator.engine._steps is not built")
     system = default_system(**SHORT)
     with Simulator(system, EXPERIMENT) as simulator:
         held = simulator.run().rows
@@ -170,7 +171,7 @@ def test_calls_into_a_library_that_releases_the_gil_give_the_same_bits(build_dir
 
 def test_a_plan_the_c_loop_does_not_know_runs_in_python():
     if not stepper.available():
-        pytest.skip("orchestrator._steps is not built")
+        pytest.skip("orchestrator.engine._steps is not built")
     reals, integers = (ctypes.c_double * 2)(), (ctypes.c_int * 2)()
     assert stepper.compile_calls([(copy_value, (reals, 0, reals, 1))]) is not None
     assert stepper.compile_calls([(copy_value, (reals, 0, integers, 1))]) is None  # a conversion
@@ -202,7 +203,7 @@ def test_the_extension_carries_the_digest_of_the_source_it_was_built_from():
     """setup.py compiles the SHA-256 of _steps.c into the extension; stepper compares it with the
     file's: no number to keep in step by hand."""
     if stepper._steps is None:
-        pytest.skip("orchestrator._steps is not built")
+        pytest.skip("orchestrator.engine._steps is not built")
     assert stepper._steps.SOURCE_DIGEST == hashlib.sha256(SOURCE.read_bytes()).hexdigest()
     assert stepper.SOURCE == SOURCE and stepper.available()
 
@@ -210,7 +211,7 @@ def test_the_extension_carries_the_digest_of_the_source_it_was_built_from():
 def test_an_extension_of_another_version_is_not_used_and_says_so(monkeypatch, tmp_path):
     """An editable install keeps the built extension when _steps.c changes: it must not be run."""
     if stepper._steps is None:
-        pytest.skip("orchestrator._steps is not built")
+        pytest.skip("orchestrator.engine._steps is not built")
     edited = tmp_path / "_steps.c"
     edited.write_bytes(SOURCE.read_bytes() + b"/* an edit, not compiled yet */\n")
     monkeypatch.setattr(stepper, "SOURCE", edited)
@@ -224,7 +225,7 @@ def test_an_extension_of_another_version_is_not_used_and_says_so(monkeypatch, tm
 def test_an_extension_without_its_source_beside_it_is_the_one_it_was_installed_with(monkeypatch, tmp_path):
     """A plain install may leave out _steps.c: nothing to compare, the extension built with it runs."""
     if stepper._steps is None:
-        pytest.skip("orchestrator._steps is not built")
+        pytest.skip("orchestrator.engine._steps is not built")
     monkeypatch.setattr(stepper, "SOURCE", tmp_path / "_steps.c")
     assert stepper.available()
     import types

@@ -638,7 +638,7 @@ def test_the_ranking_measure_can_be_the_plants_continuous_position():
 def test_command_completion_is_the_first_sample_after_which_the_command_stays_within():
     # A command that enters a 0.1 mm band at 0.3 s, leaves it over [0.4, 0.5) s (0.5 mm over) and is
     # on the target from 0.5 s: SPEC section 4's completion is 0.5 s, the first entry is not.
-    from orchestrator.master import Result
+    from orchestrator.engine.master import Result
 
     time = np.arange(1001) * 1e-3
     target, move_start = 0.1, 0.05

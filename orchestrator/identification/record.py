@@ -3,7 +3,7 @@
 What it does (``robotrack record``): the default system (S-curve -> PID + DAC + amplifier ->
 rigid track, SPEC section 6) runs a sequence of moves, forward and backward, short and long, at
 several speeds, through :func:`orchestrator.simulate` (on a simulator kept loaded:
-:func:`orchestrator.simulators.run_kept`, the same rows) as one co-simulation: a cycle of the
+:func:`orchestrator.engine.simulators.run_kept`, the same rows) as one co-simulation: a cycle of the
 trajectory generator (:mod:`orchestrator.system.cycles`), each move beginning when the last one's
 command has settled on its target and its dwell is over. A sequence longer than the generator's
 :data:`~fmus.trajectory_generator.MAX_MOVES` moves runs as several such runs, each starting where
@@ -80,8 +80,8 @@ from fmus.servo_chain import ENCODER_RESOLUTION, SAMPLE_TIME, TRAVEL_PER_COUNT
 from fmus.trajectory_generator import MAX_MOVES, scurve_durations
 
 from .. import checks
+from ..engine.simulators import run_kept
 from ..results import csv_text, write_text
-from ..simulators import run_kept
 from ..system.cycles import Cycle, CycleMove, with_cycle
 from ..system.description import Experiment, ScenarioError, Value, default_system, parse_assignments
 from ..system.moves import Move

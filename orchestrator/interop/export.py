@@ -55,7 +55,7 @@ import numpy as np
 from .. import __version__, checks
 from ..builder.build import write_zip
 from ..builder.catalogue import resolve_fmus
-from ..master import simulate
+from ..engine.master import simulate
 from ..results import replacing, write_text
 from ..system.description import (
     Experiment,

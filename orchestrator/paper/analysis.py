@@ -31,9 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..engine.master import Result
+from ..engine.simulators import run_kept
 from ..loop import DEFAULT_CHAIN, Chain, chain_from_system, system_parameters
-from ..master import Result
-from ..simulators import run_kept
 from ..system.description import Component, Experiment, System, default_system
 from ..system.track import GRAVITY_IN, INCH, PAPER, TABLE_I, TableI
 

@@ -28,9 +28,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from ..master import Result
+from ..engine.master import Result
+from ..engine.simulators import run_kept
 from ..metrics import CycleMetrics, result_cycle_metrics, throughput_loss
-from ..simulators import run_kept
 from ..studies.shaping import Candidate
 from ..system.cycles import Cycle, CycleMove, command_schedule, cycle_stop_time, cycle_system
 from ..system.description import Experiment

@@ -23,6 +23,8 @@ import numpy as np
 from fmus.trajectory_generator import scurve_durations
 
 from ..builder.build import default_build_dir
+from ..engine.master import Result
+from ..engine.simulators import run_kept
 from ..errors import SweepError
 from ..loop import (
     ORIGINAL,
@@ -31,7 +33,6 @@ from ..loop import (
     chain_from_system,
     system_parameters,
 )
-from ..master import Result
 from ..metrics import (
     DEFAULT_SETTLING_BAND,
     MoveMetrics,
@@ -41,7 +42,6 @@ from ..metrics import (
     settling_time,
 )
 from ..metrics import move_metrics as _move_metrics
-from ..simulators import run_kept
 from ..studies import shaping
 from ..studies.optimize import optimize
 from ..system.cycles import Cycle

@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__, checks
+from ..engine.interrupt import deferred
 from ..errors import UsageError
-from ..interrupt import deferred
 from ..results import write_text
 from .experiments import (
     FULL,

@@ -3,7 +3,7 @@ against the paper's tau = 0.05 s on the paper's own metrics."""
 
 from __future__ import annotations
 
-from ..master import Result
+from ..engine.master import Result
 from ..metrics import (
     DEFAULT_WINDOW,
 )

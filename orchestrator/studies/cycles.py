@@ -34,10 +34,10 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from ..engine.simulators import run_kept
 from ..errors import SweepError
 from ..metrics import DEFAULT_WINDOW, result_cycle_metrics, throughput_loss
 from ..results import MM
-from ..simulators import run_kept
 from ..system.cycles import cycle_stop_time, is_cycle
 from ..system.description import Experiment, System
 from . import DEFAULT_POINT_TIMEOUT, shaping

@@ -16,7 +16,7 @@ the same paths, e.g. on a shared file system). ``--workers 0`` runs the points o
 other in this process, without Dask. The FMUs are built (or found current) once, before any
 point is submitted, into one build folder that every worker uses; a worker that finds them
 missing builds them under a file lock. Each worker (and the serial run) keeps the FMUs loaded
-from one point to the next (:func:`orchestrator.simulators.run_kept`: the same rows).
+from one point to the next (:func:`orchestrator.engine.simulators.run_kept`: the same rows).
 
 The table (CSV, stdlib ``csv``; its file, columns and units: :mod:`orchestrator.studies.table`)
 is appended to, one flushed line per finished point, in the order the points
@@ -83,8 +83,9 @@ from fmus.trajectory_generator import TrajectoryGenerator, scurve_durations, sha
 
 from .. import checks
 from ..builder.build import ensure_built
+from ..engine.interrupt import ignore_sigint_here, ignoring_sigint
+from ..engine.simulators import close_kept, run_kept
 from ..errors import SweepError, UsageError
-from ..interrupt import ignore_sigint_here, ignoring_sigint
 from ..metrics import (
     command_completion_time,
     completion_time,
@@ -95,7 +96,6 @@ from ..metrics import (
     settling_time,
 )
 from ..results import MM
-from ..simulators import close_kept, run_kept
 from ..system.description import Experiment, System, default_system
 from ..system.scenario import load_scenario
 from . import DEFAULT_POINT_TIMEOUT, default_workers

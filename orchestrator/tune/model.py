@@ -21,9 +21,9 @@ import numpy as np
 from fmus.servo_chain import DEFAULT_GAINS, GAIN_CONVENTIONS, SAMPLE_TIME
 from fmus.trajectory_generator import DEFAULT_SHAPER_DAMPING, DEFAULT_SHAPER_FREQUENCY, SHAPERS
 
+from ..engine.master import Result, Simulator, simulate
 from ..errors import RobotrackError
 from ..loop import chain_from_system, closed_loop
-from ..master import Result, Simulator, simulate
 from ..metrics import MoveMetrics, residual_vibration, result_metrics
 from ..system.description import ALGORITHMS, Component, Experiment, System, default_system
 from ..system.track import INCH, PAPER

@@ -5,7 +5,7 @@ whole process (the last one registered). So the router's callback is registered 
 long as the process (an FMU left after fmi2Fatal may still log), and each instance gets callbacks
 of its own whose ``componentEnvironment`` is a key: FMI hands it back with every message, and
 pythonfmu does, so messages reach the run and instance that caused them even with several runs on
-several threads (:mod:`orchestrator.master`).
+several threads (:mod:`orchestrator.engine.master`).
 
 FMI 3.0 passes a formatted message with the instance environment (``fmi3LogMessageCallback``,
 no variadic arguments, no proxy): :meth:`LogRouter.callbacks3` gives an FMI 3.0 instance the

@@ -1,6 +1,6 @@
 """One FMU instance as the master drives it: FMI 2.0 (fmpy's FMU2Slave) or FMI 3.0 (FMU3Slave).
 
-The master (:mod:`orchestrator.master`) sees one interface: start a run (instantiate or reset),
+The master (:mod:`orchestrator.engine.master`) sees one interface: start a run (instantiate or reset),
 enter initialization mode with the experiment's times, set parameters, plan the calls of a macro
 step, finish and free. :class:`Instance2` and :class:`Instance3` map it onto each version's C
 API, which differ in these points (FMI 3.0, sections 2.2 and 4.2):
@@ -11,14 +11,14 @@ API, which differ in these points (FMI 3.0, sections 2.2 and 4.2):
   value reference for the scalars robotrack exchanges); their types are ``Float64``, ``Int32``,
   ``Boolean``, ``String`` for FMI 2.0's ``Real``, ``Integer``, ``Boolean``, ``String``;
 - an FMI 3.0 ``Boolean`` is C's ``bool`` (one byte), an FMI 2.0 one an ``int``: the buffers of
-  the exchange are typed per instance (:func:`orchestrator.exchange.ctype`), and a Boolean
+  the exchange are typed per instance (:func:`orchestrator.engine.exchange.ctype`), and a Boolean
   connection between the versions is a copy with conversion;
 - ``fmi3DoStep`` returns, besides its status, whether the FMU asks for event handling, to
   terminate, or returned early, and the last time it reached: robotrack instantiates without
   event mode and without early return, and the status alone says whether the step was done
   (an FMU that asks to terminate is not told apart: none of robotrack's does);
 - the log callback: FMI 3.0 passes the instance environment, the status, the category and a
-  formatted message (no variadic arguments): :mod:`orchestrator.fmilog` routes both kinds.
+  formatted message (no variadic arguments): :mod:`orchestrator.engine.fmilog` routes both kinds.
 
 The status values are the same in both versions (OK 0, Warning 1, Discard 2, Error 3, Fatal 4),
 and so is the rule after a fatal status: no further call, ``FreeInstance`` included.
@@ -36,12 +36,12 @@ from pathlib import Path
 from fmpy.fmi2 import FMU2Slave, fmi2True, fmi2ValueReference
 from fmpy.fmi3 import FMU3Slave, fmi3IntermediateUpdateCallback, fmi3ValueReference
 
-from .errors import FMUWarning, SimulationError
+from ..errors import FMUWarning, SimulationError
+from ..system.description import Component, ModelInfo
 from .exchange import Layout, copy_value, ctype
 from .fmilog import ROUTER as _ROUTER
 from .fmilog import STATUS as _STATUS
 from .fmilog import readable
-from .system.description import Component, ModelInfo
 
 _LOAD_LOCK = threading.Lock()
 #: a NULL intermediateUpdate callback (robotrack asks for no intermediate update)

@@ -30,7 +30,7 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-from .errors import Interrupted
+from ..errors import Interrupted
 
 #: macro steps between two looks at the flag (~20 ms of the default system at 1 ms)
 CHECK_EVERY = 1000

@@ -35,12 +35,12 @@ FMU creates a new slave object from the loaded class, and runs again, with the p
 An instance left after ``fmi2Fatal`` is never called again: the next run instantiates a new one.
 
 What a macro step does (docs/performance.md; the buffers and plans are laid out in
-:mod:`orchestrator.exchange`): it reads only the outputs that feed a connection
+:mod:`orchestrator.engine.exchange`): it reads only the outputs that feed a connection
 (one ``fmi2Get<Type>`` per instance and type; a lone connected output that drives a lone input
 is read straight into that input's buffer) and, at the output interval only, everything recorded
 or connected, into one buffer that is copied into the rows at once. The FMI functions of the
 step are planned once per run as calls with ctypes arguments built once; a run of macro steps is
-made by the C loop of :mod:`orchestrator.stepper` where it is built (the same calls, arguments
+made by the C loop of :mod:`orchestrator.engine.stepper` where it is built (the same calls, arguments
 and times, with no Python between them), else by the Python loop below, through ctypes with no
 per-call conversion. A pythonfmu FMU, which runs Python, is called without releasing the GIL
 that it would take back at once.
@@ -58,7 +58,7 @@ at a time (fmpy changes the process's working directory while it loads one). A c
 it when it starts.
 
 FMI 2.0 and FMI 3.0: each instance is driven through its FMU's own C API
-(:mod:`orchestrator.instances`: fmpy's FMU2Slave or FMU3Slave, with the differences listed
+(:mod:`orchestrator.engine.instances`: fmpy's FMU2Slave or FMU3Slave, with the differences listed
 there), with the same semantics, the same step counter, the same errors and the same rows; a
 system may mix both versions (an FMI 2.0 servo driving an FMI 3.0 plant), the connections
 checked across them (Float64 as Real, Int32 as Integer, Boolean; units). The built-in models are
@@ -87,15 +87,10 @@ from pathlib import Path
 import numpy as np
 from fmpy import extract
 
-from .builder.catalogue import check_fmi_version, resolve_fmus
-from .errors import InitializationWarning, Interrupted, ScenarioError, SimulationError
-from .exchange import NUMPY, copy_value, lay_out, planner, recorded_ports
-from .fmilog import ROUTER as _ROUTER
-from .instances import Instance2, load_instance
-from .interrupt import CHECK_EVERY, deferred, interrupted, requested
-from .results import CsvStream
-from .stepper import compile_calls
-from .system.description import (
+from ..builder.catalogue import check_fmi_version, resolve_fmus
+from ..errors import InitializationWarning, Interrupted, ScenarioError, SimulationError
+from ..results import CsvStream
+from ..system.description import (
     Component,
     Experiment,
     StepSizeWarning,
@@ -106,6 +101,11 @@ from .system.description import (
     step_warnings,
     validate,
 )
+from .exchange import NUMPY, copy_value, lay_out, planner, recorded_ports
+from .fmilog import ROUTER as _ROUTER
+from .instances import Instance2, load_instance
+from .interrupt import CHECK_EVERY, deferred, interrupted, requested
+from .stepper import compile_calls
 
 #: rows held in memory at a time by a run streamed to a CSV file
 CSV_CHUNK_ROWS = 4096
@@ -205,7 +205,7 @@ class Simulator:
         self._tables = ()  # the C loop's tables of the last run (none: the Python loop ran it)
         _ROUTER.register()
         try:
-            with deferred():  # Ctrl-C waits until the libraries are loaded (orchestrator.interrupt)
+            with deferred():  # Ctrl-C waits until the libraries are loaded (orchestrator.engine.interrupt)
                 for component in system.components:
                     path = self._paths[component.name]
                     if path not in self._extracted:
@@ -288,7 +288,7 @@ class Simulator:
             An FMI call failed; ``error.result`` holds the rows recorded until then (with
             ``csv``: written to the file, unless there are none).
         orchestrator.errors.Interrupted
-            Ctrl-C, inside :func:`orchestrator.interrupt.stopping_on_sigint`: the run stopped
+            Ctrl-C, inside :func:`orchestrator.engine.interrupt.stopping_on_sigint`: the run stopped
             between two macro steps; ``error.result`` holds the rows until then (as above),
             ``error.time`` the last one's time.
         """
@@ -417,7 +417,7 @@ class Simulator:
 
             if uniform and every == 1:  # every macro step recorded: one loop, nothing to decide
                 for first in range(0, n, CHECK_EVERY):
-                    if requested():  # Ctrl-C: stop between two macro steps (orchestrator.interrupt)
+                    if requested():  # Ctrl-C: stop between two macro steps (orchestrator.engine.interrupt)
                         raise interrupted()
                     if fast_recording is not None:
                         k, end = first, min(n, first + CHECK_EVERY)

@@ -2,7 +2,7 @@
 without the fixed cost of each run.
 
 A sweep, the optimizer and the paper's experiments run the same few systems again and again with
-other parameter values. :func:`run_kept` keeps one :class:`orchestrator.master.Simulator` per
+other parameter values. :func:`run_kept` keeps one :class:`orchestrator.engine.master.Simulator` per
 system *shape* and thread (the components, their FMUs, the names of the parameters they set, the
 connections), at most :data:`KEPT_PER_THREAD` of them (the least recently used is closed), and
 runs it with the system's parameter values: the rows are those of :func:`simulate`, bit for bit
@@ -23,9 +23,9 @@ from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from .builder.catalogue import resolve_fmus
+from ..builder.catalogue import resolve_fmus
+from ..system.description import Experiment, System, model_info
 from .master import Result, Simulator
-from .system.description import Experiment, System, model_info
 
 #: simulators kept per thread (a sweep's base case and its plant variants are a few shapes)
 KEPT_PER_THREAD = 4
@@ -52,7 +52,7 @@ def run_kept(
     output: Sequence[str] | None = None,
     output_if_present: Sequence[str] = (),
 ) -> Result:
-    """:func:`orchestrator.master.simulate` (same arguments, same rows) on a simulator kept
+    """:func:`orchestrator.engine.master.simulate` (same arguments, same rows) on a simulator kept
     loaded for the next run of a system of the same shape on this thread.
 
     ``output`` names the recorded variables as :func:`simulate` does (default every output);

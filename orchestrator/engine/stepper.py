@@ -1,16 +1,16 @@
 """The macro-step loop in C: the planned calls of a run of macro steps, without Python between them.
 
-A planned macro step (:func:`orchestrator.exchange.planner`) is a list of ``(function,
+A planned macro step (:func:`orchestrator.engine.exchange.planner`) is a list of ``(function,
 arguments)``: the FMU library's functions, called through ctypes with arguments built once per
 run. :func:`compile_calls` turns such a list into a :class:`Calls` table of C structures (the
 function's address, what kind of call it is, its arguments as addresses and integers), which
-:meth:`Calls.run` hands to ``orchestrator._steps.run``: the same calls, in the same order, with
+:meth:`Calls.run` hands to ``orchestrator.engine._steps.run``: the same calls, in the same order, with
 the same arguments and the same time ``start + k * h``, as the Python loop of
-:mod:`orchestrator.master` makes, and the stage buffer copied into the next row after each
+:mod:`orchestrator.engine.master` makes, and the stage buffer copied into the next row after each
 recorded step. What the Python loop pays per call (the loop itself and ctypes' dispatch, about
 0.3 µs a call here) is gone; what the FMUs do inside the calls is not changed.
 
-The C loop is used where it is built (``pip install`` compiles ``orchestrator/_steps.c``; a
+The C loop is used where it is built (``pip install`` compiles ``orchestrator/engine/_steps.c``; a
 machine without a C compiler gets the Python loop, with the same results) and where every call
 of the plan is one it knows: ``fmi2``/``fmi3`` ``Get``/``Set`` of a value type, ``fmi2DoStep``,
 ``fmi3DoStep`` and a copy between two buffers of the same C type. Any other plan runs in Python.
@@ -26,8 +26,8 @@ Python) keeps the GIL and raises a Python exception left by the call; any other 
 around the call.
 
 Ctrl-C: the master runs the C loop in pieces of at most
-:data:`orchestrator.interrupt.CHECK_EVERY` steps and looks at the interrupt flag between two
-pieces, where the Python loop looked at it. Without :func:`orchestrator.interrupt.stopping_on_sigint`
+:data:`orchestrator.engine.interrupt.CHECK_EVERY` steps and looks at the interrupt flag between two
+pieces, where the Python loop looked at it. Without :func:`orchestrator.engine.interrupt.stopping_on_sigint`
 (the command line's), a KeyboardInterrupt can only be raised in an FMU's own Python during the C
 loop (pythonfmu reports it as a failed call), where the Python loop could also raise it between
 two calls: wrap a long run in ``stopping_on_sigint()`` to stop it cleanly.
@@ -89,7 +89,7 @@ SOURCE = Path(__file__).with_name("_steps.c")
 
 
 class StaleExtensionWarning(RuntimeWarning):
-    """The built ``orchestrator._steps`` is not the one of ``orchestrator/_steps.c``."""
+    """The built ``orchestrator.engine._steps`` is not the one of ``orchestrator/engine/_steps.c``."""
 
 
 _said = False  # the StaleExtensionWarning was given
@@ -105,7 +105,7 @@ def _digest(source: Path) -> str | None:
 
 
 def _built() -> bool:
-    """Whether ``orchestrator._steps`` is built from the ``_steps.c`` beside this module (where
+    """Whether ``orchestrator.engine._steps`` is built from the ``_steps.c`` beside this module (where
     there is none, the one it was installed with), for this module's entry; said once if not."""
     global _said
     if _steps is None:
@@ -117,8 +117,8 @@ def _built() -> bool:
     if not _said:
         _said = True
         warnings.warn(
-            f"orchestrator._steps ({_steps.__file__}) was built from another version of "
-            "orchestrator/_steps.c: the master runs its Python loop (the same results, slower); "
+            f"orchestrator.engine._steps ({_steps.__file__}) was built from another version of "
+            "orchestrator/engine/_steps.c: the master runs its Python loop (the same results, slower); "
             "rebuild it with 'pip install -e .' (or 'pip install .') in the project's folder",
             StaleExtensionWarning,
             stacklevel=3,

@@ -1,10 +1,10 @@
 /* The master's macro-step loop in C: the planned FMI calls of a run of macro steps, made without
  * a Python operation between them.
  *
- * The master plans each macro step once as a list of calls (orchestrator.exchange.planner);
- * orchestrator.stepper turns that list into a table of `entry` (below) and calls `run`, which
+ * The master plans each macro step once as a list of calls (orchestrator.engine.exchange.planner);
+ * orchestrator.engine.stepper turns that list into a table of `entry` (below) and calls `run`, which
  * makes the same calls in the same order, with the same arguments, as the Python loop of
- * orchestrator.master, and copies the stage buffer into the next row after each recorded step.
+ * orchestrator.engine.master, and copies the stage buffer into the next row after each recorded step.
  * The time of step k is computed as in Python, start + k * h in doubles (built with
  * -ffp-contract=off: no fused multiply-add), so both loops pass the same bits to every FMU.
  *
@@ -36,7 +36,7 @@ enum kind {
     COPY = 5       /* memcpy(target, source, bytes): a value from an output to an input buffer */
 };
 
-/* One planned call; laid out as orchestrator.stepper.Entry. */
+/* One planned call; laid out as orchestrator.engine.stepper.Entry. */
 typedef struct {
     int64_t kind;
     int64_t keep_gil;
@@ -120,11 +120,11 @@ static PyMethodDef methods[] = {
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_steps",
-                                    "The master's macro-step loop in C (orchestrator.stepper).", -1,
+                                    "The master's macro-step loop in C (orchestrator.engine.stepper).", -1,
                                     methods};
 
 /* SOURCE_DIGEST: the SHA-256 of this file, which setup.py computes and defines at build time;
- * orchestrator.stepper runs this loop only if it is that of the _steps.c beside it (an editable
+ * orchestrator.engine.stepper runs this loop only if it is that of the _steps.c beside it (an editable
  * install does not rebuild the extension when this file changes) */
 #ifndef STEPS_SOURCE_DIGEST
 #define STEPS_SOURCE_DIGEST unknown /* built without setup.py: taken for no source */

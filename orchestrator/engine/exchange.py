@@ -22,8 +22,8 @@ import numpy as np
 from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
 from fmpy.fmi3 import fmi3Boolean, fmi3Float64, fmi3Int32
 
-from .errors import ScenarioError
-from .system.description import CONNECTABLE, ModelInfo, Port, System
+from ..errors import ScenarioError
+from ..system.description import CONNECTABLE, ModelInfo, Port, System
 
 CTYPES = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}
 #: the C types of FMI 3.0's Float64, Int32 and Boolean (C's bool, one byte), by FMI 2.0 name
