@@ -56,7 +56,7 @@ import numpy as np
 
 from orchestrator.builder.build import ensure_built
 from orchestrator.engine.master import Simulator, simulate
-from orchestrator.metrics import result_metrics
+from orchestrator.measure.metrics import result_metrics
 from orchestrator.studies import design, runner
 from orchestrator.system.description import Experiment, default_system
 

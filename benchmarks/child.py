@@ -102,13 +102,13 @@ def long(stop_time: float, csv: str) -> dict:
 
     try:
         from orchestrator import Simulator
-    except ImportError:  # before the Simulator: keep the rows, then write them (results.write_csv)
+    except ImportError:  # before the Simulator: keep the rows, then write them (files.write_csv)
         from orchestrator import simulate
-        from orchestrator.results import write_csv
+        from orchestrator.files import write_csv
 
         start = time.perf_counter()
         write_csv(csv, simulate(default_system(), Experiment(stop_time=stop_time)).rows)
-        how = "simulate() in memory, then results.write_csv"
+        how = "simulate() in memory, then files.write_csv"
     else:
         start = time.perf_counter()
         with Simulator(default_system(), Experiment(stop_time=stop_time)) as simulator:

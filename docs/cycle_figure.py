@@ -14,8 +14,8 @@ import sys
 from pathlib import Path
 
 from orchestrator import load_scenario, simulate
-from orchestrator.cycle_plots import plot_cycle
-from orchestrator.metrics import result_cycle_metrics, throughput_loss
+from orchestrator.measure.cycle_plots import plot_cycle
+from orchestrator.measure.metrics import result_cycle_metrics, throughput_loss
 from orchestrator.system.cycles import command_schedule
 
 SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "wafer_cycle.toml"

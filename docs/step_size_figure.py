@@ -35,8 +35,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))  # the
 from reference_loop import TRAVEL, reference_loop  # noqa: E402
 
 from orchestrator import Experiment, default_system, simulate  # noqa: E402
-from orchestrator.metrics import command_completion_time, move_metrics, result_metrics  # noqa: E402
-from orchestrator.results import save_figure  # noqa: E402
+from orchestrator.measure.figures import save_figure  # noqa: E402
+from orchestrator.measure.metrics import command_completion_time, move_metrics, result_metrics  # noqa: E402
 
 T = 1e-3
 STEPS = {"h = T = 1 ms": T, "h = 2T = 2 ms": 2 * T, "h = 5T = 5 ms": 5 * T}

@@ -139,7 +139,7 @@ MOVE_ARRAYS = {
     "move_dwell": ("s", None, "Rest after the move is complete, before the next one begins"),
 }
 #: the default in-position check (an assumption, not the paper's: it states none): +-0.1 mm, the
-#: wafer-handling placement class of orchestrator.metrics' settling band, held for 20 ms
+#: wafer-handling placement class of orchestrator.measure.metrics' settling band, held for 20 ms
 DEFAULT_IN_POSITION_WINDOW = 1e-4  # m
 DEFAULT_IN_POSITION_TIME = 0.02  # s
 #: the default closed loop's sampled dominant mode (orchestrator.studies.shaping.closed_loop_mode)

@@ -6,7 +6,7 @@ acceleration smoother (tau = 0.05 s), each on the rigid track (TrackPlant, the p
 measured by its encoder) and on the compliant plant (CompliantTrackPlant, whose end-effector is
 what the paper measured with its laser). Values are SI at every port; the summary shows the
 paper's units (mm, in) beside them, and what each residual vibration is made of
-(:mod:`orchestrator.vibration`). The parser is :mod:`orchestrator.cli`.
+(:mod:`orchestrator.measure.vibration`). The parser is :mod:`orchestrator.cli`.
 """
 
 from __future__ import annotations
@@ -23,13 +23,14 @@ from .builder.build import build_all, default_build_dir
 from .builder.catalogue import builder, is_builtin
 from .engine.master import simulate
 from .errors import Interrupted, SimulationError, UsageError
-from .metrics import MoveMetrics, move_instances, result_metrics
-from .plots import plot_comparison, plot_moves
-from .results import MM, OutputFiles, write_csv
+from .files import OutputFiles, write_csv
+from .measure.figures import MM
+from .measure.metrics import MoveMetrics, move_instances, result_metrics
+from .measure.plots import plot_comparison, plot_moves
+from .measure.vibration import ENCODER, END_EFFECTOR, decompose, measured_signals
 from .system.description import Component, Experiment, default_system, parse_assignments
 from .system.scenario import load_scenario
 from .system.track import TABLE_III
-from .vibration import ENCODER, END_EFFECTOR, decompose, measured_signals
 
 DEFAULT_OUTPUT = Path("results")
 MIL = 25.4e-6  # m
@@ -104,7 +105,7 @@ def _describe(metrics: MoveMetrics) -> list[str]:
 
 
 def _parts(result, metrics: MoveMetrics, signal: str):
-    """:func:`orchestrator.vibration.decompose` of one measured position of a move, or None."""
+    """:func:`orchestrator.measure.vibration.decompose` of one measured position of a move, or None."""
     if metrics.completion_time is None:
         return None
     trajectory, _ = move_instances(result)
@@ -517,8 +518,8 @@ def describe_cycle(metrics, parameters) -> list[str]:
 def _run_cycle(system, experiment, label, output, plot, build_dir: Fmus) -> int:
     """``robotrack run`` on a cycle: the scenario's cycle and, unless it is unshaped already, the
     same cycle unshaped (``shaper = "none"``), for the throughput loss of the shaper."""
-    from .cycle_plots import plot_cycle
-    from .metrics import result_cycle_metrics, throughput_loss
+    from .measure.cycle_plots import plot_cycle
+    from .measure.metrics import result_cycle_metrics, throughput_loss
     from .system.track import PAPER
 
     trajectory = _cycle_instance(system)
@@ -565,7 +566,7 @@ def _run_cycle(system, experiment, label, output, plot, build_dir: Fmus) -> int:
 def _end_effector_vibration(result, trajectory: str) -> float | None:
     """The largest residual vibration of the last cycle's moves on the plant's end-effector, if it
     has one (CompliantTrackPlant)."""
-    from .metrics import result_cycle_metrics
+    from .measure.metrics import result_cycle_metrics
 
     if "plant.end_effector_position" not in result.columns:
         return None

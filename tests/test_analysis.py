@@ -1,4 +1,4 @@
-"""Parameter determination and root-cause analysis (orchestrator.paper.analysis, orchestrator.loop).
+"""Parameter determination and root-cause analysis (orchestrator.paper.analysis, orchestrator.measure.loop).
 
 Hand derivations used below (SI; SPEC sections 1-3):
 
@@ -29,9 +29,10 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from orchestrator import loop as linear
+from orchestrator.measure import loop as linear
 from orchestrator.paper import analysis
-from orchestrator.system.description import Component, track
+from orchestrator.system import track
+from orchestrator.system.description import Component
 
 LB_IN = 0.1129848290276167
 A1 = 0.028 * LB_IN  # SPEC section 2, identified

@@ -234,7 +234,7 @@ def test_atomic_writes_never_touch_the_process_umask(tmp_path, monkeypatch):
     # creation on another. The writers use the value read once, at import.
     import os
 
-    from orchestrator.results import write_csv
+    from orchestrator.files import write_csv
 
     def forbidden(mask):
         raise AssertionError("os.umask called while writing")

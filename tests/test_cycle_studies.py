@@ -8,7 +8,7 @@ import pytest
 
 from orchestrator import Experiment, load_scenario, simulate
 from orchestrator.cli import main
-from orchestrator.metrics import result_cycle_metrics, throughput_loss
+from orchestrator.measure.metrics import result_cycle_metrics, throughput_loss
 from orchestrator.studies import design, runner
 from orchestrator.studies.cycles import CYCLE_METRICS, choose_cycle, cycle_point_metrics, optimize_cycle
 

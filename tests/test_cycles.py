@@ -18,7 +18,7 @@ from fmus.track_plant import (
 )
 from fmus.trajectory_generator import indexed, sampled_taps, shaper_impulses
 from orchestrator import Experiment, ScenarioError, load_scenario, simulate
-from orchestrator.metrics import cycle_metrics, result_cycle_metrics, throughput_loss
+from orchestrator.measure.metrics import cycle_metrics, result_cycle_metrics, throughput_loss
 from orchestrator.system.cycles import (
     MEASUREMENT,
     Cycle,

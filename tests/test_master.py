@@ -215,8 +215,8 @@ def test_the_reference_rounds_halves_away_from_zero_and_only_halves():
 
 
 def test_metrics_and_plots_find_the_move_by_its_outputs_not_by_its_instance_names(build_dir, tmp_path):
-    from orchestrator.metrics import move_instances, result_metrics
-    from orchestrator.results import plot_moves
+    from orchestrator.measure.metrics import move_instances, result_metrics
+    from orchestrator.measure.plots import plot_moves
 
     names = {"trajectory": "command", "servo": "controller", "plant": "track"}
     base = default_system(**SHORT)

@@ -1,4 +1,4 @@
-"""The figures of a move (orchestrator.plots): every marked line in a legend, a unit on every axis,
+"""The figures of a move (orchestrator.measure.plots): every marked line in a legend, a unit on every axis,
 curves that coincide drawn once, and the residual vibration taken apart where the reader sees it.
 
 Looking at the figures is the other half of the check: docs/comparison.png and docs/compliant.png
@@ -14,8 +14,8 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
 from orchestrator import Experiment, default_system, simulate
-from orchestrator.metrics import result_metrics
-from orchestrator.plots import comparison_figure, moves_figure, plot_comparison
+from orchestrator.measure.metrics import result_metrics
+from orchestrator.measure.plots import comparison_figure, moves_figure, plot_comparison
 from orchestrator.system.description import Component
 from orchestrator.system.track import TABLE_III
 

@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator import loop
 from orchestrator.cli import main
 from orchestrator.engine.master import Result
-from orchestrator.metrics import DEFAULT_WINDOW
+from orchestrator.measure import loop
+from orchestrator.measure.metrics import DEFAULT_WINDOW
 from orchestrator.paper import (
     analysis,
     experiments,
@@ -530,7 +530,7 @@ def test_without_the_optimizer_the_section_says_so(report):
 
 
 def test_the_cycle_rows_of_table_5_hold_the_cycle_runs_numbers(report):
-    from orchestrator.metrics import throughput_loss
+    from orchestrator.measure.metrics import throughput_loss
     from orchestrator.paper.cycle_experiments import losses
 
     out, _, data = report

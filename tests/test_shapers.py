@@ -37,8 +37,8 @@ from fmus.trajectory_generator import (
     shaper_impulses,
 )
 from orchestrator import Experiment, default_system, simulate
-from orchestrator import loop as linear
-from orchestrator.metrics import result_metrics
+from orchestrator.measure import loop as linear
+from orchestrator.measure.metrics import result_metrics
 from orchestrator.studies.shaping import candidate_grid, closed_loop_mode, refine_around, shaper_delay
 
 RTOL = 1e-12

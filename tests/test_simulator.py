@@ -22,7 +22,7 @@ from orchestrator import (
 from orchestrator.builder.build import build_fmu
 from orchestrator.engine import instances as instances_module
 from orchestrator.engine import master as master_module
-from orchestrator.results import write_csv
+from orchestrator.files import write_csv
 
 T = 1e-3
 SHORT = {"distance": 0.05, "max_velocity": 0.5, "max_acceleration": 2.5, "max_jerk": 500.0}

@@ -16,10 +16,11 @@ import numpy as np
 import psutil
 import pytest
 
-from orchestrator import Experiment, ScenarioError, default_system, errors, metrics, simulate
+from orchestrator import Experiment, ScenarioError, default_system, errors, simulate
 from orchestrator.builder.build import build_fmu
 from orchestrator.cli import main
-from orchestrator.metrics import move_metrics, residual_vibration, result_metrics
+from orchestrator.measure import metrics
+from orchestrator.measure.metrics import move_metrics, residual_vibration, result_metrics
 from orchestrator.paper import experiments
 from orchestrator.studies import design as designs
 from orchestrator.studies import optimize as optimizer

@@ -1,4 +1,4 @@
-"""What a residual vibration is made of (orchestrator.vibration): analytic signals first, then the
+"""What a residual vibration is made of (orchestrator.measure.vibration): analytic signals first, then the
 paper's move on both plants."""
 
 import math
@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from orchestrator import Experiment, default_system, simulate
-from orchestrator.metrics import residual_vibration, result_metrics
+from orchestrator.measure.metrics import residual_vibration, result_metrics
+from orchestrator.measure.vibration import ENCODER, END_EFFECTOR, decompose, measured_signals, turning_points
 from orchestrator.system.description import Component
-from orchestrator.vibration import ENCODER, END_EFFECTOR, decompose, measured_signals, turning_points
 
 T = 1e-3  # s, the servo's sample time: the records' grid
 TIME = np.arange(0, 1.5 + T / 2, T)

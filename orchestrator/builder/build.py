@@ -60,7 +60,7 @@ from fmus import FMU_DIR, MODELS
 
 from .. import __version__
 from ..errors import BuildError
-from ..results import replacing
+from ..files import replacing
 from . import loader
 
 #: the environment variable that names the build folder (the user cache by default)

@@ -89,7 +89,7 @@ from fmpy import extract
 
 from ..builder.catalogue import check_fmi_version, resolve_fmus
 from ..errors import InitializationWarning, Interrupted, ScenarioError, SimulationError
-from ..results import CsvStream
+from ..files import CsvStream
 from ..system.description import (
     Component,
     Experiment,
@@ -270,7 +270,7 @@ class Simulator:
         progress
             Called as ``progress(done_steps, total_steps)`` every 1000 macro steps.
         csv
-            Write the rows to this CSV file as they are computed (``results.write_csv``'s
+            Write the rows to this CSV file as they are computed (``files.write_csv``'s
             format), holding at most :data:`CSV_CHUNK_ROWS` in memory: for long runs. The file
             appears when the run ends, under a temporary name until then. Default: the rows
             stay in memory (``result.rows``).

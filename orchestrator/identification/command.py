@@ -13,7 +13,7 @@ from fmus.servo_chain import ENCODER_RESOLUTION
 
 from .. import checks
 from ..errors import LogError
-from ..results import write_csv
+from ..files import write_csv
 from ..system.track import LB_IN
 from .estimate import Fit, _parameter_names, check_values, identify, model_input, plot_fit
 from .logs import (

@@ -142,7 +142,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ..errors import LogError
-from ..results import save_figure, subplots
+from ..measure.figures import save_figure, subplots
 from .bootstrap import DEFAULT_REPLICAS, DEFAULT_SEED, Bootstrap, bootstrap, logged_noise
 from .logs import (
     _LOWER,

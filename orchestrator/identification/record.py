@@ -81,7 +81,7 @@ from fmus.trajectory_generator import MAX_MOVES, scurve_durations
 
 from .. import checks
 from ..engine.simulators import run_kept
-from ..results import csv_text, write_text
+from ..files import csv_text, write_text
 from ..system.cycles import Cycle, CycleMove, with_cycle
 from ..system.description import Experiment, ScenarioError, Value, default_system, parse_assignments
 from ..system.moves import Move

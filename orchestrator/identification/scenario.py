@@ -31,7 +31,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from .. import __version__
-from ..results import write_text
+from ..files import write_text
 from ..system.identified import PLANT_PARAMETERS, TABLE
 from .estimate import Fit
 from .logs import QUANTITIES, Log

@@ -56,7 +56,7 @@ from .. import __version__, checks
 from ..builder.build import write_zip
 from ..builder.catalogue import resolve_fmus
 from ..engine.master import simulate
-from ..results import replacing, write_text
+from ..files import replacing, write_text
 from ..system.description import (
     Experiment,
     ModelInfo,

@@ -8,7 +8,7 @@ It runs what the paper did, on this project's FMUs, and writes ``DIR/report.md``
    (:mod:`.analysis`);
 2. root cause: the loop ``C(s) K G(s)``, its closed-loop poles, natural frequencies and damping
    ratios, continuous and sampled (ZOH), original and retuned gains, both gain conventions; the
-   root locus over KP and KD; the tuning limits the paper names (:mod:`orchestrator.loop`);
+   root locus over KP and KD; the tuning limits the paper names (:mod:`orchestrator.measure.loop`);
 3. the experiments of Table III (ORG, KD doubled, the acceleration smoother), each over five
    motions of several lengths and both directions, on the rigid plant (encoder, as the servo
    sees it), on the rigid plant with the breakaway test's friction profile, and on the compliant

@@ -16,7 +16,7 @@
   speed, gives ``a2`` (eq. 3 with ``theta'' = 0``,
   :func:`orchestrator.system.track.damping_from_constant_speed`).
 
-The loop's linear model (poles, damping, root locus) is :mod:`orchestrator.loop`.
+The loop's linear model (poles, damping, root locus) is :mod:`orchestrator.measure.loop`.
 
 Units: SI (kg.m^2, N.m.s/rad, N.m, rad, m, s); counts are dimensionless. The paper's units
 (lb.in, in) only where a function says so (Table I, the paper's own figures).
@@ -33,7 +33,7 @@ import numpy as np
 
 from ..engine.master import Result
 from ..engine.simulators import run_kept
-from ..loop import DEFAULT_CHAIN, Chain, chain_from_system, system_parameters
+from ..measure.loop import DEFAULT_CHAIN, Chain, chain_from_system, system_parameters
 from ..system.description import Component, Experiment, System, default_system
 from ..system.track import GRAVITY_IN, INCH, PAPER, TABLE_I, TableI
 

@@ -16,7 +16,7 @@ section 5's optimum) runs twice:
   controller checks it), the paper's "actual" completion: co-simulated, the controller's state
   running on from move to move.
 
-The throughput loss of a shaper is :func:`orchestrator.metrics.throughput_loss` against the
+The throughput loss of a shaper is :func:`orchestrator.measure.metrics.throughput_loss` against the
 unshaped cycle with the same gains: ``3600 (1 - unshaped / shaped)`` s/h for a track that cycles
 all hour; also the paper's own convention, the added time per move at 120 wafers/h and one move
 per wafer.
@@ -30,7 +30,7 @@ from pathlib import Path
 
 from ..engine.master import Result
 from ..engine.simulators import run_kept
-from ..metrics import CycleMetrics, result_cycle_metrics, throughput_loss
+from ..measure.metrics import CycleMetrics, result_cycle_metrics, throughput_loss
 from ..studies.shaping import Candidate
 from ..system.cycles import Cycle, CycleMove, command_schedule, cycle_stop_time, cycle_system
 from ..system.description import Experiment

@@ -26,14 +26,14 @@ from ..builder.build import default_build_dir
 from ..engine.master import Result
 from ..engine.simulators import run_kept
 from ..errors import SweepError
-from ..loop import (
+from ..measure.loop import (
     ORIGINAL,
     Chain,
     Gains,
     chain_from_system,
     system_parameters,
 )
-from ..metrics import (
+from ..measure.metrics import (
     DEFAULT_SETTLING_BAND,
     MoveMetrics,
     measured_position,
@@ -41,7 +41,7 @@ from ..metrics import (
     result_command_completion,
     settling_time,
 )
-from ..metrics import move_metrics as _move_metrics
+from ..measure.metrics import move_metrics as _move_metrics
 from ..studies import shaping
 from ..studies.optimize import optimize
 from ..system.cycles import Cycle
@@ -248,7 +248,7 @@ def measure_move(
 ) -> MoveRun:
     """The paper's metrics of one move from a co-simulation result.
 
-    ``measured`` is ``"encoder"`` (the servo's :func:`~orchestrator.metrics.measured_position`) or a
+    ``measured`` is ``"encoder"`` (the servo's :func:`~orchestrator.measure.metrics.measured_position`) or a
     column of ``result`` (e.g. ``plant.end_effector_position``). A move whose command never
     completes has no residual vibration, settling time or final positions (None); a measured
     position that never stays in the band has no settling time (None).
@@ -638,6 +638,6 @@ def _command(
 
 def command_completion(command: Result, tolerance: float) -> float | None:
     """Move time of a recorded command for a completion tolerance [m] (SPEC section 4), from
-    the move start: :func:`orchestrator.metrics.result_command_completion`."""
+    the move start: :func:`orchestrator.measure.metrics.result_command_completion`."""
     completion = result_command_completion(command, tolerance)
     return None if completion is None else completion - command.parameters["trajectory"]["move_start"]

@@ -11,14 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..loop import (
+from ..measure.figures import save_figure, subplots
+from ..measure.loop import (
     closed_loop,
     loop_transfer_function,
     root_locus,
     s_plane,
 )
-from ..metrics import measured_position
-from ..results import save_figure, subplots
+from ..measure.metrics import measured_position
 from ..system.track import (
     CRITICAL_DAMPING,
     INCH,

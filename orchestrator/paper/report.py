@@ -20,7 +20,7 @@ import numpy as np
 from .. import __version__, checks
 from ..engine.interrupt import deferred
 from ..errors import UsageError
-from ..results import write_text
+from ..files import write_text
 from .experiments import (
     FULL,
     Reproduction,

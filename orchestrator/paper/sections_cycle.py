@@ -172,7 +172,7 @@ def cycle_blocks(data: Reproduction) -> list[Block]:
 
 def plot_cycle_runs(data: Reproduction, path):
     """The cycle's figure: every case's in-position co-simulation."""
-    from ..cycle_plots import plot_cycle
+    from ..measure.cycle_plots import plot_cycle
 
     cases = [(r.label, r.result, r.metrics) for r in data.cycle_runs]
     return plot_cycle(cases, path, title=f"{_cycle_words(data).capitalize()}, in position")

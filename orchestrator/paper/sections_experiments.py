@@ -7,7 +7,7 @@ from dataclasses import replace
 
 from fmus.trajectory_generator import scurve_durations
 
-from ..loop import (
+from ..measure.loop import (
     ORIGINAL,
     derivative_gain,
 )

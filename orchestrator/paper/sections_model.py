@@ -11,7 +11,7 @@ import numpy as np
 
 from fmus.trajectory_generator import scurve_durations, scurve_state
 
-from ..loop import (
+from ..measure.loop import (
     ORIGINAL,
     Chain,
     Gains,

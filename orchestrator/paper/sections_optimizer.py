@@ -4,7 +4,7 @@ against the paper's tau = 0.05 s on the paper's own metrics."""
 from __future__ import annotations
 
 from ..engine.master import Result
-from ..metrics import (
+from ..measure.metrics import (
     DEFAULT_WINDOW,
 )
 from ..studies import shaping

@@ -36,8 +36,8 @@ from pathlib import Path
 
 from ..engine.simulators import run_kept
 from ..errors import SweepError
-from ..metrics import DEFAULT_WINDOW, result_cycle_metrics, throughput_loss
-from ..results import MM
+from ..measure.figures import MM
+from ..measure.metrics import DEFAULT_WINDOW, result_cycle_metrics, throughput_loss
 from ..system.cycles import cycle_stop_time, is_cycle
 from ..system.description import Experiment, System
 from . import DEFAULT_POINT_TIMEOUT, shaping
@@ -130,7 +130,7 @@ def evaluate_cycle(system: System, settings: Mapping, task: Mapping, progress: C
 @dataclass(frozen=True)
 class CycleSummary:
     """One candidate over the plant variants (SI: s, m); ``loss`` against the unshaped cycle on the
-    same plant variant, as :func:`orchestrator.metrics.throughput_loss`'s fraction."""
+    same plant variant, as :func:`orchestrator.measure.metrics.throughput_loss`'s fraction."""
 
     candidate: shaping.Candidate
     cycle_time: float | None  # nominal plant
@@ -295,7 +295,7 @@ class CycleStudy:
     def plot(self, path: str | Path) -> Path:
         """Worst-case throughput loss against the worst-case residual vibration, one point per
         candidate; the paper's tau = 0.05 s and the optimum marked."""
-        from ..results import save_figure, subplots
+        from ..measure.figures import save_figure, subplots
 
         figure, axis = subplots(1, 1, figsize=(8, 5.5))
         colours = {"none": "black", "smoother": "tab:blue", "zv": "tab:orange", "zvd": "tab:green"}

@@ -66,7 +66,7 @@ from fmus import MODELS
 from ..builder.build import default_build_dir, module_name
 from ..builder.catalogue import resolve_fmus
 from ..errors import ScenarioError
-from ..metrics import DEFAULT_WINDOW
+from ..measure.metrics import DEFAULT_WINDOW
 from ..system.description import Experiment, System, default_system, model_info, read_toml, validate
 from ..system.scenario import load_scenario
 from . import DEFAULT_POINT_TIMEOUT

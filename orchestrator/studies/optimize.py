@@ -19,7 +19,7 @@ from pathlib import Path
 
 from .. import checks
 from ..errors import SweepError, UsageError
-from ..results import MM
+from ..measure.figures import MM
 from ..system.identified import COVERAGE, read_identification
 from ..system.scenario import load_scenario
 from . import DEFAULT_POINT_TIMEOUT, shaping

@@ -86,7 +86,8 @@ from ..builder.build import ensure_built
 from ..engine.interrupt import ignore_sigint_here, ignoring_sigint
 from ..engine.simulators import close_kept, run_kept
 from ..errors import SweepError, UsageError
-from ..metrics import (
+from ..measure.figures import MM
+from ..measure.metrics import (
     command_completion_time,
     completion_time,
     measured_position,
@@ -95,7 +96,6 @@ from ..metrics import (
     result_metrics,
     settling_time,
 )
-from ..results import MM
 from ..system.description import Experiment, System, default_system
 from ..system.scenario import load_scenario
 from . import DEFAULT_POINT_TIMEOUT, default_workers

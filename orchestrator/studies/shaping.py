@@ -4,7 +4,7 @@ The impulse trains themselves (ZV, ZVD) and their placement on the sample grid l
 FMU's source, ``fmus/trajectory_generator.py`` (:func:`shaper_impulses`, :func:`sampled_taps`):
 one implementation of each equation, imported here. This module adds what the FMU cannot do
 with the standard library alone: the closed loop's dominant mode, from the loop transfer
-function of :mod:`orchestrator.loop` (python-control).
+function of :mod:`orchestrator.measure.loop` (python-control).
 
 The closed loop is the linear part of the robot track's servo loop (SPEC sections 1-3): the
 rigid plant of the paper's eq. (6), ``theta/M = 1/(s*(a1*s + a2))``, driven through the DAC,
@@ -22,7 +22,7 @@ counterpart, ``4*KP + 4*KD*s + (KI/2)/(T*s)`` under galil. Coulomb friction and 
 quantisers are left out: they are not linear. python-control's ``damp`` gives each pole's
 natural frequency and damping ratio (for a sampled pole ``z``, those of ``s = ln(z)/T``); the
 dominant mode is the underdamped pair with the smallest damping ratio
-(:func:`orchestrator.loop.underdamped_poles`, the one definition of both modules).
+(:func:`orchestrator.measure.loop.underdamped_poles`, the one definition of both modules).
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ from fmus.trajectory_generator import (
     shaper_impulses,
 )
 
-from .. import loop as linear
+from ..measure import loop as linear
 from ..system.description import System, default_system
 from ..system.track import PAPER
 from . import DEFAULT_EXTRA_TOLERANCES, DEFAULT_MAX_INCREASE, DEFAULT_UNCERTAINTY, RANK_BY  # noqa: F401
@@ -79,7 +79,8 @@ class ClosedLoopMode:
 def closed_loop_mode(system: System | None = None, sampled: bool = True) -> ClosedLoopMode:
     """The closed loop's dominant mode (least damped underdamped pair), from python-control.
 
-    A ``ValueError`` if the loop has no underdamped pair (:func:`orchestrator.loop.underdamped_poles`).
+    A ``ValueError`` if the loop has no underdamped pair
+    (:func:`orchestrator.measure.loop.underdamped_poles`).
 
     For the default system (KP 320, KD 0.96, KI 1.5, galil, T = 1 ms): 116.58 rad/s and
     0.1429 sampled, 114.34 rad/s and 0.1701 continuous (SPEC section 3).
@@ -546,7 +547,7 @@ class Study:
     def plot(self, path: str | Path) -> Path:
         """Residual vibration (worst case) against the motion time increase, one panel per
         tolerance; the paper's tau = 0.05 s and the optimum marked."""
-        from ..results import save_figure, subplots
+        from ..measure.figures import save_figure, subplots
 
         panels = list(self.tolerances.items())
         figure, axes = subplots(

@@ -17,7 +17,8 @@ import re
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
-from ..results import MM, replacing
+from ..files import replacing
+from ..measure.figures import MM
 from .design import SweepSpec
 
 #: metrics at the primary tolerance (the trajectory's completion_tolerance); the same but

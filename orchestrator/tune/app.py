@@ -23,8 +23,8 @@ from bokeh.plotting import figure
 from fmus.trajectory_generator import SHAPERS
 
 from ..errors import RobotrackError, SimulationError
-from ..metrics import measured_position
-from ..results import csv_text
+from ..files import csv_text
+from ..measure.metrics import measured_position
 from ..system.description import ALGORITHMS
 from ..system.track import INCH
 from .model import PLANTS, Evaluation, Evaluator, Settings, scenario_toml

@@ -3,8 +3,8 @@
 :class:`Settings` holds everything a user can change on the page, in SI; :func:`evaluate` turns
 them into the co-simulation of the real FMUs (:func:`orchestrator.simulate`; the page keeps the
 FMUs loaded in an :class:`Evaluator`, one :class:`orchestrator.Simulator` per plant), the paper's metrics
-(:mod:`orchestrator.metrics`) and the closed loop's poles and damping ratio
-(:mod:`orchestrator.loop`, python-control). :func:`scenario_toml` writes the settings as a
+(:mod:`orchestrator.measure.metrics`) and the closed loop's poles and damping ratio
+(:mod:`orchestrator.measure.loop`, python-control). :func:`scenario_toml` writes the settings as a
 scenario that ``robotrack run`` accepts, so that a page result can be reproduced on the command
 line. Nothing here knows about Panel or Bokeh.
 """
@@ -23,8 +23,8 @@ from fmus.trajectory_generator import DEFAULT_SHAPER_DAMPING, DEFAULT_SHAPER_FRE
 
 from ..engine.master import Result, Simulator, simulate
 from ..errors import RobotrackError
-from ..loop import chain_from_system, closed_loop
-from ..metrics import MoveMetrics, residual_vibration, result_metrics
+from ..measure.loop import chain_from_system, closed_loop
+from ..measure.metrics import MoveMetrics, residual_vibration, result_metrics
 from ..system.description import ALGORITHMS, Component, Experiment, System, default_system
 from ..system.track import INCH, PAPER
 
@@ -166,7 +166,7 @@ class Evaluation:
 
 
 def poles_of(settings: Settings) -> Poles:
-    from ..loop import Gains
+    from ..measure.loop import Gains
 
     chain, _ = chain_from_system(system_of(settings))
     gains = Gains(settings.kp, settings.kd, settings.ki, settings.gain_convention)

@@ -1,6 +1,6 @@
 """What a residual vibration is made of: the paper's peak-to-peak, taken apart.
 
-The paper's metric (SPEC section 5, :func:`orchestrator.metrics.residual_vibration`) is the
+The paper's metric (SPEC section 5, :func:`orchestrator.measure.metrics.residual_vibration`) is the
 peak-to-peak of the measured position over a window from motion completion. It does not say
 whether the track oscillates or is simply still arriving: at completion the command has reached
 its target, the measurement lags behind it by the following error, and that remaining approach

@@ -9,7 +9,7 @@
   measured) and the encoder of the rigid track (the paper's model), each taken apart.
 
 A residual-vibration panel shows what the paper's peak-to-peak is made of
-(:func:`orchestrator.vibration.decompose`): the band (shaded, its edges marked), the final value
+(:func:`orchestrator.measure.vibration.decompose`): the band (shaded, its edges marked), the final value
 (dashed), the approach (grey: until the signal first reaches its final value), the turning
 points of the oscillation about it, and in its legend the oscillation's frequency, amplitude and
 damping ratio. The encoder's panels have a time axis that is linear to 0.1 s and logarithmic
@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .figures import MM, save_figure
 from .metrics import move_instances
-from .results import MM, save_figure
 from .vibration import ENCODER, END_EFFECTOR, decompose, measured_signals
 
 #: the encoder panels' time axis: linear up to this instant after completion [s], then logarithmic
@@ -44,7 +44,7 @@ def _signed(value: float) -> str:
 
 
 def _figure(figsize: tuple[float, float]):
-    """A constrained-layout figure of matplotlib's object API (see :func:`orchestrator.results.subplots`)."""
+    """A constrained-layout figure of matplotlib's object API (see :func:`.figures.subplots`)."""
     from matplotlib.figure import Figure
 
     return Figure(figsize=figsize, layout="constrained")
@@ -257,7 +257,7 @@ def moves_figure(cases: Sequence[tuple[str, object, object]], title: str = ""):
     """The figure of one or more moves of the robot track (a matplotlib Figure).
 
     ``cases`` holds ``(label, result, metrics)``: a :class:`orchestrator.engine.master.Result` and its
-    :class:`orchestrator.metrics.MoveMetrics`. The top row: the position, the arrival, the
+    :class:`orchestrator.measure.metrics.MoveMetrics`. The top row: the position, the arrival, the
     following error (command minus encoder, and minus the end-effector where the plant has one),
     the motor torque. Below, one row per measured position, one panel per case: its residual
     vibration taken apart.

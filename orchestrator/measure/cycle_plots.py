@@ -1,7 +1,7 @@
 """The figure of a cycle of moves: what ``robotrack run`` draws for a scenario with a ``[cycle]``.
 
 One or more co-simulations of the same cycle (the scenario's shaper and the unshaped cycle, say),
-each with its :class:`orchestrator.metrics.CycleMetrics`. Panels: the commanded and measured
+each with its :class:`orchestrator.measure.metrics.CycleMetrics`. Panels: the commanded and measured
 position over the whole record; each move of the last cycle after its command's completion
 (measured - target), with the in-position window; each move's commanded motion time and
 in-position time in the last cycle; the time of each cycle.
@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .figures import MM, save_figure, subplots
 from .metrics import CycleMetrics, measured_position, move_instances
-from .results import MM, save_figure, subplots
 
 SETTLING_VIEW = 0.3  # s after each move's commanded completion, in the second panel
 

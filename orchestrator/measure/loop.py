@@ -47,8 +47,8 @@ from fmus.servo_chain import (
 )
 from fmus.track_plant import DEFAULT_DAMPING, DEFAULT_INERTIA
 
-from .builder.catalogue import resolve_fmus
-from .system.description import System, model_info, parameter_values
+from ..builder.catalogue import resolve_fmus
+from ..system.description import System, model_info, parameter_values
 
 # --- the servo chain as the analysis sees it -----------------------------------------------------
 

@@ -301,7 +301,7 @@ def cycle_metrics(
     ``result.parameters[trajectory]``, the cycle's with ``move_start``, ``sample_time`` and
     ``completion_tolerance``). Exact when the record holds every sample instant (``h = T/n``).
     """
-    from .system.cycles import cycle_of  # the cycle's description imports the system, which this need not
+    from ..system.cycles import cycle_of  # the cycle's description imports the system, which this need not
 
     cycle = cycle_of(parameters)
     count, per_cycle = cycle.move_count, len(cycle.moves)

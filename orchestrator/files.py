@@ -1,4 +1,4 @@
-"""Results on disk: CSV in fmpy's conventions, figures saved atomically, the files a command wrote.
+"""Files written whole or not at all: CSV in fmpy's conventions, text, the files a command wrote.
 
 CSV: a header of quoted column names (``"time","plant.theta",...``), one row per recorded
 instant, every value at full precision (the shortest representation that reads back to the
@@ -17,8 +17,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-
-MM = 1e3  # mm per m
 
 
 def _process_umask() -> int:
@@ -129,27 +127,6 @@ def write_csv(path: str | Path, rows: np.ndarray) -> Path:
     return Path(path)
 
 
-def subplots(nrows: int = 1, ncols: int = 1, figsize=None, constrained_layout: bool = True, **options):
-    """A new matplotlib figure and its axes, as ``pyplot.subplots`` gives them, without pyplot.
-
-    Matplotlib's object API: no global figure registry and no backend to choose (saving a PNG
-    uses the Agg renderer), so library code never switches an application's backend and figures
-    can be drawn on several threads at once.
-    """
-    from matplotlib.figure import Figure
-
-    figure = Figure(figsize=figsize, layout="constrained" if constrained_layout else None)
-    return figure, figure.subplots(nrows, ncols, **options)
-
-
-def save_figure(figure, path: str | Path) -> Path:
-    """Save a matplotlib figure atomically (PNG unless the suffix says otherwise)."""
-    path = Path(path)
-    with replacing(path) as partial:
-        figure.savefig(partial, format=path.suffix.lstrip(".") or "png", dpi=120)
-    return path
-
-
 @dataclass
 class OutputFiles:
     """The files a command writes, each noted before it is written: new, or replacing a file that
@@ -171,10 +148,3 @@ class OutputFiles:
             f"{len(self.entries)} file(s) written: {len(self.entries) - replaced} new, {replaced} replaced"
         )
         return [count + (" (the previous results are gone)" if replaced else ""), *lines]
-
-
-def plot_moves(cases, path: str | Path, title: str = "") -> Path:
-    """:func:`orchestrator.plots.plot_moves` (the figures of a move live there)."""
-    from .plots import plot_moves as plot
-
-    return plot(cases, path, title)
