@@ -9,7 +9,7 @@ The same N points (the paper's 17.5 in move, the smoother's tau from 0 to 0.1 s,
   (``run({"trajectory.smoother_time_constant": tau})``): what a sweep worker that keeps its
   FMUs loaded would pay per point, and the projected wall time of a 10,000-point sweep on two
   such workers (one per core, no Dask overhead counted);
-- **sweep, no Dask**: ``orchestrator.studies.runner.run_points`` with ``workers = 0``: the same points
+- **sweep, no Dask**: ``orchestrator.sweep.runner.run_points`` with ``workers = 0``: the same points
   through the sweep's own machinery (validation, the in-process replay of the command for the
   unshaped motion time, the metrics at two tolerances, the table written line by line), in this
   process;
@@ -57,7 +57,7 @@ import numpy as np
 from orchestrator.builder.build import ensure_built
 from orchestrator.engine.master import Simulator, simulate
 from orchestrator.measure.metrics import result_metrics
-from orchestrator.studies import design, runner
+from orchestrator.sweep import design, runner
 from orchestrator.system.description import Experiment, default_system
 
 CASES = ("plain loop", "one Simulator", "sweep, no Dask", "Dask, 1 worker", "Dask, 2 workers")

@@ -142,7 +142,7 @@ MOVE_ARRAYS = {
 #: wafer-handling placement class of orchestrator.measure.metrics' settling band, held for 20 ms
 DEFAULT_IN_POSITION_WINDOW = 1e-4  # m
 DEFAULT_IN_POSITION_TIME = 0.02  # s
-#: the default closed loop's sampled dominant mode (orchestrator.studies.shaping.closed_loop_mode)
+#: the default closed loop's sampled dominant mode (orchestrator.sweep.shaping.closed_loop_mode)
 DEFAULT_SHAPER_FREQUENCY = 116.58  # rad/s
 DEFAULT_SHAPER_DAMPING = 0.1429
 _PARAMETERS = (

@@ -1,4 +1,4 @@
-"""Sweeps and the optimizer on a cycle of moves (orchestrator.studies.cycles): the table's numbers
+"""Sweeps and the optimizer on a cycle of moves (orchestrator.sweep.cycles): the table's numbers
 are those of the same point run on its own, the optimum is the table's least worst-case cycle."""
 
 import textwrap
@@ -9,8 +9,9 @@ import pytest
 from orchestrator import Experiment, load_scenario, simulate
 from orchestrator.cli import main
 from orchestrator.measure.metrics import result_cycle_metrics, throughput_loss
-from orchestrator.studies import design, runner
-from orchestrator.studies.cycles import CYCLE_METRICS, choose_cycle, cycle_point_metrics, optimize_cycle
+from orchestrator.sweep import design, runner
+from orchestrator.sweep.cycles import CYCLE_METRICS, choose_cycle, cycle_point_metrics
+from orchestrator.sweep.optimize import optimize_cycle
 
 CYCLE = textwrap.dedent(
     """

@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 from orchestrator.builder.catalogue import resolve_fmus
 from orchestrator.errors import RobotrackError
 from orchestrator.identification.logs import read_log
-from orchestrator.studies.design import load_sweep, make_points
+from orchestrator.sweep.design import load_sweep, make_points
 from orchestrator.system.description import (
     check_experiment,
     default_system,

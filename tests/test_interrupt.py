@@ -222,7 +222,7 @@ def test_a_local_sweep_worker_ignores_sigint_also_after_its_nanny_restarts_it():
     stops the cluster. A worker that died and was started again by its nanny ignores it too
     (it does not inherit the SIG_IGN under which the cluster was made)."""
     pytest.importorskip("distributed")
-    from orchestrator.studies.runner import dask_client
+    from orchestrator.sweep.runner import dask_client
 
     def disposition():
         return signal.getsignal(signal.SIGINT) == signal.SIG_IGN, os.getpid()

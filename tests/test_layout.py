@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 TOOLS = ("paper", "studies", "identification", "interop", "tune")
 COMMAND_LINE = ("orchestrator.cli", "orchestrator.run")
 #: the modules of a tool that other tools may use (its API): the optimizer and the shapers' types
-PUBLIC = {"orchestrator.studies", "orchestrator.studies.optimize", "orchestrator.studies.shaping"}
+PUBLIC = {"orchestrator.studies", "orchestrator.sweep.optimize", "orchestrator.sweep.shaping"}
 MAX_LINES = 800
 
 
@@ -97,6 +97,7 @@ def test_the_tool_packages_that_describe_commands_import_nothing_heavy():
         names = imports(f"orchestrator.{tool}", path)
         assert names <= {
             "orchestrator.commands",
+            "orchestrator.sweep",
             "orchestrator.system.track",
             "fmus.servo_chain",
             "fmus.slave_support",

@@ -1,5 +1,5 @@
 """The input shapers of the TrajectoryGenerator (ZV, ZVD), in-process and as a built FMU, and the
-closed-loop mode they are designed for (orchestrator.studies.shaping).
+closed-loop mode they are designed for (orchestrator.sweep.shaping).
 
 References, each independent of the slave's formulas:
 
@@ -39,7 +39,7 @@ from fmus.trajectory_generator import (
 from orchestrator import Experiment, default_system, simulate
 from orchestrator.measure import loop as linear
 from orchestrator.measure.metrics import result_metrics
-from orchestrator.studies.shaping import candidate_grid, closed_loop_mode, refine_around, shaper_delay
+from orchestrator.sweep.shaping import candidate_grid, closed_loop_mode, refine_around, shaper_delay
 
 RTOL = 1e-12
 INCH = 0.0254

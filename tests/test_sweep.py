@@ -22,10 +22,10 @@ from orchestrator.cli import main
 from orchestrator.measure import metrics
 from orchestrator.measure.metrics import move_metrics, residual_vibration, result_metrics
 from orchestrator.paper import experiments
-from orchestrator.studies import design as designs
-from orchestrator.studies import optimize as optimizer
-from orchestrator.studies import runner, shaping
-from orchestrator.studies.shaping import Candidate
+from orchestrator.sweep import design as designs
+from orchestrator.sweep import optimize as optimizer
+from orchestrator.sweep import runner, shaping
+from orchestrator.sweep.shaping import Candidate
 
 # A short move (0.31 s) and a short window keep each co-simulation near 0.1 s.
 SHORT = textwrap.dedent(

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from orchestrator.cli import main
-from orchestrator.studies import design as designs
-from orchestrator.studies import runner
+from orchestrator.sweep import design as designs
+from orchestrator.sweep import runner
 
 SPEC = textwrap.dedent(
     """

@@ -26,8 +26,8 @@ from orchestrator.engine.master import simulate
 from orchestrator.errors import LogError, ScenarioError, SweepError
 from orchestrator.identification.logs import log_settings, read_log
 from orchestrator.measure.metrics import command_completion_time, residual_vibration, result_metrics
-from orchestrator.studies import shaping
-from orchestrator.studies.optimize import optimize, plant_uncertainty
+from orchestrator.sweep import shaping
+from orchestrator.sweep.optimize import optimize, plant_uncertainty
 from orchestrator.system.description import Experiment
 from orchestrator.system.identified import COVERAGE, read_identification
 from orchestrator.system.scenario import load_scenario

@@ -21,7 +21,7 @@ gain ``g`` (KP or KD) writes ``num_C = n_rest + g * n_unit`` and follows the roo
 ``(den_C den_G + K num_G n_rest) + g * (K num_G n_unit)``. Computed with python-control.
 
 Units: SI (kg.m^2, N.m.s/rad, N.m, rad, s); counts are dimensionless. The paper's root cause
-(section 5) and the shaper design (:mod:`orchestrator.studies.shaping`) both read it from here.
+(section 5) and the shaper design (:mod:`orchestrator.sweep.shaping`) both read it from here.
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ It runs what the paper did, on this project's FMUs, and writes ``DIR/report.md``
    (:mod:`.cycle_experiments`); the repeatability of the final position (:mod:`.experiments`);
 4. the paper's figures that have a model counterpart (:mod:`.figures`);
 5. the paper's open question, a systematic design of the smoother: the optimizer of
-   ``robotrack optimize`` (:func:`orchestrator.studies.optimize.optimize`, by default its
+   ``robotrack optimize`` (:func:`orchestrator.sweep.optimize.optimize`, by default its
    ``--quick`` search) on the first motion, and its optimum against the paper's tau = 0.05 s on
    the paper's own metrics (:mod:`.sections_optimizer`).
 

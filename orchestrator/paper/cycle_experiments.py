@@ -31,7 +31,7 @@ from pathlib import Path
 from ..engine.master import Result
 from ..engine.simulators import run_kept
 from ..measure.metrics import CycleMetrics, result_cycle_metrics, throughput_loss
-from ..studies.shaping import Candidate
+from ..sweep.shaping import Candidate
 from ..system.cycles import Cycle, CycleMove, command_schedule, cycle_stop_time, cycle_system
 from ..system.description import Experiment
 from ..system.track import INCH, PAPER

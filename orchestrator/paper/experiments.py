@@ -4,7 +4,7 @@ Parameter determination (the breakaway and constant-speed tests, :mod:`.analysis
 experiments of Table III (ORG, KD doubled, the acceleration smoother) over five motions of
 several lengths and both directions on the rigid plant, the rigid plant with the Figure 4
 friction and the compliant plant, and the optimal shaper of the paper's open question (the
-studies tool's :func:`orchestrator.studies.optimize.optimize`). :func:`reproduce` gathers it all
+studies tool's :func:`orchestrator.sweep.optimize.optimize`). :func:`reproduce` gathers it all
 in a :class:`Reproduction`, which the report's sections (:mod:`.sections_model`,
 :mod:`.sections_experiments`, :mod:`.sections_optimizer`) and figures (:mod:`.figures`) read.
 """
@@ -42,8 +42,8 @@ from ..measure.metrics import (
     settling_time,
 )
 from ..measure.metrics import move_metrics as _move_metrics
-from ..studies import shaping
-from ..studies.optimize import optimize
+from ..sweep import shaping
+from ..sweep.optimize import optimize
 from ..system.cycles import Cycle
 from ..system.description import BUILTIN_MODELS, Component, Experiment, System, default_system
 from ..system.moves import Move
@@ -549,7 +549,7 @@ def reproduce(
 
 
 def run_optimizer(data: Reproduction, build_dir: Path, tick: Progress) -> None:
-    """Section 5's work: :func:`orchestrator.studies.optimize.optimize` on the first motion, then
+    """Section 5's work: :func:`orchestrator.sweep.optimize.optimize` on the first motion, then
     the command of each shaper's best candidate (sets ``data.study`` and ``data.shaped_commands``).
 
     The optimizer's table goes to a temporary folder, so that every number is computed now; the

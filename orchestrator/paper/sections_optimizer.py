@@ -7,7 +7,7 @@ from ..engine.master import Result
 from ..measure.metrics import (
     DEFAULT_WINDOW,
 )
-from ..studies import shaping
+from ..sweep import shaping
 from .experiments import (
     MM,
     PAPER_MOTION_TIME_INCREASE,
@@ -301,7 +301,7 @@ def optimizer_section(data: Reproduction) -> list[Block]:
         (
             "p",
             intro
-            + "Here it ran through its Python API (`orchestrator.studies.optimize.optimize`) "
+            + "Here it ran through its Python API (`orchestrator.sweep.optimize.optimize`) "
             + f"on {motion.label}, "
             f"original gains, at each candidate: {_search_text(config, study)}. Closed loop's mode (python-"
             f"control): {study.mode.frequency:.2f} rad/s, zeta {study.mode.damping:.4f} sampled. Its table "

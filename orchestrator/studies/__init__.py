@@ -1,35 +1,20 @@
-"""Studies: parameter sweeps of the co-simulation on Dask, and the search for the optimal shaper.
+"""Studies: ``robotrack sweep`` and ``robotrack optimize``, the command line of the core's sweep.
 
-- :mod:`.design`: the sweep specification (TOML), the design of experiments, the points;
-- :mod:`.runner`: one point (what a Dask worker runs), the resumable table, the execution,
-  ``robotrack sweep``;
-- :mod:`.shaping`: the command shapers on the analysis side (the closed loop's dominant mode,
-  candidates, plant variants, the trade-off and its figure);
-- :mod:`.optimize`: ``robotrack optimize``, the robust search for the shaper.
-
-docs/sweeps.md is the guide. This module holds only what the command line needs to describe the
-commands (their defaults), so that ``robotrack --help`` imports nothing heavy.
+The sweeps of the co-simulation on Dask and the search for the optimal shaper are
+:mod:`orchestrator.sweep` (the paper's report runs the optimizer too); :mod:`.command` checks the
+arguments and prints. docs/sweeps.md is the guide. This module holds only what the command line
+needs to describe the commands, so that ``robotrack --help`` imports nothing heavy.
 """
 
-import os
-
 from ..commands import lazy
-from ..system.track import PAPER
-
-DEFAULT_POINT_TIMEOUT = 300.0  # s of wall time per point before it is recorded as failed
-#: the paper's accepted commanded motion time increase for tau = 0.05 s, % ("a typical track motion")
-DEFAULT_MAX_INCREASE = PAPER.motion_time_increase
-#: relative uncertainty of a1, a2 and the friction torques
-DEFAULT_UNCERTAINTY = 0.2
-#: extra completion tolerances of the trade-off, encoder counts (besides the trajectory's own, 1 count)
-DEFAULT_EXTRA_TOLERANCES = (10.0,)
-#: the residual vibration that ranks the candidates
-RANK_BY = ("encoder", "plant")
-
-
-def default_workers() -> int:
-    """The number of CPUs this process may use."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+from ..sweep import (
+    DEFAULT_EXTRA_TOLERANCES,
+    DEFAULT_MAX_INCREASE,
+    DEFAULT_POINT_TIMEOUT,
+    DEFAULT_UNCERTAINTY,
+    RANK_BY,
+    default_workers,
+)
 
 
 def add_commands(subparsers) -> None:
@@ -72,7 +57,7 @@ def add_commands(subparsers) -> None:
         "--retry-failed", action="store_true", help="compute the failed points of the table again"
     )
     execution(sweep)
-    sweep.set_defaults(handler=lazy(f"{__name__}.runner", "command_sweep"))
+    sweep.set_defaults(handler=lazy(f"{__name__}.command", "command_sweep"))
 
     optimize = subparsers.add_parser(
         "optimize",
@@ -143,4 +128,4 @@ def add_commands(subparsers) -> None:
         help="PATH.csv (every co-simulation, resumable) and PATH.png (default results/optimize)",
     )
     execution(optimize)
-    optimize.set_defaults(handler=lazy(f"{__name__}.optimize", "command_optimize"))
+    optimize.set_defaults(handler=lazy(f"{__name__}.command", "command_optimize"))

@@ -1,6 +1,6 @@
 """The sweep table's file: its columns, their units, reading and writing it.
 
-One CSV row per point (:mod:`orchestrator.studies.runner` computes them): ``index``,
+One CSV row per point (:mod:`orchestrator.sweep.runner` computes them): ``index``,
 ``point_id``, one column per factor, ``status``, ``error``, the metrics of SPEC section 5,
 ``stop_time``, ``wall_time``, ``worker``. The header is quoted, as fmpy quotes its CSV header, and
 each cell of it carries its column's unit, ``"residual_vibration [mm]"``: the metrics in the units
@@ -50,7 +50,7 @@ def table_columns(
     factor_names: Sequence[str], extra_tolerances: Sequence[float], cycle: bool = False
 ) -> list[str]:
     """Every column of a sweep table, in order (the names, as the rows hold them); ``cycle``: a
-    base that runs a cycle of moves (:data:`orchestrator.studies.cycles.CYCLE_METRICS`)."""
+    base that runs a cycle of moves (:data:`orchestrator.sweep.cycles.CYCLE_METRICS`)."""
     from .cycles import CYCLE_METRICS
 
     metrics = list(CYCLE_METRICS) if cycle else metric_columns(extra_tolerances)
@@ -69,7 +69,7 @@ _METRIC_UNITS = {
     "settling_time": "s",
     "final_error": "mm",
     "completion_time": "s",
-    "cycle_time": "s",  # a cycle's (orchestrator.studies.cycles.CYCLE_METRICS)
+    "cycle_time": "s",  # a cycle's (orchestrator.sweep.cycles.CYCLE_METRICS)
     "moves_per_hour": "1/h",
     "in_position_time": "s",
     "stop_time": "s",

@@ -1,11 +1,11 @@
-"""Running a sweep on Dask: one point, the table, the execution, ``robotrack sweep``.
+"""Running a sweep on Dask: one point, the table, the execution, a whole sweep (:func:`run_sweep`).
 
 ``robotrack sweep SPEC.toml`` runs a design of experiments (a full grid, random points or a
 Latin hypercube) over any parameters of the system, one co-simulation per point, and writes
 one table row per point: the point's factor values, its status, and the metrics of SPEC
 section 5. ``robotrack optimize`` uses the same machinery to choose the shaper of the
 trajectory generator (first-order smoother, ZV, ZVD) and its parameters, robustly over an
-uncertain plant (:mod:`orchestrator.studies.shaping` holds the design side: candidates, trade-off,
+uncertain plant (:mod:`orchestrator.sweep.shaping` holds the design side: candidates, trade-off,
 figure).
 
 Execution. By default the points run on a Dask ``LocalCluster`` of worker *processes*, one
@@ -18,7 +18,7 @@ point is submitted, into one build folder that every worker uses; a worker that 
 missing builds them under a file lock. Each worker (and the serial run) keeps the FMUs loaded
 from one point to the next (:func:`orchestrator.engine.simulators.run_kept`: the same rows).
 
-The table (CSV, stdlib ``csv``; its file, columns and units: :mod:`orchestrator.studies.table`)
+The table (CSV, stdlib ``csv``; its file, columns and units: :mod:`orchestrator.sweep.table`)
 is appended to, one flushed line per finished point, in the order the points
 finish; when every point is done it is rewritten sorted by the point index. A point is known by
 its ``point_id``, a digest of everything that determines its result, and nothing else (not its
@@ -55,10 +55,10 @@ on the tolerance, so one co-simulation gives them all):
 - ``settling_time`` (band +-0.1 mm after completion), ``final_error``, ``completion_time``.
 
 A base scenario that runs a cycle of moves (a ``[cycle]`` table) is measured on the whole cycle
-instead: :mod:`orchestrator.studies.cycles` (cycle time, moves per hour, the moves' largest
+instead: :mod:`orchestrator.sweep.cycles` (cycle time, moves per hour, the moves' largest
 residual vibration...).
 
-The specification and the design: :mod:`orchestrator.studies.design`.
+The specification and the design: :mod:`orchestrator.sweep.design`.
 """
 
 from __future__ import annotations
@@ -81,12 +81,10 @@ from fmus.servo_chain import TRAVEL_PER_COUNT
 from fmus.slave_support import check_parameter
 from fmus.trajectory_generator import TrajectoryGenerator, scurve_durations, shaper_impulses
 
-from .. import checks
 from ..builder.build import ensure_built
 from ..engine.interrupt import ignore_sigint_here, ignoring_sigint
 from ..engine.simulators import close_kept, run_kept
-from ..errors import SweepError, UsageError
-from ..measure.figures import MM
+from ..errors import SweepError
 from ..measure.metrics import (
     command_completion_time,
     completion_time,
@@ -100,7 +98,7 @@ from ..system.description import Experiment, System, default_system
 from ..system.scenario import load_scenario
 from . import DEFAULT_POINT_TIMEOUT, default_workers
 from .cycles import CYCLE_METRICS, evaluate_cycle, runs_a_cycle  # noqa: F401 (CYCLE_METRICS: the table's)
-from .design import Point, SweepSpec, base_case, load_sweep, make_points
+from .design import Point, SweepSpec, base_case, make_points
 from .table import (  # noqa: F401 (the table's API, also as runner's)
     _PER_TOLERANCE,
     METRICS,
@@ -321,7 +319,7 @@ def evaluate(task: Mapping) -> dict:
         if "order" in settings and settings["order"] is not None:
             settings["order"] = tuple(settings["order"])
         move = trajectory_parameters(system)
-        if runs_a_cycle(system):  # the whole cycle's metrics (orchestrator.studies.cycles)
+        if runs_a_cycle(system):  # the whole cycle's metrics (orchestrator.sweep.cycles)
             deadline = started + float(task["timeout"])
 
             def cycle_watchdog(done: int, total: int):
@@ -671,7 +669,7 @@ def run_points(
     return {key: rows[key] for key in wanted}
 
 
-# --- the sweep command ---------------------------------------------------------------------------------
+# --- a whole sweep (robotrack sweep's) -----------------------------------------------------------------
 
 
 def run_sweep(
@@ -699,89 +697,3 @@ def run_sweep(
         points, table, columns, workers, scheduler, retry_failed, progress=progress, factor_units=units
     )
     return [rows[p.point_id] for p in points]
-
-
-def check_execution(args) -> str:
-    """The message for bad --workers or --timeout values, or '' (raised as a UsageError)."""
-    if args.workers is not None and args.workers < 0:
-        return f"--workers {args.workers} must be 0 (no Dask) or more"
-    if not (args.timeout > 0 and math.isfinite(args.timeout)):
-        return f"--timeout {args.timeout!r} must be a positive number of seconds"
-    return ""
-
-
-def describe_value(value, unit: str | None) -> str:
-    """A factor's value as the summary prints it: 6 significant digits and its unit."""
-    if isinstance(value, float):
-        text = f"{value:.6g}"
-    else:
-        text = str(value)
-    if unit == RELATIVE:
-        return f"{text} x its base value"
-    return text if unit is None else f"{text} {unit}"
-
-
-def command_sweep(args) -> int:
-    problem = check_execution(args)
-    if problem:
-        raise UsageError(problem)
-    spec = load_sweep(args.spec)
-    out = Path(args.out) if args.out else Path("results") / f"{Path(args.spec).stem}.csv"
-    checks.output_file(out, "--out")
-    existed = out.exists()
-    started = time.perf_counter()
-    computed: list[Mapping] = []
-    try:
-        rows = run_sweep(
-            spec,
-            out,
-            args.workers,
-            args.scheduler,
-            args.retry_failed,
-            timeout=args.timeout,
-            progress=computed.append,
-        )
-    except KeyboardInterrupt as error:  # orchestrator.errors.Interrupted, from Ctrl-C
-        error.time = None  # one point's simulated time: not where the sweep stopped
-        error.kept = (
-            f"{out} keeps the {len(computed)} point(s) finished now (and those it had); run the same "
-            "command again to resume"
-        )
-        raise
-    elapsed = time.perf_counter() - started
-    failed = [r for r in rows if r["status"] == "error"]
-    workers = default_workers() if args.workers is None else args.workers
-    where = args.scheduler or (f"{workers} local worker process(es)" if workers else "this process, no Dask")
-    if computed:
-        work = f"{len(computed)} computed in {elapsed:.1f} s on {where}"
-        if len(computed) < len(rows):
-            work += f", {len(rows) - len(computed)} read from the table"
-    else:
-        work = f"nothing to compute: every point read from the table ({elapsed:.1f} s)"
-    print(
-        f"{len(rows)} points ({spec.design} design over {', '.join(f.name for f in spec.factors)}), "
-        f"{len(rows) - len(failed)} ok, {len(failed)} failed; {work}"
-    )
-    for row in failed[:10]:
-        print(f"  point {row['index']} failed: {row['error']}")
-    if len(failed) > 10:
-        print(f"  ... and {len(failed) - 10} more (see the table's error column)")
-    cycles = [r for r in rows if r["status"] == "ok" and r.get("cycle_time") is not None]
-    if cycles:
-        best = min(cycles, key=lambda r: (r["cycle_time"], r["residual_vibration"] or 0.0))
-        values = ", ".join(f"{f.name} = {best[f.name]!r}" for f in spec.factors)
-        print(
-            f"shortest cycle: {best['cycle_time']:.3f} s ({best['moves_per_hour']:.1f} moves/h) at {values} "
-            f"(largest residual vibration of its moves {best['residual_vibration'] * MM:.4f} mm)"
-        )
-    ok = [r for r in rows if r["status"] == "ok" and r.get("residual_vibration") is not None and not cycles]
-    if ok:
-        units = factor_units(spec)
-        best = min(ok, key=lambda r: (r["residual_vibration"], r["motion_time"]))
-        values = ", ".join(f"{f.name} = {describe_value(best[f.name], units[f.name])}" for f in spec.factors)
-        print(
-            f"least residual vibration: {best['residual_vibration'] * MM:.4f} mm at {values} "
-            f"(commanded motion time {best['motion_time']:.3f} s)"
-        )
-    print(f"table: {out} ({'resumed' if existed else 'new'}; each column's unit in its header)")
-    return 1 if failed and len(failed) == len(rows) else 0

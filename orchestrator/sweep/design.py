@@ -3,7 +3,7 @@
 A sweep is a design of experiments over any parameters of a base system: a full grid, random
 points or a Latin hypercube. :func:`load_sweep` reads its specification, :func:`design_values`
 draws the factor values, :func:`make_points` turns them into validated :class:`Point` records,
-each with the plain-data task a worker runs (:func:`orchestrator.studies.runner.evaluate`) and
+each with the plain-data task a worker runs (:func:`orchestrator.sweep.runner.evaluate`) and
 the digest that identifies its result.
 
 Sweep specification (TOML)::

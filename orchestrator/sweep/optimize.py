@@ -1,32 +1,30 @@
-"""The search for the optimal command shaper: ``robotrack optimize`` (paper: "an interesting
-research topic is to find a systematic way for optimal or sub-optimal design").
+"""The search for the optimal command shaper: what ``robotrack optimize`` runs (paper: "an
+interesting research topic is to find a systematic way for optimal or sub-optimal design").
 
-:func:`optimize` runs candidate shapers (:mod:`orchestrator.studies.shaping`: the smoother, ZV,
+:func:`optimize` runs candidate shapers (:mod:`orchestrator.sweep.shaping`: the smoother, ZV,
 ZVD, around the closed loop's dominant mode) on a set of plant variants through the sweep
-machinery (:mod:`orchestrator.studies.runner`), refines around the best ones, and returns a
-:class:`~orchestrator.studies.shaping.Study`.
+machinery (:mod:`orchestrator.sweep.runner`), refines around the best ones, and returns a
+:class:`~orchestrator.sweep.shaping.Study`; :func:`optimize_cycle` does it on a cycle of moves
+(:mod:`orchestrator.sweep.cycles`). The command itself: :mod:`orchestrator.studies.command`.
 """
 
 from __future__ import annotations
 
 import contextlib
 import itertools
-import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import astuple, replace
 from pathlib import Path
 
-from .. import checks
-from ..errors import SweepError, UsageError
-from ..measure.figures import MM
+from ..errors import SweepError
+from ..measure.metrics import DEFAULT_WINDOW
+from ..system.cycles import cycle_of
 from ..system.identified import COVERAGE, read_identification
-from ..system.scenario import load_scenario
 from . import DEFAULT_POINT_TIMEOUT, shaping
-from .cycles import optimize_cycle, runs_a_cycle
+from .cycles import CycleStudy, choose_cycle, runs_a_cycle, summarize_cycles
 from .design import Factor, SweepSpec, base_case, make_points
 from .runner import (
-    check_execution,
     dask_client,
     default_workers,
     factor_units,
@@ -69,7 +67,7 @@ def optimize(
     parameters: Mapping | None = None,
     progress: Callable[[Mapping], None] | None = None,
 ):
-    """Search the shaper and its parameters; return a :class:`orchestrator.studies.shaping.Study`.
+    """Search the shaper and its parameters; return a :class:`orchestrator.sweep.shaping.Study`.
 
     The closed loop's dominant mode (python-control) centres a grid of candidates (no shaping,
     the smoother over tau, ZV and ZVD over frequency and damping ratio); each candidate runs on
@@ -111,7 +109,7 @@ def optimize(
     )
     system, _ = base_case(spec)
     uncertainty = plant_uncertainty(uncertainty, scenario, system)
-    if runs_a_cycle(system):  # optimised on the cycle's throughput (orchestrator.studies.cycles)
+    if runs_a_cycle(system):  # optimised on the cycle's throughput (orchestrator.sweep.cycles)
         if objective != "vibration" or bound != shaping.DEFAULT_MAX_INCREASE / 100.0:
             raise SweepError(
                 "a cycle is optimised on its throughput: the bound on one move's motion time increase does "
@@ -293,80 +291,115 @@ def _candidate(row: Mapping):
     return Candidate(row["shaper"], *(float(row[n]) for n in names))
 
 
-# --- the optimize command --------------------------------------------------------------------------
+# --- the optimal shaper on a cycle -------------------------------------------------------------------
 
 
-def command_optimize(args) -> int:
-    problem = check_execution(args)
-    if problem:
-        raise UsageError(problem)
-    if args.refinements is not None and args.refinements < 0:
-        raise UsageError(f"--refinements {args.refinements} must be 0 or more")
-    if args.max_increase is not None and args.max_vibration is not None:
-        raise UsageError("give --max-increase or --max-vibration, not both")
-    checks.number(args.max_increase, "--max-increase", minimum=0.0, unit="%")
-    checks.number(args.max_vibration, "--max-vibration", positive=True, unit="mm")
-    objective = "time" if args.max_vibration is not None else "vibration"
-    bound = (
-        args.max_vibration / MM
-        if objective == "time"
-        else ((args.max_increase if args.max_increase is not None else shaping.DEFAULT_MAX_INCREASE) / 100.0)
+def optimize_cycle(
+    table: str | Path,
+    scenario: Path,
+    bound: float | None = None,
+    uncertainty: float | shaping.Uncertainty | None = None,
+    quick: bool = False,
+    refinements: int | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    timeout: float = DEFAULT_POINT_TIMEOUT,
+    build_dir: Path | None = None,
+    client=None,
+    parameters: Mapping | None = None,
+    progress: Callable[[Mapping], None] | None = None,
+    window: float = DEFAULT_WINDOW,
+) -> CycleStudy:
+    """``robotrack optimize`` on the cycle of ``scenario``: see :mod:`orchestrator.sweep.cycles`.
+
+    The candidates and plant variants are :mod:`.shaping`'s (the grid around the closed loop's
+    mode, ``quick`` a coarser one, then ``refinements`` rounds around each shaper's best); every
+    co-simulation goes to ``table`` (resumable); ``bound`` [m] on the worst-case residual vibration,
+    measured over ``window`` [s] from each command's completion.
+    """
+
+    refinements = (1 if quick else 2) if refinements is None else refinements
+    started = time.perf_counter()
+    spec = SweepSpec(
+        OPTIMIZE_FACTORS,
+        scenario=scenario,
+        experiment={"stop_time": "auto"},
+        parameters=dict(parameters or {}),
+        window=window,
     )
-    if not all(n > 0 and math.isfinite(n) for n in args.tolerance_counts):
-        raise UsageError(f"--tolerance-counts {args.tolerance_counts} must be positive")
-    if args.uncertainty is not None and not 0 <= args.uncertainty < 1:
-        raise UsageError(f"--uncertainty {args.uncertainty!r} must be in [0, 1)")
-    out = Path(args.out)
-    for suffix in (".csv", ".png"):
-        checks.output_file(out.with_suffix(suffix), "--out")
-    existed = {suffix: out.with_suffix(suffix).exists() for suffix in (".csv", ".png")}
-    scenario = Path(args.scenario).resolve() if args.scenario else None
-    try:
-        if scenario is not None and runs_a_cycle(load_scenario(scenario)[0]):
-            if args.max_increase is not None:
-                raise UsageError(
-                    f"--max-increase {args.max_increase:g}: {scenario.name} runs a cycle, which is "
-                    "optimised on its throughput; bound the worst-case residual vibration with "
-                    "--max-vibration MM instead"
-                )
-            study = optimize_cycle(
-                out.with_suffix(".csv"),
-                scenario,
-                bound=None if args.max_vibration is None else args.max_vibration / MM,
-                uncertainty=args.uncertainty,
-                quick=args.quick,
-                refinements=args.refinements,
-                workers=args.workers,
-                scheduler=args.scheduler,
-                timeout=args.timeout,
+    system, _ = base_case(spec)
+    if not runs_a_cycle(system):
+        raise SweepError(f"{scenario}: the scenario runs no cycle of moves (a [cycle] table)")
+    uncertainty = plant_uncertainty(uncertainty, scenario, system)
+    mode = shaping.closed_loop_mode(system)
+    variants = shaping.plant_variants(uncertainty)
+    columns = table_columns([f.name for f in OPTIMIZE_FACTORS], (), cycle=True)
+    units = factor_units(spec, build_dir)
+    evaluated: dict = {}
+    computed = [0]
+    workers = default_workers() if workers is None else workers
+    where = scheduler or (f"{workers} local worker process(es)" if workers else "this process, without Dask")
+
+    def run(candidates, client):
+        new = list(dict.fromkeys(c for c in candidates if c not in evaluated))
+        if not new:
+            return
+        pairs = [(c, v) for c in new for v in variants]
+        values = [
+            {**c.values(), "inertia": v.inertia, "damping": v.damping, "friction": v.friction}
+            for c, v in pairs
+        ]
+        # a point the table holds keeps its index there, the others are numbered on from its largest
+        known = {str(r["point_id"]): r["index"] for r in _readable_table(table, columns)}
+        designed = make_points(spec, values, build_dir, timeout)
+        computed[0] += len({p.point_id for p in designed} - set(known))
+        following = itertools.count(1 + max((i for i in known.values() if isinstance(i, int)), default=-1))
+        points = []
+        for point in designed:
+            if point.point_id not in known:
+                known[point.point_id] = next(following)
+            index = known[point.point_id]
+            points.append(replace(point, index=index, task={**point.task, "index": index}))
+        rows = run_points(points, table, columns, workers, scheduler, keep_other=True, client=client,
+                          label=f"optimize the cycle, {len(new)} candidates", progress=progress,
+                          factor_units=units)  # fmt: skip
+        for (candidate, variant), point in zip(pairs, points, strict=True):
+            evaluated.setdefault(candidate, []).append((variant, rows[point.point_id]))
+
+    def flat():
+        return [(c, v, r) for c, entries in evaluated.items() for v, r in entries]
+
+    with contextlib.ExitStack() as stack:
+        if client is None and (workers or scheduler):
+            client = stack.enter_context(dask_client(workers, scheduler))
+        run(shaping.candidate_grid(mode, quick), client)
+        for round_ in range(1, refinements + 1):
+            summaries = summarize_cycles(flat())
+            seeds = [choose_cycle(summaries, bound, shaper) for shaper in ("smoother", "zv", "zvd")]
+            run(
+                [
+                    n
+                    for s in seeds
+                    if s is not None
+                    for n in shaping.refine_around(s.candidate, mode, round_, quick)
+                ],
+                client,
             )
-        else:
-            study = optimize(
-                scenario=scenario,
-                table=out.with_suffix(".csv"),
-                objective=objective,
-                bound=bound,
-                uncertainty=args.uncertainty,
-                tolerances=tuple(args.tolerance_counts),
-                quick=args.quick,
-                refinements=args.refinements,
-                workers=args.workers,
-                scheduler=args.scheduler,
-                timeout=args.timeout,
-                rank_by=args.rank_by,
-            )
-    except KeyboardInterrupt as error:  # orchestrator.errors.Interrupted, from Ctrl-C
-        error.time = None  # one co-simulation's time: not where the optimisation stopped
-        error.kept = (
-            f"{out.with_suffix('.csv')} keeps every co-simulation finished; run the same command again to "
-            "resume"
-        )
-        raise
-    for line in study.report():
-        print(line)
-    print(f"figure: {study.plot(out.with_suffix('.png'))} ({'replaced' if existed['.png'] else 'new'})")
-    print(
-        f"table:  {out.with_suffix('.csv')} ({'resumed' if existed['.csv'] else 'new'}; "
-        "each column's unit in its header)"
+    rows = flat()
+    failures = [f"{c.label()}, {v.label()}: {r['error']}" for c, v, r in rows if r.get("status") != "ok"]
+    cycle = cycle_of({"move_count": 0, **system.component("trajectory").parameters})
+    return CycleStudy(
+        mode,
+        variants,
+        uncertainty,
+        bound,
+        summarize_cycles(rows),
+        cycle.label(),
+        len(cycle.moves),
+        runs=len(rows),
+        computed=computed[0],
+        failed=len(failures),
+        elapsed=time.perf_counter() - started,
+        where=where,
+        failures=failures,
     )
-    return 0

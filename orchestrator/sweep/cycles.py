@@ -17,21 +17,19 @@ allowance for the in-position check (:func:`orchestrator.system.cycles.cycle_sto
 with four times the allowance if its cycle did not complete; a cycle that still does not
 complete, or does not within a given stop time, is a failed point with that message.
 
-:func:`optimize_cycle` is ``robotrack optimize`` on a cycle: the candidate shapers of
-:mod:`.shaping` (none, the smoother over tau, ZV and ZVD around the closed loop's mode) on every
-plant variant, ranked by the worst-case cycle time over the variants (the least throughput the
-track can count on), optionally within a bound on the worst-case residual vibration; the loss of
-each against the unshaped cycle (``shaper = "none"``, always a candidate) on the same plant.
+:func:`orchestrator.sweep.optimize.optimize_cycle` is ``robotrack optimize`` on a cycle: the
+candidate shapers of :mod:`.shaping` (none, the smoother over tau, ZV and ZVD around the closed
+loop's mode) on every plant variant, ranked by the worst-case cycle time over the variants (the
+least throughput the track can count on), optionally within a bound on the worst-case residual
+vibration; the loss of each against the unshaped cycle (``shaper = "none"``, always a candidate)
+on the same plant.
 """
 
 from __future__ import annotations
 
-import contextlib
-import itertools
 import math
-import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..engine.simulators import run_kept
@@ -40,7 +38,7 @@ from ..measure.figures import MM
 from ..measure.metrics import DEFAULT_WINDOW, result_cycle_metrics, throughput_loss
 from ..system.cycles import cycle_stop_time, is_cycle
 from ..system.description import Experiment, System
-from . import DEFAULT_POINT_TIMEOUT, shaping
+from . import shaping
 
 #: the metric columns of a point whose base runs a cycle
 CYCLE_METRICS = (
@@ -337,119 +335,3 @@ def _hours(fraction: float | None) -> str:
 
 def _mm(value: float | None) -> str:
     return "-" if value is None else f"{value * MM:.4f}"
-
-
-def optimize_cycle(
-    table: str | Path,
-    scenario: Path,
-    bound: float | None = None,
-    uncertainty: float | shaping.Uncertainty | None = None,
-    quick: bool = False,
-    refinements: int | None = None,
-    workers: int | None = None,
-    scheduler: str | None = None,
-    timeout: float = DEFAULT_POINT_TIMEOUT,
-    build_dir: Path | None = None,
-    client=None,
-    parameters: Mapping | None = None,
-    progress: Callable[[Mapping], None] | None = None,
-    window: float = DEFAULT_WINDOW,
-) -> CycleStudy:
-    """``robotrack optimize`` on the cycle of ``scenario``: see the module docstring.
-
-    The candidates and plant variants are :mod:`.shaping`'s (the grid around the closed loop's
-    mode, ``quick`` a coarser one, then ``refinements`` rounds around each shaper's best); every
-    co-simulation goes to ``table`` (resumable); ``bound`` [m] on the worst-case residual vibration,
-    measured over ``window`` [s] from each command's completion.
-    """
-    from ..system.cycles import cycle_of
-    from .design import SweepSpec, base_case, make_points
-    from .optimize import OPTIMIZE_FACTORS, _readable_table, plant_uncertainty
-    from .runner import dask_client, default_workers, run_points
-    from .table import factor_units, table_columns
-
-    refinements = (1 if quick else 2) if refinements is None else refinements
-    started = time.perf_counter()
-    spec = SweepSpec(
-        OPTIMIZE_FACTORS,
-        scenario=scenario,
-        experiment={"stop_time": "auto"},
-        parameters=dict(parameters or {}),
-        window=window,
-    )
-    system, _ = base_case(spec)
-    if not runs_a_cycle(system):
-        raise SweepError(f"{scenario}: the scenario runs no cycle of moves (a [cycle] table)")
-    uncertainty = plant_uncertainty(uncertainty, scenario, system)
-    mode = shaping.closed_loop_mode(system)
-    variants = shaping.plant_variants(uncertainty)
-    columns = table_columns([f.name for f in OPTIMIZE_FACTORS], (), cycle=True)
-    units = factor_units(spec, build_dir)
-    evaluated: dict = {}
-    computed = [0]
-    workers = default_workers() if workers is None else workers
-    where = scheduler or (f"{workers} local worker process(es)" if workers else "this process, without Dask")
-
-    def run(candidates, client):
-        new = list(dict.fromkeys(c for c in candidates if c not in evaluated))
-        if not new:
-            return
-        pairs = [(c, v) for c in new for v in variants]
-        values = [
-            {**c.values(), "inertia": v.inertia, "damping": v.damping, "friction": v.friction}
-            for c, v in pairs
-        ]
-        # a point the table holds keeps its index there, the others are numbered on from its largest
-        known = {str(r["point_id"]): r["index"] for r in _readable_table(table, columns)}
-        designed = make_points(spec, values, build_dir, timeout)
-        computed[0] += len({p.point_id for p in designed} - set(known))
-        following = itertools.count(1 + max((i for i in known.values() if isinstance(i, int)), default=-1))
-        points = []
-        for point in designed:
-            if point.point_id not in known:
-                known[point.point_id] = next(following)
-            index = known[point.point_id]
-            points.append(replace(point, index=index, task={**point.task, "index": index}))
-        rows = run_points(points, table, columns, workers, scheduler, keep_other=True, client=client,
-                          label=f"optimize the cycle, {len(new)} candidates", progress=progress,
-                          factor_units=units)  # fmt: skip
-        for (candidate, variant), point in zip(pairs, points, strict=True):
-            evaluated.setdefault(candidate, []).append((variant, rows[point.point_id]))
-
-    def flat():
-        return [(c, v, r) for c, entries in evaluated.items() for v, r in entries]
-
-    with contextlib.ExitStack() as stack:
-        if client is None and (workers or scheduler):
-            client = stack.enter_context(dask_client(workers, scheduler))
-        run(shaping.candidate_grid(mode, quick), client)
-        for round_ in range(1, refinements + 1):
-            summaries = summarize_cycles(flat())
-            seeds = [choose_cycle(summaries, bound, shaper) for shaper in ("smoother", "zv", "zvd")]
-            run(
-                [
-                    n
-                    for s in seeds
-                    if s is not None
-                    for n in shaping.refine_around(s.candidate, mode, round_, quick)
-                ],
-                client,
-            )
-    rows = flat()
-    failures = [f"{c.label()}, {v.label()}: {r['error']}" for c, v, r in rows if r.get("status") != "ok"]
-    cycle = cycle_of({"move_count": 0, **system.component("trajectory").parameters})
-    return CycleStudy(
-        mode,
-        variants,
-        uncertainty,
-        bound,
-        summarize_cycles(rows),
-        cycle.label(),
-        len(cycle.moves),
-        runs=len(rows),
-        computed=computed[0],
-        failed=len(failures),
-        elapsed=time.perf_counter() - started,
-        where=where,
-        failures=failures,
-    )
