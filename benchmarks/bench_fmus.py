@@ -6,7 +6,7 @@ pythonfmu FMU pays per step under fmpy), one run of ``--stop-time`` at h = 1 ms 
 
 - **set+doStep+get**: the step as a master does it through fmpy's ``FMU2Slave``: one
   ``fmi2SetReal`` of all the inputs, ``fmi2DoStep``, one ``fmi2Get<Type>`` per output type
-  (value-reference and value arrays allocated once, as in ``orchestrator.master``);
+  (value-reference and value arrays allocated once, as in ``orchestrator.engine.master``);
 - **doStep alone**: the time inside the ``fmi2DoStep`` calls of that same loop, timed around
   each call, the cost of an empty ``perf_counter`` pair (measured here) subtracted;
 - **direct physics**: the slave's physics function called in a Python loop on the same inputs,
@@ -46,7 +46,7 @@ from fmpy.fmi2 import (
 from fmus.servo_chain import servo_sample
 from fmus.track_plant import step_rigid_track
 from fmus.trajectory_generator import scurve_durations, scurve_state
-from orchestrator.system import default_system, model_info
+from orchestrator.system.description import default_system, model_info
 
 _CTYPES = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}
 
@@ -223,7 +223,7 @@ def main() -> int:
 
     with tempfile.TemporaryDirectory(prefix="robotrack_bench_") as tmp:
         paths = common.build(Path(tmp) / "fmus")
-        print(f"FMUs:      built into {Path(tmp) / 'fmus'} with orchestrator.build")
+        print(f"FMUs:      built into {Path(tmp) / 'fmus'} with orchestrator.builder.build")
         driven = {}
         try:
             for model in order:

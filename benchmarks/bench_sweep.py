@@ -9,7 +9,7 @@ The same N points (the paper's 17.5 in move, the smoother's tau from 0 to 0.1 s,
   (``run({"trajectory.smoother_time_constant": tau})``): what a sweep worker that keeps its
   FMUs loaded would pay per point, and the projected wall time of a 10,000-point sweep on two
   such workers (one per core, no Dask overhead counted);
-- **sweep, no Dask**: ``orchestrator.studies.runner.run_points`` with ``workers = 0``: the same points
+- **sweep, no Dask**: ``orchestrator.sweep.runner.run_points`` with ``workers = 0``: the same points
   through the sweep's own machinery (validation, the in-process replay of the command for the
   unshaped motion time, the metrics at two tolerances, the table written line by line), in this
   process;
@@ -54,11 +54,11 @@ from pathlib import Path
 import common
 import numpy as np
 
-from orchestrator.build import ensure_built
-from orchestrator.master import Simulator, simulate
-from orchestrator.metrics import result_metrics
-from orchestrator.studies import design, runner
-from orchestrator.system import Experiment, default_system
+from orchestrator.builder.build import ensure_built
+from orchestrator.engine.master import Simulator, simulate
+from orchestrator.measure.metrics import result_metrics
+from orchestrator.sweep import design, runner
+from orchestrator.system.description import Experiment, default_system
 
 CASES = ("plain loop", "one Simulator", "sweep, no Dask", "Dask, 1 worker", "Dask, 2 workers")
 WARM_UP_POINTS = 2  # per cluster: the workers' imports, before the timed points
@@ -199,7 +199,7 @@ def main() -> int:
         print(line)
     versions = ", ".join(f"{name} {metadata.version(name)}" for name in ("dask", "distributed"))
     print(f"dask:      {versions}")
-    print(f"FMUs:      built into {build_dir} with orchestrator.build")
+    print(f"FMUs:      built into {build_dir} with orchestrator.builder.build")
     print(
         f"run:       {args.points} points (tau 0-0.1 s, the 17.5 in move, {args.stop_time:g} s simulated, "
         f"h = 1 ms) per case, {args.repeat} timed rounds after one warm-up round"

@@ -6,7 +6,7 @@
 The names below are imported when first used (PEP 562), so that ``import orchestrator`` (and the
 command line's ``--help``) does not load numpy and fmpy.
 
-Many runs of one system: a ``Simulator`` loads the FMUs once (see ``orchestrator.master``).
+Many runs of one system: a ``Simulator`` loads the FMUs once (see ``orchestrator.engine.master``).
 """
 
 import importlib
@@ -15,15 +15,15 @@ __version__ = "0.1.0"
 
 #: public name -> the module that defines it
 _EXPORTS = {
-    "Component": "system",
-    "Connection": "system",
-    "Experiment": "system",
-    "System": "system",
-    "default_system": "system",
-    "load_scenario": "system",
-    "Result": "master",
-    "Simulator": "master",
-    "simulate": "master",
+    "Component": "system.description",
+    "Connection": "system.description",
+    "Experiment": "system.description",
+    "System": "system.description",
+    "default_system": "system.description",
+    "load_scenario": "system.scenario",
+    "Result": "engine.master",
+    "Simulator": "engine.master",
+    "simulate": "engine.master",
     "ScenarioError": "errors",
     "SimulationError": "errors",
     "RobotrackError": "errors",

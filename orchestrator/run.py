@@ -6,7 +6,7 @@ acceleration smoother (tau = 0.05 s), each on the rigid track (TrackPlant, the p
 measured by its encoder) and on the compliant plant (CompliantTrackPlant, whose end-effector is
 what the paper measured with its laser). Values are SI at every port; the summary shows the
 paper's units (mm, in) beside them, and what each residual vibration is made of
-(:mod:`orchestrator.vibration`). The parser is :mod:`orchestrator.cli`.
+(:mod:`orchestrator.measure.vibration`). The parser is :mod:`orchestrator.cli`.
 """
 
 from __future__ import annotations
@@ -17,17 +17,20 @@ from pathlib import Path
 
 from fmus.compliant_track_plant import ARM_FREQUENCY, BELT_FREQUENCY
 
-from . import checks, loader
-from .build import build_all, default_build_dir
-from .catalogue import builder, is_builtin
+from . import checks
+from .builder import loader
+from .builder.build import build_all, default_build_dir
+from .builder.catalogue import builder, is_builtin
+from .engine.master import simulate
 from .errors import Interrupted, SimulationError, UsageError
-from .master import simulate
-from .metrics import MoveMetrics, move_instances, result_metrics
-from .plots import plot_comparison, plot_moves
-from .results import MM, OutputFiles, write_csv
-from .system import Component, Experiment, default_system, load_scenario, parse_assignments
-from .track import TABLE_III
-from .vibration import ENCODER, END_EFFECTOR, decompose, measured_signals
+from .files import OutputFiles, write_csv
+from .measure.figures import MM
+from .measure.metrics import MoveMetrics, move_instances, result_metrics
+from .measure.plots import plot_comparison, plot_moves
+from .measure.vibration import ENCODER, END_EFFECTOR, decompose, measured_signals
+from .system.description import Component, Experiment, default_system, parse_assignments
+from .system.scenario import load_scenario
+from .system.track import TABLE_III
 
 DEFAULT_OUTPUT = Path("results")
 MIL = 25.4e-6  # m
@@ -102,7 +105,7 @@ def _describe(metrics: MoveMetrics) -> list[str]:
 
 
 def _parts(result, metrics: MoveMetrics, signal: str):
-    """:func:`orchestrator.vibration.decompose` of one measured position of a move, or None."""
+    """:func:`orchestrator.measure.vibration.decompose` of one measured position of a move, or None."""
     if metrics.completion_time is None:
         return None
     trajectory, _ = move_instances(result)
@@ -180,7 +183,7 @@ def _ensure_fmus(systems, fmus: Fmus) -> None:
 def command_build(args) -> int:
     out = checks.output_folder(args.out, "--out")
     if args.fmi_version == "3" and args.out:
-        from .build3 import build_all as build_all_fmi3  # needs pythonfmu3, only for this
+        from .builder.build3 import build_all as build_all_fmi3  # needs pythonfmu3, only for this
 
         paths = build_all_fmi3(out)
     elif args.out:
@@ -430,13 +433,13 @@ def _run_comparison(system, experiment, args, build_dir: Fmus, out_dir) -> int:
     return 0
 
 
-# --- a cycle of moves (orchestrator.cycles) ----------------------------------------------------------
+# --- a cycle of moves (orchestrator.system.cycles) ---------------------------------------------------
 
 
 def _cycle_instance(system) -> str | None:
     """The instance of ``system`` that runs a cycle of moves (a built-in TrajectoryGenerator with
     ``move_count >= 1``), or None."""
-    from .cycles import is_cycle
+    from .system.cycles import is_cycle
 
     for component in system.components:
         if component.fmu == "TrajectoryGenerator" and is_cycle(component.parameters):
@@ -460,7 +463,7 @@ def _shaping(parameters) -> str:
 def describe_cycle(metrics, parameters) -> list[str]:
     """The printed summary of a cycle's metrics: its last cycle move by move, every cycle's time,
     the throughput."""
-    from .cycles import cycle_of
+    from .system.cycles import cycle_of
 
     cycle = cycle_of(parameters)
 
@@ -515,9 +518,9 @@ def describe_cycle(metrics, parameters) -> list[str]:
 def _run_cycle(system, experiment, label, output, plot, build_dir: Fmus) -> int:
     """``robotrack run`` on a cycle: the scenario's cycle and, unless it is unshaped already, the
     same cycle unshaped (``shaper = "none"``), for the throughput loss of the shaper."""
-    from .cycle_plots import plot_cycle
-    from .metrics import result_cycle_metrics, throughput_loss
-    from .track import PAPER
+    from .measure.cycle_plots import plot_cycle
+    from .measure.metrics import result_cycle_metrics, throughput_loss
+    from .system.track import PAPER
 
     trajectory = _cycle_instance(system)
     parameters = system.component(trajectory).parameters
@@ -563,7 +566,7 @@ def _run_cycle(system, experiment, label, output, plot, build_dir: Fmus) -> int:
 def _end_effector_vibration(result, trajectory: str) -> float | None:
     """The largest residual vibration of the last cycle's moves on the plant's end-effector, if it
     has one (CompliantTrackPlant)."""
-    from .metrics import result_cycle_metrics
+    from .measure.metrics import result_cycle_metrics
 
     if "plant.end_effector_position" not in result.columns:
         return None

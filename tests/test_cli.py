@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from fmpy.util import read_csv
 
-import orchestrator.master
+import orchestrator.engine.master
 from orchestrator.cli import main
-from orchestrator.system import parse_value
+from orchestrator.system.description import parse_value
 
 
 def test_default_comparison_prints_the_three_cases_on_both_plants_and_writes_csv_and_plot(
@@ -35,7 +35,7 @@ def test_default_comparison_prints_the_three_cases_on_both_plants_and_writes_csv
         assert out.count(f"\n  {measured}") == 3, measured
     # every residual vibration is taken apart: its band, then the approach and the rest
     assert out.count("      band ") == 9 and out.count("      approach ") == 9
-    # the paper's Table III, track 1, beside the end-effector (paper's figures, from orchestrator.track)
+    # the paper's Table III, track 1, beside the end-effector (the paper's figures: orchestrator.system.track)
     for paper in ("laser: 1.35 mm)", "laser: 1.02 mm)", "laser: 0.71 mm)"):
         assert paper in out
     names = [f"comparison_{plant}_{case}.csv" for case in ("original", "new_pid", "smoother")
@@ -198,7 +198,7 @@ def test_parse_value(text, value):
 
 
 def test_the_api_example_in_the_docs_runs(build_dir):
-    failures, tried = doctest.testmod(orchestrator.master, raise_on_error=False)
+    failures, tried = doctest.testmod(orchestrator.engine.master, raise_on_error=False)
     assert tried >= 3 and failures == 0
 
 
@@ -208,12 +208,12 @@ SCENARIOS = __import__("pathlib").Path(__file__).resolve().parent.parent / "scen
 @pytest.mark.parametrize("name", sorted(p.name for p in SCENARIOS.glob("*.toml")))
 def test_shipped_scenarios_load_and_validate(build_dir, name, tmp_path):
     from orchestrator import load_scenario
-    from orchestrator.catalogue import resolve_fmus
-    from orchestrator.system import model_info, validate
+    from orchestrator.builder.catalogue import resolve_fmus
+    from orchestrator.system.description import model_info, validate
 
     path = SCENARIOS / name
     if name == "fmi3_plant.toml":  # names ../fmi3/TrackPlant.fmu, which robotrack build writes
-        from orchestrator.build3 import build_fmi3
+        from orchestrator.builder.build3 import build_fmi3
 
         (tmp_path / "scenarios").mkdir()
         path = Path(shutil.copy(path, tmp_path / "scenarios"))
@@ -354,7 +354,7 @@ report.FULL = dataclasses.replace(
 """
 
 
-#: every command that keeps simulators (orchestrator.simulators.run_kept), with quick options, and
+#: every command that keeps simulators (orchestrator.engine.simulators.run_kept), with quick options, and
 #: what its child process runs before the command
 KEEPING = {
     "record": ("record --move 0.05:0.2:0.1 --out log.csv", ""),
@@ -374,7 +374,7 @@ def test_a_command_that_keeps_simulators_leaves_no_extracted_fmu_in_the_temporar
     build_dir, tmp_path, argv, prelude
 ):
     """The console script leaves with os._exit (past pythonfmu's exit-time crash), which skips the
-    atexit hook of orchestrator.simulators: the kept simulators are closed before it. Each command
+    atexit hook of orchestrator.engine.simulators: the kept simulators are closed before it. Each command
     runs as a user runs it, in a child process, with TMPDIR an empty folder of its own."""
     import os
     import subprocess

@@ -12,8 +12,8 @@ import pytest
 from fmus.track_plant import DEFAULT_DAMPING, DEFAULT_FRICTION, DEFAULT_INERTIA, step_rigid_track
 from fmus.trajectory_generator import scurve_durations, scurve_state
 from orchestrator import Experiment, ScenarioError, SimulationError, System, default_system, simulate
-from orchestrator.build import build_fmu
-from orchestrator.system import Component, Connection
+from orchestrator.builder.build import build_fmu
+from orchestrator.system.description import Component, Connection
 
 T = 1e-3
 LB_IN = 0.1129848290276167
@@ -215,8 +215,8 @@ def test_the_reference_rounds_halves_away_from_zero_and_only_halves():
 
 
 def test_metrics_and_plots_find_the_move_by_its_outputs_not_by_its_instance_names(build_dir, tmp_path):
-    from orchestrator.metrics import move_instances, result_metrics
-    from orchestrator.results import plot_moves
+    from orchestrator.measure.metrics import move_instances, result_metrics
+    from orchestrator.measure.plots import plot_moves
 
     names = {"trajectory": "command", "servo": "controller", "plant": "track"}
     base = default_system(**SHORT)
@@ -244,7 +244,7 @@ def test_kd_changes_the_loop_at_every_communication_step(build_dir, algorithm):
     was the mean over a step, the three were byte-identical at 2 ms: the loop had turned PI)."""
     import warnings
 
-    from orchestrator.system import StepSizeWarning
+    from orchestrator.system.description import StepSizeWarning
 
     for h in (T / 3, T, 2 * T, 5 * T):
         rows = {}

@@ -16,15 +16,16 @@ import numpy as np
 import psutil
 import pytest
 
-from orchestrator import Experiment, ScenarioError, default_system, errors, metrics, simulate
-from orchestrator.build import build_fmu
+from orchestrator import Experiment, ScenarioError, default_system, errors, simulate
+from orchestrator.builder.build import build_fmu
 from orchestrator.cli import main
-from orchestrator.metrics import move_metrics, residual_vibration, result_metrics
+from orchestrator.measure import metrics
+from orchestrator.measure.metrics import move_metrics, residual_vibration, result_metrics
 from orchestrator.paper import experiments
-from orchestrator.studies import design as designs
-from orchestrator.studies import optimize as optimizer
-from orchestrator.studies import runner, shaping
-from orchestrator.studies.shaping import Candidate
+from orchestrator.sweep import design as designs
+from orchestrator.sweep import optimize as optimizer
+from orchestrator.sweep import runner, shaping
+from orchestrator.sweep.shaping import Candidate
 
 # A short move (0.31 s) and a short window keep each co-simulation near 0.1 s.
 SHORT = textwrap.dedent(
@@ -638,7 +639,7 @@ def test_the_ranking_measure_can_be_the_plants_continuous_position():
 def test_command_completion_is_the_first_sample_after_which_the_command_stays_within():
     # A command that enters a 0.1 mm band at 0.3 s, leaves it over [0.4, 0.5) s (0.5 mm over) and is
     # on the target from 0.5 s: SPEC section 4's completion is 0.5 s, the first entry is not.
-    from orchestrator.master import Result
+    from orchestrator.engine.master import Result
 
     time = np.arange(1001) * 1e-3
     target, move_start = 0.1, 0.05

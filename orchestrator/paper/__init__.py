@@ -8,7 +8,7 @@ It runs what the paper did, on this project's FMUs, and writes ``DIR/report.md``
    (:mod:`.analysis`);
 2. root cause: the loop ``C(s) K G(s)``, its closed-loop poles, natural frequencies and damping
    ratios, continuous and sampled (ZOH), original and retuned gains, both gain conventions; the
-   root locus over KP and KD; the tuning limits the paper names (:mod:`orchestrator.loop`);
+   root locus over KP and KD; the tuning limits the paper names (:mod:`orchestrator.measure.loop`);
 3. the experiments of Table III (ORG, KD doubled, the acceleration smoother), each over five
    motions of several lengths and both directions, on the rigid plant (encoder, as the servo
    sees it), on the rigid plant with the breakaway test's friction profile, and on the compliant
@@ -18,12 +18,12 @@ It runs what the paper did, on this project's FMUs, and writes ``DIR/report.md``
    (:mod:`.cycle_experiments`); the repeatability of the final position (:mod:`.experiments`);
 4. the paper's figures that have a model counterpart (:mod:`.figures`);
 5. the paper's open question, a systematic design of the smoother: the optimizer of
-   ``robotrack optimize`` (:func:`orchestrator.studies.optimize.optimize`, by default its
+   ``robotrack optimize`` (:func:`orchestrator.sweep.optimize.optimize`, by default its
    ``--quick`` search) on the first motion, and its optimum against the paper's tau = 0.05 s on
    the paper's own metrics (:mod:`.sections_optimizer`).
 
 Every model number in the report is computed while the report is made; the paper's numbers come
-from :mod:`orchestrator.track`. The sections are :mod:`.sections_model`,
+from :mod:`orchestrator.system.track`. The sections are :mod:`.sections_model`,
 :mod:`.sections_experiments` and :mod:`.sections_optimizer`; :mod:`.report` renders and writes
 them. This module holds only what the command line needs, so that ``robotrack --help`` imports
 nothing heavy.

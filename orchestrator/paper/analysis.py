@@ -14,9 +14,9 @@
 - the constant-speed test: a slow move (5000 counts/s in the paper), the motor torque averaged
   over a stretch at constant speed (10000 to 12000 counts), minus the static friction, over the
   speed, gives ``a2`` (eq. 3 with ``theta'' = 0``,
-  :func:`orchestrator.track.damping_from_constant_speed`).
+  :func:`orchestrator.system.track.damping_from_constant_speed`).
 
-The loop's linear model (poles, damping, root locus) is :mod:`orchestrator.loop`.
+The loop's linear model (poles, damping, root locus) is :mod:`orchestrator.measure.loop`.
 
 Units: SI (kg.m^2, N.m.s/rad, N.m, rad, m, s); counts are dimensionless. The paper's units
 (lb.in, in) only where a function says so (Table I, the paper's own figures).
@@ -31,11 +31,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..loop import DEFAULT_CHAIN, Chain, chain_from_system, system_parameters
-from ..master import Result
-from ..simulators import run_kept
-from ..system import Component, Experiment, System, default_system
-from ..track import GRAVITY_IN, INCH, PAPER, TABLE_I, TableI
+from ..engine.master import Result
+from ..engine.simulators import run_kept
+from ..measure.loop import DEFAULT_CHAIN, Chain, chain_from_system, system_parameters
+from ..system.description import Component, Experiment, System, default_system
+from ..system.track import GRAVITY_IN, INCH, PAPER, TABLE_I, TableI
 
 BREAKAWAY_OFFSET = 10000.0  # counts between the command and the track in the breakaway test
 

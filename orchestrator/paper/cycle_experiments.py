@@ -11,12 +11,12 @@ section 5's optimum) runs twice:
 
 - under the **command** rule (SPEC section 4: a move is complete when its command is within one
   encoder count of the target), the paper's "theoretically": the command alone decides, computed
-  in-process by :func:`orchestrator.cycles.command_schedule`;
+  in-process by :func:`orchestrator.system.cycles.command_schedule`;
 - under the **in-position** rule (the measured position within +-0.1 mm for 20 ms, as a motion
   controller checks it), the paper's "actual" completion: co-simulated, the controller's state
   running on from move to move.
 
-The throughput loss of a shaper is :func:`orchestrator.metrics.throughput_loss` against the
+The throughput loss of a shaper is :func:`orchestrator.measure.metrics.throughput_loss` against the
 unshaped cycle with the same gains: ``3600 (1 - unshaped / shaped)`` s/h for a track that cycles
 all hour; also the paper's own convention, the added time per move at 120 wafers/h and one move
 per wafer.
@@ -28,13 +28,13 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from ..cycles import Cycle, CycleMove, command_schedule, cycle_stop_time, cycle_system
-from ..master import Result
-from ..metrics import CycleMetrics, result_cycle_metrics, throughput_loss
-from ..simulators import run_kept
-from ..studies.shaping import Candidate
-from ..system import Experiment
-from ..track import INCH, PAPER
+from ..engine.master import Result
+from ..engine.simulators import run_kept
+from ..measure.metrics import CycleMetrics, result_cycle_metrics, throughput_loss
+from ..sweep.shaping import Candidate
+from ..system.cycles import Cycle, CycleMove, command_schedule, cycle_stop_time, cycle_system
+from ..system.description import Experiment
+from ..system.track import INCH, PAPER
 
 #: the stations of the 17.5 in track [in]: load port A, the aligner, three process chambers, load port B
 STATIONS = {"load port A": 0.0, "aligner": 3.5, "chamber 1": 7.0, "chamber 2": 10.5, "chamber 3": 14.0,

@@ -4,7 +4,7 @@ Parameter determination (the breakaway and constant-speed tests, :mod:`.analysis
 experiments of Table III (ORG, KD doubled, the acceleration smoother) over five motions of
 several lengths and both directions on the rigid plant, the rigid plant with the Figure 4
 friction and the compliant plant, and the optimal shaper of the paper's open question (the
-studies tool's :func:`orchestrator.studies.optimize.optimize`). :func:`reproduce` gathers it all
+studies tool's :func:`orchestrator.sweep.optimize.optimize`). :func:`reproduce` gathers it all
 in a :class:`Reproduction`, which the report's sections (:mod:`.sections_model`,
 :mod:`.sections_experiments`, :mod:`.sections_optimizer`) and figures (:mod:`.figures`) read.
 """
@@ -22,18 +22,18 @@ import numpy as np
 
 from fmus.trajectory_generator import scurve_durations
 
-from ..build import default_build_dir
-from ..cycles import Cycle
+from ..builder.build import default_build_dir
+from ..engine.master import Result
+from ..engine.simulators import run_kept
 from ..errors import SweepError
-from ..loop import (
+from ..measure.loop import (
     ORIGINAL,
     Chain,
     Gains,
     chain_from_system,
     system_parameters,
 )
-from ..master import Result
-from ..metrics import (
+from ..measure.metrics import (
     DEFAULT_SETTLING_BAND,
     MoveMetrics,
     measured_position,
@@ -41,13 +41,13 @@ from ..metrics import (
     result_command_completion,
     settling_time,
 )
-from ..metrics import move_metrics as _move_metrics
-from ..moves import Move
-from ..simulators import run_kept
-from ..studies import shaping
-from ..studies.optimize import optimize
-from ..system import BUILTIN_MODELS, Component, Experiment, System, default_system
-from ..track import (
+from ..measure.metrics import move_metrics as _move_metrics
+from ..sweep import shaping
+from ..sweep.optimize import optimize
+from ..system.cycles import Cycle
+from ..system.description import BUILTIN_MODELS, Component, Experiment, System, default_system
+from ..system.moves import Move
+from ..system.track import (
     FIGURE_4_FRICTION,
     INCH,
     LB_IN,
@@ -108,7 +108,7 @@ def friction_profile() -> dict[str, float]:
 
     The static and Coulomb friction are the paper's average of 0.56 lb.in forward and 0.76
     backward, 0.66 lb.in; the direction and location dependence is
-    :data:`orchestrator.track.FIGURE_4_FRICTION` (asymmetry ``(b - f)/(b + f)`` = 0.15, a
+    :data:`orchestrator.system.track.FIGURE_4_FRICTION` (asymmetry ``(b - f)/(b + f)`` = 0.15, a
     ripple of 0.12 for the paper's 0.855 lb.in backward peak, an assumed period of 5 in), the
     same as the identification log's (:mod:`orchestrator.record`).
     """
@@ -248,7 +248,7 @@ def measure_move(
 ) -> MoveRun:
     """The paper's metrics of one move from a co-simulation result.
 
-    ``measured`` is ``"encoder"`` (the servo's :func:`~orchestrator.metrics.measured_position`) or a
+    ``measured`` is ``"encoder"`` (the servo's :func:`~orchestrator.measure.metrics.measured_position`) or a
     column of ``result`` (e.g. ``plant.end_effector_position``). A move whose command never
     completes has no residual vibration, settling time or final positions (None); a measured
     position that never stays in the band has no settling time (None).
@@ -549,7 +549,7 @@ def reproduce(
 
 
 def run_optimizer(data: Reproduction, build_dir: Path, tick: Progress) -> None:
-    """Section 5's work: :func:`orchestrator.studies.optimize.optimize` on the first motion, then
+    """Section 5's work: :func:`orchestrator.sweep.optimize.optimize` on the first motion, then
     the command of each shaper's best candidate (sets ``data.study`` and ``data.shaped_commands``).
 
     The optimizer's table goes to a temporary folder, so that every number is computed now; the
@@ -638,6 +638,6 @@ def _command(
 
 def command_completion(command: Result, tolerance: float) -> float | None:
     """Move time of a recorded command for a completion tolerance [m] (SPEC section 4), from
-    the move start: :func:`orchestrator.metrics.result_command_completion`."""
+    the move start: :func:`orchestrator.measure.metrics.result_command_completion`."""
     completion = result_command_completion(command, tolerance)
     return None if completion is None else completion - command.parameters["trajectory"]["move_start"]

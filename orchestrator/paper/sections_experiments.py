@@ -7,11 +7,11 @@ from dataclasses import replace
 
 from fmus.trajectory_generator import scurve_durations
 
-from ..loop import (
+from ..measure.loop import (
     ORIGINAL,
     derivative_gain,
 )
-from ..track import (
+from ..system.track import (
     CRITICAL_DAMPING,
     INCH,
     PAPER,

@@ -131,8 +131,8 @@ def run_c_host(executable: Path, folder: Path, points: np.ndarray) -> dict:
     from fmpy import extract
 
     from orchestrator import default_system
-    from orchestrator.catalogue import resolve_fmus
-    from orchestrator.system import gauss_seidel_order, model_info
+    from orchestrator.builder.catalogue import resolve_fmus
+    from orchestrator.system.description import gauss_seidel_order, model_info
 
     system = default_system()
     paths = resolve_fmus(system)
