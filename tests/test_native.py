@@ -1,4 +1,4 @@
-"""The native FMUs' framework (fmus/native/, orchestrator/native.py), with TrackPlant's C twin.
+"""The native FMUs' framework (fmus/native/, orchestrator/builder/native.py), with TrackPlant's C twin.
 
 The C twins are equal to the pythonfmu FMUs bit for bit (SPEC section 7): checked here through
 fmpy, each FMU alone with the same inputs, FMI 2.0 and FMI 3.0 (the FMI 3.0 ones in a child
@@ -27,10 +27,10 @@ from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
 
 from fmus import MODELS
-from orchestrator import loader as fmu_loader
-from orchestrator.build import build_fmu
-from orchestrator.build3 import build_fmi3
-from orchestrator.native import NATIVE_DIR, build_native_fmu, compile_binary, ensure_native
+from orchestrator.builder import loader as fmu_loader
+from orchestrator.builder.build import build_fmu
+from orchestrator.builder.build3 import build_fmi3
+from orchestrator.builder.native import NATIVE_DIR, build_native_fmu, compile_binary, ensure_native
 
 T = 1e-3  # s, the servo's sample time: the steps the plant is stepped at below
 TORQUE = np.array(

@@ -1,7 +1,7 @@
 """The native CompliantTrackPlant (fmus/native/compliant_track_plant.c) against its Python twin, bit for bit.
 
-Both FMUs are built here (the pythonfmu one by ``orchestrator.build``, the native one by
-``orchestrator.native``) and run through fmpy with the same calls; every output column of the
+Both FMUs are built here (the pythonfmu one by ``orchestrator.builder.build``, the native one by
+``orchestrator.builder.native``) and run through fmpy with the same calls; every output column of the
 native run must equal the Python run's exactly (``np.testing.assert_array_equal``): the C twin
 performs the same floating-point operations in the same order, so any difference is a defect.
 
@@ -25,9 +25,9 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
 import fmus
-from orchestrator.build import build_fmu
-from orchestrator.fmilog import ROUTER, readable
-from orchestrator.native import build_native_fmu
+from orchestrator.builder.build import build_fmu
+from orchestrator.builder.native import build_native_fmu
+from orchestrator.engine.fmilog import ROUTER, readable
 
 pytestmark = pytest.mark.fmu
 

@@ -26,9 +26,9 @@ from fmpy.fmi2 import FMU2Slave
 
 from fmus import MODELS
 from fmus.servo_chain import ENCODER_RESOLUTION, TRAVEL_PER_COUNT, ServoChain
-from orchestrator.build import build_fmu
-from orchestrator.fmilog import ROUTER
-from orchestrator.native import build_native_fmu
+from orchestrator.builder.build import build_fmu
+from orchestrator.builder.native import build_native_fmu
+from orchestrator.engine.fmilog import ROUTER
 
 T = 1e-3  # s: the default sample time
 STEPS = [T / 10, T / 3, T, 2 * T, 5 * T]

@@ -31,8 +31,8 @@ from fmpy.logging import addLoggerProxy
 
 from fmus import MODELS
 from fmus.trajectory_generator import sampled_taps, shaper_impulses
-from orchestrator.build import build_fmu
-from orchestrator.native import build_native_fmu
+from orchestrator.builder.build import build_fmu
+from orchestrator.builder.native import build_native_fmu
 
 pytestmark = pytest.mark.fmu
 

@@ -9,8 +9,8 @@ registration order, element arrays for ``name[i]``), their start values (``float
 same doubles), and the table of value references (FMI 2.0: pythonfmu's order; FMI 3.0: one more,
 the facade's ``time`` being 0), kinds, causalities and offsets.
 
-The FMU's model description is the pythonfmu FMU's, as :mod:`orchestrator.build` and
-:mod:`orchestrator.build3` complete it (names, value references, units, causality, start values,
+The FMU's model description is the pythonfmu FMU's, as :mod:`orchestrator.builder.build` and
+:mod:`orchestrator.builder.build3` complete it (names, value references, units, causality, start values,
 descriptions, dependencies), with what is true of a native binary: the generation tool, the
 source files (FMI 2.0 ``SourceFiles``; FMI 3.0 ``sources/buildDescription.xml``) and a GUID /
 instantiation token from the content. The sources are packed under ``sources/`` (the FMI headers
@@ -35,9 +35,10 @@ from pathlib import Path
 
 from fmus import FMU_DIR, MODELS
 
-from . import __version__, loader
+from .. import __version__
+from ..errors import BuildError
+from . import loader
 from .build import slave_class
-from .errors import BuildError
 
 NATIVE_DIR = FMU_DIR / "native"
 #: the sources every model's binary is made of, beside the model's own C file and its header
@@ -117,7 +118,8 @@ def variables_header(model: str) -> str:
         declarations.append(f"    {c_type}{separator}{field}{f'[{count}]' if count else ''};")
     return "\n".join(
         [
-            f"/* {model}'s variables: generated from fmus/{name}.py by orchestrator.native; do not edit. */",
+            f"/* {model}'s variables: generated from fmus/{name}.py by "
+            "orchestrator.builder.native; do not edit. */",
             f"#ifndef {guard}",
             f"#define {guard}",
             "",
@@ -295,7 +297,7 @@ def ensure_native(
     on_build=None,
 ) -> dict[str, Path]:
     """The native FMUs of the named models (default: all) in the build folder, built where missing;
-    name -> path. As :func:`orchestrator.build.ensure_built` (the same folder, locks and pruning):
+    name -> path. As :func:`orchestrator.builder.build.ensure_built` (the same folder, locks and pruning):
     each at ``<folder>/<native_name>/<Model>.fmu``, a file that never changes once written."""
     from .build import _exclusive, _prune, default_build_dir
 
