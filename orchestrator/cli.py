@@ -1,9 +1,9 @@
 """The ``robotrack`` command line.
 
     robotrack [--build-dir DIR] COMMAND ...
-    robotrack build [--out DIR]
+    robotrack build [--native] [--fmi-version 2|3] [--out DIR]
     robotrack run [SCENARIO.toml] [--set INSTANCE.PARAM=VALUE ...] [--stop-time S] [--step-size S]
-                  [--algorithm gauss-seidel|jacobi] [--fmi-version 2|3] [--out-dir DIR]
+                  [--algorithm gauss-seidel|jacobi] [--fmi-version 2|3] [--native] [--out-dir DIR]
                   [--output-file FILE.csv] [--plot FILE.png] [--build-dir DIR]
 
 ``robotrack run`` with no scenario and no ``--set`` runs the default comparison: the paper's
@@ -36,6 +36,11 @@ BUILD_DIR_VARIABLE = "ROBOTRACK_BUILD_DIR"
 #: the tool packages: each one's ``add_commands(subparsers)`` adds its sub-commands, whose handlers
 #: import the tool when the command runs (``orchestrator.commands.lazy``) and return the exit code
 TOOL_PACKAGES = ("paper", "studies", "identification", "interop", "tune")
+#: what --native says, wherever a command takes it
+NATIVE_HELP = (
+    "the built-in models' native C twins (fmus/native/, compiled with the machine's C compiler): the same "
+    "variables and rows, bit for bit, with no Python in the FMUs"
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -64,6 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="2: the FMI 2.0 FMUs (default); 3: their FMI 3.0 twins, built with pythonfmu3 from the same "
         "physics (kept in the same build folder, beside the FMI 2.0 ones)",
     )
+    build.add_argument("--native", action="store_true", help=NATIVE_HELP)
     build.set_defaults(handler=lazy(f"{__package__}.run", "command_build"))
 
     run = commands.add_parser("run", help="co-simulate a scenario, or the default comparison")
@@ -80,6 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="the FMI version of the built-in models: 2 (default) or 3, their FMI 3.0 twins (same physics, "
         "the same results bit for bit); a component that names an .fmu file runs that file, either version",
     )
+    run.add_argument("--native", action="store_true", help=NATIVE_HELP)
     run.add_argument(
         "--out-dir",
         metavar="DIR",

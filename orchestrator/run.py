@@ -15,6 +15,7 @@ import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from fmus import MODELS
 from fmus.compliant_track_plant import ARM_FREQUENCY, BELT_FREQUENCY
 
 from . import checks
@@ -62,11 +63,12 @@ def _progress_bar(total_steps: int, label: str):
 
 @dataclass(frozen=True)
 class Fmus:
-    """Where a command's built-in models come from: the build folder and their FMI version
-    (``robotrack run --fmi-version``)."""
+    """Where a command's built-in models come from: the build folder, their FMI version
+    (``robotrack run --fmi-version``) and whether they are the native C twins (``--native``)."""
 
     folder: Path
     version: int = 2
+    native: bool = False
 
     def __str__(self) -> str:
         return str(self.folder)
@@ -76,7 +78,7 @@ def _run_one(system, experiment, label, fmus: Fmus, csv=None):
     bar, update = _progress_bar(experiment.n_steps, label)
     try:
         return simulate(system, experiment, build_dir=fmus.folder, progress=update, csv=csv,
-                        fmi_version=fmus.version)  # fmt: skip
+                        fmi_version=fmus.version, native=fmus.native)  # fmt: skip
     finally:
         bar.close()
 
@@ -172,8 +174,9 @@ def _ensure_fmus(systems, fmus: Fmus) -> None:
     if not names:
         return
     built: list[str] = []
-    builder(fmus.version)(fmus.folder, names, on_build=lambda name, path: built.append(name))
-    kind = "" if fmus.version == 2 else " (FMI 3.0)"
+    builder(fmus.version, fmus.native)(fmus.folder, names, on_build=lambda name, path: built.append(name))
+    kind = ", ".join(([] if fmus.version == 2 else ["FMI 3.0"]) + (["native"] if fmus.native else []))
+    kind = f" ({kind})" if kind else ""
     if built:
         print(f"FMUs{kind}: built {', '.join(built)} in {fmus} (their sources changed, or first use)")
     else:
@@ -182,7 +185,12 @@ def _ensure_fmus(systems, fmus: Fmus) -> None:
 
 def command_build(args) -> int:
     out = checks.output_folder(args.out, "--out")
-    if args.fmi_version == "3" and args.out:
+    version = int(args.fmi_version)
+    if args.native and args.out:
+        from .builder.native import build_native_fmu
+
+        paths = {model: build_native_fmu(model, out, version) for model in MODELS}
+    elif args.fmi_version == "3" and args.out:
         from .builder.build3 import build_all as build_all_fmi3  # needs pythonfmu3, only for this
 
         paths = build_all_fmi3(out)
@@ -190,7 +198,7 @@ def command_build(args) -> int:
         paths = build_all(out)
     else:
         built: list[str] = []
-        ensure = builder(int(args.fmi_version))
+        ensure = builder(version, args.native)
         paths = ensure(default_build_dir(), on_build=lambda name, path: built.append(name))
         print(
             f"built: {', '.join(built) or 'none (all up to date)'}; the build folder: {default_build_dir()}"
@@ -232,7 +240,7 @@ def _check_run(args, experiment: Experiment, output: Path, comparison: bool) -> 
 
 
 def command_run(args) -> int:
-    build_dir = Fmus(default_build_dir(), int(args.fmi_version))
+    build_dir = Fmus(default_build_dir(), int(args.fmi_version), args.native)
     comparison = args.scenario is None and not args.set
     out_dir = _output_dir(args)
     if args.scenario:

@@ -32,12 +32,12 @@ def cells(build_dir, tmp_path_factory) -> list[dict]:
 def test_every_importer_at_every_step_is_our_loop_sample_for_sample(cells):
     checked = [c for c in cells if c["counts"] is not None and not c["importer"].startswith("for scale")]
     importers = {c["importer"] for c in checked}
-    assert len(importers) == 11, sorted(importers)
+    assert len(importers) == 17, sorted(importers)
     assert {c["step"] for c in checked} == {"T/10", "T/3", "T", "2T", "5T", "variable"}
     for c in checked:
         assert c["counts"] == 0, f"{c['importer']} at {c['step']}: {c['counts']} counts from robotrack"
         # Ecos's command line prints six decimals (of metres): half a micrometre is its resolution
-        printed = 0.5e-6 if c["importer"].startswith("Ecos command line") else 1e-6 * COUNT
+        printed = 0.5e-6 if "Ecos command line" in c["importer"] else 1e-6 * COUNT
         assert c["position_m"] <= printed, f"{c['importer']} at {c['step']}: {c['position_m']} m"
 
 

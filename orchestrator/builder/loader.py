@@ -63,6 +63,7 @@ FLAGS = (
 
 LOADER = "loader"  # binary_kind: the FMU's binary is robotrack's loader
 PLAIN = "pythonfmu"  # binary_kind: PythonFMU's own binary
+NATIVE = "native"  # binary_kind: a native C twin (orchestrator.builder.native), no Python in it
 
 
 def headers() -> Path:
@@ -169,9 +170,12 @@ def install(entries: dict[str, bytes], identifier: str, fmi_version: int) -> str
 
 
 def binary_kind(fmu: Path) -> str:
-    """:data:`LOADER` if ``fmu``'s Linux binary is robotrack's loader, else :data:`PLAIN`."""
+    """:data:`LOADER` if ``fmu``'s Linux binary is robotrack's loader, :data:`NATIVE` if it is a
+    native C twin (no slave module), else :data:`PLAIN`."""
     with zipfile.ZipFile(fmu) as archive:
         names = archive.namelist()
+    if "resources/slavemodule.txt" not in names:
+        return NATIVE
     return LOADER if any(name.endswith(INNER_SUFFIX) for name in names) else PLAIN
 
 
@@ -179,4 +183,6 @@ def describe(kind: str) -> str:
     """What a user reads about a binary kind."""
     if kind == LOADER:
         return "robotrack's loader (finds a Python in any host)"
+    if kind == NATIVE:
+        return "native C (no Python needed)"
     return "PythonFMU's binary (outside a Python host it needs LD_PRELOAD=libpython3.X.so.1.0)"

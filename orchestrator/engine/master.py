@@ -87,7 +87,7 @@ from pathlib import Path
 import numpy as np
 from fmpy import extract
 
-from ..builder.catalogue import check_fmi_version, resolve_fmus
+from ..builder.catalogue import check_fmi_version, check_native, resolve_fmus
 from ..errors import InitializationWarning, Interrupted, ScenarioError, SimulationError
 from ..files import CsvStream
 from ..system.description import (
@@ -160,6 +160,9 @@ class Simulator:
         The FMI version of the built-in models (2, the default, or 3: their FMI 3.0 twins,
         :mod:`orchestrator.builder.build3`). A component that names an .fmu file runs that file, of
         either version: a system may mix FMI 2.0 and FMI 3.0 FMUs.
+    native
+        Run the built-in models' native C twins (:mod:`orchestrator.builder.native`, built with the
+        machine's C compiler): the same rows, bit for bit, with no Python in the FMUs.
 
     The constructor extracts the FMUs and loads their libraries; the first :meth:`run`
     instantiates them, each later one resets them (``fmi2Reset``) and runs with the same
@@ -183,11 +186,13 @@ class Simulator:
         build_dir: Path | None = None,
         output: Sequence[str] | None = None,
         fmi_version: int = 2,
+        native: bool = False,
     ):
         self.system = system
         self.experiment = Experiment() if experiment is None else experiment
         self.fmi_version = check_fmi_version(fmi_version)
-        self._paths = resolve_fmus(system, build_dir, fmi_version)
+        self.native = check_native(native)
+        self._paths = resolve_fmus(system, build_dir, fmi_version, self.native)
         self._models = {name: model_info(path) for name, path in self._paths.items()}
         validate(system, self.experiment, self._models)
         self._recorded = recorded_ports(system, self._models, output)
@@ -629,6 +634,7 @@ def simulate(
     output: Sequence[str] | None = None,
     csv: str | Path | None = None,
     fmi_version: int = 2,
+    native: bool = False,
 ) -> Result:
     """Co-simulate ``system`` over ``experiment``, once.
 
@@ -650,6 +656,8 @@ def simulate(
         Stream the rows to this CSV file instead of keeping them (see :meth:`Simulator.run`).
     fmi_version
         The FMI version of the built-in models: 2 (default) or 3 (see :class:`Simulator`).
+    native
+        Run the built-in models' native C twins (see :class:`Simulator`).
 
     Returns
     -------
@@ -670,7 +678,9 @@ def simulate(
     >>> f"{result['plant.position'][-1] / 0.0254:.2f} in"
     '17.50 in'
     """
-    simulator = Simulator(system, experiment, build_dir=build_dir, output=output, fmi_version=fmi_version)
+    simulator = Simulator(
+        system, experiment, build_dir=build_dir, output=output, fmi_version=fmi_version, native=native
+    )
     try:
         return simulator._run(None, None, progress, csv, stacklevel=3)
     finally:

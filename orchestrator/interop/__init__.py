@@ -11,6 +11,11 @@ docs/third-party.md says, tool by tool, how to import the FMUs and what was meas
 
 from ..commands import lazy, system_arguments
 
+NATIVE_HELP = (
+    "pack the built-in models' native C twins (compiled with the machine's C compiler; no Python "
+    "needed by the importer)"
+)
+
 
 def add_commands(subparsers) -> None:
     """Register ``robotrack export {ssp,osp,container,crosscheck}``."""
@@ -29,16 +34,19 @@ def add_commands(subparsers) -> None:
         default="2",
         help="the FMI version of the packed built-in models: 2 (default) or 3, their FMI 3.0 twins",
     )
+    ssp.add_argument("--native", action="store_true", help=NATIVE_HELP)
     ssp.set_defaults(handler=lazy(f"{__name__}.export", "command_ssp"))
 
     osp = formats.add_parser("osp", help="libcosim's OspSystemStructure.xml with the FMUs, in a folder")
     osp.add_argument("output", metavar="DIR")
     system_arguments(osp, jacobi_step, stop)
+    osp.add_argument("--native", action="store_true", help=NATIVE_HELP)
     osp.set_defaults(handler=lazy(f"{__name__}.export", "command_osp"))
 
     container = formats.add_parser("container", help="the closed loop as one FMU (FMU container)")
     container.add_argument("output", metavar="OUT.fmu")
     system_arguments(container, "internal step [s] (default: the scenario's step, 1 ms)", stop)
+    container.add_argument("--native", action="store_true", help=NATIVE_HELP)
     container.set_defaults(handler=lazy(f"{__name__}.export", "command_container"))
 
     crosscheck = formats.add_parser(

@@ -94,9 +94,9 @@ class ExportError(ScenarioError):
 
 
 def _models(
-    system: System, build_dir: Path | None, fmi_version: int = 2
+    system: System, build_dir: Path | None, fmi_version: int = 2, native: bool = False
 ) -> tuple[dict[str, Path], dict[str, ModelInfo]]:
-    paths = resolve_fmus(system, build_dir, fmi_version)
+    paths = resolve_fmus(system, build_dir, fmi_version, native)
     return paths, {name: model_info(path) for name, path in paths.items()}
 
 
@@ -125,14 +125,16 @@ def prepare(
     build_dir: Path | None = None,
     jacobi: bool = True,
     fmi_version: int = 2,
+    native: bool = False,
 ) -> tuple[dict[str, Path], dict[str, ModelInfo], Experiment]:
     """Resolve and validate a system for export; return its FMUs, models and the experiment to export.
 
     The experiment's step is ``step_size`` if given, else :func:`exchange_step` for a Jacobi
     importer (``jacobi``), else the experiment's own; it is validated like a run of our master.
-    ``fmi_version`` is the FMI version of the built-in models (2 or 3).
+    ``fmi_version`` is the FMI version of the built-in models (2 or 3), ``native`` asks for their
+    native C twins (:mod:`orchestrator.builder.native`).
     """
-    paths, models = _models(system, build_dir, fmi_version)
+    paths, models = _models(system, build_dir, fmi_version, native)
     if step_size is None:
         step_size = exchange_step(system, models, experiment) if jacobi else experiment.step_size
     exported = replace(experiment, step_size=float(step_size), output_interval=None)
@@ -296,10 +298,12 @@ def write_ssp(
     step_size: float | None = None,
     build_dir: Path | None = None,
     fmi_version: int = 2,
+    native: bool = False,
 ) -> Path:
     """Write ``system`` as an SSP 1.0 package; return its path.
 
-    ``fmi_version=3`` packs the FMI 3.0 twins of the built-in models (an .fmu file named by a
+    ``native=True`` packs the native C twins of the built-in models (no Python needed by the
+    importer); ``fmi_version=3`` packs their FMI 3.0 twins (an .fmu file named by a
     component goes in as it is, of either version). The SSD is the same: SSP 1.0 connectors and
     parameters are typed Real, Integer, Boolean, String whatever the FMI version of the FMU
     (FMI 3.0's Float64, Int32, Boolean, String), which importers map onto the FMU's variables.
@@ -309,7 +313,9 @@ def write_ssp(
     sample time unless ``step_size`` is given), also as libcosim's fixed-step annotation.
     The package is reproducible: the same system and FMUs give the same bytes.
     """
-    paths, models, exported = prepare(system, experiment, step_size, build_dir, fmi_version=fmi_version)
+    paths, models, exported = prepare(
+        system, experiment, step_size, build_dir, fmi_version=fmi_version, native=native
+    )
     names = _resource_names(paths)
     sources = {name: f"resources/{names[Path(path).resolve()]}" for name, path in paths.items()}
     entries = {f"resources/{file}": path.read_bytes() for path, file in names.items()}
@@ -359,9 +365,11 @@ def write_osp(
     directory: str | Path,
     step_size: float | None = None,
     build_dir: Path | None = None,
+    native: bool = False,
 ) -> Path:
-    """Write ``OspSystemStructure.xml`` and the FMUs into ``directory``; return the XML's path."""
-    paths, models, exported = prepare(system, experiment, step_size, build_dir)
+    """Write ``OspSystemStructure.xml`` and the FMUs into ``directory`` (``native``: the built-in
+    models' native C twins); return the XML's path."""
+    paths, models, exported = prepare(system, experiment, step_size, build_dir, native=native)
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     names = _resource_names(paths)
@@ -383,8 +391,10 @@ def write_container(
     target: str | Path,
     step_size: float | None = None,
     build_dir: Path | None = None,
+    native: bool = False,
 ) -> Path:
-    """Write the closed loop as one FMI 2.0 co-simulation FMU; return its path.
+    """Write the closed loop as one FMI 2.0 co-simulation FMU; return its path (``native``: of the
+    built-in models' native C twins).
 
     fmu-manipulation-toolbox's FMU container embeds one FMU per instance (``servo.fmu``,
     ``plant.fmu``, ...) and steps them one after the other ("sequential" mode) in the
@@ -401,7 +411,7 @@ def write_container(
     """
     from fmu_manipulation_toolbox.container import FMUContainer, FMUContainerError
 
-    paths, models, exported = prepare(system, experiment, step_size, build_dir, jacobi=False)
+    paths, models, exported = prepare(system, experiment, step_size, build_dir, jacobi=False, native=native)
     order = list(experiment.order) if experiment.order else gauss_seidel_order(system, models)
     linked = {c.source for c in system.connections}
     target = Path(target)
@@ -608,12 +618,15 @@ def command_ssp(args) -> int:
     checks.output_file(args.output, "OUT.ssp")
     system, experiment = _system(args)
     version = int(args.fmi_version)
-    target = write_ssp(system, experiment, args.output, step_size=args.step_size, fmi_version=version)
+    target = write_ssp(
+        system, experiment, args.output, step_size=args.step_size, fmi_version=version, native=args.native
+    )
     with zipfile.ZipFile(target) as archive:
         ssd = ET.fromstring(archive.read("SystemStructure.ssd"))
     step = float(ssd.find(f".//{{{OSP_ANNOTATION_NS}}}FixedStepAlgorithm").get("baseStepSize"))
     print(f"{target}: SSP 1.0, {_count(len(system.components), 'component')} ({', '.join(system.names())}), "
-          f"{_count(len(system.connections), 'connection')}, FMI {version}.0 FMUs")  # fmt: skip
+          f"{_count(len(system.connections), 'connection')}, FMI {version}.0 FMUs"
+          f"{' (native C)' if args.native else ''}")  # fmt: skip
     _describe_step(
         target,
         replace(experiment, step_size=step),
@@ -625,9 +638,10 @@ def command_ssp(args) -> int:
 def command_osp(args) -> int:
     checks.output_folder(args.output, "DIR")
     system, experiment = _system(args)
-    target = write_osp(system, experiment, args.output, step_size=args.step_size)
+    target = write_osp(system, experiment, args.output, step_size=args.step_size, native=args.native)
     step = float(ET.parse(target).getroot().findtext(f"{{{OSP_NS}}}BaseStepSize"))
-    print(f"{target}: libcosim OspSystemStructure 0.1 and {len(set(resolve_fmus(system).values()))} FMUs")
+    count = len(set(resolve_fmus(system, native=args.native).values()))
+    print(f"{target}: libcosim OspSystemStructure 0.1 and {count} FMUs{' (native C)' if args.native else ''}")
     _describe_step(target, replace(experiment, step_size=step), "libcosim's fixed-step algorithm is Jacobi")
     return 0
 
@@ -635,7 +649,7 @@ def command_osp(args) -> int:
 def command_container(args) -> int:
     checks.output_file(args.output, "OUT.fmu")
     system, experiment = _system(args)
-    target = write_container(system, experiment, args.output, step_size=args.step_size)
+    target = write_container(system, experiment, args.output, step_size=args.step_size, native=args.native)
     step = args.step_size if args.step_size is not None else experiment.step_size
     print(f"{target}: FMU container of {', '.join(system.names())}, internal step {step:g} s, "
           "Gauss-Seidel (sequential) inside")  # fmt: skip

@@ -127,7 +127,7 @@ def c_host(folder: Path) -> Path | None:
     return executable
 
 
-def run_c_host(executable: Path, folder: Path, points: np.ndarray) -> dict:
+def run_c_host(executable: Path, folder: Path, points: np.ndarray, native: bool = False) -> dict:
     from fmpy import extract
 
     from orchestrator import default_system
@@ -135,7 +135,8 @@ def run_c_host(executable: Path, folder: Path, points: np.ndarray) -> dict:
     from orchestrator.system.description import gauss_seidel_order, model_info
 
     system = default_system()
-    paths = resolve_fmus(system)
+    paths = resolve_fmus(system, native=native)
+    folder = folder / ("native" if native else "python")
     models = {name: model_info(path) for name, path in paths.items()}
     lines = []
     for component in system.components:
@@ -185,6 +186,12 @@ IMPORTERS = [
     ("Ecos command line (C++ host, no LD_PRELOAD)", "ecos-cli", JACOBI, "ssp"),
     ("FMU container under fmpy", "fmpy-container", GAUSS_SEIDEL, "container"),
     ("FMI 3.0 FMUs, our master", "robotrack-fmi3", GAUSS_SEIDEL, "fmi3"),
+    # the native C twins (orchestrator.builder.native), against our master on the pythonfmu FMUs
+    ("native FMUs: our master", "robotrack-native", GAUSS_SEIDEL, "default"),
+    ("native FMUs: libcosim from the SSP", "libcosim-ssp", JACOBI, "ssp-native"),
+    ("native FMUs: Ecos command line", "ecos-cli", JACOBI, "ssp-native"),
+    ("native FMUs: FMU container under fmpy", "fmpy-container", GAUSS_SEIDEL, "container-native"),
+    ("native FMI 3.0 FMUs, our master", "robotrack-fmi3", GAUSS_SEIDEL, "fmi3-native"),
 ]
 
 
@@ -215,12 +222,23 @@ def matrix(stop_time: float, folder: Path) -> list[dict]:
         sources["ssp"] = str(
             write_ssp(default_system(), Experiment(stop_time=stop_time), folder / "track.ssp")
         )
+        sources["ssp-native"] = str(
+            write_ssp(default_system(), Experiment(stop_time=stop_time), folder / "native.ssp", native=True)
+        )
         for step in STEPS.values():
-            target = folder / f"container_{step!r}.fmu"
-            write_container(default_system(), Experiment(stop_time=stop_time), target, step_size=step)
+            for kind, native in (("container", False), ("container-native", True)):
+                target = folder / f"{kind}_{step!r}.fmu"
+                write_container(default_system(), Experiment(stop_time=stop_time), target, step_size=step,
+                                native=native)  # fmt: skip
     sources["container"] = str(folder / "container_{step}.fmu")
+    sources["container-native"] = str(folder / "container-native_{step}.fmu")
     build_all(folder / "fmi3")
     sources["fmi3"] = str(folder / "fmi3")
+    from orchestrator.builder.native import build_native_fmu
+
+    for model in ("TrajectoryGenerator", "ServoChain", "TrackPlant"):
+        build_native_fmu(model, folder / "fmi3-native", 3)
+    sources["fmi3-native"] = str(folder / "fmi3-native")
     for label, tool, algorithm, source in IMPORTERS:
         runs = run_tool(tool, sources[source], folder, stop_time, list(STEPS.values()))
         for (column, _), run in zip(STEPS.items(), runs, strict=True):
@@ -229,15 +247,15 @@ def matrix(stop_time: float, folder: Path) -> list[dict]:
             cell(label, algorithm, column, {**result, "elapsed": run["elapsed"]})
         cell(label, algorithm, "variable", {"counts": None})
     host = c_host(folder)
-    if host is not None:
-        label = "C host (FMI C API), no LD_PRELOAD"
+    for native in (False, True) if host is not None else ():
+        label = "native FMUs: C host" if native else "C host (FMI C API), no LD_PRELOAD"
         for column, step in STEPS.items():
             n = round(stop_time / step)
-            run = run_c_host(host, folder, np.arange(n + 1) * step)
+            run = run_c_host(host, folder, np.arange(n + 1) * step, native)
             result = compare(run, {**ours(step, n, GAUSS_SEIDEL), "time": np.arange(n + 1) * step})
             cell(label, GAUSS_SEIDEL, column, {**result, "elapsed": run["elapsed"]})
         points = variable_points(stop_time)
-        run = run_c_host(host, folder, points)
+        run = run_c_host(host, folder, points, native)
         cell(
             label,
             GAUSS_SEIDEL,
@@ -264,7 +282,7 @@ def table(cells: list[dict]) -> str:
         for column in columns:
             c = by_step.get(column, {"counts": None})
             values.append("-" if c["counts"] is None else str(c["counts"]))
-        if importer.startswith("C host"):
+        if importer.startswith(("C host", "native FMUs: C host")):
             against += " (variable: independent loop)"
         lines.append(f"| {importer} | {algorithm} | {against} | " + " | ".join(values) + " |")
     return "\n".join(lines)

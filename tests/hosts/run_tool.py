@@ -22,6 +22,8 @@ TOOL and SOURCE:
   was given (no LD_PRELOAD unless the caller sets one); its CSV (six decimals) is read back (the
   time as the iteration number times H), ``text`` keeps its cells as printed, and ``exit`` and
   ``log`` say how the program ended and what it printed;
+- ``robotrack-native``: robotrack's own master (Gauss-Seidel) on the built-in models' native C twins
+  (``simulate(..., native=True)``), SOURCE ``default``;
 - ``fmpy-fmu``: each FMU of the default system alone under ``fmpy.simulate_fmu`` (open loop),
   fed the inputs that our Gauss-Seidel master gave it at the same step (SOURCE ``default``):
   the trajectory with none, the servo with the command and the angle at each communication
@@ -207,6 +209,14 @@ def ecos_ssp(source: str, stop_time: float, step_size: float) -> dict:
     return result
 
 
+def robotrack_native(source: str, stop_time: float, step_size: float) -> dict:
+    from orchestrator import Experiment, default_system, simulate
+
+    result = simulate(default_system(), Experiment(stop_time=stop_time, step_size=step_size), output=COLUMNS,
+                      native=True)  # fmt: skip
+    return {"time": result.time[1:].tolist(), **{c: result[c][1:].tolist() for c in COLUMNS}}
+
+
 def ecos_program(folder: Path) -> Path:
     """The Ecos command-line program of the installed ecospy wheel, copied into ``folder`` with its
     run bit (the wheel installs it without one)."""
@@ -306,6 +316,7 @@ TOOLS = {
     "robotrack-fmi3": robotrack_fmi3,
     "ecos-ssp": ecos_ssp,
     "ecos-cli": ecos_cli,
+    "robotrack-native": robotrack_native,
     "fmpy-fmu": fmpy_fmu,
 }
 
