@@ -68,12 +68,14 @@ void model_fail(Context *context, const char *format, ...) {
 
 const char *model_instance_name(const Context *context) { return context->instance_name; }
 
+/* The table is in value-reference order (FMI 2.0: 0, 1, ...; FMI 3.0: one more): a reference is
+   an index, checked against the entry. */
 const Variable *variable_of(unsigned int reference, int fmi_version) {
-    for (size_t i = 0; i < MODEL.n_variables; i++) {
-        const Variable *v = &MODEL.variables[i];
-        if ((fmi_version == 2 ? v->fmi2_reference : v->fmi3_reference) == reference) return v;
-    }
-    return NULL;
+    size_t i = fmi_version == 2 ? reference : (size_t)reference - 1;
+    if (fmi_version != 2 && reference == 0) return NULL;
+    if (i >= MODEL.n_variables) return NULL;
+    const Variable *v = &MODEL.variables[i];
+    return (fmi_version == 2 ? v->fmi2_reference : v->fmi3_reference) == reference ? v : NULL;
 }
 
 double *real_at(Instance *instance, const Variable *variable) {
