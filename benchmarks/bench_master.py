@@ -17,6 +17,9 @@ In one run, pinned to one CPU (``--cpu``; child processes inherit it), at h = 1 
      without robotrack's loader (``CC=false``: the binary is PythonFMU's own, as before the
      loader), timed in the same rounds, so that the loader's cost of a call is measured side by
      side (``orchestrator.builder.loader``: each FMI call goes through one forwarding function);
+   - **robot track, native**: the same system and settings on the built-in models' native C twins
+     (``Simulator(..., native=True)``, :mod:`orchestrator.builder.native`), timed in the same rounds,
+     beside Ecos and libcosim stepping the same native FMUs from an SSP (``export ssp --native``);
    - **trivial ring**: three ``TrivialSlave`` FMUs (``benchmarks/trivial_slave.py``, which copy
      their input to their output) in a ring, run the same way: the floor of three pythonfmu
      doSteps with their inputs and outputs, no physics;
@@ -118,10 +121,13 @@ class Runner:
         build_dir: Path,
         fmi_version: int = 2,
         python_loop: bool = False,
+        native: bool = False,
     ):
         self.system, self.algorithm, self.every, self.build_dir = system, algorithm, every, build_dir
         self.python_loop = python_loop  # the master's Python loop even where the C loop is built
         options = {} if fmi_version == 2 else {"fmi_version": fmi_version}  # older commits: FMI 2.0 only
+        if native:
+            options["native"] = True
         self.simulator = None if Simulator is None else Simulator(system, build_dir=build_dir, **options)
 
     def __call__(self, n_steps: int):
@@ -237,9 +243,16 @@ def main() -> int:
             systems[plain], versions[plain] = system, 2
             print("           and the same FMUs with PythonFMU's plain binary (built with CC=false), for the "
                   "loader's cost")  # fmt: skip
+        native = "robot track, native"
+        ssp_native = None
+        if Simulator is not None and "native" in Simulator.__init__.__code__.co_varnames:
+            systems[native], versions[native] = default_system(), 2
+            ssp_native = write_ssp(default_system(), experiment(n), tmp / "native.ssp", step_size=h,
+                                   build_dir=build_dir, native=True)  # fmt: skip
+            print(f"           and the native C twins (orchestrator.builder.native), SSP {ssp_native.name}")
         cases = [(kind, label) for kind in systems for label, _, _ in SETTINGS]
         runners = {(kind, label): Runner(systems[kind], algorithm, every, build_dir, versions[kind],
-                                         python_loop=kind == python_loop)
+                                         python_loop=kind == python_loop, native=kind == native)
                    for kind in systems for label, algorithm, every in SETTINGS}  # fmt: skip
         robot = default_system()
 
@@ -260,6 +273,8 @@ def main() -> int:
                     sample["result_python"] = result
                 if case == (plain, SETTINGS[0][0]):
                     sample["result_plain"] = result
+                if case == (native, SETTINGS[0][0]):
+                    sample["result_native_run"] = result
             for steps in (SHORT_STEPS, n):  # one-shot simulate(): extract, load, instantiate, free
                 start = perf_counter()
                 simulate(robot, experiment(steps), build_dir=build_dir)
@@ -274,6 +289,10 @@ def main() -> int:
             sample["direct"] = perf_counter() - start
             for tool in ("ecos", "libcosim"):
                 sample[tool] = child(tool, str(ssp), str(n))
+                if ssp_native is not None:
+                    sample[tool, "native"] = child(tool, str(ssp_native), str(n))
+            if ssp_native is not None:
+                sample["result_native"] = sample.get("result_native_run")
             return sample
 
         one_round()  # warm-up: first loads of the libraries and slave modules, caches
@@ -288,8 +307,9 @@ def main() -> int:
         direct = common.Stat.of([s["direct"] / n for s in samples])
         tools = {}
         for tool in ("ecos", "libcosim"):
-            errors = [s[tool]["error"] for s in samples if "error" in s[tool]]
-            tools[tool] = errors[0] if errors else common.Stat.of([s[tool]["per_step"] for s in samples])
+            for key in (tool, (tool, "native")) if ssp_native is not None else (tool,):
+                errors = [s[key]["error"] for s in samples if "error" in s[key]]
+                tools[key] = errors[0] if errors else common.Stat.of([s[key]["per_step"] for s in samples])
         recorded = common.closed_loop(parameters, n, record=True)
         difference, verdict = common.agreement(samples[-1]["result"]["plant.theta"][1:], recorded["theta"])
 
@@ -356,6 +376,24 @@ def main() -> int:
             print(
                 f"   the two loops' rows of the last round {'are' if same else 'are NOT'} equal bit for bit"
             )
+
+        if ssp_native is not None:
+            print()
+            print("   the native C twins: the master's step, and Ecos and libcosim on the same native FMUs")
+            print(f"   {'settings':<40}{'native µs':>12}{'pythonfmu µs':>14}{'Ecos native µs':>16}"
+                  f"{'native/Ecos':>20}{'libcosim/native':>20}")  # fmt: skip
+            for label, _, _ in SETTINGS:
+                fast, slow = per_step[native, label], per_step["robot track", label]
+                ecos, cosim = tools["ecos", "native"], tools["libcosim", "native"]
+                ecos_us = "n/a" if isinstance(ecos, str) else f"{ecos.median * 1e6:.2f}"
+                print(f"   {label:<40}{fast.median * 1e6:>12.2f}{slow.median * 1e6:>14.2f}{ecos_us:>16}"
+                      f"{ratio(fast, ecos):>20}{ratio(fast, cosim, invert=True):>20}")  # fmt: skip
+            again = whole[native, SETTINGS[0][0]]
+            print(f"   a whole {n * h:g} s run of a reused native Simulator, output every step: "
+                  f"{again.median * 1e3:.2f} ms (min {again.low * 1e3:.2f})")  # fmt: skip
+            same = samples[-1]["result"].rows.tobytes() == samples[-1]["result_native"].rows.tobytes()
+            verdict_native = "are" if same else "are NOT"
+            print(f"   the native rows of the last round {verdict_native} the pythonfmu rows bit for bit")
 
         if loader is not None:
             print()
