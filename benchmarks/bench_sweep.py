@@ -37,7 +37,10 @@ and co-simulations per second, measured rather than projected (the goal: 10,000 
 5 minutes), and each worker's resident set after the warm-up, after the first fifth of the points
 and at the end (the goal: flat).
 
-Run: ``python benchmarks/bench_sweep.py [--points N] [--repeat R] [--stop-time S] [--sweep-points M]``.
+With ``--native`` that sweep runs on the built-in models' native C twins (``orchestrator.builder.native``).
+
+Run: ``python benchmarks/bench_sweep.py [--points N] [--repeat R] [--stop-time S] [--sweep-points M]
+[--native]``.
 """
 
 from __future__ import annotations
@@ -124,12 +127,15 @@ def worker_memory(client) -> dict:
     return client.run(memory)
 
 
-def long_sweep(count: int, stop_time: float, build_dir: Path, folder: Path) -> None:
+def long_sweep(count: int, stop_time: float, build_dir: Path, folder: Path, native: bool = False) -> None:
     """One sweep of ``count`` points on two workers: wall time, rate, the workers' resident sets
-    after the warm-up, after the first fifth of the points and at the end."""
+    after the warm-up, after the first fifth of the points and at the end (``native``: on the
+    built-in models' native C twins)."""
     spec = spec_for(count, stop_time)
-    points = design.make_points(spec, build_dir=build_dir, first_index=20_000)
-    warm_up = design.make_points(spec_for(WARM_UP_POINTS, stop_time), build_dir=build_dir, first_index=90_000)
+    options = {"native": True} if native else {}  # older commits: no native FMUs
+    points = design.make_points(spec, build_dir=build_dir, first_index=20_000, **options)
+    warm_up = design.make_points(spec_for(WARM_UP_POINTS, stop_time), build_dir=build_dir, first_index=90_000,
+                                 **options)  # fmt: skip
     columns = runner.table_columns([f.name for f in spec.factors], ())
     first = max(1, count // 5)
     with runner.dask_client(2) as client:
@@ -143,7 +149,8 @@ def long_sweep(count: int, stop_time: float, build_dir: Path, folder: Path) -> N
             memory.append(worker_memory(client))
     failed = sum(row["status"] != "ok" for row in rows)
     busy = sum(row["wall_time"] for row in rows) / 2  # s per worker inside evaluate
-    print(f"\none sweep of {count} points on 2 workers (after {WARM_UP_POINTS} warm-up points):")
+    kind = "the native FMUs" if native else "the pythonfmu FMUs"
+    print(f"\none sweep of {count} points of {kind} on 2 workers (after {WARM_UP_POINTS} warm-up points):")
     rate = count / elapsed
     print(f"  wall time {elapsed:.1f} s ({elapsed / 60:.2f} min), {rate:.2f} co-sims/s, {failed} failed")
     print(f"  inside the points (their wall_time, summed, over 2): {busy:.1f} s ({busy / elapsed:.1%})")
@@ -179,6 +186,9 @@ def main() -> int:
         type=int,
         default=0,
         help="then one sweep of this many points on 2 workers (default 0: none)",
+    )
+    parser.add_argument(
+        "--native", action="store_true", help="the --sweep-points sweep on the native C twins of the FMUs"
     )
     args = parser.parse_args()
     if args.points < 2 or args.repeat < 1 or not 0.1 <= args.stop_time <= 60 or args.sweep_points < 0:
@@ -273,7 +283,7 @@ def main() -> int:
         print(f"  {case:18s} {'agrees' if same else 'DIFFERS'}")
     sys.stdout.flush()
     if args.sweep_points:
-        long_sweep(args.sweep_points, args.stop_time, build_dir, folder)
+        long_sweep(args.sweep_points, args.stop_time, build_dir, folder, args.native)
     return status
 
 

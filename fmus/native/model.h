@@ -28,6 +28,12 @@
 
 #include <stddef.h>
 
+#if defined(__GNUC__) || defined(__clang__)
+#define PRINTF_LIKE(string, first) __attribute__((format(printf, string, first)))
+#else
+#define PRINTF_LIKE(string, first)
+#endif
+
 typedef enum { KIND_REAL, KIND_INTEGER, KIND_BOOLEAN, KIND_STRING } Kind;
 typedef enum { CAUSALITY_PARAMETER, CAUSALITY_INPUT, CAUSALITY_OUTPUT } Causality;
 
@@ -47,11 +53,11 @@ typedef struct Context Context;
 
 /* RobotrackSlave.log: a message through the host's logger with an FMI status (0 OK,
    1 Warning, 3 Error), category logStatus<Status> (logAll for OK), as pythonfmu sends it. */
-void model_log(Context *context, int status, const char *format, ...) __attribute__((format(printf, 3, 4)));
+void model_log(Context *context, int status, const char *format, ...) PRINTF_LIKE(3, 4);
 
 /* RobotrackSlave.fail: "<instance>: <message>" logged as an error. The model function returns
    MODEL_FAILED after it; the glue sets the Real outputs to NaN and latches the failure. */
-void model_fail(Context *context, const char *format, ...) __attribute__((format(printf, 2, 3)));
+void model_fail(Context *context, const char *format, ...) PRINTF_LIKE(2, 3);
 
 const char *model_instance_name(const Context *context);
 
@@ -63,7 +69,7 @@ typedef struct {
     char text[MAX_PROBLEMS][MAX_MESSAGE];
 } Problems;
 
-void add_problem(Problems *problems, const char *format, ...) __attribute__((format(printf, 2, 3)));
+void add_problem(Problems *problems, const char *format, ...) PRINTF_LIKE(2, 3);
 
 typedef enum { MODEL_OK = 0, MODEL_FAILED = 1 } ModelStatus;
 

@@ -59,9 +59,20 @@ def _is_main() -> bool:
     return threading.current_thread() is threading.main_thread()
 
 
+def _in_a_callback(frame) -> bool:
+    """True if ``frame`` runs a callback whose exceptions Python prints and ignores (the weakref
+    callback of the import system's module locks: a Ctrl-C during an import landed there)."""
+    while frame is not None:
+        code = frame.f_code
+        if code.co_name == "cb" and code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
+
+
 def _handler(signum, frame) -> None:
     global _pending
-    if _depth == 0:
+    if _depth == 0 and not _in_a_callback(frame):
         _flag.set()
         raise interrupted()
     if _pending:  # pressed again before the master reached its next check

@@ -51,6 +51,7 @@ def run_kept(
     progress: Callable[[int, int], None] | None = None,
     output: Sequence[str] | None = None,
     output_if_present: Sequence[str] = (),
+    native: bool = False,
 ) -> Result:
     """:func:`orchestrator.engine.master.simulate` (same arguments, same rows) on a simulator kept
     loaded for the next run of a system of the same shape on this thread.
@@ -58,20 +59,22 @@ def run_kept(
     ``output`` names the recorded variables as :func:`simulate` does (default every output);
     with ``output`` given, the variables of ``output_if_present`` that the system's FMUs have are
     recorded after them (a study's optional columns, such as a compliant plant's end-effector). A
-    simulator is kept per shape and recorded variables."""
+    simulator is kept per shape, recorded variables and kind of built-in FMUs (``native``: their
+    native C twins)."""
     kept: OrderedDict = getattr(_LOCAL, "kept", None)
     if kept is None:
         kept = _LOCAL.kept = OrderedDict()
     # every output (output None) holds those of output_if_present already
     wanted = None if output is None else (tuple(output), tuple(output_if_present))
-    key = (shape(system, build_dir), wanted)
+    key = (shape(system, build_dir), wanted, bool(native))
     simulator = kept.get(key)
     if simulator is None:
         recorded = None
         if wanted is not None:
-            models = {name: model_info(path) for name, path in resolve_fmus(system, build_dir).items()}
+            paths = resolve_fmus(system, build_dir, native=native)
+            models = {name: model_info(path) for name, path in paths.items()}
             recorded = list(wanted[0]) + [name for name in wanted[1] if _has_output(models, name)]
-        simulator = Simulator(system, experiment, build_dir=build_dir, output=recorded)
+        simulator = Simulator(system, experiment, build_dir=build_dir, output=recorded, native=native)
         kept[key] = simulator
         with _ALL_LOCK:
             _ALL.add(simulator)

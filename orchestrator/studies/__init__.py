@@ -51,6 +51,12 @@ def add_commands(subparsers) -> None:
     )
     sweep.add_argument("spec", metavar="SPEC.toml", help="the sweep specification")
     sweep.add_argument(
+        "--native",
+        action="store_true",
+        help="run the built-in models' native C twins (compiled with the machine's C compiler): the same "
+        "rows, bit for bit, many times faster",
+    )
+    sweep.add_argument(
         "--out", metavar="RESULTS.csv", help="the table (default results/<SPEC>.csv); resumed if it exists"
     )
     sweep.add_argument(

@@ -65,6 +65,7 @@ def command_sweep(args) -> int:
             args.retry_failed,
             timeout=args.timeout,
             progress=computed.append,
+            native=getattr(args, "native", False),
         )
     except KeyboardInterrupt as error:  # orchestrator.errors.Interrupted, from Ctrl-C
         error.time = None  # one point's simulated time: not where the sweep stopped

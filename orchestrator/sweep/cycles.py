@@ -111,7 +111,8 @@ def evaluate_cycle(system: System, settings: Mapping, task: Mapping, progress: C
             stop = cycle_stop_time(system, per_move=0.2 * allowance, margin=task["window"] + 0.05)
             settings["stop_time"] = start + math.ceil((stop - start) / step - 1e-9) * step
         experiment = Experiment(**settings)
-        result = run_kept(system, experiment, build_dir=Path(task["build_dir"]), progress=progress)
+        result = run_kept(system, experiment, build_dir=Path(task["build_dir"]), progress=progress,
+                          native=bool(task.get("native", False)))  # fmt: skip
         row = cycle_point_metrics(result, task["window"])
         if row["completion_time"] is not None:
             return {"stop_time": experiment.stop_time, **row}

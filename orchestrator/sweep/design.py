@@ -344,16 +344,18 @@ def make_points(
     build_dir: Path | None = None,
     timeout: float = DEFAULT_POINT_TIMEOUT,
     first_index: int = 0,
+    native: bool = False,
 ) -> list[Point]:
     """Turn the design (or the given factor values) into :class:`Point` records, each validated.
 
     ``values``: ``{factor name: value}`` per point (default: the spec's design); the points are
     numbered from ``first_index``. The built-in FMUs are built into ``build_dir`` here, before
-    any point runs. ``timeout``: each point's wall-time limit [s].
+    any point runs. ``timeout``: each point's wall-time limit [s]. ``native``: run the built-in
+    models' native C twins (the same rows; not part of a point's identity).
     """
     values = design_values(spec) if values is None else values
     system, experiment = base_case(spec)
-    paths = resolve_fmus(system, build_dir)
+    paths = resolve_fmus(system, build_dir, native=native)
     models = {name: model_info(path) for name, path in paths.items()}
     scenario_text = spec.scenario.read_text() if spec.scenario else None
     identity = build_identity()
@@ -400,6 +402,7 @@ def make_points(
             "window": spec.window,
             "extra_tolerances": list(spec.extra_tolerances),
             "build_dir": str(Path(default_build_dir() if build_dir is None else build_dir).resolve()),
+            "native": bool(native),
             "timeout": timeout,
         }
         points.append(Point(first_index + i, dict(point_values), overrides, task))

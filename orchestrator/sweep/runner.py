@@ -81,7 +81,7 @@ from fmus.servo_chain import TRAVEL_PER_COUNT
 from fmus.slave_support import check_parameter
 from fmus.trajectory_generator import TrajectoryGenerator, scurve_durations, shaper_impulses
 
-from ..builder.build import ensure_built
+from ..builder.catalogue import builder
 from ..engine.interrupt import ignore_sigint_here, ignoring_sigint
 from ..engine.simulators import close_kept, run_kept
 from ..errors import SweepError
@@ -133,20 +133,20 @@ class PointTimeout(RuntimeError):
 _worker_builds: set[tuple[str, ...]] = set()
 
 
-def _ensure_worker_build(build_dir: str, names: list[str]) -> None:
-    """Build the named FMUs into ``build_dir`` if missing or stale, once per process, under a lock
-    (workers on one machine may share the folder)."""
-    if (build_dir, *names) in _worker_builds:
+def _ensure_worker_build(build_dir: str, names: list[str], native: bool = False) -> None:
+    """Build the named FMUs (``native``: their native C twins) into ``build_dir`` if missing or
+    stale, once per process, under a lock (workers on one machine may share the folder)."""
+    if (build_dir, native, *names) in _worker_builds:
         return
     folder = Path(build_dir)
     folder.mkdir(parents=True, exist_ok=True)
     with open(folder / ".robotrack-build.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         try:
-            ensure_built(folder, names)
+            builder(2, native)(folder, names)
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
-    _worker_builds.add((build_dir, *names))
+    _worker_builds.add((build_dir, native, *names))
 
 
 def trajectory_parameters(system: System, instance: str = "trajectory") -> dict | None:
@@ -314,7 +314,9 @@ def evaluate(task: Mapping) -> dict:
         else:
             system, _ = load_scenario(task["scenario"])
         system = system.with_parameters(task["overrides"])
-        _ensure_worker_build(task["build_dir"], sorted({c.fmu for c in system.components if c.fmu in MODELS}))
+        native = bool(task.get("native", False))
+        builtin = sorted({c.fmu for c in system.components if c.fmu in MODELS})
+        _ensure_worker_build(task["build_dir"], builtin, native)
         settings = dict(task["experiment"])
         if "order" in settings and settings["order"] is not None:
             settings["order"] = tuple(settings["order"])
@@ -363,6 +365,7 @@ def evaluate(task: Mapping) -> dict:
             progress=watchdog,
             output=point_outputs(system),
             output_if_present=POINT_OUTPUTS_IF_PRESENT,
+            native=native,
         )
         row.update(point_metrics(result, task["window"], extra, unshaped))
         row.update(status="ok", error="")
@@ -681,16 +684,18 @@ def run_sweep(
     build_dir: Path | None = None,
     timeout: float = DEFAULT_POINT_TIMEOUT,
     progress: Callable[[Mapping], None] | None = None,
+    native: bool = False,
 ) -> list[dict]:
     """Run a whole sweep (resuming ``table``); the rows in the design's order. ``progress`` is
-    called with each row computed now (not with those found in the table)."""
+    called with each row computed now (not with those found in the table); ``native`` runs the
+    built-in models' native C twins (the same rows)."""
     cycle = runs_a_cycle(base_case(spec)[0])
     if cycle and spec.extra_tolerances:
         raise SweepError(
             f"metrics.extra_tolerances = {list(spec.extra_tolerances)}: the extra completion tolerances are "
             "a single move's; a cycle's moves complete by the trajectory's completion_rule (remove them)"
         )
-    points = make_points(spec, build_dir=build_dir, timeout=timeout)
+    points = make_points(spec, build_dir=build_dir, timeout=timeout, native=native)
     columns = table_columns([f.name for f in spec.factors], spec.extra_tolerances, cycle)
     units = factor_units(spec, build_dir)
     rows = run_points(
