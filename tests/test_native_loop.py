@@ -10,6 +10,8 @@ tests/test_conformance.py.
 
 from __future__ import annotations
 
+import csv
+import dataclasses
 import warnings
 import zipfile
 
@@ -123,3 +125,57 @@ def test_the_exports_pack_the_native_fmus(tmp_path, capsys):
     assert main(["export", "osp", str(tmp_path / "osp"), "--native"]) == 0
     assert "3 FMUs (native C)" in capsys.readouterr().out
     assert all(binary_kind(path) == NATIVE for path in (tmp_path / "osp").glob("*.fmu"))
+
+
+def test_a_sweep_on_the_native_fmus_is_the_pythonfmu_sweep(tmp_path, capsys):
+    spec = "scenarios/sweeps/sweep_tau.toml"
+    tables = {}
+    for kind, extra in (("python", []), ("native", ["--native"])):
+        assert main(["sweep", spec, "--workers", "0", "--out", str(tmp_path / f"{kind}.csv"), *extra]) == 0
+        with open(tmp_path / f"{kind}.csv", newline="") as file:
+            tables[kind] = list(csv.reader(file))
+    capsys.readouterr()
+    header = tables["python"][0]
+    kept = [i for i, name in enumerate(header) if "wall_time" not in name and "worker" not in name]
+    for python, native in zip(tables["python"], tables["native"], strict=True):
+        assert [python[i] for i in kept] == [native[i] for i in kept]
+    assert len(tables["native"]) == 43 and len(kept) < len(header)
+
+
+def test_the_tuning_pages_evaluator_on_the_native_fmus_gives_the_same_evaluation():
+    from orchestrator.tune.model import Evaluator, Settings
+
+    evaluations = []
+    for native in (False, True):
+        evaluator = Evaluator(native)
+        try:
+            evaluations.append(evaluator.evaluate(Settings()))
+        finally:
+            evaluator.close()
+    python, native = evaluations
+    _same(native.result, python.result, "the tuning page's run")
+    assert native.metrics == python.metrics and native.vibration == python.vibration
+
+
+@pytest.mark.slow  # two quick reproductions: about a minute
+def test_the_papers_report_on_the_native_fmus_has_the_same_numbers():
+    from orchestrator.paper.experiments import QUICK, reproduce
+
+    python, native = reproduce(QUICK), reproduce(QUICK, native=True)
+    for field in ("runs", "repeat_runs", "breakaway", "constant_speed", "commands", "cycle_runs"):
+        np.testing.assert_equal(_plain(getattr(native, field)), _plain(getattr(python, field)), err_msg=field)
+
+
+def _plain(value):
+    """A report's data as plain values to compare: a result as its rows' bytes, arrays as bytes."""
+    if hasattr(value, "rows") and hasattr(value, "columns"):
+        return value.rows.tobytes()
+    if isinstance(value, np.ndarray):
+        return (str(value.dtype), value.tobytes())
+    if dataclasses.is_dataclass(value):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value

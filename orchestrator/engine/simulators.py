@@ -18,6 +18,8 @@ simulator already kept (a new built-in model is a new file of the build folder: 
 from __future__ import annotations
 
 import atexit
+import contextlib
+import contextvars
 import threading
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
@@ -31,6 +33,27 @@ from .master import Result, Simulator
 KEPT_PER_THREAD = 4
 
 _LOCAL = threading.local()
+#: the kind of built-in FMUs a run_kept without ``native`` runs (:func:`native_fmus`)
+_NATIVE = contextvars.ContextVar("robotrack_native", default=False)
+
+
+@contextlib.contextmanager
+def native_fmus(native: bool = True):
+    """Within the block, :func:`run_kept` (and the sweep points made, which carry it to their
+    workers) run the built-in models' native C twins unless told otherwise: how a tool that runs
+    many co-simulations through several layers (the paper's report) takes ``--native``."""
+    token = _NATIVE.set(bool(native))
+    try:
+        yield
+    finally:
+        _NATIVE.reset(token)
+
+
+def native_default() -> bool:
+    """The kind of built-in FMUs of the current :func:`native_fmus` block (False outside one)."""
+    return _NATIVE.get()
+
+
 _ALL: set[Simulator] = set()  # every kept simulator of every thread, for close at exit
 _ALL_LOCK = threading.Lock()
 
@@ -51,7 +74,7 @@ def run_kept(
     progress: Callable[[int, int], None] | None = None,
     output: Sequence[str] | None = None,
     output_if_present: Sequence[str] = (),
-    native: bool = False,
+    native: bool | None = None,
 ) -> Result:
     """:func:`orchestrator.engine.master.simulate` (same arguments, same rows) on a simulator kept
     loaded for the next run of a system of the same shape on this thread.
@@ -60,7 +83,8 @@ def run_kept(
     with ``output`` given, the variables of ``output_if_present`` that the system's FMUs have are
     recorded after them (a study's optional columns, such as a compliant plant's end-effector). A
     simulator is kept per shape, recorded variables and kind of built-in FMUs (``native``: their
-    native C twins)."""
+    native C twins; None: as the current :func:`native_fmus` block says)."""
+    native = native_default() if native is None else native
     kept: OrderedDict = getattr(_LOCAL, "kept", None)
     if kept is None:
         kept = _LOCAL.kept = OrderedDict()

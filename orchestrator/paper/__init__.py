@@ -67,4 +67,10 @@ def add_commands(subparsers) -> None:
         help="with --scenario: your track's measured residual vibration of a case, mm, in place of the "
         "paper's Table III; CASE one of ORG, new-pid (KD doubled), smoother (tau 0.05 s); repeatable",
     )
+    parser.add_argument(
+        "--native",
+        action="store_true",
+        help="run the built-in models' native C twins (compiled with the machine's C compiler): the same "
+        "numbers, many times faster",
+    )
     parser.set_defaults(handler=lazy(f"{__name__}.report", "command_reproduce"))

@@ -24,7 +24,7 @@ from fmus.trajectory_generator import scurve_durations
 
 from ..builder.build import default_build_dir
 from ..engine.master import Result
-from ..engine.simulators import run_kept
+from ..engine.simulators import native_fmus, run_kept
 from ..errors import SweepError
 from ..measure.loop import (
     ORIGINAL,
@@ -460,9 +460,13 @@ def simulation_count(config: Configuration) -> int:
 
 
 def reproduce(
-    config: Configuration = FULL, build_dir: Path | None = None, progress: Progress | None = None
+    config: Configuration = FULL,
+    build_dir: Path | None = None,
+    progress: Progress | None = None,
+    native: bool = False,
 ) -> Reproduction:
-    """Run every experiment of the report and return the data (nothing is written).
+    """Run every experiment of the report and return the data (nothing is written); ``native``
+    runs every co-simulation on the built-in models' native C twins (the same numbers).
 
     Parameters
     ----------
@@ -473,7 +477,14 @@ def reproduce(
         cache (``~/.cache/robotrack/fmus``).
     progress
         Called with a label after each co-simulation.
+    native
+        Run the built-in models' native C twins.
     """
+    with native_fmus(native):
+        return _reproduce(config, build_dir, progress)
+
+
+def _reproduce(config: Configuration, build_dir: Path | None, progress: Progress | None) -> Reproduction:
     started = clock.perf_counter()
     build_dir = default_build_dir() if build_dir is None else build_dir
     tick = progress or (lambda label: None)

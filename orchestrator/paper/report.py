@@ -221,7 +221,7 @@ def command_reproduce(args) -> int:
 
     paths = None
     try:
-        data = reproduce(config, progress=tick)
+        data = reproduce(config, progress=tick, native=args.native)
         bar.total = bar.n
         bar.set_postfix_str("figures and report")
         with deferred():  # Ctrl-C waits until the report is whole

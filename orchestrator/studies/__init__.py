@@ -17,6 +17,16 @@ from ..sweep import (
 )
 
 
+def native(parser) -> None:
+    """The --native option of a command that runs many co-simulations."""
+    parser.add_argument(
+        "--native",
+        action="store_true",
+        help="run the built-in models' native C twins (compiled with the machine's C compiler): the same "
+        "rows, bit for bit, many times faster",
+    )
+
+
 def add_commands(subparsers) -> None:
     """Register ``robotrack sweep`` and ``robotrack optimize``."""
 
@@ -51,18 +61,13 @@ def add_commands(subparsers) -> None:
     )
     sweep.add_argument("spec", metavar="SPEC.toml", help="the sweep specification")
     sweep.add_argument(
-        "--native",
-        action="store_true",
-        help="run the built-in models' native C twins (compiled with the machine's C compiler): the same "
-        "rows, bit for bit, many times faster",
-    )
-    sweep.add_argument(
         "--out", metavar="RESULTS.csv", help="the table (default results/<SPEC>.csv); resumed if it exists"
     )
     sweep.add_argument(
         "--retry-failed", action="store_true", help="compute the failed points of the table again"
     )
     execution(sweep)
+    native(sweep)
     sweep.set_defaults(handler=lazy(f"{__name__}.command", "command_sweep"))
 
     optimize = subparsers.add_parser(
@@ -134,4 +139,5 @@ def add_commands(subparsers) -> None:
         help="PATH.csv (every co-simulation, resumable) and PATH.png (default results/optimize)",
     )
     execution(optimize)
+    native(optimize)
     optimize.set_defaults(handler=lazy(f"{__name__}.command", "command_optimize"))

@@ -65,7 +65,7 @@ def command_sweep(args) -> int:
             args.retry_failed,
             timeout=args.timeout,
             progress=computed.append,
-            native=getattr(args, "native", False),
+            native=args.native,
         )
     except KeyboardInterrupt as error:  # orchestrator.errors.Interrupted, from Ctrl-C
         error.time = None  # one point's simulated time: not where the sweep stopped
@@ -159,6 +159,7 @@ def command_optimize(args) -> int:
                 workers=args.workers,
                 scheduler=args.scheduler,
                 timeout=args.timeout,
+                native=args.native,
             )
         else:
             study = optimize(
@@ -174,6 +175,7 @@ def command_optimize(args) -> int:
                 scheduler=args.scheduler,
                 timeout=args.timeout,
                 rank_by=args.rank_by,
+                native=args.native,
             )
     except KeyboardInterrupt as error:  # orchestrator.errors.Interrupted, from Ctrl-C
         error.time = None  # one co-simulation's time: not where the optimisation stopped

@@ -65,6 +65,7 @@ from fmus import MODELS
 
 from ..builder.build import default_build_dir, module_name
 from ..builder.catalogue import resolve_fmus
+from ..engine.simulators import native_default
 from ..errors import ScenarioError
 from ..measure.metrics import DEFAULT_WINDOW
 from ..system.description import Experiment, System, default_system, model_info, read_toml, validate
@@ -344,15 +345,17 @@ def make_points(
     build_dir: Path | None = None,
     timeout: float = DEFAULT_POINT_TIMEOUT,
     first_index: int = 0,
-    native: bool = False,
+    native: bool | None = None,
 ) -> list[Point]:
     """Turn the design (or the given factor values) into :class:`Point` records, each validated.
 
     ``values``: ``{factor name: value}`` per point (default: the spec's design); the points are
     numbered from ``first_index``. The built-in FMUs are built into ``build_dir`` here, before
     any point runs. ``timeout``: each point's wall-time limit [s]. ``native``: run the built-in
-    models' native C twins (the same rows; not part of a point's identity).
+    models' native C twins (the same rows; not part of a point's identity; None: as the current
+    :func:`orchestrator.engine.simulators.native_fmus` block says).
     """
+    native = native_default() if native is None else native
     values = design_values(spec) if values is None else values
     system, experiment = base_case(spec)
     paths = resolve_fmus(system, build_dir, native=native)

@@ -66,8 +66,10 @@ def optimize(
     rank_by: str = "encoder",
     parameters: Mapping | None = None,
     progress: Callable[[Mapping], None] | None = None,
+    native: bool = False,
 ):
-    """Search the shaper and its parameters; return a :class:`orchestrator.sweep.shaping.Study`.
+    """Search the shaper and its parameters; return a :class:`orchestrator.sweep.shaping.Study`
+    (``native``: every co-simulation on the built-in models' native C twins, the same rows).
 
     The closed loop's dominant mode (python-control) centres a grid of candidates (no shaping,
     the smoother over tau, ZV and ZVD over frequency and damping ratio); each candidate runs on
@@ -116,7 +118,7 @@ def optimize(
                 "not apply (optimize_cycle takes a bound on the residual vibration)"
             )
         return optimize_cycle(table, scenario, None, uncertainty, quick, refinements, workers, scheduler,
-                              timeout, build_dir, client, parameters, progress)  # fmt: skip
+                              timeout, build_dir, client, parameters, progress, native=native)  # fmt: skip
     try:  # the base system's loop has a mode to shape for, and is stable
         mode = shaping.closed_loop_mode(system)
         continuous = shaping.closed_loop_mode(system, sampled=False)
@@ -149,7 +151,7 @@ def optimize(
         indices = {str(r["point_id"]): r["index"] for r in known if isinstance(r.get("index"), int)}
         following = itertools.count(1 + max(indices.values(), default=-1))
         points = []
-        for point in make_points(spec, values, build_dir, timeout):
+        for point in make_points(spec, values, build_dir, timeout, native=native):
             if point.point_id not in indices:
                 indices[point.point_id] = next(following)
             index = indices[point.point_id]
@@ -309,6 +311,7 @@ def optimize_cycle(
     parameters: Mapping | None = None,
     progress: Callable[[Mapping], None] | None = None,
     window: float = DEFAULT_WINDOW,
+    native: bool = False,
 ) -> CycleStudy:
     """``robotrack optimize`` on the cycle of ``scenario``: see :mod:`orchestrator.sweep.cycles`.
 
@@ -351,7 +354,7 @@ def optimize_cycle(
         ]
         # a point the table holds keeps its index there, the others are numbered on from its largest
         known = {str(r["point_id"]): r["index"] for r in _readable_table(table, columns)}
-        designed = make_points(spec, values, build_dir, timeout)
+        designed = make_points(spec, values, build_dir, timeout, native=native)
         computed[0] += len({p.point_id for p in designed} - set(known))
         following = itertools.count(1 + max((i for i in known.values() if isinstance(i, int)), default=-1))
         points = []

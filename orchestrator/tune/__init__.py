@@ -35,4 +35,10 @@ def add_commands(subparsers) -> None:
         help=f"address to listen on (default {DEFAULT_HOST}: this machine only)",
     )
     parser.add_argument("--no-browser", action="store_true", help="do not open a browser")
+    parser.add_argument(
+        "--native",
+        action="store_true",
+        help="run the built-in models' native C twins (compiled with the machine's C compiler): the same "
+        "numbers, many times faster",
+    )
     parser.set_defaults(handler=lazy(f"{__name__}.command", "command_tune"))

@@ -61,7 +61,7 @@ def _change(value, baseline, unit: str = "", scale: float = 1.0, relative: bool 
 class Page:
     """One browser tab: its settings, its worker, its plots."""
 
-    def __init__(self, initial: Settings):
+    def __init__(self, initial: Settings, native: bool = False):
         self.settings = initial
         self.baseline: Evaluation | None = None
         self.last: Evaluation | None = None
@@ -71,7 +71,7 @@ class Page:
         self._worker = concurrent.futures.ThreadPoolExecutor(
             max_workers=1, thread_name_prefix="robotrack-tune"
         )
-        self._evaluator = Evaluator()  # the FMUs stay loaded between the runs of this tab
+        self._evaluator = Evaluator(native)  # the FMUs stay loaded between the runs of this tab
         self._build_widgets()
         self._build_plots()
         self.layout = self._layout()
@@ -379,9 +379,10 @@ def _after(time, position, target, completion):
     return {"t": np.asarray(time)[after] - completion, "y": (np.asarray(position)[after] - target) * MM}
 
 
-def create_page(initial: Settings | None = None):
-    """One session's page (Panel calls this for every browser tab)."""
-    page = Page(initial or Settings())
+def create_page(initial: Settings | None = None, native: bool = False):
+    """One session's page (Panel calls this for every browser tab; ``native``: its runs on the
+    built-in models' native C twins)."""
+    page = Page(initial or Settings(), native=native)
     pn.state.on_session_destroyed(lambda context: page.close())
     # the first run once the tab is connected: a result that comes back before the session is
     # live would be handed to a document that never runs its next-tick callbacks

@@ -101,7 +101,7 @@ def command_tune(args) -> int:
     print(f"robotrack tune: serving {url} (Ctrl-C to stop)", flush=True)
     try:
         pn.serve(
-            {"/": lambda: create_page(initial)},
+            {"/": lambda: create_page(initial, native=args.native)},
             port=args.port,
             address=args.host,
             websocket_origin=origins,

@@ -188,7 +188,8 @@ class Evaluator:
     record), the same results as :func:`evaluate`. One run at a time; :meth:`close` frees them.
     """
 
-    def __init__(self):
+    def __init__(self, native: bool = False):
+        self._native = native  # the built-in models' native C twins
         self._simulators: dict[str, Simulator] = {}
         self._lock = threading.Lock()
         self._closed = False
@@ -202,7 +203,8 @@ class Evaluator:
                 raise RuntimeError("this Evaluator is closed")
             simulator = self._simulators.get(settings.plant)
             if simulator is None:
-                simulator = self._simulators[settings.plant] = Simulator(system, experiment)
+                simulator = Simulator(system, experiment, native=self._native)
+                self._simulators[settings.plant] = simulator
             parameters = {
                 f"{name}.{key}": value
                 for name in ("trajectory", "servo", "plant")
