@@ -32,7 +32,7 @@ def cells(build_dir, tmp_path_factory) -> list[dict]:
 def test_every_importer_at_every_step_is_our_loop_sample_for_sample(cells):
     checked = [c for c in cells if c["counts"] is not None and not c["importer"].startswith("for scale")]
     importers = {c["importer"] for c in checked}
-    assert len(importers) == 17, sorted(importers)
+    assert len(importers) == 19, sorted(importers)
     assert {c["step"] for c in checked} == {"T/10", "T/3", "T", "2T", "5T", "variable"}
     for c in checked:
         assert c["counts"] == 0, f"{c['importer']} at {c['step']}: {c['counts']} counts from robotrack"

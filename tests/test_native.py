@@ -322,3 +322,55 @@ def test_an_unknown_value_reference_or_type_is_an_error(plants):
             call()
     assert fmu.getReal([0]) == [0.028 * 0.1129848290276167], "the start value of inertia, exactly"
     fmu.freeInstance()
+
+
+@pytest.fixture(scope="module")
+def all_native(tmp_path_factory) -> dict[tuple[str, int], Path]:
+    folder = tmp_path_factory.mktemp("all_native")
+    return {(model, version): build_native_fmu(model, folder / str(version), version)
+            for model in MODELS for version in (2, 3)}  # fmt: skip
+
+
+def test_all_eight_native_fmus_validate_and_need_no_python(all_native):
+    nm = shutil.which("nm")
+    for (model, version), path in all_native.items():
+        assert validate_fmu(str(path)) == [], (model, version)
+        with zipfile.ZipFile(path) as archive:
+            folder = "linux64" if version == 2 else "x86_64-linux"
+            binary = archive.read(f"binaries/{folder}/{model}.so")
+        if nm:
+            (path.parent / f"{model}.so").write_bytes(binary)
+            listing = subprocess.run([nm, "-D", "--undefined-only", str(path.parent / f"{model}.so")],
+                                     capture_output=True, text=True, check=True)  # fmt: skip
+            assert not [s for s in listing.stdout.split() if s.lstrip("_").startswith("Py")], (model, version)
+
+
+def test_fmpy_simulates_each_native_fmi2_fmu_with_its_defaults(all_native):
+    for (model, version), path in all_native.items():
+        if version == 2:
+            result = simulate_fmu(str(path))
+            assert len(result) >= 1000 and result["time"][-1] == 2.0, model
+
+
+def test_fmpy_simulates_each_native_fmi3_fmu_with_its_defaults(all_native, tmp_path):
+    paths = [str(path) for (model, version), path in all_native.items() if version == 3]
+    script = (
+        "import json, os, sys\nfrom fmpy import simulate_fmu\n"
+        "rows = [len(simulate_fmu(p)) for p in sys.argv[1:]]\n"
+        f"json.dump(rows, open({str(tmp_path / 'rows.json')!r}, 'w'))\nsys.stdout.flush(); os._exit(0)\n"
+    )
+    process = subprocess.run(
+        [sys.executable, "-c", script, *paths], capture_output=True, text=True, timeout=120
+    )
+    assert (tmp_path / "rows.json").exists(), process.stderr[-2000:]
+    assert all(n >= 1000 for n in json.loads((tmp_path / "rows.json").read_text())), process.stdout
+
+
+def test_without_a_c_compiler_a_native_build_is_refused_saying_why(tmp_path, monkeypatch):
+    from orchestrator.errors import BuildError
+
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    with pytest.raises(
+        BuildError, match=r"native FMUs need a C compiler: none found \(set CC, or install cc or gcc\)"
+    ):
+        build_native_fmu("TrackPlant", tmp_path, 2)

@@ -188,7 +188,9 @@ IMPORTERS = [
     ("FMI 3.0 FMUs, our master", "robotrack-fmi3", GAUSS_SEIDEL, "fmi3"),
     # the native C twins (orchestrator.builder.native), against our master on the pythonfmu FMUs
     ("native FMUs: our master", "robotrack-native", GAUSS_SEIDEL, "default"),
+    ("native FMUs: fmpy SSP simulator", "fmpy-ssp", JACOBI, "ssp-native"),
     ("native FMUs: libcosim from the SSP", "libcosim-ssp", JACOBI, "ssp-native"),
+    ("native FMUs: Ecos from the SSP", "ecos-ssp", JACOBI, "ssp-native"),
     ("native FMUs: Ecos command line", "ecos-cli", JACOBI, "ssp-native"),
     ("native FMUs: FMU container under fmpy", "fmpy-container", GAUSS_SEIDEL, "container-native"),
     ("native FMI 3.0 FMUs, our master", "robotrack-fmi3", GAUSS_SEIDEL, "fmi3-native"),
