@@ -3,8 +3,8 @@
     robotrack [--build-dir DIR] COMMAND ...
     robotrack build [--native] [--fmi-version 2|3] [--out DIR]
     robotrack run [SCENARIO.toml] [--set INSTANCE.PARAM=VALUE ...] [--stop-time S] [--step-size S]
-                  [--algorithm gauss-seidel|jacobi] [--fmi-version 2|3] [--native] [--out-dir DIR]
-                  [--output-file FILE.csv] [--plot FILE.png] [--build-dir DIR]
+                  [--algorithm gauss-seidel|jacobi] [--fmi-version 2|3] [--native] [--clocks]
+                  [--out-dir DIR] [--output-file FILE.csv] [--plot FILE.png] [--build-dir DIR]
 
 ``robotrack run`` with no scenario and no ``--set`` runs the default comparison: the paper's
 17.5 in move with the original PID and no smoother, with KD doubled, and with the
@@ -82,11 +82,17 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--fmi-version",
         choices=["2", "3"],
-        default="2",
         help="the FMI version of the built-in models: 2 (default) or 3, their FMI 3.0 twins (same physics, "
         "the same results bit for bit); a component that names an .fmu file runs that file, either version",
     )
     run.add_argument("--native", action="store_true", help=NATIVE_HELP)
+    run.add_argument(
+        "--clocks",
+        action="store_true",
+        help="tick the FMI 3.0 clocks: the servo and the trajectory generator as native FMI 3.0 FMUs with a "
+        "periodic clock of their sample time (implies --fmi-version 3 --native), the master stopping at "
+        "every tick whatever --step-size: the sampled-data loop at any communication step (gauss-seidel)",
+    )
     run.add_argument(
         "--out-dir",
         metavar="DIR",

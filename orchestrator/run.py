@@ -64,11 +64,13 @@ def _progress_bar(total_steps: int, label: str):
 @dataclass(frozen=True)
 class Fmus:
     """Where a command's built-in models come from: the build folder, their FMI version
-    (``robotrack run --fmi-version``) and whether they are the native C twins (``--native``)."""
+    (``robotrack run --fmi-version``), whether they are the native C twins (``--native``) and
+    whether the run ticks their FMI 3.0 clocks (``--clocks``)."""
 
     folder: Path
     version: int = 2
     native: bool = False
+    clocks: bool = False
 
     def __str__(self) -> str:
         return str(self.folder)
@@ -78,7 +80,7 @@ def _run_one(system, experiment, label, fmus: Fmus, csv=None):
     bar, update = _progress_bar(experiment.n_steps, label)
     try:
         return simulate(system, experiment, build_dir=fmus.folder, progress=update, csv=csv,
-                        fmi_version=fmus.version, native=fmus.native)  # fmt: skip
+                        fmi_version=fmus.version, native=fmus.native, clocks=fmus.clocks)  # fmt: skip
     finally:
         bar.close()
 
@@ -175,7 +177,11 @@ def _ensure_fmus(systems, fmus: Fmus) -> None:
         return
     built: list[str] = []
     builder(fmus.version, fmus.native)(fmus.folder, names, on_build=lambda name, path: built.append(name))
-    kind = ", ".join(([] if fmus.version == 2 else ["FMI 3.0"]) + (["native"] if fmus.native else []))
+    kind = ", ".join(
+        ([] if fmus.version == 2 else ["FMI 3.0"])
+        + (["native"] if fmus.native else [])
+        + (["clocks ticked at every sample instant"] if fmus.clocks else [])
+    )
     kind = f" ({kind})" if kind else ""
     if built:
         print(f"FMUs{kind}: built {', '.join(built)} in {fmus} (their sources changed, or first use)")
@@ -240,7 +246,13 @@ def _check_run(args, experiment: Experiment, output: Path, comparison: bool) -> 
 
 
 def command_run(args) -> int:
-    build_dir = Fmus(default_build_dir(), int(args.fmi_version), args.native)
+    version = int(args.fmi_version or (3 if args.clocks else 2))
+    if args.clocks and version != 3:
+        raise UsageError(
+            "--clocks with --fmi-version 2: FMI 2.0 has no clocks; the clocked servo and trajectory "
+            "generator are the native FMI 3.0 FMUs (--clocks alone takes them)"
+        )
+    build_dir = Fmus(default_build_dir(), version, args.native or args.clocks, args.clocks)
     comparison = args.scenario is None and not args.set
     out_dir = _output_dir(args)
     if args.scenario:

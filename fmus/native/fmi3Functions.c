@@ -3,8 +3,19 @@
  * (fmus/fmi3/facade.py over the FMI 2.0 slave), over the same life cycle as the FMI 2.0 glue
  * (glue.c). The variables are the FMI 2.0 ones, one value reference up: 0 is "time", the
  * independent variable (the start time at initialization, then the end of each step). Float64,
- * Int32, Boolean and String values; every other type, Model Exchange, Scheduled Execution, event
- * mode and clocks are not these FMUs' (fmi3Error).
+ * Int32, Boolean and String values; every other type, Model Exchange and Scheduled Execution are
+ * not these FMUs' (fmi3Error).
+ *
+ * Clocks. A model that samples on a grid (Model.clock_interval: the servo, the trajectory
+ * generator) has an input clock, the last value reference (after every variable), periodic with
+ * the interval of its sample time (intervalVariability "fixed": fmi3GetIntervalDecimal tells it
+ * after initialization). Instantiated with eventModeUsed, the FMU is in event mode after
+ * fmi3ExitInitializationMode; the importer ticks the clock at each t_k = start + k * interval
+ * (fmi3SetClock in event mode, then fmi3UpdateDiscreteStates), and the tick is the model's step
+ * from t_k over one interval: the servo samples its inputs and updates its outputs, the
+ * trajectory generator takes its checks of t_k and publishes the sample of t_(k+1), the step the
+ * FMI 2.0 loop makes at h = T. A doStep between ticks changes no output (they hold). Without
+ * event mode the FMU behaves as the FMI 2.0 one at any communication step.
  *
  * FMI headers: fmpy's (fmpy/c-code), given to the compiler at build time.
  */
@@ -46,15 +57,21 @@ FMI3_Export fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, f
     return NULL;
 }
 
+/* The value reference of the input clock (a model with Model.clock_interval): after every variable. */
+#define CLOCK_REFERENCE ((fmi3ValueReference)(MODEL.n_variables + 1))
+#define HAS_CLOCK (MODEL.clock_interval != NULL)
+
 FMI3_Export fmi3Instance fmi3InstantiateCoSimulation(
     fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath, fmi3Boolean visible,
     fmi3Boolean loggingOn, fmi3Boolean eventModeUsed, fmi3Boolean earlyReturnAllowed,
     const fmi3ValueReference requiredIntermediateVariables[], size_t nRequiredIntermediateVariables,
     fmi3InstanceEnvironment instanceEnvironment, fmi3LogMessageCallback logMessage,
     fmi3IntermediateUpdateCallback intermediateUpdate) {
-    (void)instantiationToken, (void)resourcePath, (void)visible, (void)eventModeUsed, (void)earlyReturnAllowed;
+    (void)instantiationToken, (void)resourcePath, (void)visible, (void)earlyReturnAllowed;
     (void)requiredIntermediateVariables, (void)nRequiredIntermediateVariables, (void)intermediateUpdate;
-    return instance_new(instanceName, instanceEnvironment, (void *)logMessage, log_to_host, loggingOn);
+    Instance *instance = instance_new(instanceName, instanceEnvironment, (void *)logMessage, log_to_host, loggingOn);
+    if (instance) instance->event_mode = eventModeUsed && HAS_CLOCK;
+    return instance;
 }
 
 FMI3_Export fmi3Instance fmi3InstantiateScheduledExecution(
@@ -88,8 +105,8 @@ FMI3_Export fmi3Status fmi3ExitInitializationMode(fmi3Instance c) {
 }
 
 FMI3_Export fmi3Status fmi3EnterEventMode(fmi3Instance c) {
-    (void)c;
-    return fmi3Error; /* no event mode */
+    CHECK(c);
+    return INSTANCE(c)->event_mode ? fmi3OK : fmi3Error; /* only an instance with event mode used */
 }
 
 FMI3_Export fmi3Status fmi3Terminate(fmi3Instance c) {
@@ -235,14 +252,24 @@ FMI3_Export fmi3Status fmi3SetBinary(fmi3Instance c, const fmi3ValueReference vr
 }
 
 FMI3_Export fmi3Status fmi3GetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Clock values[]) {
-    (void)c, (void)vr, (void)nvr, (void)values;
-    return fmi3Error;
+    CHECK(c);
+    for (size_t i = 0; i < nvr; i++) {
+        if (!HAS_CLOCK || vr[i] != CLOCK_REFERENCE) return fmi3Error;
+        values[i] = INSTANCE(c)->clock_active ? fmi3ClockActive : fmi3ClockInactive;
+    }
+    return fmi3OK;
 }
 
+/* The importer activates the input clock in event mode; the tick is made by fmi3UpdateDiscreteStates. */
 FMI3_Export fmi3Status fmi3SetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
                                     const fmi3Clock values[]) {
-    (void)c, (void)vr, (void)nvr, (void)values;
-    return fmi3Error;
+    CHECK(c);
+    if (!INSTANCE(c)->event_mode) return fmi3Error;
+    for (size_t i = 0; i < nvr; i++) {
+        if (vr[i] != CLOCK_REFERENCE) return fmi3Error;
+        INSTANCE(c)->clock_active = INSTANCE(c)->clock_active || values[i];
+    }
+    return fmi3OK;
 }
 
 FMI3_Export fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance c, fmi3ValueReference vr, size_t *n) {
@@ -337,10 +364,17 @@ FMI3_Export fmi3Status fmi3ExitConfigurationMode(fmi3Instance c) {
     return fmi3Error;
 }
 
+/* intervalVariability "fixed": the interval, the sample time, changed at its first report. */
 FMI3_Export fmi3Status fmi3GetIntervalDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
                                               fmi3Float64 intervals[], fmi3IntervalQualifier qualifiers[]) {
-    (void)c, (void)vr, (void)nvr, (void)intervals, (void)qualifiers;
-    return fmi3Error;
+    CHECK(c);
+    for (size_t i = 0; i < nvr; i++) {
+        if (!HAS_CLOCK || vr[i] != CLOCK_REFERENCE) return fmi3Error;
+        intervals[i] = MODEL.clock_interval(INSTANCE(c)->model);
+        qualifiers[i] = INSTANCE(c)->interval_told ? fmi3IntervalUnchanged : fmi3IntervalChanged;
+    }
+    INSTANCE(c)->interval_told = 1;
+    return fmi3OK;
 }
 
 FMI3_Export fmi3Status fmi3GetIntervalFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
@@ -391,14 +425,28 @@ FMI3_Export fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance c) {
     return fmi3Error;
 }
 
+/* A tick of the input clock, if it was set: the model's step from now over one interval (its
+   checks and samples of the FMI 2.0 step at h = T); the outputs are then the tick's. */
 FMI3_Export fmi3Status fmi3UpdateDiscreteStates(fmi3Instance c, fmi3Boolean *discreteStatesNeedUpdate,
                                                 fmi3Boolean *terminateSimulation,
                                                 fmi3Boolean *nominalsOfContinuousStatesChanged,
                                                 fmi3Boolean *valuesOfContinuousStatesChanged,
                                                 fmi3Boolean *nextEventTimeDefined, fmi3Float64 *nextEventTime) {
-    (void)c, (void)discreteStatesNeedUpdate, (void)terminateSimulation, (void)nominalsOfContinuousStatesChanged;
-    (void)valuesOfContinuousStatesChanged, (void)nextEventTimeDefined, (void)nextEventTime;
-    return fmi3Error;
+    CHECK(c);
+    Instance *instance = INSTANCE(c);
+    if (discreteStatesNeedUpdate) *discreteStatesNeedUpdate = fmi3False;
+    if (terminateSimulation) *terminateSimulation = fmi3False;
+    if (nominalsOfContinuousStatesChanged) *nominalsOfContinuousStatesChanged = fmi3False;
+    if (valuesOfContinuousStatesChanged) *valuesOfContinuousStatesChanged = fmi3False;
+    if (nextEventTimeDefined) *nextEventTimeDefined = fmi3False; /* an input clock: the importer's to time */
+    if (nextEventTime) *nextEventTime = 0.0;
+    if (!instance->event_mode) return fmi3Error;
+    if (!instance->clock_active) return fmi3OK;
+    instance->clock_active = 0;
+    instance->start_checked = 1;
+    instance->ticks += 1;
+    int status = instance_step(instance, instance->time, MODEL.clock_interval(instance->model));
+    return (fmi3Status)status;
 }
 
 FMI3_Export fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance c) {
@@ -459,7 +507,7 @@ FMI3_Export fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance c, size_t *n
 
 FMI3_Export fmi3Status fmi3EnterStepMode(fmi3Instance c) {
     CHECK(c);
-    return fmi3OK;
+    return INSTANCE(c)->event_mode ? fmi3OK : fmi3Error; /* only from event mode */
 }
 
 FMI3_Export fmi3Status fmi3GetOutputDerivatives(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
@@ -468,7 +516,8 @@ FMI3_Export fmi3Status fmi3GetOutputDerivatives(fmi3Instance c, const fmi3ValueR
     return fmi3Error;
 }
 
-/* The facade's do_step: the first step must start at the start time; "time" is then its end. */
+/* The facade's do_step: the first step must start at the start time; "time" is then its end. In
+   event mode (a clocked model), a step only advances the time: the outputs change at ticks. */
 FMI3_Export fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 currentCommunicationPoint,
                                   fmi3Float64 communicationStepSize, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
                                   fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation,
@@ -479,6 +528,28 @@ FMI3_Export fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 currentCommunicati
     if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
     if (terminateSimulation) *terminateSimulation = fmi3False;
     if (earlyReturn) *earlyReturn = fmi3False;
+    if (instance->event_mode) {
+        if (instance->failed) return fmi3Discard;
+        double interval = MODEL.clock_interval(instance->model);
+        double end = currentCommunicationPoint + communicationStepSize;
+        double tick = instance->start_time + (double)instance->ticks * interval;
+        fmi3Status status = fmi3OK;
+        if (!instance->told_missed && end > tick + instant_tolerance(interval, currentCommunicationPoint, end)) {
+            char from[64], to[64], at[64];
+            instance->told_missed = 1;
+            status = fmi3Warning;
+            model_log(&instance->context, 1,
+                      "%s: the step from t = %s s to %s s passes the tick of sample_clock at t = %s s, which "
+                      "was not activated (fmi3SetClock in event mode, then fmi3UpdateDiscreteStates): the outputs "
+                      "hold the last tick's values; an importer that does not tick input clocks should "
+                      "instantiate without event mode, where every step samples (said once per instance)",
+                      instance->context.instance_name, repr_float(currentCommunicationPoint, from, sizeof from),
+                      repr_float(end, to, sizeof to), repr_float(tick, at, sizeof at));
+        }
+        instance->time = end;
+        if (lastSuccessfulTime) *lastSuccessfulTime = instance->time;
+        return status;
+    }
     if (!instance->start_checked && !instance->failed) {
         instance->start_checked = 1;
         if (currentCommunicationPoint != instance->start_time) {

@@ -113,6 +113,8 @@ static void defaults(Instance *instance) {
     instance->initializing = instance->failed = 0;
     instance->time = instance->start_time = 0.0;
     instance->start_checked = 0;
+    instance->clock_active = instance->interval_told = instance->told_missed = 0; /* event_mode stays */
+    instance->ticks = 0;
 }
 
 static void free_strings(void *model) {

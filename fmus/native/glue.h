@@ -31,6 +31,11 @@ typedef struct {
     double time;      /* FMI 3.0's independent variable: the start time, then each step's end */
     double start_time;
     int start_checked; /* FMI 3.0 (the facade): the first step's time was compared with start_time */
+    int event_mode;    /* FMI 3.0: instantiated with eventModeUsed, and the model has a clock */
+    int clock_active;  /* FMI 3.0: the clock was set in this event mode, not yet ticked */
+    int interval_told; /* FMI 3.0: fmi3GetIntervalDecimal has reported the interval once */
+    long long ticks;   /* FMI 3.0: the clock's ticks so far (the next is at start_time + ticks * interval) */
+    int told_missed;   /* FMI 3.0: a step past a tick that was not activated has been said */
 } Instance;
 
 Instance *instance_new(const char *name, void *environment, void *logger, LogFunction *log, int logging_on);

@@ -12,7 +12,10 @@
  *   as an error and the instance fails; else Model.start sets the state;
  * - step mode: Model.step advances from t by h;
  * - failure (model_fail): the message is logged as an error ("<instance>: <message>"), every Real
- *   output is set to NaN, the call returns fmi2Fatal and every later step fmi2Discard.
+ *   output is set to NaN, the call returns fmi2Fatal and every later step fmi2Discard;
+ * - FMI 3.0 with event mode, a model that has a clock (Model.clock_interval): the importer ticks
+ *   the clock at t_k = start + k * interval; the tick is the step Model.step(t_k, interval) the
+ *   FMI 2.0 loop makes at h = T, and a doStep between ticks changes no output.
  *
  * A model's struct begins with its variables, the struct <Model>Variables that the build
  * generates from the Python slave (<model>_variables.h: one field per registered variable, in the
@@ -83,6 +86,10 @@ typedef struct {
     void (*problems)(const void *model, Problems *problems);       /* problems */
     ModelStatus (*start)(void *model, Context *context);           /* start */
     ModelStatus (*step)(void *model, Context *context, double current_time, double step_size); /* step */
+    /* FMI 3.0 clocks (fmi3Functions.c): a model that samples on a grid gives its interval, the
+       period of its input clock (NULL: no clock). In event mode each tick at t_k is the model's
+       step(t_k, interval), and a doStep between ticks leaves its outputs as they are. */
+    double (*clock_interval)(const void *model);
 } Model;
 
 /* The model of this binary (each model file defines it). */

@@ -290,6 +290,9 @@ static ModelStatus step(void *model, Context *context, double current_time, doub
     return MODEL_OK;
 }
 
+/* The interval of the input clock of the FMI 3.0 twin (fmi3Functions.c): the sample time. */
+static double clock_interval(const void *model) { return ((const ServoChain *)model)->v.sample_time; }
+
 const Model MODEL = {
     .identifier = "ServoChain",
     .size = sizeof(ServoChain),
@@ -300,4 +303,5 @@ const Model MODEL = {
     .problems = problems,
     .start = start,
     .step = step,
+    .clock_interval = clock_interval,
 };

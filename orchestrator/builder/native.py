@@ -219,6 +219,36 @@ def _build_description(model: str, files: list[str]) -> bytes:
     return buffer.getvalue() + b"\n"
 
 
+def has_clock(model: str) -> bool:
+    """True if ``model``'s C twin samples on a grid (it defines ``Model.clock_interval``): its FMI
+    3.0 FMU then has an input clock (fmus/native/fmi3Functions.c)."""
+    return ".clock_interval = clock_interval" in model_source(model).read_text()
+
+
+def _add_clock(root: ET.Element, model: str) -> None:
+    """The input clock of a clocked model's FMI 3.0 description: a periodic clock, last value
+    reference, its interval the sample time ("fixed": told by fmi3GetIntervalDecimal after
+    initialization), event mode in co-simulation, and the discrete outputs clocked by it."""
+    variables = root.find("ModelVariables")
+    reference = max(int(v.get("valueReference")) for v in variables) + 1
+    clock = ET.SubElement(variables, "Clock", name="sample_clock", valueReference=str(reference),
+                          causality="input", variability="discrete", intervalVariability="fixed",
+                          description="The sample instants, every sample_time from the start time: in "
+                          "event mode each tick samples the inputs and updates the outputs, which hold "
+                          "between ticks")  # fmt: skip
+    clock.tail = variables[-2].tail if len(variables) > 1 else None
+    clocked = set()
+    for variable in variables:
+        if variable.get("causality") == "output" and variable.get("variability") == "discrete":
+            variable.set("clocks", str(reference))
+            clocked.add(variable.get("valueReference"))
+    structure = root.find("ModelStructure")
+    for unknown in list(structure.findall("InitialUnknown")):  # a clocked variable is none (FMI 3.0)
+        if unknown.get("valueReference") in clocked:
+            structure.remove(unknown)
+    root.find("CoSimulation").set("hasEventMode", "true")
+
+
 def build_native_fmu(model: str, out_dir: Path, fmi_version: int = 2) -> Path:
     """Build ``model``'s native FMU for ``fmi_version`` (2 or 3) into ``out_dir``; its path."""
     from .build import write_zip
@@ -244,6 +274,8 @@ def build_native_fmu(model: str, out_dir: Path, fmi_version: int = 2) -> Path:
         entries[f"binaries/linux64/{model}.so"] = binary
         key = "guid"
     else:
+        if has_clock(model):
+            _add_clock(root, model)
         entries["sources/buildDescription.xml"] = _build_description(model, names)
         entries[f"binaries/x86_64-linux/{model}.so"] = binary
         key = "instantiationToken"

@@ -15,8 +15,13 @@ API, which differ in these points (FMI 3.0, sections 2.2 and 4.2):
   connection between the versions is a copy with conversion;
 - ``fmi3DoStep`` returns, besides its status, whether the FMU asks for event handling, to
   terminate, or returned early, and the last time it reached: robotrack instantiates without
-  event mode and without early return, and the status alone says whether the step was done
-  (an FMU that asks to terminate is not told apart: none of robotrack's does);
+  early return, and the status alone says whether the step was done (an FMU that asks to
+  terminate is not told apart: none of robotrack's does);
+- clocks (a run with ``clocks=True``, :mod:`orchestrator.engine.clocked`): an FMU with input
+  clocks is instantiated with ``eventModeUsed``, is in event mode after
+  ``fmi3ExitInitializationMode``, tells its clocks' intervals (``fmi3GetIntervalDecimal``) and
+  is ticked in event mode (:meth:`Instance3.plan_tick`); every other instance is instantiated
+  without event mode, as in a run without clocks;
 - the log callback: FMI 3.0 passes the instance environment, the status, the category and a
   formatted message (no variadic arguments): :mod:`orchestrator.engine.fmilog` routes both kinds.
 
@@ -82,6 +87,7 @@ class Instance2:
         self.warned = False  # a call returned a warning in this run (said once)
         self.used = False  # run since it was instantiated or reset: reset before the next run
         self.pre = self.stepping = self.plain = self.full = ()
+        self.clocked = False  # FMI 3.0: instantiated with event mode, its clocks ticked by the master
 
     def _callbacks(self) -> None:
         self.callbacks, self.log, self.log_key = _ROUTER.callbacks()
@@ -270,7 +276,7 @@ class Instance3(Instance2):
         resources = str(Path(fmu.unzipDirectory) / "resources") + "/"
         component = fmu.fmi3InstantiateCoSimulation(
             fmu.instanceName.encode(), fmu.guid.encode(), resources.encode(),
-            False, True, False, False,  # invisible, logging on, no event mode, no early return
+            False, True, self.clocked, False,  # invisible, logging on, event mode if clocked, no early return
             (fmi3ValueReference * 0)(), 0, self.log_key, self.callbacks, _NO_INTERMEDIATE_UPDATE,
         )  # fmt: skip
         if not component:
@@ -297,6 +303,49 @@ class Instance3(Instance2):
             for x in (self.event, self.terminate, self.early, self.reached)
         )
         return (self.raw.fmi3DoStep, (component, now, self.size, ctypes.c_bool(True), *pointers))
+
+    def clock_intervals(self, time: float) -> dict[str, float]:
+        """The intervals of the instance's input clocks [s], by clock name (fmi3GetIntervalDecimal,
+        after initialization); an interval that is not a positive finite number is an error."""
+        n = len(self.info.clocks)
+        vrs = (fmi3ValueReference * n)(*self.info.clocks.values())
+        intervals, qualifiers = (ctypes.c_double * n)(), (ctypes.c_int * n)()
+        component = ctypes.c_void_p(self.fmu.component)
+        status = self.raw.fmi3GetIntervalDecimal(component, vrs, ctypes.c_size_t(n), intervals, qualifiers)
+        if status != 0:
+            self.check(status, "fmi3GetIntervalDecimal", time)
+        told = dict(zip(self.info.clocks, intervals, strict=True))
+        for name, interval in told.items():
+            if not (0.0 < interval < float("inf")):
+                raise SimulationError(
+                    f"clock {name} has the interval {interval!r} s: a periodic clock's interval must be a "
+                    "positive finite number",
+                    self.name, "fmi3GetIntervalDecimal", time, "bad interval", readable(self.log),
+                )  # fmt: skip
+        return told
+
+    def plan_tick(self, enter: bool) -> tuple[list, tuple, list, list]:
+        """The calls of one tick of every input clock, after :meth:`plan`, as ``(before, update,
+        after, flags)``: before, enter event mode (unless ``enter`` is false: the first tick, in
+        the event mode that initialization ends in), set the inputs and activate the clocks;
+        ``update``, fmi3UpdateDiscreteStates (called again while the FMU asks for it) whose results
+        are ``flags`` (kept with the plan: the call writes into them); after, enter step mode and
+        get the connected outputs."""
+        component = ctypes.c_void_p(self.fmu.component)
+        raw = self.raw
+        n = len(self.info.clocks)
+        vrs = (fmi3ValueReference * n)(*self.info.clocks.values())
+        active = (ctypes.c_bool * n)(*([True] * n))
+        # fmi3UpdateDiscreteStates's results: discreteStatesNeedUpdate, terminateSimulation,
+        # nominalsOfContinuousStatesChanged, valuesOfContinuousStatesChanged,
+        # nextEventTimeDefined, nextEventTime
+        flags = [ctypes.c_bool() for _ in range(5)] + [ctypes.c_double()]
+        pointers = tuple(ctypes.c_void_p(ctypes.addressof(x)) for x in flags)
+        before = [(raw.fmi3EnterEventMode, (component,))] if enter else []
+        before += [*self.pre, (raw.fmi3SetClock, (component, vrs, ctypes.c_size_t(n), active))]
+        update = (raw.fmi3UpdateDiscreteStates, (component, *pointers))
+        after = [(raw.fmi3EnterStepMode, (component,)), *self.plain]
+        return before, update, after, flags
 
 
 def _load_library(load, info: ModelInfo, unzip_dir: str, name: str):

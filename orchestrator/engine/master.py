@@ -101,6 +101,7 @@ from ..system.description import (
     step_warnings,
     validate,
 )
+from .clocked import run_clocked
 from .exchange import NUMPY, copy_value, lay_out, planner, recorded_ports
 from .fmilog import ROUTER as _ROUTER
 from .instances import Instance2, load_instance
@@ -163,6 +164,12 @@ class Simulator:
     native
         Run the built-in models' native C twins (:mod:`orchestrator.builder.native`, built with the
         machine's C compiler): the same rows, bit for bit, with no Python in the FMUs.
+    clocks
+        Tick the FMI 3.0 input clocks (:mod:`orchestrator.engine.clocked`): each FMU that has
+        them runs in event mode and the master stops at every tick, whatever the communication
+        step. The built-in models' clocked twins are the native FMI 3.0 ones (``fmi_version=3,
+        native=True``: the servo and the trajectory generator tick at their sample time). Needs
+        the Gauss-Seidel algorithm and no step multiple; refused if no FMU has a clock.
 
     The constructor extracts the FMUs and loads their libraries; the first :meth:`run`
     instantiates them, each later one resets them (``fmi2Reset``) and runs with the same
@@ -187,6 +194,7 @@ class Simulator:
         output: Sequence[str] | None = None,
         fmi_version: int = 2,
         native: bool = False,
+        clocks: bool = False,
     ):
         self.system = system
         self.experiment = Experiment() if experiment is None else experiment
@@ -195,6 +203,7 @@ class Simulator:
         self._paths = resolve_fmus(system, build_dir, fmi_version, self.native)
         self._models = {name: model_info(path) for name, path in self._paths.items()}
         validate(system, self.experiment, self._models)
+        self.clocks = _check_clocks(clocks, system, self._models)
         self._recorded = recorded_ports(system, self._models, output)
         self._layout = lay_out(system, self._models, self._recorded)
         self._dtype = np.dtype(
@@ -223,7 +232,9 @@ class Simulator:
 
     def _load(self, component: Component) -> Instance2:
         folder = self._extracted[self._paths[component.name]]
-        return load_instance(component, self._models[component.name], folder)
+        instance = load_instance(component, self._models[component.name], folder)
+        instance.clocked = component.name in self.clocks
+        return instance
 
     @property
     def columns(self) -> tuple[str, ...]:
@@ -310,7 +321,9 @@ class Simulator:
             experiment = self.experiment if experiment is None else experiment
             system = self.system.with_parameters(parameters) if parameters else self.system
             multiples = validate(system, experiment, self._models)
-            for message in step_warnings(system, experiment, self._models, multiples):
+            if self.clocks:
+                _check_clocked_experiment(experiment, multiples)
+            for message in step_warnings(system, experiment, self._models, multiples, skip=self.clocks):
                 warnings.warn(message, StepSizeWarning, stacklevel=stacklevel)
             if experiment.algorithm == "gauss-seidel":
                 order = (
@@ -370,6 +383,14 @@ class Simulator:
                 for _, arguments in (*instance.pre, *instance.stepping, *instance.plain, *instance.full):
                     owner[id(arguments)] = instance
             plan = planner(sequence, experiment.algorithm == "jacobi")
+            if self.clocks:  # the loop that stops at every tick (orchestrator.engine.clocked)
+                self._calls, self._tables = (0, 0), ()
+
+                def checked(status, function, arguments, time):
+                    owner[id(arguments)].check(status, function.__name__, time)
+
+                run_clocked(sequence, plan, start, h, n, every, now, rows, checked, progress)
+                return
             everyone = tuple(range(len(sequence)))
             uniform = all(instance.multiple == 1 for instance in sequence)
             plain, recording = plan(everyone, False), plan(everyone, True)
@@ -635,6 +656,7 @@ def simulate(
     csv: str | Path | None = None,
     fmi_version: int = 2,
     native: bool = False,
+    clocks: bool = False,
 ) -> Result:
     """Co-simulate ``system`` over ``experiment``, once.
 
@@ -658,6 +680,8 @@ def simulate(
         The FMI version of the built-in models: 2 (default) or 3 (see :class:`Simulator`).
     native
         Run the built-in models' native C twins (see :class:`Simulator`).
+    clocks
+        Tick the FMI 3.0 input clocks, stopping at every tick (see :class:`Simulator`).
 
     Returns
     -------
@@ -679,12 +703,59 @@ def simulate(
     '17.50 in'
     """
     simulator = Simulator(
-        system, experiment, build_dir=build_dir, output=output, fmi_version=fmi_version, native=native
+        system,
+        experiment,
+        build_dir=build_dir,
+        output=output,
+        fmi_version=fmi_version,
+        native=native,
+        clocks=clocks,
     )
     try:
         return simulator._run(None, None, progress, csv, stacklevel=3)
     finally:
         simulator.close()
+
+
+def _check_clocks(clocks, system: System, models) -> frozenset[str]:
+    """The components whose clocks a run ticks (``clocks=True``): every FMI 3.0 FMU with input
+    clocks and an event mode; a ScenarioError for a value that is not a bool, or no such FMU."""
+    if not isinstance(clocks, bool):
+        raise ScenarioError(f"clocks = {clocks!r}: allowed: True (tick the FMI 3.0 clocks), False")
+    if not clocks:
+        return frozenset()
+    clocked = frozenset(
+        name for name, info in models.items() if info.fmi_version.startswith("3") and info.clocks
+    )
+    without = sorted(name for name in clocked if not models[name].has_event_mode)
+    if without:
+        raise ScenarioError(
+            f"clocks = True: {', '.join(without)} declare clocks but no event mode (hasEventMode): "
+            "robotrack's master ticks clocks in event mode"
+        )
+    if not clocked:
+        kinds = ", ".join(f"{name} (FMI {models[name].fmi_version})" for name in system.names())
+        raise ScenarioError(
+            f"clocks = True: no FMU of the system has an input clock ({kinds}); the built-in models' "
+            "clocked twins are the native FMI 3.0 ones (fmi_version=3, native=True)"
+        )
+    return clocked
+
+
+def _check_clocked_experiment(experiment: Experiment, multiples: Mapping[str, int]) -> None:
+    """A clocked run steps every instance from point to point in the Gauss-Seidel order."""
+    if experiment.algorithm != "gauss-seidel":
+        raise ScenarioError(
+            f"experiment: algorithm = {experiment.algorithm!r} with clocks = True: a clocked run steps in "
+            "the Gauss-Seidel order (each tick takes the newest outputs); use 'gauss-seidel'"
+        )
+    slow = {name: m for name, m in multiples.items() if m != 1}
+    if slow:
+        listed = ", ".join(f"{name} step_multiple = {m}" for name, m in slow.items())
+        raise ScenarioError(
+            f"{listed} with clocks = True: a clocked run steps every component to every tick; "
+            "remove the step multiple"
+        )
 
 
 def _initialize(system: System, instances: Mapping[str, Instance2], start: float) -> None:

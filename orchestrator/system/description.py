@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
@@ -230,6 +230,10 @@ class ModelInfo:
     #: InitialUnknowns: output -> the variables its initial value depends on (None: all knowns)
     initial_dependencies: Mapping[str, tuple[str, ...] | None] = field(default_factory=dict)
     fmi_version: str = "2.0"
+    #: FMI 3.0 input clocks (name -> value reference); their variables are not ports
+    clocks: Mapping[str, int] = field(default_factory=dict)
+    #: FMI 3.0 co-simulation: the FMU has an event mode (hasEventMode)
+    has_event_mode: bool = False
 
     def inputs(self) -> list[str]:
         return [p.name for p in self.ports.values() if p.causality == "input"]
@@ -257,10 +261,13 @@ def _model_info(path: Path, mtime_ns: int) -> ModelInfo:
         raise ScenarioError(f"{path} is not a readable FMU: {error}") from None
     if description.fmiVersion not in ("2.0", "3.0") or description.coSimulation is None:
         raise ScenarioError(f"{path} is not an FMI 2.0 or 3.0 co-simulation FMU")
-    ports = {}
+    ports, clocks = {}, {}
     for v in description.modelVariables:
         if v.causality == "independent":
             continue  # FMI 3.0's time variable
+        if v.type == "Clock":
+            clocks[v.name] = v.valueReference
+            continue
         unit = v.unit if v.unit is not None else (v.declaredType.unit if v.declaredType else None)
         kind = FMI3_TYPES.get(v.type, v.type)
         ports[v.name] = Port(v.name, v.valueReference, kind, v.causality, v.variability, unit, v.start)
@@ -288,6 +295,8 @@ def _model_info(path: Path, mtime_ns: int) -> ModelInfo:
         dependencies(description.outputs),
         initial,
         description.fmiVersion,
+        clocks,
+        bool(description.coSimulation.hasEventMode) if description.fmiVersion == "3.0" else False,
     )
 
 
@@ -452,7 +461,11 @@ def _step_multiple(component: Component, info: ModelInfo, e: Experiment) -> int:
 
 
 def step_warnings(
-    system: System, experiment: Experiment, models: Mapping[str, ModelInfo], multiples: Mapping[str, int]
+    system: System,
+    experiment: Experiment,
+    models: Mapping[str, ModelInfo],
+    multiples: Mapping[str, int],
+    skip: Collection[str] = (),
 ) -> list[str]:
     """What a communication step does to a sampled component, for the components where it matters.
 
@@ -461,13 +474,13 @@ def step_warnings(
     over several samples (the feedback is then sampled every step), a step that does not divide
     it takes each sample with the inputs of the communication point before it. A component
     none of whose inputs is connected (the trajectory generator of a single move) is exact at
-    any step.
+    any step, and so is one in ``skip`` (a clocked one: the master stops at its ticks).
     """
     warnings = []
     fed = {connection.target.partition(".")[0] for connection in system.connections}
     for component in system.components:
         sample_time = models[component.name].sample_time(component.parameters)
-        if sample_time is None or not sample_time > 0 or component.name not in fed:
+        if sample_time is None or not sample_time > 0 or component.name not in fed or component.name in skip:
             continue
         step = multiples[component.name] * experiment.step_size
         ratio = sample_time / step

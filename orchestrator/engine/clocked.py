@@ -1,0 +1,163 @@
+"""The master's loop for FMI 3.0 clocks: the run stops at every tick of every input clock.
+
+A run with ``clocks=True`` (:class:`orchestrator.engine.master.Simulator`) instantiates each FMI
+3.0 FMU that declares input clocks with event mode (``eventModeUsed``); after initialization
+each one tells its clocks' intervals (``fmi3GetIntervalDecimal``: robotrack's servo and
+trajectory generator have one periodic clock, whose interval is their ``sample_time``), and
+ticks at ``t_j = start + j * interval``, ``j`` an integer counter.
+
+The points of the run are the communication points ``start + k * h`` and every tick; two that
+lie within a billionth of the smallest step of each other are one. From one point to the next
+every instance steps (``doStep``) in the Gauss-Seidel order: the continuous plant to the tick,
+a clocked FMU holding its outputs. At a point:
+
+1. when it is a communication point, the row is recorded (every ``output_every``-th): the
+   outputs *before* the point's ticks, as an FMI 2.0 master's row at the end of a step;
+2. then each instance whose clock ticks there, in the Gauss-Seidel order, enters event mode,
+   takes its inputs (the newest: a tick earlier in the same point feeds a later one), has its
+   clocks activated, updates its discrete states (again while it asks for it, up to
+   :data:`MAX_UPDATES` times), enters step mode and passes its outputs on.
+
+No tick at the stop time: the run ends there. A step between two points is exactly ``h`` when
+both are consecutive communication points, exactly a clock's interval when both are
+consecutive ticks of that clock, else the difference of their times. So at ``h = T`` the loop is
+the FMI 2.0 loop's: a tick of robotrack's clocked FMUs is their FMI 2.0 step over one sample
+time (the servo samples its inputs and sets its outputs for ``[t_k, t_k + T)``, the trajectory
+generator checks ``t_k`` and publishes the sample of ``t_(k+1)``), and the rows are the FMI 2.0
+rows bit for bit. At a coarser step (5 ms) the plant still steps from tick to tick: the rows
+are the 1 ms loop's at every fifth instant. At a finer step (0.5 ms) the outputs hold between
+ticks; the trajectory generator's column then shows the sample of the next tick from the tick
+on, where the FMI 2.0 FMU, which samples inside its step, shows it from the sample instant on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+from ..errors import ScenarioError, SimulationError
+from .fmilog import readable
+from .interrupt import CHECK_EVERY, interrupted, requested
+
+#: two points closer than this fraction of the smallest step (h or an interval) are one
+TOLERANCE = 1e-9
+#: fmi3UpdateDiscreteStates calls at one tick before the FMU is said to never settle
+MAX_UPDATES = 100
+
+
+def clock_schedule(clocked: Sequence, start: float) -> list[float]:
+    """Each clocked instance's interval [s], read after initialization; an FMU whose clocks have
+    different intervals is refused (robotrack's master ticks an FMU's clocks together)."""
+    intervals = []
+    for instance in clocked:
+        told = instance.clock_intervals(start)
+        if len(set(told.values())) > 1:
+            listed = ", ".join(f"{name} {value!r} s" for name, value in told.items())
+            raise SimulationError(
+                f"its input clocks have different intervals ({listed}); robotrack's master ticks the "
+                "clocks of one FMU together",
+                instance.name, "fmi3GetIntervalDecimal", start, "not supported", readable(instance.log),
+            )  # fmt: skip
+        intervals.append(next(iter(told.values())))
+    return intervals
+
+
+def run_clocked(
+    sequence: Sequence,
+    plan: Callable,
+    start: float,
+    h: float,
+    n: int,
+    every: int,
+    now,
+    rows,
+    check: Callable,
+    progress: Callable[[int, int], None] | None,
+) -> None:
+    """The macro steps of a clocked run, after initialization and the first row (module docstring).
+
+    ``sequence``: the instances in the Gauss-Seidel order, their calls planned; ``plan(due,
+    record)``: a step's calls; ``now``: the ctypes time of the planned doStep calls; ``rows``:
+    the run's rows; ``check(status, function, arguments, time)``: a call that did not return OK.
+    """
+    clocked = [i for i, instance in enumerate(sequence) if instance.clocked]
+    intervals = clock_schedule([sequence[i] for i in clocked], start)
+    everyone = tuple(range(len(sequence)))
+    ticks = {i: (sequence[i].plan_tick(False), sequence[i].plan_tick(True)) for i in clocked}
+    tolerance = TOLERANCE * min(h, *intervals)
+
+    def run(calls, time: float) -> None:  # a step's planned calls
+        for function, arguments in calls:
+            if status := function(*arguments):
+                check(status, function, arguments, time)
+
+    def run_own(instance, calls, time: float) -> None:  # one instance's calls
+        for function, arguments in calls:
+            if status := function(*arguments):
+                instance.check(status, function.__name__, time)
+
+    def tick(i: int, first: bool, time: float) -> None:
+        instance = sequence[i]
+        before, (update, arguments), after, flags = ticks[i][0 if first else 1]
+        run_own(instance, before, time)
+        for _ in range(MAX_UPDATES):
+            if status := update(*arguments):
+                instance.check(status, update.__name__, time)
+            if flags[1].value:
+                raise SimulationError(
+                    "the FMU asked to terminate the simulation (terminateSimulation)",
+                    instance.name, "fmi3UpdateDiscreteStates", time, "terminate", readable(instance.log),
+                )  # fmt: skip
+            if not flags[0].value:
+                break
+        else:
+            raise SimulationError(
+                f"the FMU still asks for an update of its discrete states after {MAX_UPDATES} updates at "
+                "one instant (discreteStatesNeedUpdate)",
+                instance.name, "fmi3UpdateDiscreteStates", time, "no fixed point", readable(instance.log),
+            )  # fmt: skip
+        run_own(instance, after, time)
+
+    nxt = {i: 1 for i in clocked}  # the index of each clock's next tick (tick 0 is at the start)
+    for i in clocked:
+        tick(i, True, start)
+    k, time = 0, start  # the communication points passed; the time of the last point
+    last_grid, last_ticks = True, dict.fromkeys(clocked, 0)  # what the last point was
+    points = 0
+    while k < n:
+        points += 1
+        if points % CHECK_EVERY == 0 and requested():  # Ctrl-C: stop between two points
+            raise interrupted()
+        grid = start + (k + 1) * h
+        candidates = {i: start + nxt[i] * interval for i, interval in zip(clocked, intervals, strict=True)}
+        target = min(grid, *candidates.values())
+        on_grid = grid - target <= tolerance
+        due = [i for i in clocked if candidates[i] - target <= tolerance]
+        point = grid if on_grid else candidates[due[0]]
+        if on_grid and last_grid:
+            size = h
+        else:
+            size = next(
+                (intervals[clocked.index(i)] for i in due if last_ticks.get(i) == nxt[i] - 1),
+                point - time,
+            )
+        if not size > 0:
+            raise ScenarioError(f"experiment: the clocked run reached a step of {size!r} s at t = {time!r} s")
+        now.value = time
+        for instance in sequence:
+            instance.size.value = size
+        record = on_grid and (k + 1) % every == 0
+        run(plan(everyone, record), time)
+        if record:
+            rows.record()
+        if on_grid:
+            k += 1
+            if progress is not None and k % 1000 == 0:
+                progress(k, n)
+            if k == n:
+                break  # no tick at the stop time
+        for i in due:  # in the Gauss-Seidel order
+            tick(i, False, point)
+            nxt[i] += 1
+        time, last_grid, last_ticks = point, on_grid, {i: nxt[i] - 1 for i in due}
+    if requested():
+        raise interrupted()
