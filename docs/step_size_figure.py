@@ -17,7 +17,9 @@
 2. **The FMUs at h = T, 2T, 5T**: the default system (original PID, no smoother, servo at T =
    1 ms) in robotrack's Gauss-Seidel and Jacobi masters, the paper's metrics of each, and the
    measured track position, the following error and the torque drawn (default
-   docs/step_size.png).
+   docs/step_size.png); beside them the **clocked loop at 5 ms**: the native FMI 3.0 FMUs with
+   their sample clocks ticked (``clocks=True``, orchestrator/engine/clocked.py), where the
+   master stops at every 1 ms tick between its 5 ms communication points.
 """
 
 import sys
@@ -150,6 +152,18 @@ def main(path: Path) -> None:
             print(f"| {label} | {algorithm} | {metrics.residual_vibration * MM:.3f} | {settling} | "
                   f"{overshoot:.3f} | {metrics.final_error * MM:+.4f} |")  # fmt: skip
             runs[label, algorithm] = result
+    clocked = simulate(
+        default_system(), Experiment(stop_time=2.0, step_size=5 * T), fmi_version=3, native=True, clocks=True
+    )
+    metrics = result_metrics(clocked)
+    target = default_system().component("trajectory").parameters["distance"]
+    overshoot = (np.max(clocked["plant.position"]) - target) * MM
+    settling = "-" if metrics.settling_time is None else f"{metrics.settling_time:.3f}"
+    print(f"| h = 5T = 5 ms, FMI 3.0 clocks ticked | gauss-seidel | {metrics.residual_vibration * MM:.3f} | "
+          f"{settling} | {overshoot:.3f} | {metrics.final_error * MM:+.4f} |")  # fmt: skip
+    reference = runs["h = T = 1 ms", "gauss-seidel"]
+    same = all(np.array_equal(clocked[c], reference[c][::5]) for c in reference.columns)
+    print(f"\nthe clocked run at 5 ms is the 1 ms run at every fifth instant, bit for bit: {same}")
     figure, axes = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
     for (label, algorithm), result in runs.items():
         if algorithm != "gauss-seidel":
@@ -159,13 +173,21 @@ def main(path: Path) -> None:
         error = (result["trajectory.position"] - result["plant.position"]) * MM
         axes[1].plot(t, error, label=label, drawstyle="steps-post")
         axes[2].plot(t, result["servo.torque"], label=label, drawstyle="steps-post", linewidth=0.8)
-    reference = runs["h = T = 1 ms", "gauss-seidel"]
+    clocked_label = "h = 5T, FMI 3.0 clocks ticked every 1 ms"
+    style = {"color": "tab:red", "linestyle": "none", "marker": ".", "markersize": 2, "label": clocked_label}
+    axes[0].plot(clocked.time, clocked["plant.position"] / INCH, **style)
+    axes[1].plot(clocked.time, (clocked["trajectory.position"] - clocked["plant.position"]) * MM, **style)
+    axes[2].plot(clocked.time, clocked["servo.torque"], **style)
     axes[0].plot(reference.time, reference["trajectory.position"] / INCH, "k:", label="command")
     axes[0].set_ylabel("track position [in]")
     axes[1].set_ylabel("command - measured [mm]")
     axes[2].set_ylabel("motor torque [N.m]\n(mean over each step)")
     axes[2].set_xlabel("time [s]")
-    axes[0].set_title("17.5 in move, original PID, servo at T = 1 ms: Gauss-Seidel master at h = T, 2T, 5T")
+    axes[0].set_title(
+        "17.5 in move, original PID, servo at T = 1 ms: Gauss-Seidel master at h = T, 2T, 5T,\n"
+        "and at 5T with the servo's FMI 3.0 clock ticked (the master stops at every 1 ms tick)",
+        fontsize=10,
+    )
     inset = axes[0].inset_axes([0.55, 0.12, 0.42, 0.45])
     target = default_system().component("trajectory").parameters["distance"]
     late = []
@@ -174,6 +196,7 @@ def main(path: Path) -> None:
             deviation = (result["plant.position"] - target) * MM
             inset.plot(result.time, deviation, drawstyle="steps-post")
             late.append(deviation[result.time >= 0.8])
+    inset.plot(clocked.time, (clocked["plant.position"] - target) * MM, ".", color="tab:red", markersize=2)
     inset.axhline(0.0, color="k", linestyle=":", linewidth=0.8)
     inset.set_xlim(0.8, 2.0)
     low, high = min(d.min() for d in late), max(d.max() for d in late)
