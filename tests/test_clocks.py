@@ -200,3 +200,13 @@ def test_robotrack_run_clocks(tmp_path, capsys):
     np.testing.assert_array_equal(written["plant.position"], reference["plant.position"][::5])
     assert main(["run", "--clocks", "--fmi-version", "2", "--set", "servo.kd=1"]) == 2
     assert "FMI 2.0 has no clocks" in capsys.readouterr().err
+
+
+def test_a_clocked_run_reports_its_progress_in_communication_steps():
+    seen = []
+    _clocked(
+        default_system(),
+        Experiment(stop_time=2.0, step_size=T / 2),
+        progress=lambda d, n: seen.append((d, n)),
+    )
+    assert seen == [(k * 1000, 4000) for k in range(1, 5)]
