@@ -29,6 +29,26 @@ TOOL and SOURCE:
   the trajectory with none, the servo with the command and the angle at each communication
   point, the plant with the torque the servo held over each step.
 
+The FMI 3.0 clock probes (tests/test_clock_importers.py: what each importer does with the input
+clock ``sample_clock`` of the native FMI 3.0 servo and trajectory generator):
+
+- ``fmpy-fmu3``, ``fmpy-fmu3-event``: as ``fmpy-fmu``, on the native FMI 3.0 FMUs, fed the
+  inputs of our Gauss-Seidel master on the native FMI 2.0 FMUs; ``-event`` passes
+  ``use_event_mode=True``. Also ``calls`` (per instance, how many times fmpy called each FMI
+  function, and ``eventModeUsed`` of its fmi3InstantiateCoSimulation) and ``messages`` (what the
+  FMUs logged: ``[instance, status, message]``);
+- ``fmpy-container-log``: as ``fmpy-container`` (SOURCE an FMU container), with ``messages``,
+  what the container and its embedded FMUs logged;
+- ``ecos-ssp-kept``: as ``ecos-ssp``, the simulation kept alive until the process leaves hard:
+  Ecos 0.7.2 aborts ("double free or corruption") when it frees an FMI 3.0 FMU that has clocked
+  variables, which the plain job does on returning, before its result is written;
+- ``libcosim-load``: no rows; ``ssp_error``, what libcosim says loading SOURCE (an .ssp file),
+  and ``slaves``, for each FMU in it, whether ``cosim_local_slave_create`` gave a slave and
+  libcosim's last error message;
+- ``libcosim-add``: adds the slave of each FMU of SOURCE (an .ssp file) to an execution, as a
+  user's libcosimpy script does, and writes the indices it got (where libcosimpy hands libcosim a
+  NULL slave, the process dies instead).
+
 With one ``--step-size``, OUTPUT.json holds ``time`` (the tool's t_k, k = 1..n), the columns of
 :data:`COLUMNS`, ``step`` (the step the tool ran: libcosim's is a whole number of nanoseconds),
 ``elapsed`` (seconds from loading the system to the last value read) and ``tool``; with several,
@@ -307,6 +327,183 @@ def fmpy_fmu(source: str, stop_time: float, step_size: float) -> dict:
     }
 
 
+# --- FMI 3.0 clock probes ------------------------------------------------------------------------
+
+
+def _fmi_calls(counts: dict, name: str):
+    """An ``fmi_call_logger`` for fmpy that counts the calls of one instance in ``counts[name]``."""
+    calls = counts.setdefault(name, {})
+
+    def log(message: str) -> None:
+        function = message.partition("(")[0]
+        calls[function] = calls.get(function, 0) + 1
+        if function == "fmi3InstantiateCoSimulation":
+            calls["eventModeUsed"] = "eventModeUsed=1" in message or "eventModeUsed=True" in message
+
+    return log
+
+
+def _fmi_messages(messages: list, name: str):
+    """A ``logger`` for fmpy that keeps what one instance logs as ``[name, status, message]``."""
+
+    def log(environment, status, category, message) -> None:
+        messages.append([name, int(status), message.decode(errors="replace")])
+
+    return log
+
+
+def _fmpy_fmu3(source: str, stop_time: float, step_size: float, event_mode: bool) -> dict:
+    import warnings
+
+    import numpy as np
+    from fmpy import simulate_fmu
+
+    from orchestrator import Experiment, default_system, simulate
+    from orchestrator.builder.catalogue import resolve_fmus
+
+    system = default_system() if source == "default" else None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the step warnings: what the caller measures
+        ours = simulate(system, Experiment(stop_time=stop_time, step_size=step_size), native=True)
+    paths = resolve_fmus(system, fmi_version=3, native=True)
+    n = round(stop_time / step_size)
+    times = ours.time
+    calls, messages = {}, []
+
+    def alone(name, inputs, use_event_mode=event_mode):
+        signals = None
+        if inputs:
+            dtype = [("time", np.float64)] + [(port, np.float64) for port, _ in inputs]
+            signals = np.zeros(n + 1, dtype=dtype)
+            signals["time"] = times
+            for port, values in inputs:
+                signals[port] = values
+        return simulate_fmu(
+            str(paths[name]), stop_time=stop_time, step_size=step_size, output_interval=step_size,
+            start_values=dict(system.component(name).parameters), input=signals,
+            use_event_mode=use_event_mode, logger=_fmi_messages(messages, name), debug_logging=True,
+            fmi_call_logger=_fmi_calls(calls, name),
+        )  # fmt: skip
+
+    trajectory = alone("trajectory", [])
+    command, theta = ours["trajectory.position"], ours["plant.theta"]
+    servo = alone("servo", [("position_command", command), ("theta", theta)])
+    torque = np.append(ours["servo.torque"][1:], ours["servo.torque"][-1])  # as fmpy_fmu: held over a step
+    plant_error = None
+    if event_mode:
+        # the plant has no event mode (no hasEventMode): what fmpy does with use_event_mode there,
+        # then the plant without it
+        try:
+            simulate_fmu(str(paths["plant"]), stop_time=stop_time, step_size=step_size, use_event_mode=True,
+                         start_values=dict(system.component("plant").parameters))  # fmt: skip
+        except Exception as error:  # fmpy's FMICallException
+            plant_error = str(error)
+    plant = alone("plant", [("torque", torque)], use_event_mode=False)
+    return {
+        "time": list(times[1:]),
+        "trajectory.position": trajectory["position"][1 : n + 1].tolist(),
+        "servo.encoder_counts": servo["encoder_counts"][1 : n + 1].tolist(),
+        "servo.torque": servo["torque"][1 : n + 1].tolist(),
+        "plant.position": plant["position"][1 : n + 1].tolist(),
+        "calls": calls,
+        "messages": messages,
+        "plant_event_mode_error": plant_error,
+    }
+
+
+def fmpy_fmu3(source: str, stop_time: float, step_size: float) -> dict:
+    return _fmpy_fmu3(source, stop_time, step_size, event_mode=False)
+
+
+def fmpy_fmu3_event(source: str, stop_time: float, step_size: float) -> dict:
+    return _fmpy_fmu3(source, stop_time, step_size, event_mode=True)
+
+
+def fmpy_container_log(source: str, stop_time: float, step_size: float) -> dict:
+    from fmpy import simulate_fmu
+
+    messages = []
+    rows = simulate_fmu(
+        source, stop_time=stop_time, step_size=step_size, output_interval=step_size, output=list(COLUMNS),
+        logger=_fmi_messages(messages, "container"), debug_logging=True,
+    )  # fmt: skip
+    rows = rows[1:]
+    return {"time": rows["time"].tolist(), **{c: rows[c].tolist() for c in COLUMNS}, "messages": messages}
+
+
+#: what must outlive the job: freeing it would abort the process before the result is written
+_KEPT = []
+
+
+def ecos_ssp_kept(source: str, stop_time: float, step_size: float) -> dict:
+    from ecospy import EcosLib, EcosSimulation
+
+    from orchestrator.interop.export import PARAMETER_SET
+
+    EcosLib.set_log_level("warn")
+    simulation = EcosSimulation(ssp_path=source, step_size=step_size)
+    _KEPT.append(simulation)
+    if not simulation.init(parameter_set=PARAMETER_SET):
+        raise RuntimeError(f"Ecos: init failed: {EcosLib.get_last_error()}")
+    result = {"time": [], **{column: [] for column in COLUMNS}}
+    for _ in range(round(stop_time / step_size)):
+        result["time"].append(simulation.step())
+        for column in COLUMNS:
+            identifier = column.replace(".", "::")
+            get = simulation.get_integer if column == "servo.encoder_counts" else simulation.get_real
+            result[column].append(get(identifier))
+    simulation.terminate()
+    return result
+
+
+def _ssp_fmus(source: str, folder: Path) -> dict[str, Path]:
+    import zipfile
+
+    paths = {}
+    with zipfile.ZipFile(source) as archive:
+        for name in archive.namelist():
+            if name.startswith("resources/") and name.endswith(".fmu"):
+                paths[Path(name).stem] = Path(archive.extract(name, folder))
+    return paths
+
+
+def libcosim_load(source: str, stop_time: float, step_size: float) -> dict:
+    import tempfile
+
+    from libcosimpy._internal import get_last_error_message
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    result = {"time": [], "slaves": {}}
+    try:
+        CosimExecution.from_ssp_file(source, step_size=_nanoseconds(step_size))
+        result["ssp_error"] = None
+    except AssertionError:
+        result["ssp_error"] = get_last_error_message()
+    with tempfile.TemporaryDirectory(prefix="robotrack_libcosim_") as tmp:
+        for model, path in _ssp_fmus(source, Path(tmp)).items():
+            slave = CosimLocalSlave(fmu_path=str(path), instance_name=model)
+            _KEPT.append(slave)  # its destructor takes the pointer as it is
+            result["slaves"][model] = {"created": bool(slave.ptr()), "error": get_last_error_message()}
+    return result
+
+
+def libcosim_add(source: str, stop_time: float, step_size: float) -> dict:
+    import tempfile
+
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    execution = CosimExecution.from_step_size(_nanoseconds(step_size))
+    added = {}
+    with tempfile.TemporaryDirectory(prefix="robotrack_libcosim_") as tmp:
+        for model, path in _ssp_fmus(source, Path(tmp)).items():
+            slave = CosimLocalSlave(fmu_path=str(path), instance_name=model)
+            _KEPT.append(slave)
+            added[model] = execution.add_local_slave(slave)
+    return {"time": [], "added": added}
+
+
 TOOLS = {
     "libcosim-ssp": libcosim_ssp,
     "libcosim-osp": libcosim_osp,
@@ -318,6 +515,12 @@ TOOLS = {
     "ecos-cli": ecos_cli,
     "robotrack-native": robotrack_native,
     "fmpy-fmu": fmpy_fmu,
+    "fmpy-fmu3": fmpy_fmu3,
+    "fmpy-fmu3-event": fmpy_fmu3_event,
+    "fmpy-container-log": fmpy_container_log,
+    "ecos-ssp-kept": ecos_ssp_kept,
+    "libcosim-load": libcosim_load,
+    "libcosim-add": libcosim_add,
 }
 
 
