@@ -210,3 +210,59 @@ def test_a_clocked_run_reports_its_progress_in_communication_steps():
         progress=lambda d, n: seen.append((d, n)),
     )
     assert seen == [(k * 1000, 4000) for k in range(1, 5)]
+
+
+def test_a_build_without_clocks_declares_none_and_steps_as_fmi2_even_in_event_mode(build_dir, tmp_path):
+    """``clocks=False`` (what ``robotrack export ssp --native --fmi-version 3`` packs): no Clock,
+    no event mode in the description, and a binary that steps as the FMI 2.0 FMU even when an
+    importer asks for event mode anyway."""
+    plain = ensure_native(build_dir, ["TrajectoryGenerator"], fmi_version=3, clocks=False)[
+        "TrajectoryGenerator"
+    ]
+    assert "noclock" in plain.parent.name
+    root = ET.fromstring(zipfile.ZipFile(plain).read("modelDescription.xml"))
+    assert root.find("ModelVariables").findall("Clock") == []
+    assert root.find("CoSimulation").get("hasEventMode") is None
+    assert not [v for v in root.find("ModelVariables") if v.get("clocks")]
+    messages = []
+    logger = lambda environment, status, category, message: messages.append(message.decode())  # noqa: E731
+    options = {"stop_time": 2.0, "output_interval": T}
+    moved = fmpy.simulate_fmu(str(plain), **options, use_event_mode=True, logger=logger, debug_logging=True)
+    stepped = fmpy.simulate_fmu(str(plain), **options)
+    np.testing.assert_array_equal(moved["position"], stepped["position"])
+    assert any("instantiated with eventModeUsed, but this FMU has no event mode" in m for m in messages)
+
+
+def test_the_clocked_fmu_says_why_it_refuses_a_call(native3, tmp_path):
+    """Every fmi3Error of the event-mode calls and of a getter given the clock comes with a message."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi3 import FMU3Slave
+
+    path = native3["ServoChain"]
+    description = read_model_description(str(path))
+    messages = []
+    folder = extract(str(path), str(tmp_path))
+    fmu = FMU3Slave(
+        guid=description.guid, unzipDirectory=folder, modelIdentifier="ServoChain", instanceName="servo"
+    )
+    fmu.instantiate(loggingOn=True, logMessage=lambda e, s, c, m: messages.append((s, m.decode())))
+    fmu.enterInitializationMode(startTime=0.0)
+    fmu.exitInitializationMode()
+    status = fmu.dll.fmi3EnterEventMode(fmu.component)
+    assert status == 3 and messages[-1] == (
+        3,
+        "servo: fmi3EnterEventMode: instantiated without eventModeUsed: no event mode",
+    )
+    clock = model_info(path).clocks["sample_clock"]
+    with pytest.raises(Exception, match="fmi3GetInt32"):
+        fmu.getInt32([clock])
+    assert messages[-1] == (
+        3,
+        f"servo: fmi3GetInt32: value reference {clock} is sample_clock, a Clock (fmi3GetClock, fmi3SetClock)",
+    )
+    with pytest.raises(Exception, match="fmi3GetFloat64"):
+        fmu.getFloat64([description.modelVariables[1].valueReference + 1000])
+    assert messages[-1][1].endswith("is no variable of this FMU")
+    fmu.terminate()
+    fmu.freeInstance()
+    fmu.freeLibrary()

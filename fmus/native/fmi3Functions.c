@@ -19,6 +19,7 @@
  *
  * FMI headers: fmpy's (fmpy/c-code), given to the compiler at build time.
  */
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -57,9 +58,28 @@ FMI3_Export fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, f
     return NULL;
 }
 
-/* The value reference of the input clock (a model with Model.clock_interval): after every variable. */
+/* The value reference of the input clock (a model with Model.clock_interval): after every variable.
+   A build with ROBOTRACK_CLOCKS=0 has no clock and no event mode (its model description neither). */
+#ifndef ROBOTRACK_CLOCKS
+#define ROBOTRACK_CLOCKS 1
+#endif
 #define CLOCK_REFERENCE ((fmi3ValueReference)(MODEL.n_variables + 1))
-#define HAS_CLOCK (MODEL.clock_interval != NULL)
+#define HAS_CLOCK (ROBOTRACK_CLOCKS && MODEL.clock_interval != NULL)
+
+/* An error the importer made, said through its logger (FMI 3.0: an fmi3Error comes with a message). */
+static fmi3Status refuse(Instance *instance, const char *function, const char *why) {
+    model_log(&instance->context, 3, "%s: %s: %s", instance->context.instance_name, function, why);
+    return fmi3Error;
+}
+
+#define NO_EVENT_MODE "instantiated without eventModeUsed: no event mode"
+
+/* Event mode's calls: an instance with a clock takes them; one instantiated with eventModeUsed
+   but without a clock has nothing to do in them (OK); one instantiated without is refused. */
+#define IN_EVENT_MODE(instance, function)                                              \
+    if (!(instance)->event_mode) {                                                     \
+        return (instance)->event_mode_used ? fmi3OK : refuse(instance, function, NO_EVENT_MODE); \
+    }
 
 FMI3_Export fmi3Instance fmi3InstantiateCoSimulation(
     fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath, fmi3Boolean visible,
@@ -70,7 +90,17 @@ FMI3_Export fmi3Instance fmi3InstantiateCoSimulation(
     (void)instantiationToken, (void)resourcePath, (void)visible, (void)earlyReturnAllowed;
     (void)requiredIntermediateVariables, (void)nRequiredIntermediateVariables, (void)intermediateUpdate;
     Instance *instance = instance_new(instanceName, instanceEnvironment, (void *)logMessage, log_to_host, loggingOn);
-    if (instance) instance->event_mode = eventModeUsed && HAS_CLOCK;
+    if (instance) {
+        instance->event_mode = eventModeUsed && HAS_CLOCK;
+        instance->event_mode_used = eventModeUsed;
+    }
+    if (instance && eventModeUsed && !HAS_CLOCK) {
+        model_log(&instance->context, 1,
+                  "%s: instantiated with eventModeUsed, but this FMU has no event mode (hasEventMode is false): "
+                  "it has no clock and no discrete state to update, so its event mode does nothing and every "
+                  "doStep is as without event mode",
+                  instance->context.instance_name);
+    }
     return instance;
 }
 
@@ -106,7 +136,8 @@ FMI3_Export fmi3Status fmi3ExitInitializationMode(fmi3Instance c) {
 
 FMI3_Export fmi3Status fmi3EnterEventMode(fmi3Instance c) {
     CHECK(c);
-    return INSTANCE(c)->event_mode ? fmi3OK : fmi3Error; /* only an instance with event mode used */
+    IN_EVENT_MODE(INSTANCE(c), "fmi3EnterEventMode");
+    return fmi3OK;
 }
 
 FMI3_Export fmi3Status fmi3Terminate(fmi3Instance c) {
@@ -120,14 +151,33 @@ FMI3_Export fmi3Status fmi3Reset(fmi3Instance c) {
     return fmi3OK;
 }
 
-/* The variables of value references of one kind ("time" is Float64): 0 if one is not. */
-static int lookup(const fmi3ValueReference vr[], size_t nvr, size_t nValues, Kind kind, const Variable **found) {
-    if (nvr != nValues) return 0; /* scalars only */
+/* The variables of value references of one kind ("time" is Float64): 0 if one is not, said
+   through the logger (the first such value reference, and what it is). */
+static int lookup(Instance *instance, const char *function, const fmi3ValueReference vr[], size_t nvr,
+                  size_t nValues, Kind kind, const Variable **found) {
+    static const char *const KINDS[] = {"Float64", "Int32", "Boolean", "String"};
+    if (nvr != nValues) { /* scalars only */
+        refuse(instance, function, "nValues differs from nValueReferences: these FMUs have scalar variables only");
+        return 0;
+    }
     for (size_t i = 0; i < nvr; i++) {
         found[i] = NULL;
         if (kind == KIND_REAL && vr[i] == TIME_REFERENCE) continue;
         found[i] = variable_of(vr[i], 3);
-        if (!found[i] || found[i]->kind != kind) return 0;
+        if (!found[i] || found[i]->kind != kind) {
+            char why[256];
+            if (HAS_CLOCK && vr[i] == CLOCK_REFERENCE) {
+                snprintf(why, sizeof why, "value reference %u is sample_clock, a Clock (fmi3GetClock, fmi3SetClock)",
+                         (unsigned)vr[i]);
+            } else if (found[i]) {
+                snprintf(why, sizeof why, "value reference %u is %s, not a %s variable", (unsigned)vr[i],
+                         found[i]->name, KINDS[kind]);
+            } else {
+                snprintf(why, sizeof why, "value reference %u is no variable of this FMU", (unsigned)vr[i]);
+            }
+            refuse(instance, function, why);
+            return 0;
+        }
     }
     return 1;
 }
@@ -138,7 +188,7 @@ static int lookup(const fmi3ValueReference vr[], size_t nvr, size_t nValues, Kin
     const Variable *stack[64];                                                         \
     const Variable **variables = nvr <= 64 ? stack : malloc(nvr * sizeof *variables);  \
     if (!variables) return fmi3Error;                                                  \
-    int known = lookup(vr, nvr, nValues, kind, variables);
+    int known = lookup(INSTANCE(c), __func__, vr, nvr, nValues, kind, variables);
 
 #define DONE                                         \
     if (variables != stack) free((void *)variables); \
@@ -264,9 +314,10 @@ FMI3_Export fmi3Status fmi3GetClock(fmi3Instance c, const fmi3ValueReference vr[
 FMI3_Export fmi3Status fmi3SetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
                                     const fmi3Clock values[]) {
     CHECK(c);
-    if (!INSTANCE(c)->event_mode) return fmi3Error;
+    if (!HAS_CLOCK) return refuse(INSTANCE(c), "fmi3SetClock", "this FMU has no clock");
+    if (!INSTANCE(c)->event_mode) return refuse(INSTANCE(c), "fmi3SetClock", NO_EVENT_MODE);
     for (size_t i = 0; i < nvr; i++) {
-        if (vr[i] != CLOCK_REFERENCE) return fmi3Error;
+        if (vr[i] != CLOCK_REFERENCE) return refuse(INSTANCE(c), "fmi3SetClock", "a value reference that is not sample_clock's");
         INSTANCE(c)->clock_active = INSTANCE(c)->clock_active || values[i];
     }
     return fmi3OK;
@@ -440,7 +491,7 @@ FMI3_Export fmi3Status fmi3UpdateDiscreteStates(fmi3Instance c, fmi3Boolean *dis
     if (valuesOfContinuousStatesChanged) *valuesOfContinuousStatesChanged = fmi3False;
     if (nextEventTimeDefined) *nextEventTimeDefined = fmi3False; /* an input clock: the importer's to time */
     if (nextEventTime) *nextEventTime = 0.0;
-    if (!instance->event_mode) return fmi3Error;
+    IN_EVENT_MODE(instance, "fmi3UpdateDiscreteStates");
     if (!instance->clock_active) return fmi3OK;
     instance->clock_active = 0;
     instance->start_checked = 1;
@@ -507,7 +558,8 @@ FMI3_Export fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance c, size_t *n
 
 FMI3_Export fmi3Status fmi3EnterStepMode(fmi3Instance c) {
     CHECK(c);
-    return INSTANCE(c)->event_mode ? fmi3OK : fmi3Error; /* only from event mode */
+    IN_EVENT_MODE(INSTANCE(c), "fmi3EnterStepMode");
+    return fmi3OK;
 }
 
 FMI3_Export fmi3Status fmi3GetOutputDerivatives(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,

@@ -32,6 +32,7 @@ typedef struct {
     double start_time;
     int start_checked; /* FMI 3.0 (the facade): the first step's time was compared with start_time */
     int event_mode;    /* FMI 3.0: instantiated with eventModeUsed, and the model has a clock */
+    int event_mode_used; /* FMI 3.0: instantiated with eventModeUsed (with a clock or not) */
     int clock_active;  /* FMI 3.0: the clock was set in this event mode, not yet ticked */
     int interval_told; /* FMI 3.0: fmi3GetIntervalDecimal has reported the interval once */
     long long ticks;   /* FMI 3.0: the clock's ticks so far (the next is at start_time + ticks * interval) */

@@ -46,16 +46,17 @@ def check_native(native) -> bool:
     return native
 
 
-def builder(fmi_version: int = 2, native: bool = False):
+def builder(fmi_version: int = 2, native: bool = False, clocks: bool = True):
     """The ``ensure_built`` of the FMI version: :func:`orchestrator.builder.build.ensure_built` or
     :func:`orchestrator.builder.build3.ensure_built`; with ``native``, that of the native twins
-    (:func:`orchestrator.builder.native.ensure_native` of the version)."""
+    (:func:`orchestrator.builder.native.ensure_native` of the version; ``clocks=False``: the FMI
+    3.0 ones without their input clocks)."""
     version = check_fmi_version(fmi_version)
     if check_native(native):
         from .native import ensure_native
 
         def ensure_native_of_version(out_dir=None, names=None, on_build=None):
-            return ensure_native(out_dir, names, version, on_build)
+            return ensure_native(out_dir, names, version, on_build, clocks=clocks)
 
         return ensure_native_of_version
     if version == 3:
@@ -66,16 +67,21 @@ def builder(fmi_version: int = 2, native: bool = False):
 
 
 def resolve_fmus(
-    system: System, build_dir: Path | None = None, fmi_version: int = 2, native: bool = False
+    system: System,
+    build_dir: Path | None = None,
+    fmi_version: int = 2,
+    native: bool = False,
+    clocks: bool = True,
 ) -> dict[str, Path]:
     """Map each component to its FMU file, building the built-in models where needed.
 
     ``build_dir`` defaults to :func:`orchestrator.builder.build.default_build_dir`; ``fmi_version`` (2 or
     3) is the version of the built-in models (a path is taken as it is, of either version), and
-    ``native`` asks for their native C twins.
+    ``native`` asks for their native C twins (``clocks=False``: the FMI 3.0 ones without their
+    input clocks).
     """
     builtin = sorted({c.fmu for c in system.components if is_builtin(c.fmu)})
-    built = builder(fmi_version, native)(build_dir, builtin) if builtin else {}
+    built = builder(fmi_version, native, clocks)(build_dir, builtin) if builtin else {}
     paths = {}
     for component in system.components:
         if is_builtin(component.fmu):

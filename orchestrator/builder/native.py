@@ -161,8 +161,9 @@ def sources(model: str, fmi_version: int) -> dict[str, bytes]:
     return files
 
 
-def compile_binary(model: str, fmi_version: int, folder: Path) -> Path:
-    """Compile ``model``'s native binary for ``fmi_version`` into ``folder``; its path.
+def compile_binary(model: str, fmi_version: int, folder: Path, clocks: bool = True) -> Path:
+    """Compile ``model``'s native binary for ``fmi_version`` into ``folder``; its path. Without
+    ``clocks`` an FMI 3.0 binary has no input clock and no event mode (``ROBOTRACK_CLOCKS=0``).
 
     Raises BuildError if there is no C compiler or the compile fails (with the compiler's words).
     """
@@ -175,7 +176,8 @@ def compile_binary(model: str, fmi_version: int, folder: Path) -> Path:
             (Path(tmp) / name).write_bytes(data)
         output = Path(folder) / f"{model}.so"
         compiled = [name for name in files if name.endswith(".c")]
-        arguments = [*command, *FLAGS, f"-DFMI_VERSION={fmi_version}", "-I", str(loader.headers()), "-I", ".",
+        defines = [f"-DFMI_VERSION={fmi_version}"] + ([] if clocks else ["-DROBOTRACK_CLOCKS=0"])
+        arguments = [*command, *FLAGS, *defines, "-I", str(loader.headers()), "-I", ".",
                      *sorted(compiled), "-lm", "-o", str(output.resolve())]  # fmt: skip
         process = subprocess.run(arguments, cwd=tmp, capture_output=True, text=True, timeout=300)
         if process.returncode != 0:
@@ -201,8 +203,9 @@ def _python_description(model: str, fmi_version: int, folder: Path) -> ET.Elemen
         return ET.fromstring(archive.read("modelDescription.xml"))
 
 
-def _build_description(model: str, files: list[str]) -> bytes:
-    """FMI 3.0's sources/buildDescription.xml: one source file set, C99, the headers beside."""
+def _build_description(model: str, files: list[str], clocks: bool = True) -> bytes:
+    """FMI 3.0's sources/buildDescription.xml: one source file set, C99, the headers beside
+    (``ROBOTRACK_CLOCKS=0`` for a build without the input clock)."""
     root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
     configuration = ET.SubElement(root, "BuildConfiguration", modelIdentifier=model)
     file_set = ET.SubElement(configuration, "SourceFileSet", language="C99")
@@ -211,6 +214,8 @@ def _build_description(model: str, files: list[str]) -> bytes:
             ET.SubElement(file_set, "SourceFile", name=name)
     ET.SubElement(file_set, "PreprocessorDefinition", name="FMI_VERSION", value="3")
     ET.SubElement(file_set, "PreprocessorDefinition", name="_DEFAULT_SOURCE")
+    if not clocks:
+        ET.SubElement(file_set, "PreprocessorDefinition", name="ROBOTRACK_CLOCKS", value="0")
     ET.SubElement(file_set, "IncludeDirectory", name=".")
     ET.SubElement(configuration, "Library", name="m")
     ET.indent(root)
@@ -249,8 +254,13 @@ def _add_clock(root: ET.Element, model: str) -> None:
     root.find("CoSimulation").set("hasEventMode", "true")
 
 
-def build_native_fmu(model: str, out_dir: Path, fmi_version: int = 2) -> Path:
-    """Build ``model``'s native FMU for ``fmi_version`` (2 or 3) into ``out_dir``; its path."""
+def build_native_fmu(model: str, out_dir: Path, fmi_version: int = 2, clocks: bool = True) -> Path:
+    """Build ``model``'s native FMU for ``fmi_version`` (2 or 3) into ``out_dir``; its path.
+
+    An FMI 3.0 build of a clocked model (:func:`has_clock`: the servo, the trajectory generator)
+    declares its input clock and event mode; ``clocks=False`` leaves both out (model description
+    and binary), for importers that break on a Clock variable (docs/third-party.md: Ecos 0.7.2).
+    """
     from .build import write_zip
 
     if fmi_version not in (2, 3):
@@ -259,7 +269,7 @@ def build_native_fmu(model: str, out_dir: Path, fmi_version: int = 2) -> Path:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="robotrack_native_") as tmp:
-        binary = compile_binary(model, fmi_version, Path(tmp)).read_bytes()
+        binary = compile_binary(model, fmi_version, Path(tmp), clocks).read_bytes()
         root = _python_description(model, fmi_version, Path(tmp) / "python")
     first = {name: i for i, name in enumerate(_SOURCE_ORDER)}  # the shared files, then the model's
     names = sorted(files, key=lambda n: (first.get(n, len(first)), n))
@@ -274,9 +284,9 @@ def build_native_fmu(model: str, out_dir: Path, fmi_version: int = 2) -> Path:
         entries[f"binaries/linux64/{model}.so"] = binary
         key = "guid"
     else:
-        if has_clock(model):
+        if clocks and has_clock(model):
             _add_clock(root, model)
-        entries["sources/buildDescription.xml"] = _build_description(model, names)
+        entries["sources/buildDescription.xml"] = _build_description(model, names, clocks)
         entries[f"binaries/x86_64-linux/{model}.so"] = binary
         key = "instantiationToken"
     root.set(key, "")
@@ -303,10 +313,11 @@ def compiler_identity() -> str:
     return (process.stdout.splitlines() or [command[0]])[0]
 
 
-def native_name(model: str, fmi_version: int) -> str:
-    """The build-folder name of ``model``'s native FMU: ``robotrack_native<version>_<stem>_<digest>``,
-    the digest covering its C sources (the generated variables header included), this module, the
-    Python FMU it takes its model description from, and the compiler."""
+def native_name(model: str, fmi_version: int, clocks: bool = True) -> str:
+    """The build-folder name of ``model``'s native FMU: ``robotrack_native<version>_<stem>_<digest>``
+    (``..._noclock_<digest>`` without its clock), the digest covering its C sources (the generated
+    variables header included), this module, the Python FMU it takes its model description from,
+    and the compiler."""
     from .build import module_name
 
     digest = hashlib.sha256()
@@ -319,7 +330,8 @@ def native_name(model: str, fmi_version: int) -> str:
 
         digest.update(script_name(model).encode())
     digest.update(compiler_identity().encode())
-    return f"robotrack_native{fmi_version}_{stem(model)}_{digest.hexdigest()[:12]}"
+    variant = "" if clocks or fmi_version == 2 or not has_clock(model) else "_noclock"
+    return f"robotrack_native{fmi_version}_{stem(model)}{variant}_{digest.hexdigest()[:12]}"
 
 
 def ensure_native(
@@ -327,20 +339,22 @@ def ensure_native(
     names: list[str] | None = None,
     fmi_version: int = 2,
     on_build=None,
+    clocks: bool = True,
 ) -> dict[str, Path]:
     """The native FMUs of the named models (default: all) in the build folder, built where missing;
     name -> path. As :func:`orchestrator.builder.build.ensure_built` (the same folder, locks and pruning):
-    each at ``<folder>/<native_name>/<Model>.fmu``, a file that never changes once written."""
+    each at ``<folder>/<native_name>/<Model>.fmu``, a file that never changes once written.
+    ``clocks=False``: the FMI 3.0 FMUs without their input clocks (:func:`build_native_fmu`)."""
     from .build import _exclusive, _prune, default_build_dir
 
     out_dir = default_build_dir() if out_dir is None else Path(out_dir)
     paths = {}
     for name in MODELS if names is None else names:
-        target = out_dir / native_name(name, fmi_version) / f"{name}.fmu"
+        target = out_dir / native_name(name, fmi_version, clocks) / f"{name}.fmu"
         if not target.is_file():
             with _exclusive(out_dir / f".{target.parent.name}.lock"):
                 if not target.is_file():
-                    build_native_fmu(name, target.parent, fmi_version)
+                    build_native_fmu(name, target.parent, fmi_version, clocks)
                     _prune(out_dir, target.parent)
                     if on_build is not None:
                         on_build(name, target)

@@ -90,13 +90,20 @@ class ExportError(ScenarioError):
     """A system that cannot be exported as asked; the message says why."""
 
 
+#: why an SSP packs the native FMI 3.0 FMUs without their input clocks (measured here)
+SSP_WITHOUT_CLOCKS = (
+    "SSP 1.0 has no clock connectors, and the one SSP importer here that loads FMI 3.0, Ecos 0.7.2, "
+    "frees the strings of a Clock variable twice (an abort as it exits) and reads the clock as an Int32"
+)
+
+
 # --- what every export shares --------------------------------------------------------------------
 
 
 def _models(
-    system: System, build_dir: Path | None, fmi_version: int = 2, native: bool = False
+    system: System, build_dir: Path | None, fmi_version: int = 2, native: bool = False, clocks: bool = True
 ) -> tuple[dict[str, Path], dict[str, ModelInfo]]:
-    paths = resolve_fmus(system, build_dir, fmi_version, native)
+    paths = resolve_fmus(system, build_dir, fmi_version, native, clocks)
     return paths, {name: model_info(path) for name, path in paths.items()}
 
 
@@ -126,15 +133,17 @@ def prepare(
     jacobi: bool = True,
     fmi_version: int = 2,
     native: bool = False,
+    clocks: bool = True,
 ) -> tuple[dict[str, Path], dict[str, ModelInfo], Experiment]:
     """Resolve and validate a system for export; return its FMUs, models and the experiment to export.
 
     The experiment's step is ``step_size`` if given, else :func:`exchange_step` for a Jacobi
     importer (``jacobi``), else the experiment's own; it is validated like a run of our master.
     ``fmi_version`` is the FMI version of the built-in models (2 or 3), ``native`` asks for their
-    native C twins (:mod:`orchestrator.builder.native`).
+    native C twins (:mod:`orchestrator.builder.native`; ``clocks=False``: the FMI 3.0 ones without
+    their input clocks).
     """
-    paths, models = _models(system, build_dir, fmi_version, native)
+    paths, models = _models(system, build_dir, fmi_version, native, clocks)
     if step_size is None:
         step_size = exchange_step(system, models, experiment) if jacobi else experiment.step_size
     exported = replace(experiment, step_size=float(step_size), output_interval=None)
@@ -307,6 +316,8 @@ def write_ssp(
     component goes in as it is, of either version). The SSD is the same: SSP 1.0 connectors and
     parameters are typed Real, Integer, Boolean, String whatever the FMI version of the FMU
     (FMI 3.0's Float64, Int32, Boolean, String), which importers map onto the FMU's variables.
+    The native FMI 3.0 servo and trajectory generator go in without their input clocks
+    (:data:`SSP_WITHOUT_CLOCKS`).
 
     The FMUs go under ``resources/`` (one file per distinct FMU); the DefaultExperiment has the
     experiment's start and stop time and the step of :func:`prepare` (a tenth of the servo's
@@ -314,7 +325,7 @@ def write_ssp(
     The package is reproducible: the same system and FMUs give the same bytes.
     """
     paths, models, exported = prepare(
-        system, experiment, step_size, build_dir, fmi_version=fmi_version, native=native
+        system, experiment, step_size, build_dir, fmi_version=fmi_version, native=native, clocks=False
     )
     names = _resource_names(paths)
     sources = {name: f"resources/{names[Path(path).resolve()]}" for name, path in paths.items()}
@@ -627,6 +638,10 @@ def command_ssp(args) -> int:
     print(f"{target}: SSP 1.0, {_count(len(system.components), 'component')} ({', '.join(system.names())}), "
           f"{_count(len(system.connections), 'connection')}, FMI {version}.0 FMUs"
           f"{' (native C)' if args.native else ''}")  # fmt: skip
+    if args.native and version == 3:
+        print("  the servo and the trajectory generator without their FMI 3.0 sample clocks: "
+              f"{SSP_WITHOUT_CLOCKS}; robotrack build --native --fmi-version 3 writes the clocked "
+              "FMUs")  # fmt: skip
     _describe_step(
         target,
         replace(experiment, step_size=step),
