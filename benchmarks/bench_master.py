@@ -20,6 +20,10 @@ In one run, pinned to one CPU (``--cpu``; child processes inherit it), at h = 1 
    - **robot track, native**: the same system and settings on the built-in models' native C twins
      (``Simulator(..., native=True)``, :mod:`orchestrator.builder.native`), timed in the same rounds,
      beside Ecos and libcosim stepping the same native FMUs from an SSP (``export ssp --native``);
+   - **robot track, native FMI 3.0, clocks ticked**: the native FMI 3.0 FMUs with their sample
+     clocks ticked (``Simulator(..., fmi_version=3, native=True, clocks=True)``,
+     :mod:`orchestrator.engine.clocked`), a whole run at h = T and at h = 5T (the master stops at
+     every tick), beside the same FMUs without clocks at h = T, in the same rounds;
    - **trivial ring**: three ``TrivialSlave`` FMUs (``benchmarks/trivial_slave.py``, which copy
      their input to their output) in a ring, run the same way: the floor of three pythonfmu
      doSteps with their inputs and outputs, no physics;
@@ -158,6 +162,27 @@ def child(*args: str) -> dict:
     return json.loads(lines[-1])
 
 
+def print_clocked(samples: list, n: int) -> None:
+    """The clocked runs' section: their whole runs against the same FMUs without clocks."""
+    print()
+    print("   FMI 3.0 clocks: a whole run of a reused Simulator on the native FMI 3.0 FMUs, Gauss-Seidel,")
+    print("   every output recorded, the same rounds")
+    plain = common.Stat.of([s["native FMI 3.0", 1] for s in samples])
+    for steps_of in (1, 5):
+        run = common.Stat.of([s["clocked", steps_of] for s in samples])
+        print(f"   clocks ticked, h = {steps_of}T: {run.median * 1e3:8.2f} ms (min {run.low * 1e3:.2f}), "
+              f"{run.median / n * 1e6:.2f} µs a sample time, {run.median / plain.median:.2f} times the run "
+              "without clocks at h = T")  # fmt: skip
+    print(f"   without clocks, h = T:   {plain.median * 1e3:8.2f} ms (min {plain.low * 1e3:.2f})")
+    last = samples[-1]
+    fine, coarse, unclocked = (last[key] for key in (("clocked", 1, "result"), ("clocked", 5, "result"),
+                                                     ("native FMI 3.0", 1, "result")))  # fmt: skip
+    same = all(np.array_equal(fine[c], unclocked[c]) for c in fine.columns)
+    same5 = all(np.array_equal(coarse[c], fine[c][::5]) for c in coarse.columns)
+    print(f"   the clocked rows at h = T {'equal' if same else 'DIFFER FROM'} the unclocked ones bit for "
+          f"bit; at 5T they {'are' if same5 else 'are NOT'} those of h = T at every 5th instant")  # fmt: skip
+
+
 def pin(cpu: int | None) -> str:
     """Pin this process (and so its children) to one CPU; say which."""
     if not hasattr(os, "sched_setaffinity"):
@@ -250,6 +275,13 @@ def main() -> int:
             ssp_native = write_ssp(default_system(), experiment(n), tmp / "native.ssp", step_size=h,
                                    build_dir=build_dir, native=True)  # fmt: skip
             print(f"           and the native C twins (orchestrator.builder.native), SSP {ssp_native.name}")
+        clocked = {}  # the clocked runs: a reused Simulator each, Gauss-Seidel, every output
+        if Simulator is not None and "clocks" in Simulator.__init__.__code__.co_varnames:
+            for key, clocks in (("clocked", True), ("native FMI 3.0", False)):
+                clocked[key] = Simulator(default_system(), build_dir=build_dir, fmi_version=3, native=True,
+                                         clocks=clocks)  # fmt: skip
+            print("           and the native FMI 3.0 FMUs with their clocks ticked "
+                  "(orchestrator.engine.clocked)")  # fmt: skip
         cases = [(kind, label) for kind in systems for label, _, _ in SETTINGS]
         runners = {(kind, label): Runner(systems[kind], algorithm, every, build_dir, versions[kind],
                                          python_loop=kind == python_loop, native=kind == native)
@@ -287,6 +319,12 @@ def main() -> int:
             start = perf_counter()
             common.closed_loop(parameters, n)
             sample["direct"] = perf_counter() - start
+            for key, steps_of in (("clocked", 1), ("clocked", 5), ("native FMI 3.0", 1)):
+                if key in clocked:
+                    coarse = Experiment(stop_time=n * h, step_size=steps_of * h)
+                    start = perf_counter()
+                    sample[key, steps_of, "result"] = clocked[key].run(experiment=coarse)
+                    sample[key, steps_of] = perf_counter() - start
             for tool in ("ecos", "libcosim"):
                 sample[tool] = child(tool, str(ssp), str(n))
                 if ssp_native is not None:
@@ -394,6 +432,11 @@ def main() -> int:
             same = samples[-1]["result"].rows.tobytes() == samples[-1]["result_native"].rows.tobytes()
             verdict_native = "are" if same else "are NOT"
             print(f"   the native rows of the last round {verdict_native} the pythonfmu rows bit for bit")
+
+        if clocked:
+            print_clocked(samples, n)
+            for simulator in clocked.values():
+                simulator.close()
 
         if loader is not None:
             print()

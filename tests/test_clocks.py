@@ -10,6 +10,7 @@ master written on fmpy's FMI 3.0 API; what an importer that does not tick the cl
 
 from __future__ import annotations
 
+import signal
 import warnings
 import xml.etree.ElementTree as ET
 import zipfile
@@ -202,14 +203,14 @@ def test_robotrack_run_clocks(tmp_path, capsys):
     assert "FMI 2.0 has no clocks" in capsys.readouterr().err
 
 
-def test_a_clocked_run_reports_its_progress_in_communication_steps():
+@pytest.mark.parametrize("h", [T / 2, T, 5 * T])
+def test_a_clocked_run_reports_its_progress_in_communication_steps(h):
     seen = []
     _clocked(
-        default_system(),
-        Experiment(stop_time=2.0, step_size=T / 2),
-        progress=lambda d, n: seen.append((d, n)),
+        default_system(), Experiment(stop_time=10.0, step_size=h), progress=lambda d, n: seen.append((d, n))
     )
-    assert seen == [(k * 1000, 4000) for k in range(1, 5)]
+    n = round(10.0 / h)
+    assert seen == [(k * 1000, n) for k in range(1, n // 1000 + 1)]
 
 
 def test_a_build_without_clocks_declares_none_and_steps_as_fmi2_even_in_event_mode(build_dir, tmp_path):
@@ -266,3 +267,42 @@ def test_the_clocked_fmu_says_why_it_refuses_a_call(native3, tmp_path):
     fmu.terminate()
     fmu.freeInstance()
     fmu.freeLibrary()
+
+
+@pytest.mark.parametrize("h", [T, 5 * T])
+def test_the_clocked_c_loop_is_the_python_loop(h, monkeypatch):
+    """A clocked run at h = m T is made by the C loop (ticks and steps planned once); with the
+    Python loop chosen instead, the same rows bit for bit."""
+    system, experiment = default_system(), Experiment(stop_time=1.0, step_size=h)
+    with Simulator(system, experiment, fmi_version=3, native=True, clocks=True) as simulator:
+        in_c = simulator.run()
+        assert simulator._loop == "C"
+        monkeypatch.setattr("orchestrator.engine.stepper.ENABLED", False)
+        in_python = simulator.run()
+        assert simulator._loop == "Python"
+    _same(in_c, in_python, f"h = {h}")
+
+
+@pytest.mark.parametrize("h", [T, T / 2])
+def test_ctrl_c_stops_a_clocked_run_between_steps_and_keeps_the_rows(h):
+    """In the C loop (h = T) and the Python loop (T/2): a clocked run that opts in stops at its
+    next check, keeps the rows, and the simulator's next run is whole."""
+    from orchestrator.engine.interrupt import stopping_on_sigint
+    from orchestrator.errors import Interrupted
+
+    def ctrl_c_at(steps):
+        def progress(done, total):
+            if done == steps:
+                signal.raise_signal(signal.SIGINT)
+
+        return progress
+
+    experiment = Experiment(stop_time=3.0, step_size=h)
+    with Simulator(default_system(), experiment, fmi_version=3, native=True, clocks=True) as simulator:
+        with stopping_on_sigint(), pytest.raises(Interrupted) as caught:
+            simulator.run(progress=ctrl_c_at(1000))
+        rows = caught.value.result.rows
+        assert 1001 <= len(rows) < round(3.0 / h) + 1 and caught.value.time == rows["time"][-1]
+        whole = simulator.run()
+        np.testing.assert_array_equal(whole.rows[: len(rows)], rows)
+        assert len(whole.rows) == round(3.0 / h) + 1

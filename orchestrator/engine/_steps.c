@@ -10,14 +10,18 @@
  *
  * As ctypes does: a call into a library loaded with ctypes.PyDLL (a pythonfmu FMU, which runs
  * Python) keeps the GIL and is checked for a Python exception afterwards; a call into any other
- * library releases the GIL around the call.
+ * library releases the GIL around the call. A table none of whose calls runs Python (the native
+ * FMUs) releases the GIL once for the whole run of steps instead (what ctypes' release and
+ * re-acquire around each call cost was most of a native step).
  *
  * run(table, count, now, start, h, first, last, stage, rows, row_size, reached) makes the `count`
  * calls of `table` for each macro step first <= k < last; `now` is the address of the double that
  * the doStep entries read as their current time, set before each step. If `rows` is not 0, the
  * `row_size` bytes at `stage` are copied to rows + (k - first) * row_size after each step.
  * It returns None when every call returned fmi2OK / fmi3OK, else (k, index, status) of the first
- * call that did not, where index is its place in the table; no further call is made. Either way,
+ * call that did not, where index is its place in the table; no further call is made. An
+ * fmi3UpdateDiscreteStates that returns OK but asks for another update or to terminate (a clocked
+ * run, orchestrator.engine.clocked) counts as one that did not, with the status ASKED. Either way,
  * and when a call leaves a Python exception (raised), the first step not made in full is written
  * to the Py_ssize_t at `reached`.
  */
@@ -33,8 +37,14 @@ enum kind {
     GET_SET_3 = 2, /* fmi3{Get,Set}<Type>(instance, vrs, nvr, values, nValues) */
     DO_STEP_2 = 3, /* fmi2DoStep(c, *time, *size, flag) */
     DO_STEP_3 = 4, /* fmi3DoStep(instance, *time, *size, flag, event, terminate, early, reached) */
-    COPY = 5       /* memcpy(target, source, bytes): a value from an output to an input buffer */
+    COPY = 5,      /* memcpy(target, source, bytes): a value from an output to an input buffer */
+    INSTANCE_3 = 6, /* fmi3EnterEventMode(instance), fmi3EnterStepMode(instance) */
+    UPDATE_3 = 7   /* fmi3UpdateDiscreteStates(instance, needUpdate, terminate, nominals, values,
+                      nextEventTimeDefined, nextEventTime) */
 };
+
+/* The status of an fmi3UpdateDiscreteStates that returned OK and asked for more (see run). */
+#define ASKED 64
 
 /* One planned call; laid out as orchestrator.engine.stepper.Entry. */
 typedef struct {
@@ -48,6 +58,8 @@ typedef int (*get_set_2)(void *, const void *, size_t, void *);
 typedef int (*get_set_3)(void *, const void *, size_t, void *, size_t);
 typedef int (*do_step_2)(void *, double, double, int);
 typedef int (*do_step_3)(void *, double, double, bool, void *, void *, void *, void *);
+typedef int (*instance_3)(void *);
+typedef int (*update_3)(void *, void *, void *, void *, void *, void *, void *);
 
 static int call(const entry *e)
 {
@@ -64,9 +76,51 @@ static int call(const entry *e)
     case DO_STEP_3:
         return ((do_step_3)e->function)((void *)a[0], *(const double *)a[1], *(const double *)a[2],
                                         a[3] != 0, (void *)a[4], (void *)a[5], (void *)a[6], (void *)a[7]);
+    case INSTANCE_3:
+        return ((instance_3)e->function)((void *)a[0]);
+    case UPDATE_3: {
+        int status = ((update_3)e->function)((void *)a[0], (void *)a[1], (void *)a[2], (void *)a[3],
+                                             (void *)a[4], (void *)a[5], (void *)a[6]);
+        bool more = *(const bool *)a[1], terminate = *(const bool *)a[2];
+        return status == 0 && (more || terminate) ? ASKED : status;
+    }
     default:
         return -1;
     }
+}
+
+/* The steps first <= k < last of the table without Python: every call into a library that runs no
+   Python, so the caller has released the GIL once for all of them. Returns -1 when all were made,
+   else the index of the call that did not return OK (its step in *failed_step, its status in
+   *failed_status). */
+static Py_ssize_t run_released(const entry *entries, Py_ssize_t count, double *time, double start, double h,
+                               Py_ssize_t first, Py_ssize_t last, const char *stage, char *row,
+                               Py_ssize_t row_size, Py_ssize_t *reached, Py_ssize_t *failed_step,
+                               int *failed_status)
+{
+    for (Py_ssize_t k = first; k < last; k++) {
+        *time = start + (double)k * h;
+        for (Py_ssize_t i = 0; i < count; i++) {
+            const entry *e = &entries[i];
+            if (e->kind == COPY) {
+                memcpy((void *)e->a[0], (const void *)e->a[1], (size_t)e->a[2]);
+                continue;
+            }
+            int status = call(e);
+            if (status != 0) {
+                *reached = k;
+                *failed_step = k;
+                *failed_status = status;
+                return i;
+            }
+        }
+        if (row != NULL) {
+            memcpy(row, stage, (size_t)row_size);
+            row += row_size;
+        }
+        *reached = k + 1;
+    }
+    return -1;
 }
 
 static PyObject *run(PyObject *self, PyObject *args)
@@ -82,6 +136,20 @@ static PyObject *run(PyObject *self, PyObject *args)
     char *row = (char *)(uintptr_t)rows;
     Py_ssize_t *reached = (Py_ssize_t *)(uintptr_t)reached_at;
     *reached = first;
+    bool python = false; /* a call into a library that runs Python (it keeps the GIL) */
+    for (Py_ssize_t i = 0; i < count; i++)
+        python = python || entries[i].keep_gil;
+    if (!python) { /* the GIL released once for the whole run of steps, not around each call */
+        Py_ssize_t index, failed_step = 0;
+        int failed_status = 0;
+        Py_BEGIN_ALLOW_THREADS index = run_released(entries, count, time, start, h, first, last,
+                                                    (const char *)(uintptr_t)stage, row, row_size, reached,
+                                                    &failed_step, &failed_status);
+        Py_END_ALLOW_THREADS
+        if (index < 0)
+            Py_RETURN_NONE;
+        return Py_BuildValue("nni", failed_step, index, failed_status);
+    }
     for (Py_ssize_t k = first; k < last; k++) {
         *time = start + (double)k * h;
         for (Py_ssize_t i = 0; i < count; i++) {

@@ -37,6 +37,7 @@ from collections.abc import Callable, Sequence
 from ..errors import ScenarioError, SimulationError
 from .fmilog import readable
 from .interrupt import CHECK_EVERY, interrupted, requested
+from .stepper import ASKED, compile_calls
 
 #: two points closer than this fraction of the smallest step (h or an interval) are one
 TOLERANCE = 1e-9
@@ -72,8 +73,9 @@ def run_clocked(
     rows,
     check: Callable,
     progress: Callable[[int, int], None] | None,
-) -> None:
-    """The macro steps of a clocked run, after initialization and the first row (module docstring).
+) -> str:
+    """The macro steps of a clocked run, after initialization and the first row (module
+    docstring); which loop made them: "C" or "Python".
 
     ``sequence``: the instances in the Gauss-Seidel order, their calls planned; ``plan(due,
     record)``: a step's calls; ``now``: the ctypes time of the planned doStep calls; ``rows``:
@@ -81,83 +83,200 @@ def run_clocked(
     """
     clocked = [i for i, instance in enumerate(sequence) if instance.clocked]
     intervals = clock_schedule([sequence[i] for i in clocked], start)
-    everyone = tuple(range(len(sequence)))
     ticks = {i: (sequence[i].plan_tick(False), sequence[i].plan_tick(True)) for i in clocked}
-    tolerance = TOLERANCE * min(h, *intervals)
+    loop = _Loop(sequence, plan, ticks, start, now, rows, check)
+    interval = intervals[0]
+    multiple = round(h / interval)
+    if (
+        all(t == interval for t in intervals)
+        and multiple >= 1
+        and abs(h - multiple * interval) <= TOLERANCE * interval
+        and loop.compiled()
+    ):
+        loop.in_c(interval, n, multiple, every, progress)
+        return "C"
+    loop.in_python(clocked, intervals, h, n, every, progress)
+    return "Python"
 
-    def run(calls, time: float) -> None:  # a step's planned calls
+
+class _Loop:
+    """The calls of a clocked run: its ticks, its steps, in Python or in C."""
+
+    def __init__(self, sequence, plan, ticks, start, now, rows, check):
+        self.sequence, self.plan, self.ticks = sequence, plan, ticks
+        self.start, self.now, self.rows, self.check = start, now, rows, check
+        self.everyone = tuple(range(len(sequence)))
+        self.owner = {}  # the arguments of each tick call -> its instance
+        for i, (first, later) in ticks.items():
+            for before, update, after, _ in (first, later):
+                for _, arguments in (*before, update, *after):
+                    self.owner[id(arguments)] = sequence[i]
+        self.flags = {id(later[1][1]): later[3] for later in (t[1] for t in ticks.values())}
+
+    def run(self, calls, time: float) -> None:
+        """Planned calls: a step's, or a tick's."""
         for function, arguments in calls:
             if status := function(*arguments):
-                check(status, function, arguments, time)
+                self.failed(status, function, arguments, time)
 
-    def run_own(instance, calls, time: float) -> None:  # one instance's calls
-        for function, arguments in calls:
-            if status := function(*arguments):
-                instance.check(status, function.__name__, time)
+    def failed(self, status: int, function, arguments, time: float) -> None:
+        instance = self.owner.get(id(arguments))
+        if instance is None:
+            self.check(status, function, arguments, time)  # a step's call
+        else:
+            instance.check(status, function.__name__, time)
 
-    def tick(i: int, first: bool, time: float) -> None:
-        instance = sequence[i]
-        before, (update, arguments), after, flags = ticks[i][0 if first else 1]
-        run_own(instance, before, time)
+    def updated(self, instance, update, arguments, flags, time: float) -> None:
+        """After an fmi3UpdateDiscreteStates that returned OK: again while the FMU asks for it."""
         for _ in range(MAX_UPDATES):
-            if status := update(*arguments):
-                instance.check(status, update.__name__, time)
             if flags[1].value:
                 raise SimulationError(
                     "the FMU asked to terminate the simulation (terminateSimulation)",
                     instance.name, "fmi3UpdateDiscreteStates", time, "terminate", readable(instance.log),
                 )  # fmt: skip
             if not flags[0].value:
-                break
-        else:
-            raise SimulationError(
-                f"the FMU still asks for an update of its discrete states after {MAX_UPDATES} updates at "
-                "one instant (discreteStatesNeedUpdate)",
-                instance.name, "fmi3UpdateDiscreteStates", time, "no fixed point", readable(instance.log),
-            )  # fmt: skip
-        run_own(instance, after, time)
+                return
+            if status := update(*arguments):
+                instance.check(status, update.__name__, time)
+        raise SimulationError(
+            f"the FMU still asks for an update of its discrete states after {MAX_UPDATES} updates at "
+            "one instant (discreteStatesNeedUpdate)",
+            instance.name, "fmi3UpdateDiscreteStates", time, "no fixed point", readable(instance.log),
+        )  # fmt: skip
 
-    nxt = {i: 1 for i in clocked}  # the index of each clock's next tick (tick 0 is at the start)
-    for i in clocked:
-        tick(i, True, start)
-    k, time = 0, start  # the communication points passed; the time of the last point
-    last_grid, last_ticks = True, dict.fromkeys(clocked, 0)  # what the last point was
-    points = 0
-    while k < n:
-        points += 1
-        if points % CHECK_EVERY == 0 and requested():  # Ctrl-C: stop between two points
-            raise interrupted()
-        grid = start + (k + 1) * h
-        candidates = {i: start + nxt[i] * interval for i, interval in zip(clocked, intervals, strict=True)}
-        target = min(grid, *candidates.values())
-        on_grid = grid - target <= tolerance
-        due = [i for i in clocked if candidates[i] - target <= tolerance]
-        point = grid if on_grid else candidates[due[0]]
-        if on_grid and last_grid:
-            size = h
-        else:
-            size = next(
-                (intervals[clocked.index(i)] for i in due if last_ticks.get(i) == nxt[i] - 1),
-                point - time,
-            )
-        if not size > 0:
-            raise ScenarioError(f"experiment: the clocked run reached a step of {size!r} s at t = {time!r} s")
-        now.value = time
-        for instance in sequence:
-            instance.size.value = size
-        record = on_grid and (k + 1) % every == 0
-        run(plan(everyone, record), time)
-        if record:
+    def tick(self, i: int, first: bool, time: float) -> None:
+        instance = self.sequence[i]
+        before, (update, arguments), after, flags = self.ticks[i][0 if first else 1]
+        self.run(before, time)
+        if status := update(*arguments):
+            instance.check(status, update.__name__, time)
+        self.updated(instance, update, arguments, flags, time)
+        self.run(after, time)
+
+    def tick_calls(self) -> list:
+        """The later ticks of every clocked instance as planned calls, in the Gauss-Seidel order."""
+        calls = []
+        for i in self.ticks:
+            before, update, after, _ = self.ticks[i][1]
+            calls += [*before, update, *after]
+        return calls
+
+    def compiled(self) -> bool:
+        """Compile a base step's calls for the C loop (plain and recording); False where it cannot."""
+        ticks = self.tick_calls()
+        self.tables = tuple(compile_calls(ticks + self.plan(self.everyone, r)) for r in (False, True))
+        return all(table is not None for table in self.tables)
+
+    def in_c(self, interval: float, n: int, multiple: int, every: int, progress) -> None:
+        """Every communication step ``multiple`` sample times: the run is made of base steps of
+        one interval ``T``, each the ticks at ``t_j = start + j T`` and a step of every instance
+        to ``t_(j+1)``, recorded every ``multiple * every`` base steps; in C after the first."""
+        start, now, rows = self.start, self.now, self.rows
+        total, period = n * multiple, multiple * every  # base steps; base steps a row
+        for instance in self.sequence:
+            instance.size.value = interval
+        now.value = start
+        for i in self.ticks:  # the first ticks: in the event mode that initialization ends in
+            self.tick(i, True, start)
+        self.run(self.plan(self.everyone, period == 1), start)
+        if period == 1:
             rows.record()
-        if on_grid:
-            k += 1
-            if progress is not None and k % 1000 == 0:
-                progress(k, n)
-            if k == n:
-                break  # no tick at the stop time
-        for i in due:  # in the Gauss-Seidel order
-            tick(i, False, point)
-            nxt[i] += 1
-        time, last_grid, last_ticks = point, on_grid, {i: nxt[i] - 1 for i in due}
-    if requested():
-        raise interrupted()
+        plain, recording = self.tables
+
+        def steps(table, first: int, last: int, record: bool) -> None:  # base steps first <= j < last
+            while first < last:
+                try:
+                    if record:
+                        failure = table.run(now, start, interval, first, last, *rows.slot())
+                    else:
+                        failure = table.run(now, start, interval, first, last)
+                finally:
+                    if record:
+                        rows.advance(table.reached - first)
+                if failure is None:
+                    return
+                j, index, status = failure
+                time = start + j * interval
+                function, arguments = table.calls[index]
+                if status == ASKED:  # an update that asks for another, or to terminate
+                    instance = self.owner[id(arguments)]
+                    self.updated(instance, function, arguments, self.flags[id(arguments)], time)
+                else:
+                    self.failed(status, function, arguments, time)  # raises, but for a warning
+                self.run(table.calls[index + 1 :], time)
+                if record:
+                    rows.record()
+                first = j + 1
+
+        j = 1
+        while j < total:
+            if requested():  # Ctrl-C: stop between two base steps
+                raise interrupted()
+            end = min(total, (j // CHECK_EVERY + 1) * CHECK_EVERY)
+            if progress is not None:
+                end = min(end, (j // (1000 * multiple) + 1) * 1000 * multiple)
+            if period == 1:  # every base step recorded: one table, in pieces that fit in the rows' block
+                while j < end:
+                    last = min(end, j + rows.room())
+                    steps(recording, j, last, True)
+                    j = last
+            else:
+                end = min(end, (j // period + 1) * period)
+                recorded = end % period == 0
+                steps(plain, j, end - 1 if recorded else end, False)
+                if recorded:
+                    steps(recording, end - 1, end, True)
+            if progress is not None and end % (1000 * multiple) == 0:
+                progress(end // multiple, n)
+            j = end
+        if requested():
+            raise interrupted()
+
+    def in_python(self, clocked, intervals, h: float, n: int, every: int, progress) -> None:
+        """Any communication step: the points are the communication points and every tick."""
+        sequence, start, now, rows = self.sequence, self.start, self.now, self.rows
+        tolerance = TOLERANCE * min(h, *intervals)
+        nxt = {i: 1 for i in clocked}  # the index of each clock's next tick (tick 0 is at the start)
+        for i in clocked:
+            self.tick(i, True, start)
+        k, time = 0, start  # the communication points passed; the time of the last point
+        last_grid, last_ticks = True, dict.fromkeys(clocked, 0)  # what the last point was
+        points = 0
+        while k < n:
+            points += 1
+            if points % CHECK_EVERY == 0 and requested():  # Ctrl-C: stop between two points
+                raise interrupted()
+            grid = start + (k + 1) * h
+            candidates = {i: start + nxt[i] * t for i, t in zip(clocked, intervals, strict=True)}
+            target = min(grid, *candidates.values())
+            on_grid = grid - target <= tolerance
+            due = [i for i in clocked if candidates[i] - target <= tolerance]
+            point = candidates[due[0]] if due else grid  # a tick's time, as the C loop's
+            if on_grid and last_grid:
+                size = h
+            else:
+                size = next(
+                    (intervals[clocked.index(i)] for i in due if last_ticks.get(i) == nxt[i] - 1),
+                    point - time,
+                )
+            if not size > 0:
+                raise ScenarioError(f"experiment: a clocked step of {size!r} s at t = {time!r} s")
+            now.value = time
+            for instance in sequence:
+                instance.size.value = size
+            record = on_grid and (k + 1) % every == 0
+            self.run(self.plan(self.everyone, record), time)
+            if record:
+                rows.record()
+            if on_grid:
+                k += 1
+                if progress is not None and k % 1000 == 0:
+                    progress(k, n)
+                if k == n:
+                    break  # no tick at the stop time
+            for i in due:  # in the Gauss-Seidel order
+                self.tick(i, False, point)
+                nxt[i] += 1
+            time, last_grid, last_ticks = point, on_grid, {i: nxt[i] - 1 for i in due}
+        if requested():
+            raise interrupted()

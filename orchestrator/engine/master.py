@@ -384,12 +384,13 @@ class Simulator:
                     owner[id(arguments)] = instance
             plan = planner(sequence, experiment.algorithm == "jacobi")
             if self.clocks:  # the loop that stops at every tick (orchestrator.engine.clocked)
-                self._calls, self._tables = (0, 0), ()
+                self._calls = (0, 0)
 
                 def checked(status, function, arguments, time):
                     owner[id(arguments)].check(status, function.__name__, time)
 
-                run_clocked(sequence, plan, start, h, n, every, now, rows, checked, progress)
+                loop = run_clocked(sequence, plan, start, h, n, every, now, rows, checked, progress)
+                self._tables = (True,) if loop == "C" else ()
                 return
             everyone = tuple(range(len(sequence)))
             uniform = all(instance.multiple == 1 for instance in sequence)

@@ -13,7 +13,10 @@ recorded step. What the Python loop pays per call (the loop itself and ctypes' d
 The C loop is used where it is built (``pip install`` compiles ``orchestrator/engine/_steps.c``; a
 machine without a C compiler gets the Python loop, with the same results) and where every call
 of the plan is one it knows: ``fmi2``/``fmi3`` ``Get``/``Set`` of a value type, ``fmi2DoStep``,
-``fmi3DoStep`` and a copy between two buffers of the same C type. Any other plan runs in Python.
+``fmi3DoStep``, a copy between two buffers of the same C type, and a clocked run's
+``fmi3EnterEventMode``, ``fmi3SetClock``, ``fmi3UpdateDiscreteStates`` (one that asks for another
+update or to terminate stops the loop with the status :data:`ASKED`) and ``fmi3EnterStepMode``.
+Any other plan runs in Python.
 ``ROBOTRACK_PYTHON_LOOP=1`` in the environment, or :data:`ENABLED` set to False, chooses the
 Python loop everywhere (to compare the two, or to debug). An extension built from another
 version of ``_steps.c`` (an editable install does not rebuild it when the file changes) is not
@@ -53,7 +56,10 @@ except ImportError:  # not built: the Python loop
 #: use the C loop where it is built (see the module docstring)
 ENABLED = os.environ.get("ROBOTRACK_PYTHON_LOOP", "") in ("", "0")
 
-_GET_SET_2, _GET_SET_3, _DO_STEP_2, _DO_STEP_3, _COPY = 1, 2, 3, 4, 5
+_GET_SET_2, _GET_SET_3, _DO_STEP_2, _DO_STEP_3, _COPY, _INSTANCE_3, _UPDATE_3 = 1, 2, 3, 4, 5, 6, 7
+#: the status of an fmi3UpdateDiscreteStates that returned OK but asked for another update or to
+#: terminate (``ASKED`` in _steps.c)
+ASKED = 64
 _POINTER, _BUFFER, _SIZE = ctypes.c_void_p, (ctypes.Array, ctypes.c_void_p), ctypes.c_size_t
 #: the value types whose fmi<N>Get<Type> and fmi<N>Set<Type> the master calls in a macro step
 _TYPES = {"fmi2": ("Real", "Integer", "Boolean"), "fmi3": ("Float64", "Int32", "Boolean")}
@@ -69,7 +75,13 @@ _SIGNATURES = {
         _DO_STEP_3,
         (_POINTER, ctypes.c_double, ctypes.c_double, ctypes.c_bool, _POINTER, _POINTER, _POINTER, _POINTER),
     ),
+    ("fmi3", "EnterEventMode"): (_INSTANCE_3, (_POINTER,)),
+    ("fmi3", "EnterStepMode"): (_INSTANCE_3, (_POINTER,)),
+    ("fmi3", "SetClock"): (_GET_SET_2, (_POINTER, ctypes.Array, _SIZE, ctypes.Array)),  # no nValues
+    ("fmi3", "UpdateDiscreteStates"): (_UPDATE_3, (_POINTER,) * 7),
 }
+#: the calls of a clocked run that the C loop makes (fmi3<name>)
+_CLOCK_CALLS = ("EnterEventMode", "EnterStepMode", "SetClock", "UpdateDiscreteStates")
 
 
 class Entry(ctypes.Structure):
@@ -200,7 +212,13 @@ def compile_calls(calls: Sequence) -> Calls | None:
         if not isinstance(function, ctypes._CFuncPtr) or function.__name__[:4] not in _TYPES:
             return None
         name = function.__name__
-        operation = "DoStep" if name[4:] == "DoStep" else name[4:7] if name[7:] in _TYPES[name[:4]] else ""
+        operation = (
+            name[4:]
+            if name[4:] == "DoStep" or name[4:] in _CLOCK_CALLS
+            else name[4:7]
+            if name[7:] in _TYPES[name[:4]]
+            else ""
+        )
         kind, classes = _SIGNATURES.get((name[:4], operation), (None, ()))
         if kind is None or len(arguments) != len(classes):
             return None
