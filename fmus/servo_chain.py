@@ -18,6 +18,14 @@ the nearest integer with halves rounded away from zero. The "galil" convention t
 seconds; a real Galil controller's KD register value ``KD_reg`` (a per-sample difference gain)
 corresponds to ``kd = KD_reg * sample_time``.
 
+Tunable gains: ``kp``, ``kd`` and ``ki`` are declared ``variability="tunable"`` (with ``min="0"``)
+and may be set between two ``doStep`` calls of a run (a live operator over OPC UA:
+docs/real-time.md). The law's coefficients are worked out at initialization; a ``doStep`` that
+finds a gain changed since checks it as at initialization and works ``(p, d, i)`` out again
+(:func:`pid_coefficients`, the same operations) before its first sample: the new gain acts from
+that step's first sample instant on, with the error history and the integral term as they were
+(no bump is added or removed). A bad gain fails that step with the parameter's message.
+
 Co-simulation semantics (SPEC section 6), for any communication step h, fixed or variable, on
 the sample grid or off it: a ``doStep`` from ``t`` to ``t + h`` takes, in order, every sample
 instant ``t_k`` in ``[t, t + h)`` (two instants within :func:`~fmus.slave_support.instant_tolerance`
@@ -206,9 +214,14 @@ class ServoChain(RobotrackSlave):
     output_dependencies = {name: [] for name in output_names}
     # Before the first sample the chain outputs zero: no initial output depends on anything.
     initial_dependencies = {name: [] for name in output_dependencies}
-    # _law: the parameters as the law takes them (servo_law), worked out at initialization
+    # the gains an operator may change during a run (FMI 2.0 variability "tunable"), and their lower
+    # bounds (the model description's min; problems() checks the same)
+    tunable = ("kp", "kd", "ki")
+    minimums = {"kp": 0.0, "kd": 0.0, "ki": 0.0}
+    # _law: the parameters as the law takes them (servo_law), worked out at initialization and again
+    # when a tunable gain changes; _gains: the (kp, kd, ki) it was worked out from
     internal_state = ("_next_sample", "_start_time", "_previous_error", "_integral", "_told_macro_step",
-                      "_law")  # fmt: skip
+                      "_law", "_gains")  # fmt: skip
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -239,17 +252,25 @@ class ServoChain(RobotrackSlave):
         self._integral = 0.0
         self._told_macro_step = False
         self._law = ()
+        self._gains = ()
 
         self.parameter(Real, "sample_time", "Controller sample time T")
-        self.parameter(Real, "kp", "Proportional gain KP (paper, original: 320)")
+        self.parameter(
+            Real, "kp", "Proportional gain KP (paper: 320); tunable: acts from the next doStep", True
+        )
         self.parameter(
             Real,
             "kd",
             "Derivative gain KD in seconds (paper: 0.96, retuned 1.92); a Galil KD register value "
-            "KD_reg corresponds to kd = KD_reg * sample_time",
+            "KD_reg corresponds to kd = KD_reg * sample_time; tunable: acts from the next doStep",
+            True,
         )
         self.parameter(
-            Real, "ki", "Integral gain KI (paper: 1.5); per sample under galil, 1/s under textbook"
+            Real,
+            "ki",
+            "Integral gain KI (paper: 1.5); per sample under galil, 1/s under textbook; tunable: acts "
+            "from the next doStep",
+            True,
         )
         self.parameter(String, "gain_convention", "PID law: 'galil' (4*KP, 4*KD/T, KI/2) or 'textbook'")
         self.parameter(Real, "integrator_limit", "Clamp on the integral term, DAC counts")
@@ -303,14 +324,29 @@ class ServoChain(RobotrackSlave):
         return problems
 
     def start(self):
-        self._law = servo_law(*(getattr(self, name) for name in LAW_PARAMETERS))  # fixed from here on
+        self._law = servo_law(*(getattr(self, name) for name in LAW_PARAMETERS))
+        self._gains = (self.kp, self.kd, self.ki)
         self._next_sample = 0
         self._previous_error = 0.0
         self._integral = 0.0
         self.torque = self.voltage = self.current = self.error_counts = self.measured_position = 0.0
         self.encoder_counts = self.dac_counts = 0
 
+    def retune(self, current_time):
+        """A tunable gain changed since the law was worked out: check the gains as at
+        initialization, then work the law's ``(p, d, i)`` out again (the rest of it is fixed)."""
+        problems = [check_parameter(name, getattr(self, name), 0.0, inclusive=True) for name in self.tunable]
+        problems = [f"at t = {current_time!r} s: {problem}" for problem in problems if problem]
+        if problems:
+            self.fail(*problems)
+        pid = pid_coefficients(self.gain_convention, self.kp, self.kd, self.ki, self.sample_time)
+        self._law = (*pid, *self._law[3:])
+        self._gains = (self.kp, self.kd, self.ki)
+
     def step(self, current_time, step_size):
+        gains = self._gains
+        if self.kp != gains[0] or self.kd != gains[1] or self.ki != gains[2]:
+            self.retune(current_time)
         T = self.sample_time
         end = current_time + step_size
         tolerance = instant_tolerance(T, current_time, end)

@@ -124,13 +124,14 @@ class RobotrackSlave(Fmi2Slave):
 
     # --- registration --------------------------------------------------------------------------
 
-    def parameter(self, variable_type, name: str, description: str) -> None:
-        """Register a fixed parameter (the attribute ``name`` must exist)."""
+    def parameter(self, variable_type, name: str, description: str, tunable: bool = False) -> None:
+        """Register a parameter (the attribute ``name`` must exist): fixed, or ``tunable`` (it may be
+        set between two steps of a run; the slave's ``step`` must then take the new value)."""
         self.register_variable(
             variable_type(
                 name,
                 causality=Fmi2Causality.parameter,
-                variability=Fmi2Variability.fixed,
+                variability=Fmi2Variability.tunable if tunable else Fmi2Variability.fixed,
                 description=description,
             )
         )

@@ -227,17 +227,21 @@ def _drive(
     start_time: float = 0.0,
     save_at: int | None = None,
     serialize: bool = False,
+    tune: dict | None = None,
 ) -> tuple[list, list]:
     """Run one instance through ``calls`` ((h, command, theta) each, the time added up from
     ``start_time`` as a master does); the outputs in initialization mode and after each step, and
     the log. With ``save_at``, the state saved before that call (serialized if asked) is restored
-    after the run, which goes on from it a second time."""
+    after the run, which goes on from it a second time. ``tune``: {k: {gain: value}}, set before
+    call k (the tunable gains, during the run)."""
     messages = []
     fmu, variables = _open(folder, messages, parameters, start_time)
     rows = [_outputs(fmu, variables)]  # in initialization mode: computed from the parameters
     fmu.exitInitializationMode()
     t, saved = start_time, None
     for k, (h, command, theta) in enumerate(calls):
+        for name, value in (tune or {}).get(k, {}).items():
+            fmu.setReal([variables[name].valueReference], [value])
         if k == save_at:
             state = fmu.getFMUstate()
             if serialize:
@@ -315,6 +319,73 @@ def test_a_restored_state_continues_bit_for_bit(servos, serialize):
     _same(rows[301:], rows[151:301], "the continuation after the restore")
     _same(rows, runs["python"][0], "the native run, the Python one")
     assert log == runs["python"][1] and len(log) == 2, "the warning once in each continuation"
+
+
+# --- the tunable gains ---------------------------------------------------------------------------
+
+
+def test_the_gains_are_tunable_with_their_lower_bound_in_both_descriptions(servos):
+    for kind in ("native", "python"):
+        variables = {v.name: v for v in read_model_description(str(servos[kind])).modelVariables}
+        tunable = sorted(name for name, v in variables.items() if v.variability == "tunable")
+        assert tunable == ["kd", "ki", "kp"], kind
+        assert [float(variables[name].min) for name in ("kp", "kd", "ki")] == [0.0, 0.0, 0.0], kind
+        assert variables["sample_time"].variability == "fixed", kind
+
+
+@pytest.mark.parametrize(
+    "parameters", [{}, {"gain_convention": "textbook", "kp": 80.0, "kd": 0.5, "ki": 3000.0}],
+    ids=["galil", "textbook"],
+)  # fmt: skip
+def test_a_gain_set_mid_run_acts_from_the_next_step_as_in_python(servos, parameters):
+    """kd doubled before step 60 (at T), kp and ki changed before step 140 (a step of 2T, and one
+    of T/3 before it): from the next step on, the same rows in both twins, and not the untuned ones."""
+    # an error of -2 to 2 counts, changing at every step: the derivative term acts, the DAC mostly
+    # not saturated
+    per_radian = TRAVEL_PER_COUNT * ENCODER_RESOLUTION
+    calls = [(T, (k % 5 - 2) * TRAVEL_PER_COUNT + 1e-7 * k, 1e-7 * k / per_radian) for k in range(200)]
+    calls[139], calls[140] = (T / 3, *calls[139][1:]), (2 * T, *calls[140][1:])
+    kd = parameters.get("kd", 0.96)
+    tune = {60: {"kd": 2 * kd}, 140: {"kp": 150.0, "ki": 0.0}}
+    native, python = (_drive(servos[kind], parameters, calls, tune=tune) for kind in ("native", "python"))
+    _same(native[0], python[0], f"tuned mid-run, {parameters}")
+    assert native[1] == python[1]
+    untuned, _ = _drive(servos["native"], parameters, calls)
+    _same(native[0][:61], untuned[:61], "before the change")  # rows[k + 1]: after step k
+    dac = OUTPUTS.index("dac_counts")
+    assert native[0][61][dac] != untuned[61][dac], "kd acts at the first step after it was set"
+    assert [row[dac] for row in native[0][141:]] != [row[dac] for row in untuned[141:]]
+
+
+def test_a_bad_gain_set_mid_run_fails_the_next_step_as_in_python(servos):
+    calls = [(T, 1e-4 * k, 0.0) for k in range(6)]
+    tune = {3: {"kd": -1.0, "ki": math.nan}}
+    runs = {}
+    for kind in ("native", "python"):
+        messages = []
+        fmu, variables = _open(servos[kind], messages, {})
+        fmu.exitInitializationMode()
+        for k, (h, command, theta) in enumerate(calls):
+            for name, value in tune.get(k, {}).items():
+                fmu.setReal([variables[name].valueReference], [value])
+            try:
+                _step(fmu, variables, k * h, h, command, theta)
+            except FMICallException as refused:
+                runs[kind] = (k, refused.status, [m for m in messages if not m.startswith(PYTHONFMU_LINE)])
+                break
+    assert (
+        runs["native"]
+        == runs["python"]
+        == (
+            3,
+            4,
+            [
+                "[Error] servo: at t = 0.003 s: parameter kd = -1.0 is out of range: it must be >= 0.0",
+                "[Error] servo: at t = 0.003 s: parameter ki = nan is not a finite number: it must be a finite "
+                "number >= 0.0",
+            ],
+        )
+    )
 
 
 # --- refusals -----------------------------------------------------------------------------------

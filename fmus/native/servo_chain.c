@@ -16,7 +16,9 @@
  *
  * clamp limits the integral term to +-integrator_limit DAC counts (anti-windup); nint is the
  * nearest integer, halves away from zero. The law's coefficients (pid_coefficients, servo_law)
- * are worked out once, in start, and kept in the internal state (_law).
+ * are worked out in start and kept in the internal state (_law), with the gains they came from
+ * (_gains). kp, kd and ki are tunable: a step that finds one changed checks the three as at
+ * initialization and works (p, d, i) out again before its first sample (retune).
  *
  * Co-simulation (SPEC section 6), any communication step h: a doStep from t to t + h takes, in
  * order, every sample instant t_k in [t, t + h) (two instants within instant_tolerance are one),
@@ -65,7 +67,8 @@ typedef struct {
     double _previous_error; /* e_{k-1}, counts */
     double _integral;       /* I_{k-1}, DAC counts */
     int _told_macro_step;   /* the warning of a step over the sample time was logged */
-    Law _law;               /* servo_law of the parameters, fixed at start */
+    Law _law;               /* servo_law of the parameters, from start; (p, d, i) again by retune */
+    double _gains[3];       /* kp [1], kd [s], ki [1]: the gains _law was worked out from */
     /* The Python attribute encoder_counts is an unbounded int: its value, exactly (an integer
        valued double), for measured_position; v.encoder_counts is what pythonfmu's getInteger
        makes of it (see fmi2_integer). Not a Python attribute of its own. */
@@ -172,6 +175,7 @@ static void defaults(void *model) {
     s->_integral = 0.0;
     s->_told_macro_step = 0;
     memset(&s->_law, 0, sizeof s->_law); /* () */
+    memset(s->_gains, 0, sizeof s->_gains); /* () */
     s->_encoder_counts = 0.0;
 }
 
@@ -210,6 +214,7 @@ static ModelStatus start(void *model, Context *context) {
                    GAIN_CONVENTIONS[1]);
         return MODEL_FAILED;
     }
+    s->_gains[0] = v->kp, s->_gains[1] = v->kd, s->_gains[2] = v->ki;
     s->_next_sample = 0;
     s->_previous_error = 0.0;
     s->_integral = 0.0;
@@ -219,10 +224,32 @@ static ModelStatus start(void *model, Context *context) {
     return MODEL_OK;
 }
 
+/* Mirrors ServoChain.retune: a tunable gain changed since the law was worked out; the gains
+   checked as at initialization (each bad one said, "at t = ... s: ..."), then (p, d, i) again. */
+static ModelStatus retune(ServoChain *s, Context *context, double current_time) {
+    ServoChainVariables *v = &s->v;
+    static const char *const names[] = {"kp", "kd", "ki"};
+    const double gains[] = {v->kp, v->kd, v->ki};
+    Problems problems = {.count = 0};
+    for (int i = 0; i < 3; i++) check_parameter(&problems, names[i], gains[i], 0.0, 1, INFINITY);
+    if (problems.count > 0) {
+        char t[64];
+        repr_float(current_time, t, sizeof t);
+        for (int i = 0; i < problems.count; i++) model_fail(context, "at t = %s s: %s", t, problems.text[i]);
+        return MODEL_FAILED;
+    }
+    pid_coefficients(v->gain_convention, v->kp, v->kd, v->ki, v->sample_time, &s->_law); /* checked at start */
+    s->_gains[0] = v->kp, s->_gains[1] = v->kd, s->_gains[2] = v->ki;
+    return MODEL_OK;
+}
+
 /* Mirrors ServoChain.step. */
 static ModelStatus step(void *model, Context *context, double current_time, double step_size) {
     ServoChain *s = model;
     ServoChainVariables *v = &s->v;
+    if (v->kp != s->_gains[0] || v->kd != s->_gains[1] || v->ki != s->_gains[2]) {
+        if (retune(s, context, current_time) != MODEL_OK) return MODEL_FAILED;
+    }
     double T = v->sample_time;
     double end = current_time + step_size;
     double tolerance = instant_tolerance(T, current_time, end);

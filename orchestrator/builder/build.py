@@ -6,7 +6,8 @@ module builds each slave with pythonfmu and rewrites ``modelDescription.xml`` fr
 that the slave class declares (``units``, ``output_dependencies``, ``initial_dependencies``):
 
 - every Real carries its SI unit, with ``UnitDefinitions`` (base units and the paper's display
-  units: lb.in, in, mil);
+  units: lb.in, in, mil), and the lower bound the slave checks where it declares one
+  (``minimums``: ``min``, for the servo's tunable gains);
 - ``ModelStructure`` lists the outputs with their real dependencies and the InitialUnknowns;
 - the capability flags say what is true (``needsExecutionTool="false"``; FMU state get/set and
   serialisation, since every piece of state is saved);
@@ -438,6 +439,8 @@ def _complete_model_description(root: ET.Element, cls: type[Fmi2Slave]) -> None:
             raise BuildError(f"{cls.__name__}.{name} is a Real without a unit in {cls.__name__}.units")
         unit, display = cls.units[name]
         typed.set("unit", unit)
+        if name in getattr(cls, "minimums", {}):  # a lower bound the slave checks (a tunable gain's)
+            typed.set("min", repr(float(cls.minimums[name])))
         used_units.add(unit)
         if display is not None:
             if display not in UNITS[unit][1]:

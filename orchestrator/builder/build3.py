@@ -146,9 +146,9 @@ def _complete(fmu: Path, cls) -> None:
 
     Start values as ``repr`` of the core's defaults (PythonFMU3 writes 16 significant digits,
     which do not always read back to the same double), the outputs' real dependencies and the
-    initial unknowns' from the core class, an instantiation token derived from the content
-    instead of a random one, no build date, sorted zip entries with a fixed time stamp: the
-    same sources give the same bytes.
+    initial unknowns' from the core class, the lower bounds it declares (``min``), an
+    instantiation token derived from the content instead of a random one, no build date, sorted
+    zip entries with a fixed time stamp: the same sources give the same bytes.
     """
     with zipfile.ZipFile(fmu) as archive:
         entries = {i.filename: archive.read(i) for i in archive.infolist() if not i.is_dir()}
@@ -165,6 +165,8 @@ def _complete(fmu: Path, cls) -> None:
     for name, variable in variables.items():
         if variable.tag == "Float64" and variable.get("start") is not None and name != "time":
             variable.set("start", repr(float(getattr(defaults, name))))
+        if variable.tag == "Float64" and name in getattr(cls, "minimums", {}):
+            variable.set("min", repr(float(cls.minimums[name])))
     reference = {name: v.get("valueReference") for name, v in variables.items()}
     structure = root.find("ModelStructure")
     for element in structure:

@@ -216,6 +216,12 @@ class Port:
     variability: str
     unit: str | None
     start: str | None
+    minimum: float | None = None  # the model description's min (a Real's), if it gives one
+
+    @property
+    def tunable(self) -> bool:
+        """A parameter that may be set during a run (FMI variability "tunable")."""
+        return self.causality == "parameter" and self.variability == "tunable"
 
 
 @dataclass(frozen=True)
@@ -263,7 +269,8 @@ def _model_info(path: Path, mtime_ns: int) -> ModelInfo:
             continue  # FMI 3.0's time variable
         unit = v.unit if v.unit is not None else (v.declaredType.unit if v.declaredType else None)
         kind = FMI3_TYPES.get(v.type, v.type)
-        ports[v.name] = Port(v.name, v.valueReference, kind, v.causality, v.variability, unit, v.start)
+        low = None if getattr(v, "min", None) is None else float(v.min)
+        ports[v.name] = Port(v.name, v.valueReference, kind, v.causality, v.variability, unit, v.start, low)
 
     def dependencies(unknowns):
         return {
