@@ -5,6 +5,7 @@
     robotrack run [SCENARIO.toml] [--set INSTANCE.PARAM=VALUE ...] [--stop-time S] [--step-size S]
                   [--algorithm gauss-seidel|jacobi] [--fmi-version 2|3] [--native] [--out-dir DIR]
                   [--output-file FILE.csv] [--plot FILE.png] [--build-dir DIR]
+                  [--real-time [FACTOR] [--opcua [ENDPOINT]] [--opcua-rate HZ]]
 
 ``robotrack run`` with no scenario and no ``--set`` runs the default comparison: the paper's
 17.5 in move with the original PID and no smoother, with KD doubled, and with the
@@ -104,6 +105,34 @@ def build_parser() -> argparse.ArgumentParser:
         "--plot", metavar="FILE.png", help="PNG file with the move's plots (the comparison: its figure)"
     )
     run.add_argument("--build-dir", metavar="DIR", default=argparse.SUPPRESS, help=build_dir_help)
+    run.add_argument(
+        "--real-time",
+        nargs="?",
+        const=1.0,
+        type=float,
+        metavar="FACTOR",
+        help="pace the run to the wall clock: simulated time t is reached t/FACTOR after the start (default "
+        "1: real time; 10: ten times faster); prints the achieved factor and the lateness of the "
+        "communication points; a run that falls behind catches up, no step is skipped (the rows are the "
+        "unpaced run's); one co-simulation (without a scenario: the default system, not the comparison). "
+        "Give FACTOR or the scenario first: 'run SCENARIO.toml --real-time'",
+    )
+    run.add_argument(  # the default is orchestrator.live.DEFAULT_ENDPOINT (not imported: --help stays light)
+        "--opcua",
+        nargs="?",
+        const="opc.tcp://127.0.0.1:4840/robotrack",
+        metavar="ENDPOINT",
+        help="serve the paced run over OPC UA (default endpoint opc.tcp://127.0.0.1:4840/robotrack, "
+        "loopback; port 0: any free one): every output as a node instance.variable with its unit, the "
+        "servo's kp, kd, ki writable, set at the next communication point (docs/real-time.md); needs "
+        "--real-time",
+    )
+    run.add_argument(
+        "--opcua-rate",
+        type=float,
+        metavar="HZ",
+        help="publications of the OPC UA values per second of wall time (default 50)",
+    )
     run.set_defaults(handler=lazy(f"{__package__}.run", "command_run"))
     for name in TOOL_PACKAGES:
         importlib.import_module(f"{__package__}.{name}").add_commands(commands)

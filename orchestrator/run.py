@@ -74,13 +74,58 @@ class Fmus:
         return str(self.folder)
 
 
-def _run_one(system, experiment, label, fmus: Fmus, csv=None):
+@dataclass(frozen=True)
+class Pace:
+    """A paced run of ``robotrack run --real-time``: its factor and its live link (``--opcua``), if any."""
+
+    factor: float
+    live: object | None = None  # an orchestrator.live.opcua.OpcUaServer, started
+
+
+def _run_one(system, experiment, label, fmus: Fmus, csv=None, pace: Pace | None = None):
     bar, update = _progress_bar(experiment.n_steps, label)
+    paced = {} if pace is None else {"real_time": pace.factor, "live": pace.live}
     try:
-        return simulate(system, experiment, build_dir=fmus.folder, progress=update, csv=csv,
-                        fmi_version=fmus.version, native=fmus.native)  # fmt: skip
+        result = simulate(system, experiment, build_dir=fmus.folder, progress=update, csv=csv,
+                          fmi_version=fmus.version, native=fmus.native, **paced)  # fmt: skip
+    except (SimulationError, Interrupted) as error:
+        if pace is not None and error.result is not None and error.result.lateness is not None:
+            bar.close()
+            print("\n".join(error.result.lateness.lines()))
+        raise
     finally:
         bar.close()
+    if result.lateness is not None:
+        print("\n".join(result.lateness.lines()))
+    return result
+
+
+def _pace(args) -> Pace | None:
+    """``--real-time``, ``--opcua`` and ``--opcua-rate``, checked before any work; the OPC UA server is
+    started here (a bad endpoint or a port in use is refused before the run). None: unpaced."""
+    from .engine.realtime import check_real_time
+
+    factor = check_real_time(args.real_time, "--real-time")
+    if args.opcua is None:
+        if args.opcua_rate is not None:
+            raise UsageError(f"--opcua-rate {args.opcua_rate:g}: there is no --opcua server to publish for")
+        return None if factor is None else Pace(factor)
+    if factor is None:
+        raise UsageError(
+            f"--opcua {args.opcua}: a live server needs a paced run; add --real-time [FACTOR] (1: real time)"
+        )
+    from .live import DEFAULT_RATE
+    from .live.opcua import OpcUaServer, check_endpoint, check_rate
+
+    check_endpoint(args.opcua, "--opcua")
+    rate = DEFAULT_RATE if args.opcua_rate is None else check_rate(args.opcua_rate, "--opcua-rate")
+    server = OpcUaServer(args.opcua, rate, say=lambda line: print(line, flush=True))
+    url = server.start()
+    print(
+        f"OPC UA: serving {url} (values at up to {rate:g} Hz; Ctrl-C stops the run and the server)",
+        flush=True,
+    )
+    return Pace(factor, server)
 
 
 def _seconds(x: float | None) -> str:
@@ -240,8 +285,17 @@ def _check_run(args, experiment: Experiment, output: Path, comparison: bool) -> 
 
 
 def command_run(args) -> int:
+    pace = _pace(args)
+    try:
+        return _command_run(args, pace)
+    finally:
+        if pace is not None and pace.live is not None:
+            pace.live.stop()
+
+
+def _command_run(args, pace: Pace | None) -> int:
     build_dir = Fmus(default_build_dir(), int(args.fmi_version), args.native)
-    comparison = args.scenario is None and not args.set
+    comparison = args.scenario is None and not args.set and pace is None
     out_dir = _output_dir(args)
     if args.scenario:
         system, experiment = load_scenario(args.scenario)
@@ -268,10 +322,11 @@ def command_run(args) -> int:
     label = Path(args.scenario).stem if args.scenario else "default system"
     _ensure_fmus([system], build_dir)
     if _cycle_instance(system) is not None:
-        return _run_cycle(system, experiment, label, output, args.plot, build_dir)
+        return _run_cycle(system, experiment, label, output, args.plot, build_dir, pace)
     replaced = " (replaced the previous file)" if output.exists() else ""
     try:
-        result = _run_one(system, experiment, label, build_dir, csv=files.add(output) if stream else None)
+        result = _run_one(system, experiment, label, build_dir, csv=files.add(output) if stream else None,
+                          pace=pace)  # fmt: skip
     except (SimulationError, Interrupted) as error:
         kept = _keep_rows(error.result, output, stream)
         what = "before the failure" if isinstance(error, SimulationError) else "so far"
@@ -523,9 +578,10 @@ def describe_cycle(metrics, parameters) -> list[str]:
     return lines
 
 
-def _run_cycle(system, experiment, label, output, plot, build_dir: Fmus) -> int:
+def _run_cycle(system, experiment, label, output, plot, build_dir: Fmus, pace: Pace | None = None) -> int:
     """``robotrack run`` on a cycle: the scenario's cycle and, unless it is unshaped already, the
-    same cycle unshaped (``shaper = "none"``), for the throughput loss of the shaper."""
+    same cycle unshaped (``shaper = "none"``), for the throughput loss of the shaper. A paced run
+    (``pace``) paces the scenario's cycle; the unshaped one, a reference, runs unpaced after it."""
     from .measure.cycle_plots import plot_cycle
     from .measure.metrics import result_cycle_metrics, throughput_loss
     from .system.track import PAPER
@@ -540,8 +596,16 @@ def _run_cycle(system, experiment, label, output, plot, build_dir: Fmus) -> int:
         )
     files = OutputFiles()
     runs = []
-    for name, case, csv in cases:
-        result = _run_one(case, experiment, name, build_dir)
+    for i, (name, case, csv) in enumerate(cases):
+        try:
+            result = _run_one(case, experiment, name, build_dir, pace=pace if i == 0 else None)
+        except (SimulationError, Interrupted) as error:
+            kept = _keep_rows(error.result, csv, False)
+            if isinstance(error, Interrupted):
+                error.kept = f"kept the {kept} rows computed so far in {csv}" if kept else "no rows to keep"
+            raise
+        if i == 0 and pace is not None and len(cases) == 2:
+            print("the unshaped cycle, the reference of the throughput loss, runs unpaced")
         write_csv(files.add(csv), result.rows)
         metrics = result_cycle_metrics(result, trajectory=trajectory)
         runs.append((name, result, metrics))

@@ -7,7 +7,8 @@ The parts, top to bottom; each imports its own modules and the parts that its ro
 
     command line   orchestrator.cli, .run           everything (a tool when its command runs)
     tools          orchestrator.paper, .studies,    the core; no other tool
-                   .identification, .interop, .tune
+                   .identification, .interop, .tune,
+                   .live
     -- the core ------------------------------------------------------------------------------
     sweep          orchestrator.sweep               measure, engine, builder, system, base, fmus
     measure        orchestrator.measure             engine, builder, system, base, fmus
@@ -44,7 +45,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 #: the core's rooms, bottom to top: each may import the rooms before it
 ROOMS = ("system", "builder", "engine", "measure", "sweep")
-TOOLS = ("paper", "studies", "identification", "interop", "tune")
+TOOLS = ("paper", "studies", "identification", "interop", "tune", "live")
 #: the modules below every room: the package's API, the errors, the checks, files written whole,
 #: what every command line shares
 BASE = (

@@ -381,8 +381,8 @@ def test_a_bad_gain_set_mid_run_fails_the_next_step_as_in_python(servos):
             4,
             [
                 "[Error] servo: at t = 0.003 s: parameter kd = -1.0 is out of range: it must be >= 0.0",
-                "[Error] servo: at t = 0.003 s: parameter ki = nan is not a finite number: it must be a finite "
-                "number >= 0.0",
+                "[Error] servo: at t = 0.003 s: parameter ki = nan is not a finite number: it must be a "
+                "finite number >= 0.0",
             ],
         )
     )

@@ -105,6 +105,7 @@ from .exchange import NUMPY, copy_value, lay_out, planner, recorded_ports
 from .fmilog import ROUTER as _ROUTER
 from .instances import Instance2, load_instance
 from .interrupt import CHECK_EVERY, deferred, interrupted, requested
+from .realtime import Change, Lateness, Link, Pacer, check_real_time, check_schedule, tunable_parameters
 from .stepper import compile_calls
 
 #: rows held in memory at a time by a run streamed to a CSV file
@@ -129,6 +130,10 @@ class Result:
     parameters: Mapping[str, Mapping[str, object]] = field(default_factory=dict)  # every parameter used
     csv: Path | None = None
     csv_rows: int = 0
+    #: a paced run's lateness (:mod:`orchestrator.engine.realtime`), None for an unpaced one
+    lateness: Lateness | None = None
+    #: the tunable parameters set during the run, in order (``tuning=``, or a live link)
+    changes: tuple[Change, ...] = ()
 
     def __getitem__(self, column: str) -> np.ndarray:
         return self.rows[column]
@@ -262,6 +267,9 @@ class Simulator:
         experiment: Experiment | None = None,
         progress: Callable[[int, int], None] | None = None,
         csv: str | Path | None = None,
+        real_time: float | None = None,
+        live: Link | None = None,
+        tuning: Sequence[tuple[float, str, float]] = (),
     ) -> Result:
         """Run once.
 
@@ -279,6 +287,21 @@ class Simulator:
             format), holding at most :data:`CSV_CHUNK_ROWS` in memory: for long runs. The file
             appears when the run ends, under a temporary name until then. Default: the rows
             stay in memory (``result.rows``).
+        real_time
+            Pace the run to the wall clock: communication point ``t`` is reached ``(t - start) /
+            real_time`` of wall time after the start (1: real time; 10: ten times faster). A run
+            that falls behind catches up and never skips a step: the rows are the unpaced run's.
+            ``result.lateness`` says how it kept time (:mod:`orchestrator.engine.realtime`).
+            Default None: unpaced, as fast as it goes.
+        live
+            A live link for a paced run (:class:`orchestrator.engine.realtime.Link`: the OPC UA
+            server of :mod:`orchestrator.live`): it is given the recorded values while the run
+            goes on, and the values of tunable parameters to set at the next communication point.
+        tuning
+            ``(time, "instance.parameter", value)`` entries: set a tunable parameter (declared
+            ``variability="tunable"``, as the servo's kp, kd, ki) before the first macro step
+            that starts at or after ``time`` (a live session replayed). Every change made is in
+            ``result.changes``, with its time.
 
         Returns
         -------
@@ -297,9 +320,11 @@ class Simulator:
             between two macro steps; ``error.result`` holds the rows until then (as above),
             ``error.time`` the last one's time.
         """
-        return self._run(parameters, experiment, progress, csv, stacklevel=3)
+        return self._run(parameters, experiment, progress, csv, stacklevel=3, real_time=real_time, live=live,
+                         tuning=tuning)  # fmt: skip
 
-    def _run(self, parameters, experiment, progress, csv, stacklevel: int) -> Result:
+    def _run(self, parameters, experiment, progress, csv, stacklevel: int, real_time=None, live=None,
+             tuning=()) -> Result:  # fmt: skip
         if not self._lock.acquire(blocking=False):
             raise RuntimeError(
                 "this Simulator is running already: one run at a time, one simulator per thread"
@@ -319,25 +344,59 @@ class Simulator:
             else:
                 order = system.names()
             used = parameter_values(system, self._models)
+            pacer = self._pacer(system, experiment, used, real_time, live, tuning)
             if requested():  # Ctrl-C before the run: nothing to keep
                 raise interrupted()
             rows = _Rows(self, experiment, order, used, csv)
             try:
+                if live is not None:
+                    outputs = {f"{name}.{port.name}": (port.type, port.unit) for name, port in self._recorded}
+                    live.open(outputs, pacer.tunable)
                 with deferred():  # no FMU call is interrupted: the loop looks at the flag
-                    self._simulate(system, experiment, order, multiples, progress, rows)
+                    self._simulate(system, experiment, order, multiples, progress, rows, pacer)
+                if live is not None:
+                    pacer.finish(rows.last_time())
             except (SimulationError, Interrupted) as error:
                 error.result = rows.result(keep=True)
+                if pacer is not None:
+                    error.result.lateness, error.result.changes = pacer.summary(), tuple(pacer.changes)
                 if isinstance(error, Interrupted):
                     error.time = rows.last_time()
                 raise
             except BaseException:
                 rows.result(keep=False)
                 raise
-            return rows.result(keep=True)
+            finally:
+                if live is not None:
+                    live.close()
+            result = rows.result(keep=True)
+            if pacer is not None:
+                result.lateness, result.changes = pacer.summary(), tuple(pacer.changes)
+            return result
         finally:
             self._lock.release()
 
-    def _simulate(self, system, experiment, order, multiples, progress, rows) -> None:
+    def _pacer(self, system, experiment, used, real_time, live, tuning) -> Pacer | None:
+        """The run's :class:`~orchestrator.engine.realtime.Pacer`, None for a run with no pacing, no
+        live link and no tuning (the loop as it always was); every argument checked first."""
+        factor = check_real_time(real_time)
+        if live is not None and factor is None:
+            raise ScenarioError("live: a live link needs a paced run (real_time=FACTOR, e.g. 1)")
+        if factor is None and live is None and not tuning:
+            return None
+        start, h = float(experiment.start_time), float(experiment.step_size)
+        tunable = tunable_parameters(system, self._models, used)
+        schedule = check_schedule(tuning, tunable, start, float(experiment.stop_time))
+        stage = np.frombuffer(self._layout.stage, dtype=self._layout.record, count=1)
+
+        def apply(name: str, value: float, k: int) -> None:
+            instance, _, parameter = name.partition(".")
+            self._instances[instance].set_parameters({parameter: value}, start + k * h)
+
+        return Pacer(factor, start, h, experiment.n_steps, link=live, schedule=schedule, tunable=tunable,
+                     apply=apply, snapshot=lambda: stage[0].tolist())  # fmt: skip
+
+    def _simulate(self, system, experiment, order, multiples, progress, rows, pacer=None) -> None:
         start, h = float(experiment.start_time), float(experiment.step_size)
         n, every = experiment.n_steps, experiment.output_every
         instances = self._instances
@@ -363,6 +422,10 @@ class Simulator:
             for name in system.names():
                 instances[name].read_outputs(start)
             rows.record()
+            # a run with a Pacer: pieces of one macro step, the pacer between two (engine.realtime)
+            stride = CHECK_EVERY if pacer is None else 1
+            if pacer is not None:
+                pacer.begin()
 
             sequence = [instances[name] for name in order]
             owner = {}  # the arguments of each planned call -> its instance
@@ -421,19 +484,21 @@ class Simulator:
                     first = step + 1
 
             if uniform and every == 1:  # every macro step recorded: one loop, nothing to decide
-                for first in range(0, n, CHECK_EVERY):
+                for first in range(0, n, stride):
                     if requested():  # Ctrl-C: stop between two macro steps (orchestrator.engine.interrupt)
                         raise interrupted()
                     if fast_recording is not None:
-                        k, end = first, min(n, first + CHECK_EVERY)
+                        k, end = first, min(n, first + stride)
                         while k < end:  # in pieces that fit in the rows' block (a streamed run)
                             last = min(end, k + rows.room())
                             in_c(fast_recording, k, last, True)
                             k = last
                         if progress is not None and end % 1000 == 0:
                             progress(end, n)
+                        if pacer is not None:
+                            pacer.reached(end)
                         continue
-                    for step in range(first, min(n, first + CHECK_EVERY)):
+                    for step in range(first, min(n, first + stride)):
                         now.value = start + step * h
                         for function, arguments in recording:
                             if status := function(*arguments):
@@ -441,6 +506,8 @@ class Simulator:
                         rows.record()
                         if progress is not None and (step + 1) % 1000 == 0:
                             progress(step + 1, n)
+                    if pacer is not None:
+                        pacer.reached(min(n, first + stride))
                 if requested():
                     raise interrupted()
                 return
@@ -450,7 +517,7 @@ class Simulator:
             while k < n:
                 if requested():
                     raise interrupted()
-                end = min(n, (k // every + 1) * every, (k // CHECK_EVERY + 1) * CHECK_EVERY)
+                end = min(n, (k // every + 1) * every, (k // stride + 1) * stride)
                 if progress is not None:
                     end = min(end, (k // 1000 + 1) * 1000)
                 recorded = end % every == 0
@@ -481,6 +548,8 @@ class Simulator:
                     rows.record()
                 if progress is not None and end % 1000 == 0:
                     progress(end, n)
+                if pacer is not None:
+                    pacer.reached(end, recorded)
                 k = end
             if requested():
                 raise interrupted()
@@ -635,6 +704,9 @@ def simulate(
     csv: str | Path | None = None,
     fmi_version: int = 2,
     native: bool = False,
+    real_time: float | None = None,
+    live: Link | None = None,
+    tuning: Sequence[tuple[float, str, float]] = (),
 ) -> Result:
     """Co-simulate ``system`` over ``experiment``, once.
 
@@ -658,6 +730,8 @@ def simulate(
         The FMI version of the built-in models: 2 (default) or 3 (see :class:`Simulator`).
     native
         Run the built-in models' native C twins (see :class:`Simulator`).
+    real_time, live, tuning
+        A paced run, its live link, tunable parameters set during the run (see :meth:`Simulator.run`).
 
     Returns
     -------
@@ -682,7 +756,8 @@ def simulate(
         system, experiment, build_dir=build_dir, output=output, fmi_version=fmi_version, native=native
     )
     try:
-        return simulator._run(None, None, progress, csv, stacklevel=3)
+        return simulator._run(None, None, progress, csv, stacklevel=3, real_time=real_time, live=live,
+                              tuning=tuning)  # fmt: skip
     finally:
         simulator.close()
 
