@@ -250,8 +250,8 @@ def report(build_dir, tmp_path_factory):
     captured = {}
     original = experiments.reproduce
 
-    def recording(config, build_dir=None, progress=None):
-        captured["data"] = original(config, build_dir, progress)
+    def recording(config, build_dir=None, progress=None, native=False):
+        captured["data"] = original(config, build_dir, progress, native=native)
         return captured["data"]
 
     stdout = io.StringIO()
