@@ -196,6 +196,7 @@ class OpcUaServer:
         self._outputs: list[tuple[ua.NodeId, ua.VariantType]] = []
         self._tunable: Mapping[str, Tunable] = {}
         self._latest: tuple | None = None  # the newest values not yet written
+        self._running = None  # the node "running", once a run has opened its nodes
         self._writing = False
 
     # --- the server's life ---------------------------------------------------------------------
@@ -368,5 +369,6 @@ class OpcUaServer:
 
     def close(self) -> None:
         """The run ended: ``running`` is False; the nodes keep the last values until :meth:`stop`."""
-        if self._server is not None and self._thread is not None and self._thread.is_alive():
+        alive = self._server is not None and self._thread is not None and self._thread.is_alive()
+        if alive and self._running is not None:
             self._call(self._running.write_value(False))
