@@ -274,7 +274,7 @@ def test_a_client_reads_the_live_wafer_cycle_and_retunes_the_servo(tmp_path):
     assert live == (tmp_path / "tuned.csv").read_text().splitlines(), "the live rows are the replayed ones"
     assert live[: k + 1] == (tmp_path / "untuned.csv").read_text().splitlines()[: k + 1]
     assert live != (tmp_path / "untuned.csv").read_text().splitlines(), "kd changed the loop"
-    assert tuned.changes[0].time == at
+    assert tuned.changes[0].time == pytest.approx(at, abs=1e-12), "the same point (printed to 6 digits)"
 
 
 @pytest.mark.fmu

@@ -105,7 +105,7 @@ from .exchange import NUMPY, copy_value, lay_out, planner, recorded_ports
 from .fmilog import ROUTER as _ROUTER
 from .instances import Instance2, load_instance
 from .interrupt import CHECK_EVERY, deferred, interrupted, requested
-from .realtime import Change, Lateness, Link, Pacer, check_real_time, check_schedule, tunable_parameters
+from .realtime import Change, Lateness, Link, pacer_of
 from .stepper import compile_calls
 
 #: rows held in memory at a time by a run streamed to a CSV file
@@ -344,7 +344,7 @@ class Simulator:
             else:
                 order = system.names()
             used = parameter_values(system, self._models)
-            pacer = self._pacer(system, experiment, used, real_time, live, tuning)
+            pacer = pacer_of(self, system, experiment, used, real_time, live, tuning)
             if requested():  # Ctrl-C before the run: nothing to keep
                 raise interrupted()
             rows = _Rows(self, experiment, order, used, csv)
@@ -375,26 +375,6 @@ class Simulator:
             return result
         finally:
             self._lock.release()
-
-    def _pacer(self, system, experiment, used, real_time, live, tuning) -> Pacer | None:
-        """The run's :class:`~orchestrator.engine.realtime.Pacer`, None for a run with no pacing, no
-        live link and no tuning (the loop as it always was); every argument checked first."""
-        factor = check_real_time(real_time)
-        if live is not None and factor is None:
-            raise ScenarioError("live: a live link needs a paced run (real_time=FACTOR, e.g. 1)")
-        if factor is None and live is None and not tuning:
-            return None
-        start, h = float(experiment.start_time), float(experiment.step_size)
-        tunable = tunable_parameters(system, self._models, used)
-        schedule = check_schedule(tuning, tunable, start, float(experiment.stop_time))
-        stage = np.frombuffer(self._layout.stage, dtype=self._layout.record, count=1)
-
-        def apply(name: str, value: float, k: int) -> None:
-            instance, _, parameter = name.partition(".")
-            self._instances[instance].set_parameters({parameter: value}, start + k * h)
-
-        return Pacer(factor, start, h, experiment.n_steps, link=live, schedule=schedule, tunable=tunable,
-                     apply=apply, snapshot=lambda: stage[0].tolist())  # fmt: skip
 
     def _simulate(self, system, experiment, order, multiples, progress, rows, pacer=None) -> None:
         start, h = float(experiment.start_time), float(experiment.step_size)

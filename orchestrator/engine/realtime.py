@@ -284,3 +284,26 @@ class Pacer:
             maximum=float(lateness.max()),
             late=int(np.count_nonzero(lateness > self.h / self.factor)),
         )
+
+
+def pacer_of(simulator, system: System, experiment, used: Mapping, real_time, live: Link | None,
+             tuning) -> Pacer | None:  # fmt: skip
+    """The :class:`Pacer` of a run of ``simulator`` (an :class:`orchestrator.engine.master.Simulator`),
+    None for a run with no pacing, no live link and no tuning (the loop as it always was); every
+    argument checked first."""
+    factor = check_real_time(real_time)
+    if live is not None and factor is None:
+        raise ScenarioError("live: a live link needs a paced run (real_time=FACTOR, e.g. 1)")
+    if factor is None and live is None and not tuning:
+        return None
+    start, h = float(experiment.start_time), float(experiment.step_size)
+    tunable = tunable_parameters(system, simulator._models, used)
+    schedule = check_schedule(tuning, tunable, start, float(experiment.stop_time))
+    stage = np.frombuffer(simulator._layout.stage, dtype=simulator._layout.record, count=1)
+
+    def apply(name: str, value: float, k: int) -> None:
+        instance, _, parameter = name.partition(".")
+        simulator._instances[instance].set_parameters({parameter: value}, start + k * h)
+
+    return Pacer(factor, start, h, experiment.n_steps, link=live, schedule=schedule, tunable=tunable,
+                 apply=apply, snapshot=lambda: stage[0].tolist())  # fmt: skip
