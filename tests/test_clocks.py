@@ -306,3 +306,12 @@ def test_ctrl_c_stops_a_clocked_run_between_steps_and_keeps_the_rows(h):
         whole = simulator.run()
         np.testing.assert_array_equal(whole.rows[: len(rows)], rows)
         assert len(whole.rows) == round(3.0 / h) + 1
+
+
+def test_a_paced_or_retuned_clocked_run_is_refused():
+    for options, named in (
+        ({"real_time": 10.0}, "real_time"),
+        ({"tuning": [(0.1, "servo.kd", 1.92)]}, "tuning"),
+    ):
+        with pytest.raises(ScenarioError, match=rf"{named} with clocks = True: not done"):
+            _clocked(default_system(), Experiment(stop_time=0.01), **options)

@@ -21,7 +21,7 @@ from orchestrator import (
 )
 from orchestrator.builder.build import build_fmu
 from orchestrator.engine import instances as instances_module
-from orchestrator.engine import master as master_module
+from orchestrator.engine import rows as rows_module
 from orchestrator.files import write_csv
 
 T = 1e-3
@@ -172,7 +172,7 @@ def test_bad_run_parameters_are_refused_before_anything_runs(build_dir):
 
 @pytest.mark.parametrize("every", [None, 0.003])
 def test_a_streamed_run_writes_the_bytes_of_write_csv(build_dir, tmp_path, monkeypatch, every):
-    monkeypatch.setattr(master_module, "CSV_CHUNK_ROWS", 7)  # many chunks, the last one partial
+    monkeypatch.setattr(rows_module, "CSV_CHUNK_ROWS", 7)  # many chunks, the last one partial
     system = default_system(**SHORT)
     experiment = replace(EXPERIMENT, output_interval=every)
     kept = simulate(system, experiment)
@@ -187,7 +187,7 @@ def test_a_streamed_run_writes_the_bytes_of_write_csv(build_dir, tmp_path, monke
 def test_a_failed_streamed_run_keeps_the_rows_so_far_and_a_refused_one_leaves_no_file(
     build_dir, tmp_path, faulty, monkeypatch
 ):
-    monkeypatch.setattr(master_module, "CSV_CHUNK_ROWS", 16)
+    monkeypatch.setattr(rows_module, "CSV_CHUNK_ROWS", 16)
     system = default_system(**SHORT).with_component(Component("faulty", faulty, {"fail_time": 0.05}))
     with Simulator(system, EXPERIMENT) as simulator:
         with pytest.raises(SimulationError) as raised:

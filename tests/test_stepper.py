@@ -14,7 +14,7 @@ import pytest
 
 from orchestrator import Component, Experiment, SimulationError, Simulator, default_system, simulate
 from orchestrator.builder.build import build_fmu
-from orchestrator.engine import master as master_module
+from orchestrator.engine import rows as rows_module
 from orchestrator.engine import stepper
 from orchestrator.engine.exchange import copy_value
 
@@ -108,7 +108,7 @@ def test_both_loops_give_the_same_bits(build_dir, monkeypatch, experiment, outpu
 
 
 def test_both_loops_stream_the_same_bytes_in_chunks(build_dir, monkeypatch, tmp_path):
-    monkeypatch.setattr(master_module, "CSV_CHUNK_ROWS", 7)  # pieces end on every chunk's end
+    monkeypatch.setattr(rows_module, "CSV_CHUNK_ROWS", 7)  # pieces end on every chunk's end
     system = default_system(**SHORT)
     files = []
     for every in (None, 0.003):

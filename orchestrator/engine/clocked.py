@@ -32,9 +32,10 @@ on, where the FMI 2.0 FMU, which samples inside its step, shows it from the samp
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 from ..errors import ScenarioError, SimulationError
+from ..system.description import Experiment, System
 from .fmilog import readable
 from .interrupt import CHECK_EVERY, interrupted, requested
 from .stepper import ASKED, compile_calls
@@ -43,6 +44,55 @@ from .stepper import ASKED, compile_calls
 TOLERANCE = 1e-9
 #: fmi3UpdateDiscreteStates calls at one tick before the FMU is said to never settle
 MAX_UPDATES = 100
+
+
+def check_clocks(clocks, system: System, models) -> frozenset[str]:
+    """The components whose clocks a run ticks (``clocks=True``): every FMI 3.0 FMU with input
+    clocks and an event mode; a ScenarioError for a value that is not a bool, or no such FMU."""
+    if not isinstance(clocks, bool):
+        raise ScenarioError(f"clocks = {clocks!r}: allowed: True (tick the FMI 3.0 clocks), False")
+    if not clocks:
+        return frozenset()
+    clocked = frozenset(
+        name for name, info in models.items() if info.fmi_version.startswith("3") and info.clocks
+    )
+    without = sorted(name for name in clocked if not models[name].has_event_mode)
+    if without:
+        raise ScenarioError(
+            f"clocks = True: {', '.join(without)} declare clocks but no event mode (hasEventMode): "
+            "robotrack's master ticks clocks in event mode"
+        )
+    if not clocked:
+        kinds = ", ".join(f"{name} (FMI {models[name].fmi_version})" for name in system.names())
+        raise ScenarioError(
+            f"clocks = True: no FMU of the system has an input clock ({kinds}); the built-in models' "
+            "clocked twins are the native FMI 3.0 ones (fmi_version=3, native=True)"
+        )
+    return clocked
+
+
+def check_clocked_experiment(
+    experiment: Experiment, multiples: Mapping[str, int], real_time=None, live=None, tuning=()
+) -> None:
+    """A clocked run steps every instance from point to point in the Gauss-Seidel order, unpaced."""
+    paced = [name for name, value in (("real_time", real_time), ("live", live), ("tuning", tuning)) if value]
+    if paced:
+        raise ScenarioError(
+            f"{', '.join(paced)} with clocks = True: not done (a paced or retuned run steps macro step "
+            "by macro step, a clocked one from tick to tick); run it without clocks"
+        )
+    if experiment.algorithm != "gauss-seidel":
+        raise ScenarioError(
+            f"experiment: algorithm = {experiment.algorithm!r} with clocks = True: a clocked run steps in "
+            "the Gauss-Seidel order (each tick takes the newest outputs); use 'gauss-seidel'"
+        )
+    slow = {name: m for name, m in multiples.items() if m != 1}
+    if slow:
+        listed = ", ".join(f"{name} step_multiple = {m}" for name, m in slow.items())
+        raise ScenarioError(
+            f"{listed} with clocks = True: a clocked run steps every component to every tick; "
+            "remove the step multiple"
+        )
 
 
 def clock_schedule(clocked: Sequence, start: float) -> list[float]:

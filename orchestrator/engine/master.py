@@ -75,21 +75,18 @@ in every case (by :func:`simulate`, or by :meth:`Simulator.close`).
 from __future__ import annotations
 
 import ctypes
-import os
 import shutil
 import tempfile
 import threading
 import warnings
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from fmpy import extract
 
 from ..builder.catalogue import check_fmi_version, check_native, resolve_fmus
-from ..errors import InitializationWarning, Interrupted, ScenarioError, SimulationError
-from ..files import CsvStream
+from ..errors import InitializationWarning, Interrupted, SimulationError
 from ..system.description import (
     Component,
     Experiment,
@@ -101,46 +98,14 @@ from ..system.description import (
     step_warnings,
     validate,
 )
-from .clocked import run_clocked
+from .clocked import check_clocked_experiment, check_clocks, run_clocked
 from .exchange import NUMPY, copy_value, lay_out, planner, recorded_ports
 from .fmilog import ROUTER as _ROUTER
 from .instances import Instance2, load_instance
 from .interrupt import CHECK_EVERY, deferred, interrupted, requested
+from .realtime import Link, pacer_of
+from .rows import Result, Rows
 from .stepper import compile_calls
-
-#: rows held in memory at a time by a run streamed to a CSV file
-CSV_CHUNK_ROWS = 4096
-#: C's memmove without ctypes.memmove's argument conversions (a third of its cost per call)
-_MEMMOVE = ctypes.PYFUNCTYPE(None)(ctypes.cast(ctypes.memmove, ctypes.c_void_p).value)
-
-
-@dataclass
-class Result:
-    """A co-simulation result: ``rows`` is a structured array, ``time`` first.
-
-    ``result["plant.theta"]`` is a column; ``units`` maps columns to their units. A run
-    streamed to a CSV file (``csv=``) keeps no rows: ``rows`` is empty (its columns are those of
-    the file), ``csv`` is the file and ``csv_rows`` the number of rows written to it.
-    """
-
-    rows: np.ndarray
-    units: Mapping[str, str | None] = field(default_factory=dict)
-    order: tuple[str, ...] = ()
-    algorithm: str = ""
-    parameters: Mapping[str, Mapping[str, object]] = field(default_factory=dict)  # every parameter used
-    csv: Path | None = None
-    csv_rows: int = 0
-
-    def __getitem__(self, column: str) -> np.ndarray:
-        return self.rows[column]
-
-    @property
-    def time(self) -> np.ndarray:
-        return self.rows["time"]
-
-    @property
-    def columns(self) -> tuple[str, ...]:
-        return self.rows.dtype.names
 
 
 class Simulator:
@@ -203,7 +168,7 @@ class Simulator:
         self._paths = resolve_fmus(system, build_dir, fmi_version, self.native)
         self._models = {name: model_info(path) for name, path in self._paths.items()}
         validate(system, self.experiment, self._models)
-        self.clocks = _check_clocks(clocks, system, self._models)
+        self.clocks = check_clocks(clocks, system, self._models)
         self._recorded = recorded_ports(system, self._models, output)
         self._layout = lay_out(system, self._models, self._recorded)
         self._dtype = np.dtype(
@@ -273,6 +238,9 @@ class Simulator:
         experiment: Experiment | None = None,
         progress: Callable[[int, int], None] | None = None,
         csv: str | Path | None = None,
+        real_time: float | None = None,
+        live: Link | None = None,
+        tuning: Sequence[tuple[float, str, float]] = (),
     ) -> Result:
         """Run once.
 
@@ -287,9 +255,24 @@ class Simulator:
             Called as ``progress(done_steps, total_steps)`` every 1000 macro steps.
         csv
             Write the rows to this CSV file as they are computed (``files.write_csv``'s
-            format), holding at most :data:`CSV_CHUNK_ROWS` in memory: for long runs. The file
-            appears when the run ends, under a temporary name until then. Default: the rows
-            stay in memory (``result.rows``).
+            format), holding at most :data:`orchestrator.engine.rows.CSV_CHUNK_ROWS` in memory:
+            for long runs. The file appears when the run ends, under a temporary name until then.
+            Default: the rows stay in memory (``result.rows``).
+        real_time
+            Pace the run to the wall clock: communication point ``t`` is reached ``(t - start) /
+            real_time`` of wall time after the start (1: real time; 10: ten times faster). A run
+            that falls behind catches up and never skips a step: the rows are the unpaced run's.
+            ``result.lateness`` says how it kept time (:mod:`orchestrator.engine.realtime`).
+            Default None: unpaced, as fast as it goes.
+        live
+            A live link for a paced run (:class:`orchestrator.engine.realtime.Link`: the OPC UA
+            server of :mod:`orchestrator.live`): it is given the recorded values while the run
+            goes on, and the values of tunable parameters to set at the next communication point.
+        tuning
+            ``(time, "instance.parameter", value)`` entries: set a tunable parameter (declared
+            ``variability="tunable"``, as the servo's kp, kd, ki) before the first macro step
+            that starts at or after ``time`` (a live session replayed). Every change made is in
+            ``result.changes``, with its time.
 
         Returns
         -------
@@ -308,9 +291,11 @@ class Simulator:
             between two macro steps; ``error.result`` holds the rows until then (as above),
             ``error.time`` the last one's time.
         """
-        return self._run(parameters, experiment, progress, csv, stacklevel=3)
+        return self._run(parameters, experiment, progress, csv, stacklevel=3, real_time=real_time, live=live,
+                         tuning=tuning)  # fmt: skip
 
-    def _run(self, parameters, experiment, progress, csv, stacklevel: int) -> Result:
+    def _run(self, parameters, experiment, progress, csv, stacklevel: int, real_time=None, live=None,
+             tuning=()) -> Result:  # fmt: skip
         if not self._lock.acquire(blocking=False):
             raise RuntimeError(
                 "this Simulator is running already: one run at a time, one simulator per thread"
@@ -322,7 +307,7 @@ class Simulator:
             system = self.system.with_parameters(parameters) if parameters else self.system
             multiples = validate(system, experiment, self._models)
             if self.clocks:
-                _check_clocked_experiment(experiment, multiples)
+                check_clocked_experiment(experiment, multiples, real_time, live, tuning)
             for message in step_warnings(system, experiment, self._models, multiples, skip=self.clocks):
                 warnings.warn(message, StepSizeWarning, stacklevel=stacklevel)
             if experiment.algorithm == "gauss-seidel":
@@ -332,25 +317,39 @@ class Simulator:
             else:
                 order = system.names()
             used = parameter_values(system, self._models)
+            pacer = pacer_of(self, system, experiment, used, real_time, live, tuning)
             if requested():  # Ctrl-C before the run: nothing to keep
                 raise interrupted()
-            rows = _Rows(self, experiment, order, used, csv)
+            rows = Rows(self, experiment, order, used, csv)
             try:
+                if live is not None:
+                    outputs = {f"{name}.{port.name}": (port.type, port.unit) for name, port in self._recorded}
+                    live.open(outputs, pacer.tunable)
                 with deferred():  # no FMU call is interrupted: the loop looks at the flag
-                    self._simulate(system, experiment, order, multiples, progress, rows)
+                    self._simulate(system, experiment, order, multiples, progress, rows, pacer)
+                if live is not None:
+                    pacer.finish(rows.last_time())
             except (SimulationError, Interrupted) as error:
                 error.result = rows.result(keep=True)
+                if pacer is not None:
+                    error.result.lateness, error.result.changes = pacer.summary(), tuple(pacer.changes)
                 if isinstance(error, Interrupted):
                     error.time = rows.last_time()
                 raise
             except BaseException:
                 rows.result(keep=False)
                 raise
-            return rows.result(keep=True)
+            finally:
+                if live is not None:
+                    live.close()
+            result = rows.result(keep=True)
+            if pacer is not None:
+                result.lateness, result.changes = pacer.summary(), tuple(pacer.changes)
+            return result
         finally:
             self._lock.release()
 
-    def _simulate(self, system, experiment, order, multiples, progress, rows) -> None:
+    def _simulate(self, system, experiment, order, multiples, progress, rows, pacer=None) -> None:
         start, h = float(experiment.start_time), float(experiment.step_size)
         n, every = experiment.n_steps, experiment.output_every
         instances = self._instances
@@ -376,6 +375,10 @@ class Simulator:
             for name in system.names():
                 instances[name].read_outputs(start)
             rows.record()
+            # a run with a Pacer: pieces of one macro step, the pacer between two (engine.realtime)
+            stride = CHECK_EVERY if pacer is None else 1
+            if pacer is not None:
+                pacer.begin()
 
             sequence = [instances[name] for name in order]
             owner = {}  # the arguments of each planned call -> its instance
@@ -443,19 +446,21 @@ class Simulator:
                     first = step + 1
 
             if uniform and every == 1:  # every macro step recorded: one loop, nothing to decide
-                for first in range(0, n, CHECK_EVERY):
+                for first in range(0, n, stride):
                     if requested():  # Ctrl-C: stop between two macro steps (orchestrator.engine.interrupt)
                         raise interrupted()
                     if fast_recording is not None:
-                        k, end = first, min(n, first + CHECK_EVERY)
+                        k, end = first, min(n, first + stride)
                         while k < end:  # in pieces that fit in the rows' block (a streamed run)
                             last = min(end, k + rows.room())
                             in_c(fast_recording, k, last, True)
                             k = last
                         if progress is not None and end % 1000 == 0:
                             progress(end, n)
+                        if pacer is not None:
+                            pacer.reached(end)
                         continue
-                    for step in range(first, min(n, first + CHECK_EVERY)):
+                    for step in range(first, min(n, first + stride)):
                         now.value = start + step * h
                         for function, arguments in recording:
                             if status := function(*arguments):
@@ -463,6 +468,8 @@ class Simulator:
                         rows.record()
                         if progress is not None and (step + 1) % 1000 == 0:
                             progress(step + 1, n)
+                    if pacer is not None:
+                        pacer.reached(min(n, first + stride))
                 if requested():
                     raise interrupted()
                 return
@@ -472,7 +479,7 @@ class Simulator:
             while k < n:
                 if requested():
                     raise interrupted()
-                end = min(n, (k // every + 1) * every, (k // CHECK_EVERY + 1) * CHECK_EVERY)
+                end = min(n, (k // every + 1) * every, (k // stride + 1) * stride)
                 if progress is not None:
                     end = min(end, (k // 1000 + 1) * 1000)
                 recorded = end % every == 0
@@ -503,6 +510,8 @@ class Simulator:
                     rows.record()
                 if progress is not None and end % 1000 == 0:
                     progress(end, n)
+                if pacer is not None:
+                    pacer.reached(end, recorded)
                 k = end
             if requested():
                 raise interrupted()
@@ -543,110 +552,6 @@ def delete_extracted() -> None:
         _delete_folder(folder)
 
 
-def _memory() -> int | None:
-    """This machine's physical memory [bytes], where the system says."""
-    try:
-        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (AttributeError, OSError, ValueError):
-        return None
-
-
-def _too_big(rows: int, row_bytes: int) -> ScenarioError:
-    """The error for a run whose rows cannot be kept in memory, naming the ways out."""
-    memory = _memory()
-    return ScenarioError(
-        f"experiment: {rows} rows to keep in memory ({rows * row_bytes / 1e9:.3g} GB) do not fit in this "
-        f"machine's ({'?' if memory is None else f'{memory / 1e9:.3g}'} GB); stream them to a file "
-        "(simulate(..., csv=path), Simulator.run(csv=path)), record fewer (output_interval, "
-        "output=[...]) or shorten the run"
-    )
-
-
-class _Rows:
-    """The rows of one run: a block of stage-buffer copies, in memory or flushed to a CSV file."""
-
-    def __init__(self, simulator: Simulator, experiment: Experiment, order, parameters, csv):
-        self.simulator = simulator
-        self.start, self.h, self.every = (
-            float(experiment.start_time),
-            float(experiment.step_size),
-            experiment.output_every,
-        )
-        self.order, self.algorithm, self.parameters = tuple(order), experiment.algorithm, parameters
-        total = experiment.n_steps // self.every + 1
-        held = total if csv is None else min(total, CSV_CHUNK_ROWS)
-        row_bytes = simulator._layout.record.itemsize + simulator._dtype.itemsize  # the block, the Result
-        memory = _memory()
-        if csv is None and memory is not None and total * row_bytes > memory:
-            raise _too_big(total, row_bytes)  # refused before any FMU call of the run
-        try:
-            self.block = np.zeros(held, simulator._layout.record)
-        except MemoryError:
-            raise _too_big(total, row_bytes) from None
-        self.writer = None if csv is None else CsvStream(Path(csv), simulator.columns)
-        self.count = self.flushed = 0
-        self.stage = ctypes.c_void_p(ctypes.addressof(simulator._layout.stage))
-        self.size = ctypes.c_size_t(self.block.dtype.itemsize)
-        self.row = ctypes.c_void_p(self.block.ctypes.data)  # where the next row goes
-
-    def record(self) -> None:
-        """Copy the stage buffer (the values just read) into the next row."""
-        _MEMMOVE(self.row, self.stage, self.size)
-        self.row.value += self.size.value
-        self.count += 1
-        if self.count == len(self.block) and self.writer is not None:
-            self._flush()
-
-    def slot(self) -> tuple[int, int, int]:
-        """Where the C loop copies rows from and to: the stage, the next row, the row's size."""
-        return self.stage.value, self.row.value, self.size.value
-
-    def room(self) -> int:
-        """The rows that fit in the block before it is full."""
-        return len(self.block) - self.count
-
-    def advance(self, count: int) -> None:
-        """Count ``count`` rows that the C loop wrote from the next row on."""
-        self.row.value += count * self.size.value
-        self.count += count
-        if self.count == len(self.block) and self.writer is not None:
-            self._flush()
-
-    def _flush(self) -> None:
-        self.writer.write(self.rows())
-        self.flushed += self.count
-        self.count = 0
-        self.row.value = self.block.ctypes.data
-
-    def last_time(self) -> float | None:
-        """The time of the last row recorded, or None."""
-        recorded = self.flushed + self.count
-        return None if recorded == 0 else self.start + (recorded - 1) * self.every * self.h
-
-    def rows(self) -> np.ndarray:
-        """The rows in the block as the result's structured array."""
-        count, first = self.count, self.flushed
-        rows = np.zeros(count, self.simulator._dtype)
-        rows["time"] = self.start + (np.arange(first, first + count) * self.every) * self.h
-        if first == 0 and count:
-            rows["time"][0] = self.start
-        for k, (name, port) in enumerate(self.simulator._recorded):
-            values = self.block[f"c{k}"][:count]
-            rows[f"{name}.{port.name}"] = values != 0 if port.type == "Boolean" else values
-        return rows
-
-    def result(self, keep: bool) -> Result:
-        """The run's Result; a CSV file is completed (``keep``, and rows were recorded) or removed."""
-        if self.writer is None:
-            rows, path, written = self.rows(), None, 0
-        else:
-            self.writer.write(self.rows())
-            written = self.flushed + self.count
-            path = self.writer.close(keep and written > 0)
-            rows = np.zeros(0, self.simulator._dtype)
-        return Result(rows, self.simulator._units, self.order, self.algorithm, self.parameters, path, written)
-
-
 def simulate(
     system: System,
     experiment: Experiment | None = None,
@@ -658,6 +563,9 @@ def simulate(
     fmi_version: int = 2,
     native: bool = False,
     clocks: bool = False,
+    real_time: float | None = None,
+    live: Link | None = None,
+    tuning: Sequence[tuple[float, str, float]] = (),
 ) -> Result:
     """Co-simulate ``system`` over ``experiment``, once.
 
@@ -683,6 +591,8 @@ def simulate(
         Run the built-in models' native C twins (see :class:`Simulator`).
     clocks
         Tick the FMI 3.0 input clocks, stopping at every tick (see :class:`Simulator`).
+    real_time, live, tuning
+        A paced run, its live link, tunable parameters set during the run (see :meth:`Simulator.run`).
 
     Returns
     -------
@@ -713,50 +623,10 @@ def simulate(
         clocks=clocks,
     )
     try:
-        return simulator._run(None, None, progress, csv, stacklevel=3)
+        return simulator._run(None, None, progress, csv, stacklevel=3, real_time=real_time, live=live,
+                              tuning=tuning)  # fmt: skip
     finally:
         simulator.close()
-
-
-def _check_clocks(clocks, system: System, models) -> frozenset[str]:
-    """The components whose clocks a run ticks (``clocks=True``): every FMI 3.0 FMU with input
-    clocks and an event mode; a ScenarioError for a value that is not a bool, or no such FMU."""
-    if not isinstance(clocks, bool):
-        raise ScenarioError(f"clocks = {clocks!r}: allowed: True (tick the FMI 3.0 clocks), False")
-    if not clocks:
-        return frozenset()
-    clocked = frozenset(
-        name for name, info in models.items() if info.fmi_version.startswith("3") and info.clocks
-    )
-    without = sorted(name for name in clocked if not models[name].has_event_mode)
-    if without:
-        raise ScenarioError(
-            f"clocks = True: {', '.join(without)} declare clocks but no event mode (hasEventMode): "
-            "robotrack's master ticks clocks in event mode"
-        )
-    if not clocked:
-        kinds = ", ".join(f"{name} (FMI {models[name].fmi_version})" for name in system.names())
-        raise ScenarioError(
-            f"clocks = True: no FMU of the system has an input clock ({kinds}); the built-in models' "
-            "clocked twins are the native FMI 3.0 ones (fmi_version=3, native=True)"
-        )
-    return clocked
-
-
-def _check_clocked_experiment(experiment: Experiment, multiples: Mapping[str, int]) -> None:
-    """A clocked run steps every instance from point to point in the Gauss-Seidel order."""
-    if experiment.algorithm != "gauss-seidel":
-        raise ScenarioError(
-            f"experiment: algorithm = {experiment.algorithm!r} with clocks = True: a clocked run steps in "
-            "the Gauss-Seidel order (each tick takes the newest outputs); use 'gauss-seidel'"
-        )
-    slow = {name: m for name, m in multiples.items() if m != 1}
-    if slow:
-        listed = ", ".join(f"{name} step_multiple = {m}" for name, m in slow.items())
-        raise ScenarioError(
-            f"{listed} with clocks = True: a clocked run steps every component to every tick; "
-            "remove the step multiple"
-        )
 
 
 def _initialize(system: System, instances: Mapping[str, Instance2], start: float) -> None:
