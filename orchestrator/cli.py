@@ -90,9 +90,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--out-dir",
         metavar="DIR",
-        help="folder of the results (default: results, in the working folder): run.csv, or the "
-        "comparison's comparison_<plant>_<case>.csv and comparison.png; the command lists every file it "
-        "writes and says which it replaced",
+        help="folder of the results (default: results, in the working folder): a scenario's "
+        "<scenario>.csv and <scenario>.png, the comparison's comparison_<plant>_<case>.csv and "
+        "comparison.png, or run.csv for --set alone; the command lists every file it writes and says which "
+        "it replaced",
     )
     run.add_argument(
         "--output-file",
@@ -101,7 +102,10 @@ def build_parser() -> argparse.ArgumentParser:
         "x_rigid_original.csv, ...)",
     )
     run.add_argument(
-        "--plot", metavar="FILE.png", help="PNG file with the move's plots (the comparison: its figure)"
+        "--plot",
+        metavar="FILE.png",
+        help="PNG file with the move's plots (the comparison: its figure; a scenario's is drawn by default, "
+        "beside its CSV file)",
     )
     run.add_argument("--build-dir", metavar="DIR", default=argparse.SUPPRESS, help=build_dir_help)
     run.set_defaults(handler=lazy(f"{__package__}.run", "command_run"))

@@ -227,6 +227,8 @@ def _check_run(args, experiment: Experiment, output: Path, comparison: bool) -> 
     checks.output_file(args.plot, "--plot")
     if args.output_file is None:
         checks.output_file(output, "--out-dir")
+    if not comparison and args.plot is None:
+        checks.output_file(_figure(args, output), "--output-file" if args.output_file else "--out-dir")
     rows = experiment.n_steps // experiment.output_every + 1  # checks the experiment's numbers
     what = f"--stop-time {args.stop_time:g} s" if args.stop_time is not None else "the run"
     cases = len(COMPARISON) * len(PLANTS) if comparison else 1
@@ -255,9 +257,7 @@ def command_run(args) -> int:
     }
     experiment = replace(experiment, **{k: v for k, v in overrides.items() if v is not None})
     output = (
-        Path(args.output_file)
-        if args.output_file
-        else out_dir / ("comparison.csv" if comparison else "run.csv")
+        Path(args.output_file) if args.output_file else out_dir / f"{_results_name(args, comparison)}.csv"
     )
     stream = _check_run(args, experiment, output, comparison)
     if comparison:
@@ -303,12 +303,29 @@ def command_run(args) -> int:
                   "end_effector_position, what the paper measured)")  # fmt: skip
             for text in _made_of(parts):
                 print("    " + text)
-        if args.plot:
-            plot_moves([(label, result, metrics)], files.add(args.plot), title=label)
+        figure = _figure(args, output)
+        if figure is not None:
+            plot_moves([(label, result, metrics)], files.add(figure), title=label)
     elif args.plot:
         print("--plot: the system has no trajectory/servo instances to plot as a move", file=sys.stderr)
     _print_files(files)
     return 0
+
+
+def _results_name(args, comparison: bool) -> str:
+    """The stem of a run's files in the results folder: the scenario's name (results/<scenario>.csv
+    and .png), so that two scenarios never overwrite each other's results; "comparison" for the
+    default comparison; "run" for the default system changed by --set alone."""
+    if comparison:
+        return "comparison"
+    return Path(args.scenario).stem if args.scenario else "run"
+
+
+def _figure(args, output: Path) -> Path | None:
+    """The figure of a run: --plot, else, for a scenario, beside its CSV file under the same name."""
+    if args.plot:
+        return Path(args.plot)
+    return output.with_suffix(".png") if args.scenario else None
 
 
 def _keep_rows(result, output: Path, streamed: bool) -> int:
@@ -544,7 +561,9 @@ def _run_cycle(system, experiment, label, output, plot, build_dir: Fmus) -> int:
         result = _run_one(case, experiment, name, build_dir)
         write_csv(files.add(csv), result.rows)
         metrics = result_cycle_metrics(result, trajectory=trajectory)
-        runs.append((name, result, metrics))
+        shaping = _shaping(result.parameters[trajectory])
+        # the figure names each case by its command, the scenario being the title
+        runs.append(("unshaped" if shaping.startswith("none") else f"shaper {shaping}", result, metrics))
         print(f"{name}: {experiment.n_steps} steps of {experiment.step_size:g} s ({experiment.algorithm}, "
               f"order {' -> '.join(result.order)})")  # fmt: skip
         for line in describe_cycle(metrics, result.parameters[trajectory]):

@@ -104,6 +104,40 @@ def test_run_scenario_file(build_dir, tmp_path, capsys):
     assert "jacobi: 200 steps of 0.001 s (jacobi" in capsys.readouterr().out
 
 
+def test_each_scenario_writes_results_named_after_it_and_never_overwrites_another(
+    build_dir, tmp_path, monkeypatch, capsys
+):
+    """Issue 33, item 1: results/<scenario>.csv and .png; a second run of one says it replaced them."""
+    monkeypatch.chdir(tmp_path)
+    for name, kd in (("first", 0.96), ("second", 1.92)):
+        scenario = f"[experiment]\nstop_time = 1.2\n[components.servo.parameters]\nkd = {kd}\n"
+        (tmp_path / f"{name}.toml").write_text(scenario)
+    assert main(["run", "first.toml"]) == 0
+    first = capsys.readouterr().out
+    written = "2 file(s) written: 2 new, 0 replaced\n  results/first.csv  (new)\n  results/first.png  (new)"
+    assert written in first, first
+    assert main(["run", "second.toml"]) == 0
+    assert "  results/second.csv  (new)\n  results/second.png  (new)" in capsys.readouterr().out
+    first_rows, second_rows = (
+        read_csv(tmp_path / "results/first.csv"),
+        read_csv(tmp_path / "results/second.csv"),
+    )
+    assert first_rows["servo.torque"].tobytes() != second_rows["servo.torque"].tobytes(), (
+        "two runs, two files"
+    )
+    assert sorted(p.name for p in (tmp_path / "results").iterdir()) == [
+        "first.csv", "first.png", "second.csv", "second.png"
+    ]  # fmt: skip
+    assert main(["run", "first.toml"]) == 0
+    again = capsys.readouterr().out
+    assert "2 file(s) written: 0 new, 2 replaced (the previous results are gone)" in again
+    assert "  results/first.csv  (replaced)\n  results/first.png  (replaced)" in again
+    (tmp_path / "results" / "first.png").unlink()
+    (tmp_path / "results" / "first.png").mkdir()  # a folder where the figure goes: refused before any work
+    assert main(["run", "first.toml"]) == 2
+    assert "--out-dir 'results/first.png': is a folder; give a file name" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
