@@ -137,7 +137,8 @@ def test_the_sweep_summary_says_what_it_computed_and_prints_values_with_their_un
     assert f"table: {out} (new; each column's unit in its header)" in first
     assert main(["sweep", str(path), "--workers", "0", "--out", str(out)]) == 0
     second = capsys.readouterr().out
-    assert "2 ok, 0 failed; nothing to compute: every point read from the table" in second
+    assert "2 ok, 0 failed; nothing to compute: every point read from the table (" in second
+    assert f"s); to compute every point again, delete {out} or give another --out\n" in second
     assert f"table: {out} (resumed;" in second
     least = next(line for line in second.splitlines() if line.startswith("least residual vibration"))
     assert "friction = 1 x its base value" in least, least
@@ -146,3 +147,23 @@ def test_the_sweep_summary_says_what_it_computed_and_prints_values_with_their_un
         or "trajectory.smoother_time_constant = 0 s" in least
     )
     assert "0.020000000000000004" not in second, "six significant digits, not the full double"
+
+
+@pytest.mark.fmu
+def test_a_finished_table_with_a_failed_point_says_how_to_compute_them_again(build_dir, tmp_path, capsys):
+    """Issue 33, item 8: a sweep that computes nothing says how to compute its points again."""
+    path = tmp_path / "spec.toml"
+    path.write_text(SPEC.replace("values = [0.0, 0.02]", "values = [0.0, -1.0]"))  # tau < 0: refused
+    out = tmp_path / "t.csv"
+    argv = ["sweep", str(path), "--workers", "0", "--out", str(out)]
+    assert main(argv) == 0
+    assert "2 points (grid design over trajectory.smoother_time_constant, friction), 1 ok, 1 failed" in (
+        capsys.readouterr().out
+    )
+    assert main(argv) == 0
+    second = capsys.readouterr().out
+    assert "1 ok, 1 failed; nothing to compute: every point read from the table (" in second
+    assert (
+        f"s); --retry-failed computes its failed points again; to compute every point again, delete {out} or "
+        "give another --out\n"
+    ) in second

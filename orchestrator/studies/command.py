@@ -83,7 +83,11 @@ def command_sweep(args) -> int:
         if len(computed) < len(rows):
             work += f", {len(rows) - len(computed)} read from the table"
     else:
-        work = f"nothing to compute: every point read from the table ({elapsed:.1f} s)"
+        again = "--retry-failed computes its failed points again; " if failed else ""
+        work = (
+            f"nothing to compute: every point read from the table ({elapsed:.1f} s); {again}to compute every "
+            f"point again, delete {out} or give another --out"
+        )
     print(
         f"{len(rows)} points ({spec.design} design over {', '.join(f.name for f in spec.factors)}), "
         f"{len(rows) - len(failed)} ok, {len(failed)} failed; {work}"
