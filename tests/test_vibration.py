@@ -117,3 +117,31 @@ def test_the_compliant_end_effector_rings_at_the_arm_mode_and_the_rigid_encoder_
     assert parts.peak_to_peak == metrics.residual_vibration
     assert parts.frequency is None, "the rigid track's encoder: no full cycle"
     assert parts.approach > 0.5 * parts.peak_to_peak, "most of its band is the measurement still arriving"
+
+
+@pytest.mark.fmu
+def test_result_metrics_takes_the_measured_signal_by_its_column_name(papers_move):
+    """Issue 33, item 6: the end-effector's metrics in one call, the same numbers as computed by hand;
+    an unknown column is refused naming the positions the result has."""
+    import doctest
+
+    import orchestrator.measure.metrics as metrics_module
+
+    _, compliant = papers_move
+    encoder = result_metrics(compliant)
+    effector = result_metrics(compliant, measured="plant.end_effector_position")
+    assert effector.completion_time == encoder.completion_time, "the completion is the command's, either way"
+    assert effector.residual_vibration == residual_vibration(
+        compliant.time, compliant["plant.end_effector_position"], encoder.completion_time
+    )
+    assert effector.residual_vibration > 4 * encoder.residual_vibration, "the arm rings, the platform not"
+    target = compliant.parameters["trajectory"]["distance"]
+    assert effector.final_error == compliant["plant.end_effector_position"][-1] - target
+    with pytest.raises(ValueError, match=r"measured = 'plant.laser' is not a column of the result; its "
+                       r"positions: trajectory.position, .*plant.end_effector_position"):  # fmt: skip
+        result_metrics(compliant, measured="plant.laser")
+    finder = doctest.DocTestFinder()
+    (example,) = finder.find(metrics_module.result_metrics, "result_metrics", globs=vars(metrics_module))
+    runner = doctest.DocTestRunner()
+    runner.run(example)
+    assert (runner.failures, runner.tries) == (0, 6), "the docstring's example runs and prints its numbers"

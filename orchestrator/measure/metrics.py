@@ -145,15 +145,30 @@ def measured_position(result, servo: str = "servo") -> np.ndarray:
     return result[f"{servo}.encoder_counts"] * result.parameters[servo]["travel_per_count"]
 
 
-def result_metrics(result, trajectory: str | None = None, servo: str | None = None, **options) -> MoveMetrics:
+def result_metrics(
+    result, trajectory: str | None = None, servo: str | None = None, measured: str | None = None, **options
+) -> MoveMetrics:
     """:func:`move_metrics` of a co-simulation result of the robot track.
 
-    The measured position is :func:`measured_position`; the target and the move start are the
-    trajectory generator's parameters, as recorded in ``result.parameters``. The completion is
-    the generator's ``done`` output; a result that does not hold it (a sweep's, which records
-    fewer outputs) takes it from the recorded command by the same rule (SPEC section 4,
+    The measured position is the column ``measured`` of the result, named as its columns are
+    (``"plant.end_effector_position"``: the compliant plant's end-effector, what the paper's laser
+    measured; ``"plant.position"``: the track's exact position), by default the encoder's,
+    :func:`measured_position`. The target and the move start are the trajectory generator's
+    parameters, as recorded in ``result.parameters``. The completion is the generator's ``done``
+    output, whatever is measured; a result that does not hold it (a sweep's, which records fewer
+    outputs) takes it from the recorded command by the same rule (SPEC section 4,
     :func:`command_completion_time` at the generator's ``completion_tolerance``).
     ``trajectory`` and ``servo`` name the instances; by default :func:`move_instances` finds them.
+
+    Examples
+    --------
+    >>> from orchestrator import Component, Experiment, default_system, simulate
+    >>> system = default_system().with_component(Component("plant", "CompliantTrackPlant"))
+    >>> result = simulate(system, Experiment(stop_time=2.5))
+    >>> encoder = result_metrics(result)
+    >>> end_effector = result_metrics(result, measured="plant.end_effector_position")
+    >>> print(f"{encoder.residual_vibration * 1e3:.4f} mm, {end_effector.residual_vibration * 1e3:.4f} mm")
+    0.2494 mm, 1.1500 mm
     """
     if trajectory is None or servo is None:
         found = move_instances(result)
@@ -167,9 +182,16 @@ def result_metrics(result, trajectory: str | None = None, servo: str | None = No
     else:  # true from the command's completion on: completion_time gives that completion back
         completion = result_command_completion(result, trajectory=trajectory)
         done = np.zeros(len(result.time), bool) if completion is None else result.time >= completion
-    return move_metrics(
-        result.time, done, measured_position(result, servo), target, move["move_start"], **options
-    )
+    if measured is None:
+        position = measured_position(result, servo)
+    elif measured in result.columns[1:]:
+        position = np.asarray(result[measured], dtype=float)
+    else:
+        positions = [c for c in result.columns[1:] if c.endswith("position")]
+        raise ValueError(
+            f"measured = {measured!r} is not a column of the result; its positions: {', '.join(positions)}"
+        )
+    return move_metrics(result.time, done, position, target, move["move_start"], **options)
 
 
 def result_command_completion(result, tolerance: float | None = None, trajectory: str = "trajectory"):
