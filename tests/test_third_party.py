@@ -228,6 +228,46 @@ def test_container_fmu_simulated_by_fmpy_is_the_sampled_data_loop(references, tm
     assert (counts, mm, torque) == (0, 0.0, 0.0), f"container: {counts} counts, {mm} mm, {torque} N.m"
 
 
+def test_the_container_export_prints_its_summary_without_the_toolboxs_expected_errors(fmu_paths, tmp_path):
+    """Issue 33, item 7: the toolbox logs as errors an input no connection drives and each FMI 2.0
+    array of the cycle's move table (its elements are exposed): expected, so not shown; any other
+    message of the toolbox still is."""
+    import logging
+
+    from orchestrator.interop.export import _ExpectedToolboxErrors
+    from orchestrator.system.description import model_info
+
+    command = [sys.executable, "-c", "from orchestrator.cli import console; console()", "export", "container",
+               str(tmp_path / "RobotTrack.fmu")]  # fmt: skip
+    done = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout + done.stderr == (
+        f"{tmp_path / 'RobotTrack.fmu'}: FMU container of trajectory, servo, plant, internal step 0.001 s, "
+        "Gauss-Seidel (sequential) inside\n"
+    )
+    description = read_model_description(str(tmp_path / "RobotTrack.fmu"))
+    names = {v.name for v in description.modelVariables}
+    assert {f"trajectory.move_target[{k}]" for k in (1, 16)} <= names, "the array's elements are exposed"
+    models = {
+        "trajectory": model_info(fmu_paths["TrajectoryGenerator"]),
+        "servo": model_info(fmu_paths["ServoChain"]),
+    }
+    expected = _ExpectedToolboxErrors(default_system(), models)
+
+    def shown(message: str) -> bool:
+        return expected.filter(
+            logging.LogRecord("fmu_manipulation_toolbox", logging.ERROR, "", 0, message, (), None)
+        )
+
+    assert not shown("Input 'Port trajectory.fmu/measured_position' is not connected")
+    assert shown("Input 'Port servo.fmu/theta' is not connected"), "a driven input left unconnected: a defect"
+    assert not shown(
+        "Cannot expose FMI-2 array aggregate 'trajectory.move_dwell' in an FMI-2 container (...)"
+    )
+    assert shown("Cannot expose FMI-2 array aggregate 'servo.gains' in an FMI-2 container (...)")
+    assert shown("Cannot expose (output) 'servo.x' because type 'binary' is not compatible with FMI-2.0")
+
+
 # --- Ecos, and the SSP's one parameter set name --------------------------------------------------
 
 

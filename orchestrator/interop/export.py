@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import io
 import logging
+import re
 import shutil
 import tempfile
 import warnings
@@ -439,18 +440,60 @@ def write_container(
         # The toolbox warns that the loop servo <-> plant is initialized without the loop's values
         # (true, and harmless: both start at rest) and that the sequential order is not its
         # topological one (trajectory first): servo -> plant -> trajectory is meant, as in our
-        # master. Its errors still show.
+        # master. Its errors still show, but for those it logs as errors about what is meant
+        # (_ExpectedToolboxErrors).
         toolbox_log = logging.getLogger("fmu_manipulation_toolbox")
         level = toolbox_log.level
+        expected = _ExpectedToolboxErrors(system, models)
         toolbox_log.setLevel(logging.ERROR)
+        toolbox_log.addFilter(expected)
         try:
             container.make_fmu(built.name, step_size=exported.step_size, sequential=True)
         except FMUContainerError as error:
             raise ExportError(f"fmu-manipulation-toolbox refused the container: {error}") from None
         finally:
+            toolbox_log.removeFilter(expected)
             toolbox_log.setLevel(level)
         _copy(built, target)
     return target
+
+
+class _ExpectedToolboxErrors(logging.Filter):
+    """Drops what fmu-manipulation-toolbox logs as errors about a container that is as meant, and
+    nothing else:
+
+    - ``Input 'Port trajectory.fmu/measured_position' is not connected``: an input that no
+      connection of the system drives stays at its start value, as in our master (the trajectory
+      generator's measured position is read only by a cycle's in-position check);
+    - ``Cannot expose FMI-2 array aggregate 'trajectory.move_target' ...``: FMI 2.0 has no arrays;
+      a cycle's move table is its scalar elements (``trajectory.move_target[1]`` ...), which the
+      container does expose, each as a parameter.
+    """
+
+    UNCONNECTED = re.compile(r"Input 'Port (\w+)\.fmu/(\S+)' is not connected")
+    AGGREGATE = re.compile(r"Cannot expose FMI-2 array aggregate '(\w+)\.(\w+)' in an FMI-2 container")
+
+    def __init__(self, system: System, models: Mapping):
+        super().__init__()
+        driven = {c.target for c in system.connections}
+        self._unconnected = {
+            (name, port.name)
+            for name, model in models.items()
+            for port in model.ports.values()
+            if port.causality == "input" and f"{name}.{port.name}" not in driven
+        }
+        self._models = models
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        message = record.getMessage()
+        unconnected = self.UNCONNECTED.match(message)
+        if unconnected:
+            return unconnected.groups() not in self._unconnected
+        aggregate = self.AGGREGATE.match(message)
+        if aggregate:
+            name, array = aggregate.groups()
+            return f"{array}[1]" not in getattr(self._models.get(name), "ports", {})
+        return True
 
 
 # --- FMI Cross-Check layout -----------------------------------------------------------------------
