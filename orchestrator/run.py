@@ -563,7 +563,7 @@ def _run_cycle(system, experiment, label, output, plot, build_dir: Fmus) -> int:
         metrics = result_cycle_metrics(result, trajectory=trajectory)
         shaping = _shaping(result.parameters[trajectory])
         # the figure names each case by its command, the scenario being the title
-        runs.append(("unshaped" if shaping.startswith("none") else f"shaper {shaping}", result, metrics))
+        runs.append(("unshaped" if shaping.startswith("none") else shaping, result, metrics))
         print(f"{name}: {experiment.n_steps} steps of {experiment.step_size:g} s ({experiment.algorithm}, "
               f"order {' -> '.join(result.order)})")  # fmt: skip
         for line in describe_cycle(metrics, result.parameters[trajectory]):

@@ -843,6 +843,33 @@ def test_identification_run_time(paper_logger):
     print(f"identification: {elapsed:.2f} s, {fit.evaluations} simulations of {len(log.time)} samples")
 
 
+def drawn_renderer(figure):
+    """The figure drawn as a PNG is (Agg, constrained layout done): its renderer, for extents."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(figure)
+    canvas.draw()
+    return canvas.get_renderer()
+
+
+def test_every_title_of_the_fit_figure_is_drawn_whole_inside_it(paper_logger):
+    """Issue 33, item 5: the torque panel's title ran past the figure's edge ("interval mear")."""
+    from orchestrator.identification.estimate import fit_figure
+
+    fit = identify([_log(paper_logger)])
+    figure = fit_figure(fit, [("identification", log) for log in fit.inputs])
+    renderer = drawn_renderer(figure)
+    canvas = figure.bbox
+    titles = [axis.title for axis in figure.axes] + [figure._suptitle]
+    assert [t.get_text().split("\n")[0] for t in titles[1:3]] == [
+        "Speed error",
+        "Model input: the servo's torque",
+    ]
+    for title in titles:
+        box = title.get_window_extent(renderer)
+        assert canvas.x0 <= box.x0 and box.x1 <= canvas.x1 and box.y1 <= canvas.y1, (title.get_text(), box)
+
+
 def test_record_then_identify_on_the_command_line(build_dir, tmp_path, capsys):
     log, other, figure = tmp_path / "log.csv", tmp_path / "other.csv", tmp_path / "fit.png"
     moves = ["--move", "0.3:0.6", "--move=-0.3:0.6", "--move", "0.1:0.2", "--move=-0.1:0.2"]

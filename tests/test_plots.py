@@ -130,3 +130,83 @@ def test_figures_are_written_as_png(cases, tmp_path):
     path = plot_comparison(cases["TrackPlant"], cases["CompliantTrackPlant"], tmp_path / "c.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert [p.name for p in tmp_path.iterdir()] == ["c.png"]
+
+
+# --- issue 33, item 5: what a reader could not read ----------------------------------------------------
+
+
+def inside_the_figure(figure, artist) -> bool:
+    """True if ``artist`` (a title, a legend) is drawn whole inside the figure's canvas."""
+    renderer = figure.canvas.get_renderer()
+    box, canvas = artist.get_window_extent(renderer), figure.bbox
+    return box.x0 >= canvas.x0 - 0.5 and box.x1 <= canvas.x1 + 0.5 and box.y0 >= canvas.y0 - 0.5
+
+
+def test_in_the_comparisons_arrival_the_cases_that_nearly_coincide_are_drawn_apart(cases):
+    """The original's and KD x2's end-effector differ by less than a line's width at the arm mode:
+    one is drawn wide and light under the other, thin and dashed, so both show."""
+    figure = comparison_figure(cases["TrackPlant"], cases["CompliantTrackPlant"])
+    arrival = figure.axes[0]
+    lines = {line.get_label(): line for line in arrival.lines}
+    original, retuned = lines["original: end-effector"], lines["new PID (KD x2): end-effector"]
+    styles = [(line.get_linestyle(), line.get_linewidth()) for line in (original, retuned)]
+    assert styles == [("-", 3.0), ("--", 1.2)]
+    assert original.get_alpha() < 1 and retuned.get_alpha() is None
+
+
+def test_a_trace_that_hardly_moves_is_drawn_flat_not_stretched_over_the_panel(cases):
+    """The true track with its shaper: the encoder stays on one count; the panel keeps a floor of a
+    few counts instead of filling 0.0085 to 0.0089 mm."""
+    from orchestrator.measure.plots import MIN_RESIDUAL_RANGE
+
+    system = default_system(shaper="zv", shaper_frequency=125.0, shaper_damping=0.145)
+    result = simulate(system, Experiment(stop_time=2.0))
+    metrics = result_metrics(result)
+    assert metrics.residual_vibration == 0.0, "the zv shaper on the paper's track: no count of vibration"
+    encoder = moves_figure([("zv", result, metrics)]).axes[-1]
+    low, high = encoder.get_ylim()
+    assert high - low >= MIN_RESIDUAL_RANGE > 0.05, (low, high)
+    label, result, metrics = cases["CompliantTrackPlant"][0]
+    end_effector = moves_figure([(label, result, metrics)]).axes[-1]
+    np.testing.assert_allclose(end_effector.get_ylim(), (-0.5907 - 0.2875, 0.5593 + 0.2875), atol=1e-3,
+                               err_msg="a band wider than the floor: its own range and margin")  # fmt: skip
+
+
+def test_the_cycle_figure_names_each_case_by_its_command_and_keeps_its_legends_off_the_traces(
+    build_dir, tmp_path, monkeypatch, capsys
+):
+    """robotrack run on a cycle: the shaped case was named after the scenario ("wafer_cycle"), and the
+    position panel's legend covered the traces."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    import orchestrator.measure.cycle_plots as cycle_plots
+    from orchestrator.cli import main
+
+    drawn_cases, figures = [], []
+    original = cycle_plots.plot_cycle
+
+    def keep(cases, path, title=""):
+        drawn_cases.extend(label for label, _, _ in cases)
+        monkeypatch.setattr(cycle_plots, "save_figure", lambda figure, p: figures.append(figure) or p)
+        return original(cases, path, title)
+
+    monkeypatch.setattr(cycle_plots, "plot_cycle", keep)
+    scenario = tmp_path / "two_moves.toml"
+    scenario.write_text(
+        "[components.trajectory.parameters]\nsmoother_time_constant = 0.02\n"
+        "[cycle]\nmoves = [{ target = 0.05, dwell = 0.2 }, { target = 0.0, dwell = 0.2 }]\n"
+    )
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", str(scenario)]) == 0
+    assert "  results/two_moves.png  (new)" in capsys.readouterr().out
+    assert drawn_cases == ["smoother (tau 0.02 s)", "unshaped"]
+    (figure,) = figures
+    assert figure.get_suptitle() == "two_moves: 2 moves per cycle"
+    canvas = FigureCanvasAgg(figure)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    for axis in figure.axes:
+        legend = axis.get_legend().get_window_extent(renderer)
+        panel = axis.get_window_extent(renderer)
+        assert legend.y1 < panel.y0, f"{axis.get_title()!r}: its legend is under it, not on its traces"
+        assert legend.y0 >= figure.bbox.y0, "and inside the figure"

@@ -433,7 +433,12 @@ def identify(
 
 
 def plot_fit(fit: Fit, logs: Sequence[tuple[str, Log]], path: str | Path) -> Path:
-    """Model speed against measured speed, the error and the torque, one row per log; saved atomically.
+    """Save :func:`fit_figure` at ``path``, atomically."""
+    return save_figure(fit_figure(fit, logs), path)
+
+
+def fit_figure(fit: Fit, logs: Sequence[tuple[str, Log]]):
+    """Model speed against measured speed, the error and the torque, one row per log (a matplotlib Figure).
 
     ``logs`` holds ``(role, log)``, the role ("identification" or "validation") for the titles, each
     log as the model saw it (``fit.inputs``, :func:`model_input`).
@@ -448,10 +453,10 @@ def plot_fit(fit: Fit, logs: Sequence[tuple[str, Log]], path: str | Path) -> Pat
         gridspec_kw={"width_ratios": (2.2, 1.4, 1.4)},
     )
     p = fit.parameters
-    source = (
-        "Model input: the servo's torque, interval means"
+    source = (  # two lines: a title wider than its panel is cut at the figure's edge
+        "Model input: the servo's torque\n(the mean over each interval)"
         if fit.method == "reconstructed"
-        else "Logged motor torque (model input)"
+        else "Model input:\nthe logged motor torque"
     )
     for (role, log), (ax_speed, ax_error, ax_torque) in zip(logs, axes, strict=True):
         mid = 0.5 * (log.time[1:] + log.time[:-1])
@@ -460,9 +465,11 @@ def plot_fit(fit: Fit, logs: Sequence[tuple[str, Log]], path: str | Path) -> Pat
         name = Path(log.name).name
         ax_speed.plot(mid, log.speed, color="k", lw=1.4, label="measured (encoder)")
         ax_speed.plot(mid, model, color="tab:red", lw=1.0, ls="--", label="model, eq. (3)")
-        ax_speed.set(xlabel="time [s]", ylabel="motor speed [rad/s]", title=f"{role}: {name}, EI = {ei:.3f}")
+        ax_speed.set(xlabel="time [s]", ylabel="motor speed [rad/s]", title=f"{role}: {name}\nEI = {ei:.3f}")
         ax_error.plot(mid, model - log.speed, color="tab:red", lw=0.8)
-        ax_error.set(xlabel="time [s]", ylabel="model - measured [rad/s]", title="Speed error")
+        ax_error.set(
+            xlabel="time [s]", ylabel="model - measured [rad/s]", title="Speed error\n(model - measured)"
+        )
         ax_torque.plot(log.time, log.torque, color="tab:blue", lw=0.6)
         ax_torque.set(xlabel="time [s]", ylabel="motor torque [N.m]", title=source)
         for axis in (ax_speed, ax_error, ax_torque):
@@ -471,8 +478,7 @@ def plot_fit(fit: Fit, logs: Sequence[tuple[str, Log]], path: str | Path) -> Pat
     summary = ", ".join(in_paper_units(n, p[n]) for n in p if n in fit.free or n in fit.fixed)
     low, high = PAPER_EI_RANGE
     figure.suptitle(
-        f"Output-error fit of eq. (3), --method {fit.method}: {summary}   "
+        f"Output-error fit of eq. (3), --method {fit.method}: {summary}\n"
         f"(paper, Table II: EI {low} to {high})"
     )
-    saved = save_figure(figure, path)
-    return saved
+    return figure

@@ -1,10 +1,11 @@
 """The figure of a cycle of moves: what ``robotrack run`` draws for a scenario with a ``[cycle]``.
 
 One or more co-simulations of the same cycle (the scenario's shaper and the unshaped cycle, say),
-each with its :class:`orchestrator.measure.metrics.CycleMetrics`. Panels: the commanded and measured
-position over the whole record; each move of the last cycle after its command's completion
-(measured - target), with the in-position window; each move's commanded motion time and
-in-position time in the last cycle; the time of each cycle.
+each with its :class:`orchestrator.measure.metrics.CycleMetrics`, labelled by its command. Panels:
+the commanded and measured position over the whole record; each move of the last cycle after its
+command's completion (measured - target), with the in-position window; each move's commanded
+motion time and in-position time in the last cycle; the time of each cycle. Each legend is under
+its panel, off the traces.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ SETTLING_VIEW = 0.3  # s after each move's commanded completion, in the second p
 
 def plot_cycle(cases: Sequence[tuple[str, object, CycleMetrics]], path: str | Path, title: str = "") -> Path:
     """Plot the cycle of each ``(label, result, metrics)`` case and save the figure at ``path``."""
-    figure, axes = subplots(2, 2, figsize=(13, 8))
+    figure, axes = subplots(2, 2, figsize=(13, 10))
     (ax_position, ax_error), (ax_moves, ax_cycles) = axes
     width = 0.8 / max(1, len(cases))
     for n, (label, result, metrics) in enumerate(cases):
@@ -84,9 +85,9 @@ def plot_cycle(cases: Sequence[tuple[str, object, CycleMetrics]], path: str | Pa
     )
     ax_cycles.set(xlabel="cycle", ylabel="cycle time [s]", title="Cycle times (throughput: the last one)")
     ax_cycles.set_xticks(range(1, len(cases[0][2].cycle_times) + 1))
-    for axis in axes.flat:
+    for axis in axes.flat:  # each legend under its panel, off the traces (as in the figure of a move)
         axis.grid(True, alpha=0.3)
-        axis.legend(fontsize=7)
+        axis.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), frameon=False, ncols=2)
     if title:
         figure.suptitle(title)
     return save_figure(figure, path)

@@ -35,6 +35,12 @@ LINEAR_UNTIL = 0.1
 #: the arrival panel: from this long before the first completion to this long after the last [s]
 ARRIVAL = (0.12, 0.25)
 _STYLE = {ENCODER: "-", END_EFFECTOR: "--"}
+#: a panel of one measured position: each case its own line (wide and light under, thin over), so that
+#: cases whose curves nearly coincide (the original gains and KD x2 at the arm's mode) both show
+_CASE_STYLES = ({"ls": "-", "lw": 3.0, "alpha": 0.45}, {"ls": "--", "lw": 1.2}, {"ls": "-.", "lw": 1.0})
+#: the least y range of a residual panel [mm]: a few encoder counts (0.0147 mm each), so that a
+#: trace that hardly moves shows as flat instead of filling the panel
+MIN_RESIDUAL_RANGE = 0.06
 
 
 def _signed(value: float) -> str:
@@ -133,20 +139,22 @@ def _arrival_panel(axis, cases, colours, signals=(ENCODER, END_EFFECTOR)) -> Non
             label=f"command: {_shared(labels)}",
         )
     extent = [-0.5, 0.5]  # mm: the y range, at least this, to show the measured positions once arrived
-    for label, result, metrics in cases:
+    for n, (label, result, metrics) in enumerate(cases):
         near = (result.time >= start) & (result.time <= stop)
         arrived = result.time >= (metrics.completion_time or stop) - ARRIVAL[0] / 6
         for name, (position, _) in measured_signals(result).items():
             if name not in signals:
                 continue
             deviation = (position - _target(result)) * MM
+            style = (
+                _CASE_STYLES[n % len(_CASE_STYLES)] if len(signals) == 1 else {"lw": 1, "ls": _STYLE[name]}
+            )
             axis.plot(
                 result.time[near],
                 deviation[near],
                 color=colours[label],
-                lw=1,
-                ls=_STYLE[name],
                 label=f"{label}: {name}",
+                **style,
             )
             inside = deviation[near & arrived]
             extent = [min(extent[0], inside.min()), max(extent[1], inside.max())]
@@ -230,7 +238,10 @@ def _shared_limits(axes, bands) -> None:
     if not bands:
         return
     low, high = min(b[0] for b in bands), max(b[1] for b in bands)
-    margin = 0.25 * max(high - low, 1e-3)
+    if high - low < MIN_RESIDUAL_RANGE:  # centred on the band, at least the least range
+        middle = 0.5 * (low + high)
+        low, high = middle - MIN_RESIDUAL_RANGE / 2, middle + MIN_RESIDUAL_RANGE / 2
+    margin = 0.25 * (high - low)
     for axis in axes:
         axis.set_ylim(low - margin, high + margin)
 
