@@ -27,32 +27,39 @@ from ..files import csv_text
 from ..measure.metrics import measured_position
 from ..system.description import ALGORITHMS
 from ..system.track import INCH
-from .model import PLANTS, Evaluation, Evaluator, Settings, scenario_toml
+from .model import END_EFFECTOR, PLANTS, Evaluation, Evaluator, Settings, scenario_toml
+from .units import DEFAULT_UNITS, MOVE_CONTROLS, UNIT_SYSTEMS, Unit, UnitSystem, per_time
 
-MM = 1e3
-#: the paper's values, marked beside the controls
+#: the paper's values, marked beside the controls (the move's in SI, shown in the page's units)
 PAPER_MARKS = {
     "kp": "paper: 320",
     "kd": "paper: 0.96 s, retuned 1.92 s",
     "ki": "paper: 1.5",
     "smoother_time_constant": "paper: 0.05 s",
-    "distance": "paper: 17.5 in",
-    "max_velocity": "paper: 30 in/s",
-    "max_acceleration": "paper: 100 in/s^2",
-    "max_jerk": "paper: 20000 in/s^3",
 }
+PAPER_MOVE = {
+    "distance": 17.5 * INCH,
+    "max_velocity": 30.0 * INCH,
+    "max_acceleration": 100.0 * INCH,
+    "max_jerk": 20000.0 * INCH,
+}
+#: the move's controls' steps, in the page's move unit per time power
+MOVE_STEPS = {"m": (0.01, 0.02, 0.25, 50.0), "in": (0.5, 1.0, 10.0, 1000.0)}
+#: the gain conventions, said where the gains are entered (SPEC section 3)
+CONVENTIONS = (
+    "<b>galil</b>: u = 4 KP e + 4 (KD/T) (e<sub>k</sub> - e<sub>k-1</sub>) + (KI/2) &Sigma;e, KD in s "
+    "(a Galil controller's KD register value is KD/T)<br><b>textbook</b>: u = KP e + (KD/T) (e<sub>k</sub> - "
+    "e<sub>k-1</sub>) + KI T &Sigma;e<br>e in encoder counts, u in DAC counts, T the sample time"
+)
+WIDTH = 280  # px, of a control: its label and mark fit on one line
 
 
-def _fmt(value, unit: str, scale: float = 1.0, digits: int = 4) -> str:
-    return "n/a" if value is None else f"{value * scale:.{digits}f} {unit}"
-
-
-def _change(value, baseline, unit: str = "", scale: float = 1.0, relative: bool = True) -> str:
-    """The change from the baseline: in % of it, or (a signed quantity) the difference."""
+def _change(value, baseline, relative: bool = True, unit=None) -> str:
+    """The change from the baseline: in % of it, or (a signed quantity) the difference in ``unit``."""
     if value is None or baseline is None:
         return ""
     if not relative:
-        return f"{(value - baseline) * scale:+.4f} {unit}"
+        return f"{(value - baseline) / unit.scale:+.{unit.digits}f} {unit.symbol}"
     if baseline == 0:
         return ""
     return f"{100 * (value / baseline - 1):+.1f} %"
@@ -72,32 +79,49 @@ class Page:
             max_workers=1, thread_name_prefix="robotrack-tune"
         )
         self._evaluator = Evaluator(native)  # the FMUs stay loaded between the runs of this tab
+        self._quiet = False  # the page itself is setting its controls (a switch of units): no run
+        self._shown: dict[str, tuple[float, float]] = {}  # a move control: (the value shown, its SI value)
         self._build_widgets()
         self._build_plots()
         self.layout = self._layout()
 
     # --- controls ------------------------------------------------------------------------------
 
+    @property
+    def unit_system(self) -> UnitSystem:
+        return UNIT_SYSTEMS[self.units.value]
+
     def _number(self, name: str, label: str, value: float, step: float, css: str):
         mark = PAPER_MARKS.get(name)
         widget = pn.widgets.FloatInput(
-            name=f"{label} ({mark})" if mark else label, value=value, step=step, css_classes=[css], width=230
+            name=f"{label} ({mark})" if mark else label,
+            value=value,
+            step=step,
+            css_classes=[css],
+            width=WIDTH,
         )
         widget.param.watch(lambda event: self.changed(), "value")
         return widget
 
     def _build_widgets(self):
         s = self.settings
+        self.units = pn.widgets.RadioButtonGroup(
+            name="units", options=list(UNIT_SYSTEMS), value=DEFAULT_UNITS, css_classes=["units-input"]
+        )
+        self.units.param.watch(self._units_changed, "value")
         self.kp = self._number("kp", "KP", s.kp, 10.0, "kp-input")
         self.kd = self._number("kd", "KD [s]", s.kd, 0.02, "kd-input")
         self.ki = self._number("ki", "KI", s.ki, 0.1, "ki-input")
         self.convention = pn.widgets.Select(
-            name="gain convention (galil: 4 KP, 4 KD/T, KI/2; a Galil KD register is KD/T)",
-            options=["galil", "textbook"], value=s.gain_convention, css_classes=["convention-input"],
-            width=230,
+            name="gain convention", options=["galil", "textbook"], value=s.gain_convention,
+            css_classes=["convention-input"], width=WIDTH,
+        )  # fmt: skip
+        self.convention_note = pn.pane.HTML(
+            f"<small>{CONVENTIONS}</small>", css_classes=["convention-note"], width=WIDTH,
+            styles={"white-space": "normal", "overflow-wrap": "anywhere"},
         )  # fmt: skip
         self.shaper = pn.widgets.Select(
-            name="shaper", options=list(SHAPERS), value=s.shaper, css_classes=["shaper-input"], width=230
+            name="shaper", options=list(SHAPERS), value=s.shaper, css_classes=["shaper-input"], width=WIDTH
         )
         self.tau = self._number(
             "smoother_time_constant", "smoother tau [s]", s.smoother_time_constant, 0.005, "tau-input"
@@ -108,18 +132,13 @@ class Page:
         self.damping = self._number(
             "shaper_damping", "ZV/ZVD damping ratio", s.shaper_damping, 0.01, "damping-input"
         )
-        self.distance = self._number("distance", "distance [in]", s.distance / INCH, 0.5, "distance-input")
-        self.velocity = self._number(
-            "max_velocity", "max velocity [in/s]", s.max_velocity / INCH, 1.0, "velocity-input"
-        )
-        self.acceleration = self._number(
-            "max_acceleration",
-            "max acceleration [in/s^2]",
-            s.max_acceleration / INCH,
-            10.0,
-            "acceleration-input",
-        )
-        self.jerk = self._number("max_jerk", "max jerk [in/s^3]", s.max_jerk / INCH, 1000.0, "jerk-input")
+        self.move = {
+            name: self._number(name, label, 0.0, 1.0, f"{name.removeprefix('max_')}-input")
+            for name, label, _ in MOVE_CONTROLS
+        }
+        self.distance, self.velocity = self.move["distance"], self.move["max_velocity"]
+        self.acceleration, self.jerk = self.move["max_acceleration"], self.move["max_jerk"]
+        self._show_move(s)
         self.plant = pn.widgets.RadioButtonGroup(
             name="plant", options=list(PLANTS), value=s.plant, css_classes=["plant-input"]
         )
@@ -131,7 +150,7 @@ class Page:
             options=list(ALGORITHMS),
             value=s.algorithm,
             css_classes=["algorithm-input"],
-            width=230,
+            width=WIDTH,
         )
         for widget in (self.convention, self.shaper, self.plant, self.algorithm):
             widget.param.watch(lambda event: self.changed(), "value")
@@ -140,12 +159,37 @@ class Page:
         self.metrics = pn.pane.HTML("", css_classes=["metrics"])
         self.loop = pn.pane.HTML("", css_classes=["loop"])
         self.download_scenario = pn.widgets.FileDownload(
-            callback=self._scenario_file, filename="tuned.toml", label="scenario TOML", button_type="primary",
-            css_classes=["download-scenario"],
+            callback=self._scenario_file, filename="tuned.toml", label="scenario TOML (SI)",
+            button_type="primary", css_classes=["download-scenario"],
         )  # fmt: skip
         self.download_csv = pn.widgets.FileDownload(
-            callback=self._csv_file, filename="run.csv", label="last run's CSV", css_classes=["download-csv"]
+            callback=self._csv_file,
+            filename="run.csv",
+            label="last run's CSV (SI)",
+            css_classes=["download-csv"],
         )
+
+    def _show_move(self, settings: Settings) -> None:
+        """The move's controls in the page's units: labels, marks, steps and values (no run)."""
+        unit = self.unit_system.move
+        quiet, self._quiet = self._quiet, True
+        try:
+            for (name, label, power), step in zip(MOVE_CONTROLS, MOVE_STEPS[unit.symbol], strict=True):
+                widget, value = self.move[name], getattr(settings, name)
+                symbol = per_time(unit.symbol, power)
+                widget.name = f"{label} [{symbol}] (paper: {unit.shown(PAPER_MOVE[name]):g} {symbol})"
+                widget.step = step
+                shown = unit.shown(value)
+                self._shown[name] = (shown, value)
+                widget.value = shown
+        finally:
+            self._quiet = quiet
+
+    def _move_value(self, name: str) -> float:
+        """A move control's value in SI: the exact value it shows, if unchanged, else what it reads."""
+        value = self.move[name].value
+        shown, si = self._shown.get(name, (None, None))
+        return si if value == shown else value * self.unit_system.move.scale
 
     def read_settings(self) -> Settings:
         return replace(
@@ -153,8 +197,8 @@ class Page:
             kp=self.kp.value, kd=self.kd.value, ki=self.ki.value, gain_convention=self.convention.value,
             shaper=self.shaper.value, smoother_time_constant=self.tau.value,
             shaper_frequency=self.frequency.value, shaper_damping=self.damping.value,
-            distance=_inches(self.distance.value), max_velocity=_inches(self.velocity.value),
-            max_acceleration=_inches(self.acceleration.value), max_jerk=_inches(self.jerk.value),
+            distance=self._move_value("distance"), max_velocity=self._move_value("max_velocity"),
+            max_acceleration=self._move_value("max_acceleration"), max_jerk=self._move_value("max_jerk"),
             plant=self.plant.value, step_size=self.step.value, algorithm=self.algorithm.value,
         )  # fmt: skip
 
@@ -163,52 +207,81 @@ class Page:
     def _build_plots(self):
         self.sources = {
             key: ColumnDataSource({"t": [], "y": []})
-            for key in ("command", "measured", "effector", "error", "torque", "residual", "residual_effector",
-                        "baseline_measured", "baseline_residual")
+            for key in ("command", "measured", "effector", "error", "error_effector", "torque", "residual",
+                        "residual_effector", "baseline_measured", "baseline_effector", "baseline_residual",
+                        "baseline_residual_effector")
         }  # fmt: skip
 
-        def panel(title, y_label):
-            plot = figure(title=title, height=250, sizing_mode="stretch_width", x_axis_label="time [s]",
-                          y_axis_label=y_label, tools="pan,box_zoom,wheel_zoom,reset,save")  # fmt: skip
+        def panel(title, name):
+            plot = figure(title=title, name=name, height=250, sizing_mode="stretch_width",
+                          x_axis_label="time [s]", tools="pan,box_zoom,wheel_zoom,reset,save")  # fmt: skip
             plot.toolbar.logo = None
             return plot
 
-        self.position = panel("Commanded vs measured position", "track position [in]")
-        self.position.line("t", "y", source=self.sources["command"], color="black", line_dash="dashed",
-                           legend_label="command")  # fmt: skip
-        self.position.line("t", "y", source=self.sources["baseline_measured"], color="#bbbbbb", line_width=3,
-                           legend_label="baseline: encoder")  # fmt: skip
-        self.position.line("t", "y", source=self.sources["measured"], color="#1f77b4", legend_label="encoder")
-        self.position.line(
-            "t", "y", source=self.sources["effector"], color="#d62728", legend_label="end-effector"
+        def line(plot, key, colour, label, **style):
+            return plot.line("t", "y", source=self.sources[key], color=colour, legend_label=label, **style)
+
+        grey, pink = "#bbbbbb", "#f2b8b8"
+        self.position = panel("Commanded vs measured position", "position-plot")
+        line(self.position, "command", "black", "command", line_dash="dashed")
+        line(self.position, "baseline_measured", grey, "baseline: encoder", line_width=3)
+        baseline_effector = line(
+            self.position, "baseline_effector", pink, "baseline: end-effector", line_width=3
         )
-        self.error = panel("Following error (command - encoder)", "error [mm]")
-        self.error.line("t", "y", source=self.sources["error"], color="#1f77b4")
-        self.torque = panel("Motor torque (servo output)", "torque [N.m]")
+        line(self.position, "measured", "#1f77b4", "encoder")
+        effector = line(self.position, "effector", "#d62728", "end-effector")
+        self.error = panel("Following error (command - measured)", "error-plot")
+        line(self.error, "error", "#1f77b4", "command - encoder")
+        error_effector = line(self.error, "error_effector", "#d62728", "command - end-effector")
+        self.torque = panel("Motor torque (servo output)", "torque-plot")
         self.torque.line("t", "y", source=self.sources["torque"], color="#2ca02c")
-        self.residual = panel("Residual vibration after motion completion", "position - target [mm]")
+        self.residual = panel("Residual vibration after motion completion", "residual-plot")
         self.residual.xaxis.axis_label = "time after completion [s]"
-        self.residual.line("t", "y", source=self.sources["baseline_residual"], color="#bbbbbb", line_width=3,
-                           legend_label="baseline: encoder")  # fmt: skip
-        self.residual.line("t", "y", source=self.sources["residual"], color="#1f77b4", legend_label="encoder")
-        self.residual.line("t", "y", source=self.sources["residual_effector"], color="#d62728",
-                           legend_label="end-effector")  # fmt: skip
+        line(self.residual, "baseline_residual", grey, "baseline: encoder", line_width=3)
+        baseline_residual = line(
+            self.residual, "baseline_residual_effector", pink, "baseline: end-effector", line_width=3
+        )
+        line(self.residual, "residual", "#1f77b4", "encoder")
+        residual = line(self.residual, "residual_effector", "#d62728", "end-effector")
+        #: what only the compliant plant has, with its legend entries: hidden on the rigid plant
+        self._effector_lines = [
+            (self.position, baseline_effector), (self.position, effector), (self.error, error_effector),
+            (self.residual, baseline_residual), (self.residual, residual),
+        ]  # fmt: skip
         self.residual.x_range = Range1d(0.0, 1.0)
         self.residual.add_layout(
             Span(location=0.0, dimension="width", line_color="black", line_dash="dotted")
         )
-        for plot in (self.position, self.residual):
-            plot.legend.location = "top_right" if plot is self.residual else "bottom_right"
+        for plot in (self.position, self.residual, self.error):
+            plot.legend.location = "bottom_right" if plot is self.position else "top_right"
             plot.legend.click_policy = "hide"
+            plot.legend.background_fill_alpha = 0.6  # the traces show through
+        self._label_axes()
+
+    def _label_axes(self) -> None:
+        units = self.unit_system
+        self.position.yaxis.axis_label = f"track position [{units.position.symbol}]"
+        self.error.yaxis.axis_label = f"error [{units.small.symbol}]"
+        self.torque.yaxis.axis_label = f"torque [{units.torque.symbol}]"
+        self.residual.yaxis.axis_label = f"position - target [{units.small.symbol}]"
+
+    def _show_end_effector(self, shown: bool) -> None:
+        """The end-effector's lines and their legend entries: on the compliant plant only."""
+        for plot, renderer in self._effector_lines:
+            renderer.visible = shown
+            for item in plot.legend.items:
+                if renderer in item.renderers:
+                    item.visible = shown
 
     def _layout(self):
         controls = pn.Column(
-            "### Controller", self.kp, self.kd, self.ki, self.convention,
+            "### Units", self.units,
+            "### Controller", self.kp, self.kd, self.ki, self.convention, self.convention_note,
             "### Shaper", self.shaper, self.tau, self.frequency, self.damping,
             "### Move", self.distance, self.velocity, self.acceleration, self.jerk,
             "### Plant and co-simulation", self.plant, self.step, self.algorithm,
             "### Downloads", self.download_scenario, self.download_csv,
-            width=260,
+            width=WIDTH + 20, css_classes=["controls"],
         )  # fmt: skip
         views = pn.Column(
             self.message, self.status, pn.Row(self.metrics, self.loop),
@@ -221,6 +294,8 @@ class Page:
 
     def changed(self):
         """A control changed: ask for a run of the settings now on the page (superseding older ones)."""
+        if self._quiet:
+            return
         with self._lock:
             self._wanted = generation = next(self._generation)
         self.status.object = "running..."
@@ -252,6 +327,20 @@ class Page:
         else:
             self._show(evaluation, error)
 
+    def _units_changed(self, event) -> None:
+        """Another system of units: the same settings and results, shown in it (no run)."""
+        previous = UNIT_SYSTEMS[event.old]
+        move = {name: self._shown.get(name, (None, None)) for name, _, _ in MOVE_CONTROLS}
+        values = {
+            name: si if self.move[name].value == shown else self.move[name].value * previous.move.scale
+            for name, (shown, si) in move.items()
+        }
+        self._show_move(replace(self.settings, **values))
+        self._label_axes()
+        if self.last is not None:
+            self._plot(self.last)
+            self.metrics.object = self._metrics_table(self.last)
+
     def _differs_in_base(self, settings: Settings) -> bool:
         base = self.baseline.settings
         keys = ("distance", "max_velocity", "max_acceleration", "max_jerk", "plant", "step_size", "algorithm")
@@ -274,63 +363,73 @@ class Page:
         )
 
     def _plot(self, evaluation: Evaluation):
+        units = self.unit_system
         result, metrics = evaluation.result, evaluation.metrics
         t = result.time
         travel = result.parameters["servo"]["travel_per_count"]
         move = result.parameters["trajectory"]
         target = move["start_position"] + move["distance"]
+        command = result["trajectory.position"]
         measured = measured_position(result)
-        self.sources["command"].data = {"t": t, "y": result["trajectory.position"] / INCH}
-        self.sources["measured"].data = {"t": t, "y": measured / INCH}
-        effector = (
-            result["plant.end_effector_position"] if "plant.end_effector_position" in result.columns else None
-        )
-        self.sources["effector"].data = {
-            "t": t if effector is not None else [],
-            "y": [] if effector is None else effector / INCH,
-        }
-        self.sources["error"].data = {"t": t, "y": result["servo.error_counts"] * travel * MM}
-        self.sources["torque"].data = {"t": t, "y": result["servo.torque"]}
-        self.sources["residual"].data = _after(t, measured, target, metrics.completion_time)
-        self.sources["residual_effector"].data = (
-            _after(t, effector, target, metrics.completion_time)
-            if effector is not None
-            else {"t": [], "y": []}
-        )
-        if self.baseline is not None:
-            base = self.baseline
-            base_measured = measured_position(base.result)
-            self.sources["baseline_measured"].data = {"t": base.result.time, "y": base_measured / INCH}
-            self.sources["baseline_residual"].data = _after(
-                base.result.time, base_measured, target, base.metrics.completion_time
+        effector = result[END_EFFECTOR] if END_EFFECTOR in result.columns else None
+        nothing = {"t": [], "y": []}
+        position, small = units.position.scale, units.small.scale
+        self.sources["command"].data = {"t": t, "y": command / position}
+        self.sources["measured"].data = {"t": t, "y": measured / position}
+        self.sources["error"].data = {"t": t, "y": result["servo.error_counts"] * travel / small}
+        self.sources["torque"].data = {"t": t, "y": result["servo.torque"] / units.torque.scale}
+        self.sources["residual"].data = _after(t, measured, target, metrics.completion_time, small)
+        if effector is None:
+            for key in ("effector", "error_effector", "residual_effector"):
+                self.sources[key].data = nothing
+        else:
+            self.sources["effector"].data = {"t": t, "y": effector / position}
+            self.sources["error_effector"].data = {"t": t, "y": (command - effector) / small}
+            self.sources["residual_effector"].data = _after(
+                t, effector, target, metrics.completion_time, small
             )
+        base = self.baseline
+        if base is not None:
+            base_t, base_measured = base.result.time, measured_position(base.result)
+            completion = base.metrics.completion_time
+            self.sources["baseline_measured"].data = {"t": base_t, "y": base_measured / position}
+            self.sources["baseline_residual"].data = _after(base_t, base_measured, target, completion, small)
+            base_effector = base.result[END_EFFECTOR] if END_EFFECTOR in base.result.columns else None
+            if base_effector is None:
+                self.sources["baseline_effector"].data = self.sources["baseline_residual_effector"].data = (
+                    nothing
+                )
+            else:
+                self.sources["baseline_effector"].data = {"t": base_t, "y": base_effector / position}
+                self.sources["baseline_residual_effector"].data = _after(
+                    base_t, base_effector, target, completion, small
+                )
+        self._show_end_effector(effector is not None)
 
     def _metrics_table(self, evaluation: Evaluation) -> str:
+        units = self.unit_system
         m, b = evaluation.metrics, self.baseline.metrics if self.baseline else None
-        lead = "end-effector" if evaluation.end_effector_vibration is not None else "encoder"
+        e = evaluation.end_effector
+        be = self.baseline.end_effector if self.baseline else None
+        seconds = Unit("s", 1.0, 3)
+        lead = "end-effector" if e is not None else "encoder"
         rows = [
-            ("commanded motion time", m.motion_time, b and b.motion_time, "s", 1.0, 3),
+            ("commanded motion time", m.motion_time, b and b.motion_time, seconds, True),
             (f"residual vibration ({lead})", evaluation.vibration, self.baseline and self.baseline.vibration,
-             "mm", MM, 4),
-            ("settling time (encoder)", m.settling_time, b and b.settling_time, "s", 1.0, 3),
-            ("final error (encoder)", m.final_error, b and b.final_error, "mm", MM, 4),
+             units.small, True),
+            ("settling time (encoder)", m.settling_time, b and b.settling_time, seconds, True),
+            ("final error (encoder)", m.final_error, b and b.final_error, units.small, False),
         ]  # fmt: skip
-        if evaluation.end_effector_vibration is not None:
-            rows.append(
-                (
-                    "residual vibration (encoder)",
-                    m.residual_vibration,
-                    b and b.residual_vibration,
-                    "mm",
-                    MM,
-                    4,
-                )
-            )
+        if e is not None:
+            rows += [
+                ("residual vibration (encoder)", m.residual_vibration, b and b.residual_vibration,
+                 units.small, True),
+                ("final error (end-effector)", e.final_error, be and be.final_error, units.small, False),
+            ]  # fmt: skip
         cells = "".join(
-            f'<tr class="metric-{i}"><td>{name}</td><td class="value">{_fmt(value, unit, scale, digits)}</td>'
-            f"<td>{_fmt(base, unit, scale, digits)}</td>"
-            f"<td>{_change(value, base, unit, scale, relative=not name.startswith('final error'))}</td></tr>"
-            for i, (name, value, base, unit, scale, digits) in enumerate(rows)
+            f'<tr class="metric-{i}"><td>{name}</td><td class="value">{unit.text(value)}</td>'
+            f"<td>{unit.text(base)}</td><td>{_change(value, base, relative, unit)}</td></tr>"
+            for i, (name, value, base, unit, relative) in enumerate(rows)
         )
         return (
             "<table class='metrics-table'><tr><th>metric (SPEC section 5)</th><th>now</th>"
@@ -368,15 +467,12 @@ class Page:
         threading.Thread(target=finish, name="robotrack-tune-close", daemon=True).start()
 
 
-def _inches(value: float) -> float:
-    return value * INCH
-
-
-def _after(time, position, target, completion):
+def _after(time, position, target, completion, scale: float):
+    """A measured position after the completion, against the target, in units of ``scale`` [m]."""
     if completion is None:
         return {"t": [], "y": []}
     after = np.asarray(time) >= completion
-    return {"t": np.asarray(time)[after] - completion, "y": (np.asarray(position)[after] - target) * MM}
+    return {"t": np.asarray(time)[after] - completion, "y": (np.asarray(position)[after] - target) / scale}
 
 
 def create_page(initial: Settings | None = None, native: bool = False):

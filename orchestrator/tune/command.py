@@ -1,14 +1,16 @@
-"""``robotrack tune``: serve the tuning page (:mod:`.app`) until Ctrl-C."""
+"""``robotrack tune``: serve the tuning page (:mod:`.app`) until Ctrl-C (exit status 130, as every
+command stopped by Ctrl-C: docs/errors.md)."""
 
 from __future__ import annotations
 
 import ipaddress
+import signal
 import socket
 import sys
 from dataclasses import replace
 from pathlib import Path
 
-from ..errors import ScenarioError, UsageError
+from ..errors import Interrupted, ScenarioError, UsageError
 from ..system.description import default_system
 from ..system.scenario import load_scenario
 from .model import PLANTS, Settings
@@ -99,17 +101,32 @@ def command_tune(args) -> int:
         origins = ["*"]
     url = f"http://{'127.0.0.1' if args.host == '0.0.0.0' else args.host}:{args.port}/"
     print(f"robotrack tune: serving {url} (Ctrl-C to stop)", flush=True)
+    before = signal.getsignal(signal.SIGINT)
+    server = pn.serve(
+        {"/": lambda: create_page(initial, native=args.native)},
+        port=args.port,
+        address=args.host,
+        websocket_origin=origins,
+        show=not args.no_browser,
+        title="robotrack tune",
+        verbose=False,
+        start=False,
+    )
+    stopped_by: list[int] = []
+
+    def stop(signum, frame):  # Panel's own SIGINT handler stops the server without a word: ours says why
+        stopped_by.append(signum)
+        server.io_loop.asyncio_loop.call_soon_threadsafe(server.io_loop.stop)
+
+    signal.signal(signal.SIGINT, stop)
     try:
-        pn.serve(
-            {"/": lambda: create_page(initial, native=args.native)},
-            port=args.port,
-            address=args.host,
-            websocket_origin=origins,
-            show=not args.no_browser,
-            title="robotrack tune",
-            verbose=False,
-        )
-    except KeyboardInterrupt:
-        pass
-    print("robotrack tune: stopped", flush=True)
+        server.start()
+        server.io_loop.start()
+    finally:
+        signal.signal(signal.SIGINT, before)
+    if stopped_by:  # Ctrl-C, the way to stop it: exit status 130, as for every command stopped by Ctrl-C
+        error = Interrupted()
+        error.kept = "the server stopped (a page's settings and rows are its downloads: nothing else to keep)"
+        raise error
+    print("robotrack tune: stopped", flush=True)  # SIGTERM
     return 0

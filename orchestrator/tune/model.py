@@ -24,11 +24,13 @@ from fmus.trajectory_generator import DEFAULT_SHAPER_DAMPING, DEFAULT_SHAPER_FRE
 from ..engine.master import Result, Simulator, simulate
 from ..errors import RobotrackError
 from ..measure.loop import chain_from_system, closed_loop
-from ..measure.metrics import MoveMetrics, residual_vibration, result_metrics
+from ..measure.metrics import MoveMetrics, result_metrics
 from ..system.description import ALGORITHMS, Component, Experiment, System, default_system
 from ..system.track import INCH, PAPER
 
 PLANTS = {"rigid": "TrackPlant", "compliant": "CompliantTrackPlant"}
+#: the compliant plant's end-effector, what the paper's laser measured
+END_EFFECTOR = "plant.end_effector_position"
 #: the record after the move: the residual-vibration window (1 s) and a margin
 AFTER_MOVE = 1.2  # s
 
@@ -151,10 +153,15 @@ class Evaluation:
 
     settings: Settings
     result: Result
-    metrics: MoveMetrics
-    end_effector_vibration: float | None  # m, the compliant plant's end-effector, else None
+    metrics: MoveMetrics  # measured by the encoder
+    end_effector: MoveMetrics | None  # measured at the compliant plant's end-effector, else None
     poles: Poles
     elapsed: float  # s of wall time
+
+    @property
+    def end_effector_vibration(self) -> float | None:
+        """The end-effector's residual vibration [m] (the compliant plant), else None."""
+        return None if self.end_effector is None else self.end_effector.residual_vibration
 
     @property
     def vibration(self) -> float | None:
@@ -230,10 +237,8 @@ def _check(settings: Settings) -> None:
 def _evaluation(settings: Settings, result: Result, started: float) -> Evaluation:
     metrics = result_metrics(result)
     effector = None
-    if "plant.end_effector_position" in result.columns and metrics.completion_time is not None:
-        effector = residual_vibration(
-            result.time, result["plant.end_effector_position"], metrics.completion_time
-        )
+    if END_EFFECTOR in result.columns:
+        effector = result_metrics(result, measured=END_EFFECTOR)
     return Evaluation(settings, result, metrics, effector, poles_of(settings), time.perf_counter() - started)
 
 
