@@ -250,8 +250,8 @@ def report(build_dir, tmp_path_factory):
     captured = {}
     original = experiments.reproduce
 
-    def recording(config, build_dir=None, progress=None):
-        captured["data"] = original(config, build_dir, progress)
+    def recording(config, build_dir=None, progress=None, **options):  # native=...: as the command passes it
+        captured["data"] = original(config, build_dir, progress, **options)
         return captured["data"]
 
     stdout = io.StringIO()
@@ -387,6 +387,25 @@ def test_html_holds_the_same_tables_and_figures(report):
     sources = re.findall(r'<img src="([^"]+)"', page)
     assert len(sources) == 11 and all((out / s).is_file() for s in sources)
     assert page.startswith("<!DOCTYPE html>") and page.rstrip().endswith("</html>")
+
+
+def test_the_html_report_fits_a_1300_pixel_wide_window(report):
+    """Issue 33, item 9: the report scrolled sideways in a 1300-pixel window (a block of the
+    optimizer's output, 1921 pixels wide): now a wide block scrolls inside itself, never the page."""
+    from browser import chromium
+
+    out, _, _ = report
+    with chromium() as browser:
+        for width in (1300, 1000):
+            page = browser.new_page(viewport={"width": width, "height": 900})
+            page.goto((out / "report.html").resolve().as_uri())
+            scroll, client = page.evaluate(
+                "() => [document.documentElement.scrollWidth, document.documentElement.clientWidth]"
+            )
+            assert (scroll, client) == (width, width), f"{width} px: the page is {scroll} px wide"
+            images = page.evaluate("() => [...document.images].map(i => i.getBoundingClientRect().right)")
+            assert len(images) == 11 and max(images) <= width, images
+            page.close()
 
 
 def test_the_command_prints_the_main_tables(report):

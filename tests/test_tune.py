@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
 import signal
 import subprocess
 import sys
@@ -23,17 +22,12 @@ import time
 import urllib.request
 
 import pytest
+from browser import chromium, require_browser
 
 from orchestrator.cli import main
 from orchestrator.tune.command import check_address, settings_from_scenario
 from orchestrator.tune.model import Evaluator, Settings, evaluate, scenario_toml
 
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-#: the flags this machine's closed network needs (no background connections, no GPU, no sandbox as root)
-CHROMIUM_ARGS = [
-    "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync",
-]  # fmt: skip
 VIBRATION = re.compile(r"residual vibration\s+([0-9.]+) mm")
 
 
@@ -96,11 +90,7 @@ def test_bad_addresses_are_refused(host, port, message):
 
 @pytest.fixture(scope="module")
 def server(build_dir, tmp_path_factory):
-    if CHROMIUM is None:
-        pytest.skip("no Chromium on this machine (apt-get install chromium; .ci/run installs it)")
-    pytest.importorskip(
-        "playwright.sync_api", reason="playwright is a test dependency (pip install -e '.[test]')"
-    )
+    require_browser()
     log = tmp_path_factory.mktemp("tune") / "server.log"
     handle = log.open("w")
     # --port 0: the command picks a free port and names it in its first line
@@ -134,12 +124,8 @@ def server(build_dir, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def browser(server):
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as playwright:
-        chromium = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        yield chromium
-        chromium.close()
+    with chromium() as launched:
+        yield launched
 
 
 def _open(browser, url):

@@ -137,11 +137,16 @@ def render_markdown(blocks: Sequence[Block]) -> str:
     return "\n\n".join(out) + "\n"
 
 
+#: the page fits its window (1300 pixels and less): long cells wrap; a table or a block of a
+#: command's output wider than the text scrolls inside itself, never the page
 _STYLE = (
     "body{font-family:sans-serif;max-width:75em;margin:2em auto;padding:0 1em;line-height:1.4}"
-    "table{border-collapse:collapse;margin:0.5em 0 1.5em;font-size:90%}"
-    "th,td{border:1px solid #bbb;padding:0.25em 0.5em;vertical-align:top;text-align:left}"
+    "table{border-collapse:collapse;margin:0.5em 0 1.5em;font-size:90%;display:block;max-width:100%;"
+    "overflow-x:auto}"
+    "th,td{border:1px solid #bbb;padding:0.25em 0.5em;vertical-align:top;text-align:left;"
+    "overflow-wrap:anywhere}"
     "th{background:#eee}img{max-width:100%}"
+    "pre{max-width:100%;overflow-x:auto;background:#f6f6f6;padding:0.5em}p,li{overflow-wrap:anywhere}"
 )
 
 
