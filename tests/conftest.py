@@ -49,7 +49,8 @@ def doc_commands(request) -> dict:
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
-    """The count of documented commands the harness ran, and of those it did not, with why."""
+    """The count of documented commands the harness ran, of the output blocks and figures it
+    compared with what their commands printed and drew, and of those it did not, with why."""
     done = config.stash.get(DOC_COMMANDS, None)
     if not done:
         return
@@ -61,9 +62,18 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
         f"{count['quick']} with their quick options; {count['slow']} slow ones not run (-m slow runs "
         f"them); {count['skipped']} not run"
     )
+    compared = done.get("compared", [])
+    write(
+        f"{len(compared)} output blocks compared with what their commands printed "
+        f"({sum(int(lines) for _, lines, _ in compared)} documented lines); "
+        f"{len(done.get('not compared', []))} not compared; {len(done.get('figures', []))} figures in docs/ "
+        "compared with what their commands drew"
+    )
     for how, title in (("quick", "with quick options"), ("slow", "slow, not run"), ("skipped", "not run")):
         for example, command, why in done.get(how, []):
             write(f"  {title}: {command} ({why}; {example.split()[0]})")
+    for example, command, why in done.get("not compared", []):
+        write(f"  output not compared: {command} ({why}; {example.split()[0]})")
 
 
 _EXIT_STATUS = {}
