@@ -7,7 +7,8 @@ three commands: unshaped, the paper's smoother (tau = 0.05 s) and the ZV shaper 
 ``robotrack optimize`` names for the paper's single move (122.4 rad/s, zeta 0.197). Prints, per
 case, the cycle time by the command rule (the command alone) and in position (co-simulated), the
 throughput, the loss against the unshaped cycle and what the moves wait in the window; draws the
-cycle (default docs/wafer_cycle.png).
+cycle (default results/wafer_cycle_shapers.png; docs/wafer_cycle.png is a copy of it, which the
+tests compare with what this script draws).
 """
 
 import sys
@@ -68,4 +69,4 @@ def main(path: Path) -> None:
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]) if len(sys.argv) > 1 else Path(__file__).resolve().parent / "wafer_cycle.png")
+    main(Path(sys.argv[1]) if len(sys.argv) > 1 else Path("results") / "wafer_cycle_shapers.png")

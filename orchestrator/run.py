@@ -453,7 +453,7 @@ def _run_comparison(system, experiment, args, build_dir: Fmus, out_dir) -> int:
         "note: the rigid track (the paper's model) has no arm or belt mode; the paper measured the\n"
         f"end-effector. The compliant plant's modes (arm {ARM_FREQUENCY:g} Hz with the platform held, belt "
         f"{BELT_FREQUENCY:g} Hz\nwith the motor held) are assumptions, not identified values, and none was "
-        "tuned to the paper's\namplitudes (README, 'The compliant-belt plant')."
+        "tuned to the paper's\namplitudes (docs/models.md, 'The compliant-belt plant')."
     )
     return 0
 

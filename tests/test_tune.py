@@ -156,7 +156,7 @@ def _set(page, css: str, value: str):
 def test_the_page_runs_the_fmus_and_agrees_with_robotrack_run(server, browser, tmp_path):
     url, _, log = server
     page = _open(browser, url)
-    assert _vibration(page) == "0.2494 mm", "the paper's move with the original gains (README)"
+    assert _vibration(page) == "0.2494 mm", "the paper's move with the original gains (docs/run.md)"
     before = _vibration(page)
     page.locator(".shaper-input select").select_option("smoother")
     after_smoother = _wait_for_change(page, before)
