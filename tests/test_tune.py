@@ -177,9 +177,6 @@ def test_the_page_runs_the_fmus_and_agrees_with_robotrack_run(server, browser, t
     download.value.save_as(rows)
     assert rows.read_text().splitlines()[1:] == (tmp_path / "cli.csv").read_text().splitlines()[1:]
     page.screenshot(path=str(tmp_path / "tune.png"), full_page=True)
-    target = os.environ.get("ROBOTRACK_TUNE_SCREENSHOT")  # docs/tune.png is made by setting it
-    if target:
-        page.screenshot(path=target, full_page=False)
     assert (tmp_path / "tune.png").stat().st_size > 50_000
 
 

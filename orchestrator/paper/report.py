@@ -144,9 +144,9 @@ _STYLE = (
     "table{border-collapse:collapse;margin:0.5em 0 1.5em;font-size:90%;display:block;max-width:100%;"
     "overflow-x:auto}"
     "th,td{border:1px solid #bbb;padding:0.25em 0.5em;vertical-align:top;text-align:left;"
-    "overflow-wrap:anywhere}"
+    "overflow-wrap:break-word}"
     "th{background:#eee}img{max-width:100%}"
-    "pre{max-width:100%;overflow-x:auto;background:#f6f6f6;padding:0.5em}p,li{overflow-wrap:anywhere}"
+    "pre{max-width:100%;overflow-x:auto;background:#f6f6f6;padding:0.5em}p,li{overflow-wrap:break-word}"
 )
 
 
