@@ -827,3 +827,26 @@ def test_the_answer_is_the_best_candidate_the_table_holds_for_the_study(build_di
     np.testing.assert_array_equal(
         study.optimum().candidate, zv.candidate, err_msg="the ZV point of the first run, from the table"
     )
+
+
+@pytest.mark.fmu
+def test_a_second_run_with_the_same_options_computes_nothing_and_answers_the_same(
+    build_dir, tmp_path, monkeypatch
+):
+    """The table's candidates take part in the answer but do not seed the search's refinements:
+    an earlier run's last round once moved the next run's first one, so the same command computed
+    new points and named another best smoother (docs/sweeps.md's transcript, run twice)."""
+    table = tmp_path / "optimize.csv"
+    grid = [Candidate("none"), Candidate("smoother", 0.004), Candidate("smoother", 0.008)]
+    monkeypatch.setattr(shaping, "candidate_grid", lambda mode, quick=False: grid)
+
+    def run():
+        return optimizer.optimize(table, uncertainty=0.0, tolerances=(), refinements=2, workers=0)
+
+    first, second = run(), run()
+    assert first.computed > len(grid), "the refinements added candidates"
+    np.testing.assert_array_equal(second.computed, 0, err_msg="everything is in the table")
+    answers = [{(s.candidate, s.worst_vibration) for s in study.summaries[""]} for study in (first, second)]
+    assert answers[0] == answers[1], "the same candidates, the same vibrations"
+
+    np.testing.assert_array_equal(second.optimum().candidate, first.optimum().candidate)

@@ -176,6 +176,7 @@ def optimize(
         return len(complete)
 
     def run(candidates, client):
+        searched.update(candidates)
         new = list(dict.fromkeys(c for c in candidates if c not in evaluated))
         if not new:
             return
@@ -197,9 +198,13 @@ def optimize(
         for (candidate, variant), point in zip(pairs, points, strict=True):
             evaluated.setdefault(candidate, []).append((variant, rows[point.point_id]))
 
-    def flat():
-        return [(c, v, r) for c, entries in evaluated.items() for v, r in entries]
+    def flat(among=None):
+        chosen = evaluated if among is None else {c: e for c, e in evaluated.items() if c in among}
+        return [(c, v, r) for c, entries in chosen.items() for v, r in entries]
 
+    searched: set = set()  # the candidates this run's search asked for: they alone seed its refinements,
+    # so that a second run with the same options computes nothing and answers the same (an earlier
+    # run's candidates, reused, take part in the answer but do not move the search)
     reused = reuse()
     with contextlib.ExitStack() as stack:
         if client is None and (workers or scheduler):
@@ -208,7 +213,7 @@ def optimize(
         for round_ in range(1, refinements + 1):
             seeds = []
             for suffix in suffixes:
-                summaries = shaping.summarize(flat(), suffix)
+                summaries = shaping.summarize(flat(searched), suffix)
                 for shaper in ("smoother", "zv", "zvd"):
                     best = shaping.choose(summaries, objective, bound, shaper, rank_by)
                     if best is not None:
