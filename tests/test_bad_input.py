@@ -133,6 +133,12 @@ CASES = [
     (["export", "ssp", "UNWRITABLE/x.ssp"], 2, "cannot write in"),
     (["export", "ssp", "x.ssp", "--step-size", "0"], 2, "experiment step_size = 0.0 s must be > 0"),
     (["export", "ssp", "x.ssp", "garbage.toml"], 2, "is not a text file (UTF-8)"),
+    (
+        ["export", "ssp", "x.ssp", "--ssp-version", "2"],
+        2,
+        "ssp_version = 2 with native = False, fmi_version = 2: SSP 2.0 is for the native FMI 3.0 FMUs' "
+        "sample clocks (robotrack export ssp --ssp-version 2 --native --fmi-version 3)",
+    ),
     (["export", "osp", "afile"], 2, "DIR 'afile' is a file; it must be a folder"),
     (["export", "container", "x.fmu", "--step-size", "nan"], 2, "step_size = nan must be a finite number"),
     (["export", "crosscheck", "afile/cc"], 2, "afile is a file, so the folder cannot be created"),

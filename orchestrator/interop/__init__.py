@@ -4,7 +4,8 @@
   container), the FMI Cross-Check layout (``robotrack export ...``);
 - :mod:`.fmi3`: the models as plain FMI 3.0 FMU files (``robotrack build --fmi-version 3 --out``),
   built by the core (:mod:`orchestrator.builder.build3`); SSP packages of FMI 3.0 FMUs
-  (``robotrack export ssp --fmi-version 3``).
+  (``robotrack export ssp --fmi-version 3``; with ``--native --ssp-version 2`` their sample clocks
+  as SSP 2.0 clock connectors).
 
 docs/third-party.md says, tool by tool, how to import the FMUs and what was measured.
 """
@@ -35,6 +36,13 @@ def add_commands(subparsers) -> None:
         help="the FMI version of the packed built-in models: 2 (default) or 3, their FMI 3.0 twins",
     )
     ssp.add_argument("--native", action="store_true", help=NATIVE_HELP)
+    ssp.add_argument(
+        "--ssp-version",
+        choices=["1", "2"],
+        default="1",
+        help="1 (default), or 2: SSP 2.0 with the FMI 3.0 sample clocks as clock connectors (needs "
+        "--native --fmi-version 3; no importer installed here reads SSP 2.0)",
+    )
     ssp.set_defaults(handler=lazy(f"{__name__}.export", "command_ssp"))
 
     osp = formats.add_parser("osp", help="libcosim's OspSystemStructure.xml with the FMUs, in a folder")

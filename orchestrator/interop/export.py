@@ -52,6 +52,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from fmpy import read_model_description
 
 from .. import __version__, checks
 from ..builder.build import write_zip
@@ -59,6 +60,7 @@ from ..builder.catalogue import resolve_fmus
 from ..engine.master import simulate
 from ..files import replacing, write_text
 from ..system.description import (
+    FMI3_TYPES,
     Experiment,
     ModelInfo,
     ScenarioError,
@@ -91,6 +93,7 @@ class ExportError(ScenarioError):
     """A system that cannot be exported as asked; the message says why."""
 
 
+FMI3_NAMES = {name: kind for kind, name in FMI3_TYPES.items()}  # Real -> Float64, ...
 #: why an SSP packs the native FMI 3.0 FMUs without their input clocks (measured here)
 SSP_WITHOUT_CLOCKS = (
     "SSP 1.0 has no clock connectors, and the one SSP importer here that loads FMI 3.0, Ecos 0.7.2, "
@@ -209,12 +212,23 @@ def ssd_document(
     sources: Mapping[str, str],
     units: Mapping[str, Mapping[str, str]],
     name: str = "robotrack",
+    ssp_version: int = 1,
+    clocks: Mapping[str, tuple[dict[str, dict[str, str]], dict[str, list[str]]]] | None = None,
 ) -> bytes:
-    """``SystemStructure.ssd`` (SSP 1.0) for ``system``.
+    """``SystemStructure.ssd`` (SSP 1.0, or 2.0) for ``system``.
 
     ``sources`` maps each instance to its FMU inside the package (``resources/X.fmu``),
-    ``units`` the unit names to their SI base-unit exponents.
+    ``units`` the unit names to their SI base-unit exponents. SSP 2.0 only: ``clocks`` maps an
+    instance to its input clocks (name -> the ``ssc:Clock`` attributes) and its outputs' clocks
+    (:func:`_clock_connectors`); each clock is a connector, each output names its clocks.
     """
+    clocks = clocks or {}
+    version = f"{ssp_version}.0"
+
+    def typename(info, port):  # SSP 2.0 has FMI 3.0's own types (Float64, Int32), SSP 1.0 FMI 2.0's
+        own = ssp_version == 2 and info.fmi_version == "3.0"
+        return FMI3_NAMES.get(port.type, port.type) if own else port.type
+
     for prefix, uri in PREFIXES.items():
         ET.register_namespace(prefix, uri)
 
@@ -227,7 +241,7 @@ def ssd_document(
     def ssv(tag):
         return f"{{{SSV_NS}}}{tag}"
 
-    root = ET.Element(ssd("SystemStructureDescription"), version="1.0", name=name)
+    root = ET.Element(ssd("SystemStructureDescription"), version=version, name=name)
     root.set("generationTool", f"robotrack {__version__}")
     top = ET.SubElement(
         root, ssd("System"), name=name, description="Robot track: trajectory, servo chain and plant"
@@ -246,26 +260,32 @@ def ssd_document(
             implementation="CoSimulation",
         )
         connectors = ET.SubElement(element, ssd("Connectors"))
+        inputs, outputs = clocks.get(component.name, ({}, {}))
+        for clock, attributes in inputs.items():  # an input clock: the importer ticks it
+            connector = ET.SubElement(connectors, ssd("Connector"), name=clock, kind="input")
+            ET.SubElement(connector, ssc("Clock"), attributes)
         for port in info.ports.values():
             if port.causality not in ("input", "output"):
                 continue
             if port.causality == "input" and f"{component.name}.{port.name}" not in driven:
                 continue  # an input left at its start value: fmpy's SSP reader fails on a loose one
             connector = ET.SubElement(connectors, ssd("Connector"), name=port.name, kind=port.causality)
-            typed = ET.SubElement(connector, ssc(port.type))
+            typed = ET.SubElement(connector, ssc(typename(info, port)))
             if port.type == "Real" and port.unit:
                 typed.set("unit", port.unit)
                 used_units.add(port.unit)
+            for clock in outputs.get(port.name, []):
+                ET.SubElement(connector, ssd("Clock"), name=clock)
         if component.parameters:
             bindings = ET.SubElement(element, ssd("ParameterBindings"))
             binding = ET.SubElement(bindings, ssd("ParameterBinding"))
             values = ET.SubElement(binding, ssd("ParameterValues"))
-            parameter_set = ET.SubElement(values, ssv("ParameterSet"), version="1.0", name=PARAMETER_SET)
+            parameter_set = ET.SubElement(values, ssv("ParameterSet"), version=version, name=PARAMETER_SET)
             parameters = ET.SubElement(parameter_set, ssv("Parameters"))
             for parameter, value in component.parameters.items():
                 port = info.ports[parameter]
                 entry = ET.SubElement(parameters, ssv("Parameter"), name=parameter)
-                ET.SubElement(entry, ssv(port.type), value=_format(value, port.type))
+                ET.SubElement(entry, ssv(typename(info, port)), value=_format(value, port.type))
     # the schema wants at least one Connection in a Connections element: none for a lone FMU
     connections = ET.SubElement(top, ssd("Connections")) if system.connections else None
     for connection in system.connections:
@@ -309,8 +329,9 @@ def write_ssp(
     build_dir: Path | None = None,
     fmi_version: int = 2,
     native: bool = False,
+    ssp_version: int = 1,
 ) -> Path:
-    """Write ``system`` as an SSP 1.0 package; return its path.
+    """Write ``system`` as an SSP 1.0 package (or 2.0: ``ssp_version=2``); return its path.
 
     ``native=True`` packs the native C twins of the built-in models (no Python needed by the
     importer); ``fmi_version=3`` packs their FMI 3.0 twins (an .fmu file named by a
@@ -318,22 +339,62 @@ def write_ssp(
     parameters are typed Real, Integer, Boolean, String whatever the FMI version of the FMU
     (FMI 3.0's Float64, Int32, Boolean, String), which importers map onto the FMU's variables.
     The native FMI 3.0 servo and trajectory generator go in without their input clocks
-    (:data:`SSP_WITHOUT_CLOCKS`).
+    (:data:`SSP_WITHOUT_CLOCKS`), unless ``ssp_version=2``: an SSP 2.0 package of the native FMI
+    3.0 FMUs with their clocks, each input clock a connector typed ``ssc:Clock`` (its
+    intervalVariability from the FMU, its interval the component's ``sample_time``) and each
+    clocked output associated to it (``ssd:Clock``); it validates against SSP 2.0's schemas, but
+    no importer installed here reads SSP 2.0 (docs/third-party.md).
 
     The FMUs go under ``resources/`` (one file per distinct FMU); the DefaultExperiment has the
     experiment's start and stop time and the step of :func:`prepare` (a tenth of the servo's
     sample time unless ``step_size`` is given), also as libcosim's fixed-step annotation.
     The package is reproducible: the same system and FMUs give the same bytes.
     """
+    if ssp_version not in (1, 2):
+        raise ExportError(f"ssp_version = {ssp_version!r}: must be 1 or 2")
+    if ssp_version == 2 and not (native and fmi_version == 3):
+        raise ExportError(
+            f"ssp_version = 2 with native = {native}, fmi_version = {fmi_version}: SSP 2.0 is for the native "
+            "FMI 3.0 FMUs' sample clocks (robotrack export ssp --ssp-version 2 --native --fmi-version 3)"
+        )
+    clocked = ssp_version == 2
     paths, models, exported = prepare(
-        system, experiment, step_size, build_dir, fmi_version=fmi_version, native=native, clocks=False
+        system, experiment, step_size, build_dir, fmi_version=fmi_version, native=native, clocks=clocked
     )
     names = _resource_names(paths)
     sources = {name: f"resources/{names[Path(path).resolve()]}" for name, path in paths.items()}
     entries = {f"resources/{file}": path.read_bytes() for path, file in names.items()}
-    entries["SystemStructure.ssd"] = ssd_document(system, exported, models, sources, _unit_definitions(paths))
+    clocks = _clock_connectors(system, paths, models) if clocked else None
+    entries["SystemStructure.ssd"] = ssd_document(
+        system, exported, models, sources, _unit_definitions(paths), ssp_version=ssp_version, clocks=clocks
+    )
     target = Path(target)
     return write_zip(entries, target)
+
+
+def _clock_connectors(
+    system: System, paths: Mapping[str, Path], models: Mapping[str, ModelInfo]
+) -> dict[str, tuple[dict[str, dict[str, str]], dict[str, list[str]]]]:
+    """Each clocked instance's input clocks (name -> ``ssc:Clock`` attributes: the FMU's
+    intervalVariability, the component's sample_time as intervalDecimal) and its outputs' clocks."""
+    found = {}
+    for component in system.components:
+        info = models[component.name]
+        if not info.clocks:
+            continue
+        variables = read_model_description(str(paths[component.name]), validate=False).modelVariables
+        interval = info.sample_time(component.parameters)
+        inputs = {}
+        for v in variables:
+            if v.type == "Clock" and v.causality == "input":
+                inputs[v.name] = {"intervalVariability": v.intervalVariability or "fixed"}
+                if interval is not None:
+                    inputs[v.name]["intervalDecimal"] = repr(float(interval))
+        outputs = {
+            v.name: [c.name for c in v.clocks] for v in variables if v.causality == "output" and v.clocks
+        }
+        found[component.name] = (inputs, outputs)
+    return found
 
 
 # --- OSP (libcosim's own format) -----------------------------------------------------------------
@@ -672,19 +733,22 @@ def command_ssp(args) -> int:
     checks.output_file(args.output, "OUT.ssp")
     system, experiment = _system(args)
     version = int(args.fmi_version)
-    target = write_ssp(
-        system, experiment, args.output, step_size=args.step_size, fmi_version=version, native=args.native
-    )
+    ssp_version = int(args.ssp_version)
+    target = write_ssp(system, experiment, args.output, step_size=args.step_size, fmi_version=version,
+                       native=args.native, ssp_version=ssp_version)  # fmt: skip
     with zipfile.ZipFile(target) as archive:
         ssd = ET.fromstring(archive.read("SystemStructure.ssd"))
     step = float(ssd.find(f".//{{{OSP_ANNOTATION_NS}}}FixedStepAlgorithm").get("baseStepSize"))
-    print(f"{target}: SSP 1.0, {_count(len(system.components), 'component')} ({', '.join(system.names())}), "
-          f"{_count(len(system.connections), 'connection')}, FMI {version}.0 FMUs"
-          f"{' (native C)' if args.native else ''}")  # fmt: skip
-    if args.native and version == 3:
+    print(f"{target}: SSP {ssp_version}.0, {_count(len(system.components), 'component')} "
+          f"({', '.join(system.names())}), {_count(len(system.connections), 'connection')}, "
+          f"FMI {version}.0 FMUs{' (native C)' if args.native else ''}")  # fmt: skip
+    if ssp_version == 2:
+        print("  the servo and the trajectory generator with their FMI 3.0 sample clocks as clock "
+              "connectors; no importer installed here reads SSP 2.0 (docs/third-party.md)")  # fmt: skip
+    elif args.native and version == 3:
         print("  the servo and the trajectory generator without their FMI 3.0 sample clocks: "
               f"{SSP_WITHOUT_CLOCKS}; robotrack build --native --fmi-version 3 writes the clocked "
-              "FMUs")  # fmt: skip
+              "FMUs, --ssp-version 2 packs them as SSP 2.0")  # fmt: skip
     _describe_step(
         target,
         replace(experiment, step_size=step),
