@@ -273,6 +273,15 @@ def test_the_end_effector_shows_on_the_compliant_plant_only(server, browser):
     )
     for row in rows_shown:
         assert row in rows, rows
+    names = [line.split("\t")[0] for line in rows.splitlines()[1:]]
+    assert names == [
+        "commanded motion time",
+        "residual vibration (end-effector)",
+        "final error (end-effector)",
+        "residual vibration (encoder)",
+        "settling time (encoder)",
+        "final error (encoder)",
+    ], "the end-effector's rows, then the encoder's"
 
 
 def test_one_system_of_units_per_page_with_a_switch(server, browser, tmp_path):

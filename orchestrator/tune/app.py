@@ -417,15 +417,17 @@ class Page:
             ("commanded motion time", m.motion_time, b and b.motion_time, seconds, True),
             (f"residual vibration ({lead})", evaluation.vibration, self.baseline and self.baseline.vibration,
              units.small, True),
-            ("settling time (encoder)", m.settling_time, b and b.settling_time, seconds, True),
-            ("final error (encoder)", m.final_error, b and b.final_error, units.small, False),
         ]  # fmt: skip
-        if e is not None:
+        if e is not None:  # the end-effector's rows first, then the encoder's
             rows += [
+                ("final error (end-effector)", e.final_error, be and be.final_error, units.small, False),
                 ("residual vibration (encoder)", m.residual_vibration, b and b.residual_vibration,
                  units.small, True),
-                ("final error (end-effector)", e.final_error, be and be.final_error, units.small, False),
             ]  # fmt: skip
+        rows += [
+            ("settling time (encoder)", m.settling_time, b and b.settling_time, seconds, True),
+            ("final error (encoder)", m.final_error, b and b.final_error, units.small, False),
+        ]
         cells = "".join(
             f'<tr class="metric-{i}"><td>{name}</td><td class="value">{unit.text(value)}</td>'
             f"<td>{unit.text(base)}</td><td>{_change(value, base, relative, unit)}</td></tr>"
