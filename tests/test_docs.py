@@ -69,12 +69,15 @@ TIMEOUT = 900  # s per command: a runaway fails instead of hanging the suite
 class Rule:
     """How a documented command runs in the tests: ``how`` is "quick" (``with`` replaces it),
     "slow" (as written, only with -m slow) or "skip"; ``why`` says why. ``written``: a quick
-    command that runs as written with -m slow (its output then compared)."""
+    command that runs as written with -m slow (its output then compared). ``slow_tier``: a quick
+    command whose quick form still takes tens of seconds, run with -m slow only (the default
+    tier stays under ten minutes on 2 cores)."""
 
     how: str
     why: str
     with_: str = ""
     written: bool = False
+    slow_tier: bool = False
     needs_browser: bool = False  # runs only where Chromium and Playwright are (else: not run, and why)
 
 
@@ -95,7 +98,10 @@ RULES = {
         "slow", "about 35 s on 2 cores; the Python example of docs/reproduce.md runs the same code, quick"
     ),
     "python benchmarks/identification_monte_carlo.py --seeds 20": Rule(
-        "quick", "about 10 min with 20 seeds", "python benchmarks/identification_monte_carlo.py --seeds 2"
+        "quick",
+        "about 10 min with 20 seeds; 30 s with 2",
+        "python benchmarks/identification_monte_carlo.py --seeds 2",
+        slow_tier=True,
     ),
     "robotrack optimize": Rule(
         "quick", "about 4 min", "robotrack optimize --quick --refinements 0", written=True
@@ -116,6 +122,10 @@ RULES = {
         "quick",
         "about 14 min on 2 cores (35 candidates x 9 plants of a 20-move cycle); the nominal plant only",
         "robotrack optimize --scenario scenarios/wafer_cycle.toml --quick --refinements 0 --uncertainty 0",
+        slow_tier=True,
+    ),
+    "robotrack run scenarios/wafer_cycle_end_effector.toml": Rule(
+        "slow", "about 20 s on 2 cores: two 20-move cycles on the compliant plant, each case"
     ),
     "robotrack optimize --scenario results/mytrack.toml --out results/mytrack_optimize": Rule(
         "quick",
@@ -414,7 +424,7 @@ def execute(example: Example, folder: Path, slow: bool) -> Outcome:
         if rule is not None and rule.needs_browser and not browser_here():
             outcome.links.append(("skipped", link, "no Chromium or no Playwright on this machine"))
             continue
-        if rule is not None and rule.how == "slow" and not slow:
+        if rule is not None and (rule.how == "slow" or rule.slow_tier) and not slow:
             outcome.links.append(("slow", link, rule.why))
             continue
         written = as_written(rule, slow)
@@ -462,7 +472,7 @@ def slow_selected(config) -> bool:
 def _parameters():
     for index, example in enumerate(ALL):
         rules = [r for _, r in plan(example)] if example.kind == "shell" else []
-        slow = any(r is not None and r.how == "slow" for r in rules)
+        slow = any(r is not None and (r.how == "slow" or r.slow_tier) for r in rules)
         yield pytest.param(index, id=example.name, marks=[pytest.mark.slow] if slow else [])
         if any(r is not None and r.how == "quick" and r.written for r in rules):  # and as written
             yield pytest.param(index, id=f"{example.name} [as written]", marks=[pytest.mark.slow])
