@@ -129,6 +129,16 @@ def candidates_table() -> None:
     print()
 
 
+def _print_row(label: str, algorithm: str, result) -> None:
+    """One row of the step sizes' table: the run's metrics and its overshoot, in mm."""
+    metrics = result_metrics(result)
+    target = default_system().component("trajectory").parameters["distance"]
+    overshoot = (np.max(result["plant.position"]) - target) * MM
+    settling = "-" if metrics.settling_time is None else f"{metrics.settling_time:.3f}"
+    print(f"| {label} | {algorithm} | {metrics.residual_vibration * MM:.3f} | {settling} | "
+          f"{overshoot:.3f} | {metrics.final_error * MM:+.4f} |")  # fmt: skip
+
+
 def main(path: Path) -> None:
     candidates_table()
     runs = {}
@@ -145,22 +155,12 @@ def main(path: Path) -> None:
                 result = simulate(
                     default_system(), Experiment(stop_time=2.0, step_size=h, algorithm=algorithm)
                 )
-            metrics = result_metrics(result)
-            target = default_system().component("trajectory").parameters["distance"]
-            overshoot = (np.max(result["plant.position"]) - target) * MM
-            settling = "-" if metrics.settling_time is None else f"{metrics.settling_time:.3f}"
-            print(f"| {label} | {algorithm} | {metrics.residual_vibration * MM:.3f} | {settling} | "
-                  f"{overshoot:.3f} | {metrics.final_error * MM:+.4f} |")  # fmt: skip
+            _print_row(label, algorithm, result)
             runs[label, algorithm] = result
     clocked = simulate(
         default_system(), Experiment(stop_time=2.0, step_size=5 * T), fmi_version=3, native=True, clocks=True
     )
-    metrics = result_metrics(clocked)
-    target = default_system().component("trajectory").parameters["distance"]
-    overshoot = (np.max(clocked["plant.position"]) - target) * MM
-    settling = "-" if metrics.settling_time is None else f"{metrics.settling_time:.3f}"
-    print(f"| h = 5T = 5 ms, FMI 3.0 clocks ticked | gauss-seidel | {metrics.residual_vibration * MM:.3f} | "
-          f"{settling} | {overshoot:.3f} | {metrics.final_error * MM:+.4f} |")  # fmt: skip
+    _print_row("h = 5T = 5 ms, FMI 3.0 clocks ticked", "gauss-seidel", clocked)
     reference = runs["h = T = 1 ms", "gauss-seidel"]
     same = all(np.array_equal(clocked[c], reference[c][::5]) for c in reference.columns)
     print(f"\nthe clocked run at 5 ms is the 1 ms run at every fifth instant, bit for bit: {same}")

@@ -233,30 +233,18 @@ class _Loop:
             rows.record()
         plain, recording = self.tables
 
+        def stopped(j, calls, index, status):  # the C loop stopped at a call that did not return OK, or asked
+            time = start + j * interval
+            function, arguments = calls[index]
+            if status == ASKED:  # an update that asks for another, or to terminate
+                instance = self.owner[id(arguments)]
+                self.updated(instance, function, arguments, self.flags[id(arguments)], time)
+            else:
+                self.failed(status, function, arguments, time)  # raises, but for a warning
+            self.run(calls[index + 1 :], time)
+
         def steps(table, first: int, last: int, record: bool) -> None:  # base steps first <= j < last
-            while first < last:
-                try:
-                    if record:
-                        failure = table.run(now, start, interval, first, last, *rows.slot())
-                    else:
-                        failure = table.run(now, start, interval, first, last)
-                finally:
-                    if record:
-                        rows.advance(table.reached - first)
-                if failure is None:
-                    return
-                j, index, status = failure
-                time = start + j * interval
-                function, arguments = table.calls[index]
-                if status == ASKED:  # an update that asks for another, or to terminate
-                    instance = self.owner[id(arguments)]
-                    self.updated(instance, function, arguments, self.flags[id(arguments)], time)
-                else:
-                    self.failed(status, function, arguments, time)  # raises, but for a warning
-                self.run(table.calls[index + 1 :], time)
-                if record:
-                    rows.record()
-                first = j + 1
+            table.run_through(now, start, interval, first, last, rows, record, stopped)
 
         j = 1
         while j < total:

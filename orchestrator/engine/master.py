@@ -424,26 +424,14 @@ class Simulator:
             )
             self._tables = tuple(table for table in (fast_plain, fast_recording) if table is not None)
 
+            def stopped(step, calls, index, status):  # the C loop stopped at a call that did not return OK
+                check(status, *calls[index], step)
+                for function, arguments in calls[index + 1 :]:  # a warning: the step's rest
+                    if status := function(*arguments):
+                        check(status, function, arguments, step)
+
             def in_c(table, first, last, record):  # the macro steps first <= k < last in C
-                while first < last:
-                    try:
-                        if record:
-                            failure = table.run(now, start, h, first, last, *rows.slot())
-                        else:
-                            failure = table.run(now, start, h, first, last)
-                    finally:
-                        if record:
-                            rows.advance(table.reached - first)
-                    if failure is None:
-                        return
-                    step, index, status = failure  # the C loop stopped at the call that did not return OK
-                    check(status, *table.calls[index], step)
-                    for function, arguments in table.calls[index + 1 :]:  # a warning: the step's rest
-                        if status := function(*arguments):
-                            check(status, function, arguments, step)
-                    if record:
-                        rows.record()
-                    first = step + 1
+                table.run_through(now, start, h, first, last, rows, record, stopped)
 
             if uniform and every == 1:  # every macro step recorded: one loop, nothing to decide
                 for first in range(0, n, stride):

@@ -178,6 +178,32 @@ class Calls:
             self._reached_address,
         )
 
+    def run_through(
+        self, now, start: float, h: float, first: int, last: int, rows, record: bool, stopped
+    ) -> None:
+        """Make the steps ``first <= k < last``, recording each into ``rows`` (a run's
+        :class:`~orchestrator.engine.rows.Rows`) when ``record``. At a call that did not return OK,
+        ``stopped(k, calls, index, status)`` handles it (``calls[index]`` is the call; it raises, or
+        makes the rest of step ``k``); then
+        the step's row is recorded and the run goes on from step ``k + 1``."""
+        while first < last:
+            try:
+                failure = (
+                    self.run(now, start, h, first, last, *rows.slot())
+                    if record
+                    else self.run(now, start, h, first, last)
+                )
+            finally:
+                if record:
+                    rows.advance(self.reached - first)
+            if failure is None:
+                return
+            k, index, status = failure
+            stopped(k, self.calls, index, status)
+            if record:
+                rows.record()
+            first = k + 1
+
     @property
     def reached(self) -> int:
         """The step at which the last :meth:`run` stopped (``last`` when it made them all)."""

@@ -70,6 +70,31 @@ from pathlib import Path
 COLUMNS = ("trajectory.position", "servo.encoder_counts", "servo.torque", "plant.position")
 
 
+def _alone_columns(times, n, trajectory, servo, plant) -> dict:
+    """The columns compared with our master's rows, from the three FMUs run alone (rows 1..n)."""
+    return {
+        "time": list(times[1:]),
+        "trajectory.position": trajectory["position"][1 : n + 1].tolist(),
+        "servo.encoder_counts": servo["encoder_counts"][1 : n + 1].tolist(),
+        "servo.torque": servo["torque"][1 : n + 1].tolist(),
+        "plant.position": plant["position"][1 : n + 1].tolist(),
+    }
+
+
+def _signals(times, inputs):
+    """fmpy's input array of (port, values) pairs over ``times``, or None for no input."""
+    if not inputs:
+        return None
+    import numpy as np
+
+    dtype = [("time", np.float64)] + [(port, np.float64) for port, _ in inputs]
+    signals = np.zeros(len(times), dtype=dtype)
+    signals["time"] = times
+    for port, values in inputs:
+        signals[port] = values
+    return signals
+
+
 def _nanoseconds(step_size: float) -> int:
     return round(step_size * 1e9)
 
@@ -300,13 +325,7 @@ def fmpy_fmu(source: str, stop_time: float, step_size: float) -> dict:
     times = ours.time
 
     def alone(name, inputs):
-        signals = None
-        if inputs:
-            dtype = [("time", np.float64)] + [(port, np.float64) for port, _ in inputs]
-            signals = np.zeros(n + 1, dtype=dtype)
-            signals["time"] = times
-            for port, values in inputs:
-                signals[port] = values
+        signals = _signals(times, inputs)
         return simulate_fmu(
             str(paths[name]), stop_time=stop_time, step_size=step_size, output_interval=step_size,
             start_values=dict(system.component(name).parameters), input=signals,
@@ -319,11 +338,7 @@ def fmpy_fmu(source: str, stop_time: float, step_size: float) -> dict:
     torque = np.append(ours["servo.torque"][1:], ours["servo.torque"][-1])
     plant = alone("plant", [("torque", torque)])
     return {
-        "time": list(times[1:]),
-        "trajectory.position": trajectory["position"][1 : n + 1].tolist(),
-        "servo.encoder_counts": servo["encoder_counts"][1 : n + 1].tolist(),
-        "servo.torque": servo["torque"][1 : n + 1].tolist(),
-        "plant.position": plant["position"][1 : n + 1].tolist(),
+        **_alone_columns(times, n, trajectory, servo, plant),
     }
 
 
@@ -371,13 +386,7 @@ def _fmpy_fmu3(source: str, stop_time: float, step_size: float, event_mode: bool
     calls, messages = {}, []
 
     def alone(name, inputs, use_event_mode=event_mode):
-        signals = None
-        if inputs:
-            dtype = [("time", np.float64)] + [(port, np.float64) for port, _ in inputs]
-            signals = np.zeros(n + 1, dtype=dtype)
-            signals["time"] = times
-            for port, values in inputs:
-                signals[port] = values
+        signals = _signals(times, inputs)
         return simulate_fmu(
             str(paths[name]), stop_time=stop_time, step_size=step_size, output_interval=step_size,
             start_values=dict(system.component(name).parameters), input=signals,
@@ -400,11 +409,7 @@ def _fmpy_fmu3(source: str, stop_time: float, step_size: float, event_mode: bool
             plant_error = str(error)
     plant = alone("plant", [("torque", torque)], use_event_mode=False)
     return {
-        "time": list(times[1:]),
-        "trajectory.position": trajectory["position"][1 : n + 1].tolist(),
-        "servo.encoder_counts": servo["encoder_counts"][1 : n + 1].tolist(),
-        "servo.torque": servo["torque"][1 : n + 1].tolist(),
-        "plant.position": plant["position"][1 : n + 1].tolist(),
+        **_alone_columns(times, n, trajectory, servo, plant),
         "calls": calls,
         "messages": messages,
         "plant_event_mode_error": plant_error,
